@@ -1,0 +1,56 @@
+"""The ``biorob-ocp`` command line. Errors print one line and set the exit code (DESIGN.md §7)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from .errors import BiorobError, ConfigError, ExitCode
+
+
+def _pose(text: str) -> np.ndarray:
+    try:
+        return np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise argparse.ArgumentTypeError("expected comma-separated joint angles, e.g. 0,0.5,-1,0") from None
+
+
+def _cmd_model(args) -> int:
+    from .model import load_robot
+    from .summary import format_summary
+
+    robot = load_robot(args.config)
+    q = np.zeros(robot.n) if args.pose is None else args.pose
+    if q.shape != (robot.n,):
+        raise ConfigError("--pose", "pose", f"expected {robot.n} joint angles, got {q.size}",
+                          "give one angle per joint")
+    payload = robot.default_payload if args.payload is None else args.payload
+    print(format_summary(robot, q, payload))
+    return ExitCode.OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="biorob-ocp", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    model = sub.add_parser("model", help="print a per-joint summary of a robot config")
+    model.add_argument("config", help="robot config (YAML), e.g. configs/robots/biorob_x4.yaml")
+    model.add_argument("--pose", type=_pose, help="joint angles [rad]; default: all zero (arm stretched)")
+    model.add_argument("--payload", type=float, help="payload [kg]; default: the config's default_payload")
+    model.set_defaults(run=_cmd_model)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args))
+    except BiorobError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return int(exc.exit_code)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

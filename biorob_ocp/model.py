@@ -1,0 +1,328 @@
+"""The elastic-joint robot model: immutable parameters, numeric dynamics on Pinocchio.
+
+State ``x = (q, dq, theta, dtheta)``, shape (4n,): joint angles [rad] and rates, motor angles
+and rates, all joint side (reflected through the gear, eqs 5-8). Input ``tau_m`` [Nm], joint side.
+
+Spring deflection ``delta = theta - q - alpha_c(q)`` with ``alpha_c(q) = P q`` (eq 2); the spring
+torque ``tau_e = k_e(delta)`` (eq 9) acts on the links as ``(I + P)^T tau_e = tau_e + tau_c``:
+the cable routed over a deflection pulley also loads the joint it passes (DESIGN.md §3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .config import RobotConfig, load_config
+from .springs import Spring, spring_from_config
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+def dh_transform(a: float, alpha: float, d: float, theta: float = 0.0) -> pin.SE3:
+    """Standard DH link transform ``Rz(theta) Tz(d) Tx(a) Rx(alpha)``."""
+    rz = pin.SE3(pin.utils.rotate("z", theta), np.zeros(3))
+    tz = pin.SE3(np.eye(3), np.array([0.0, 0.0, d]))
+    tx = pin.SE3(pin.utils.rotate("x", alpha), np.array([a, 0.0, 0.0]))
+    return rz * tz * tx
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """An n-joint serial revolute arm with one series-elastic actuator per joint.
+
+    Arrays have shape (n,) unless said; SI units, joint side. Build with :func:`load_robot`.
+    """
+
+    name: str
+    dh: np.ndarray                  # (n, 4): a [m], alpha [rad], d [m], theta_offset [rad]
+    joint_names: tuple[str, ...]
+    q_lower: np.ndarray             # joint limits [rad]
+    q_upper: np.ndarray
+    link_mass: np.ndarray           # [kg], motors carried included
+    link_com: np.ndarray            # (n, 3) [m] in the joint frame
+    link_inertia: np.ndarray        # (n, 3, 3) [kg m^2] about the COM, joint-frame axes
+    joint_friction: np.ndarray      # D [Nms/rad]
+    springs: tuple[Spring, ...]
+    max_deflection: np.ndarray      # [rad]
+    gear_ratio: np.ndarray          # z [-]
+    gear_inertia: np.ndarray        # I_g [kg m^2], joint side
+    gear_friction: np.ndarray       # d_g [Nms/rad], joint side
+    rotor_inertia: np.ndarray       # [kg m^2], motor side
+    rotor_friction: np.ndarray      # [Nms/rad], motor side
+    resistance: np.ndarray          # R_a [Ohm]
+    torque_constant: np.ndarray     # k_t [Nm/A]
+    speed_constant: np.ndarray      # k_v [V s/rad]
+    max_motor_speed: np.ndarray     # motor side [rad/s]
+    supply_voltage: float           # [V]
+    max_current: float              # [A]
+    max_torque: float               # joint side [Nm]
+    coupling: np.ndarray            # P (n, n): alpha_c(q) = P q
+    gravity_vector: np.ndarray      # (3,) [m/s^2]
+    default_payload: float          # [kg]
+    _pin_cache: dict = field(default_factory=dict, init=False, repr=False)
+
+    # ------------------------------------------------------------------ derived parameters
+    @property
+    def n(self) -> int:
+        return len(self.joint_names)
+
+    @cached_property
+    def motor_inertia(self) -> np.ndarray:
+        """Reflected rotor + gear inertia ``I_m = z^2 I_rotor + I_g`` (eq 7) [kg m^2]."""
+        return _frozen(self.gear_ratio**2 * self.rotor_inertia + self.gear_inertia)
+
+    @cached_property
+    def motor_damping(self) -> np.ndarray:
+        """Reflected rotor + gear friction ``D_m = z^2 d_m + d_g`` (eq 8) [Nms/rad]."""
+        return _frozen(self.gear_ratio**2 * self.rotor_friction + self.gear_friction)
+
+    @cached_property
+    def max_joint_speed(self) -> np.ndarray:
+        """Motor speed limit seen at the joint, ``omega_max / z`` (eq 5) [rad/s]."""
+        return _frozen(self.max_motor_speed / self.gear_ratio)
+
+    @cached_property
+    def stiffness_at_rest(self) -> np.ndarray:
+        """Spring stiffness at zero deflection [Nm/rad]."""
+        return _frozen([s.stiffness(0.0) for s in self.springs])
+
+    @cached_property
+    def tip_placement(self) -> pin.SE3:
+        """The tip frame (DH frame n, payload point) in the last joint frame."""
+        a, alpha, d, _ = self.dh[-1]
+        return dh_transform(a, alpha, d)
+
+    # ------------------------------------------------------------------ Pinocchio models
+    def pin_model(self, payload: float = 0.0) -> tuple[pin.Model, pin.Data]:
+        """The rigid-link Pinocchio model (and a workspace) with a point payload [kg] at the tip."""
+        key = float(payload)
+        if key not in self._pin_cache:
+            model = pin.Model()
+            model.gravity = pin.Motion(self.gravity_vector, np.zeros(3))
+            parent = 0
+            for i in range(self.n):
+                a, alpha, d, offset = self.dh[i - 1] if i > 0 else (0.0, 0.0, 0.0, 0.0)
+                placement = dh_transform(a, alpha, d) * dh_transform(0, 0, 0, self.dh[i, 3])
+                jid = model.addJoint(parent, pin.JointModelRZ(), placement, self.joint_names[i],
+                                     max_effort=np.full(1, self.max_torque),
+                                     max_velocity=np.full(1, self.max_joint_speed[i]),
+                                     min_config=self.q_lower[i:i + 1], max_config=self.q_upper[i:i + 1])
+                model.appendBodyToJoint(jid, pin.Inertia(self.link_mass[i], self.link_com[i],
+                                                         self.link_inertia[i]), pin.SE3.Identity())
+                parent = jid
+            if key > 0:
+                model.appendBodyToJoint(parent, pin.Inertia(key, self.tip_placement.translation,
+                                                            np.zeros((3, 3))), pin.SE3.Identity())
+            model.addFrame(pin.Frame("tip", parent, self.tip_placement, pin.FrameType.OP_FRAME))
+            self._pin_cache[key] = (model, model.createData())
+        return self._pin_cache[key]
+
+    # ------------------------------------------------------------------ kinematics
+    def tip_pose(self, q) -> pin.SE3:
+        """World pose of the tip frame."""
+        model, data = self.pin_model()
+        pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
+        return data.oMf[model.getFrameId("tip")]
+
+    def tip_position(self, q) -> np.ndarray:
+        """Tip position [m] in the world (base) frame, shape (3,)."""
+        return self.tip_pose(q).translation.copy()
+
+    def tip_pitch(self, q) -> float:
+        """Gripper pitch [rad]: angle of the tip x-axis above the horizontal, about the tip z-axis."""
+        rot = self.tip_pose(q).rotation
+        return pitch_from_rotation(rot, self.gravity_vector)
+
+    def tip_jacobian(self, q) -> np.ndarray:
+        """Jacobian of ``(tip position, pitch)`` w.r.t. q, shape (4, n); world-aligned.
+
+        The pitch row is the angular velocity about the tip z-axis (exact while that pitch axis
+        is horizontal, as on arms whose pitch joints are parallel and horizontal).
+        """
+        model, data = self.pin_model()
+        q = np.asarray(q, dtype=float)
+        fid = model.getFrameId("tip")
+        jac = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        z_tip = data.oMf[fid].rotation[:, 2]
+        return np.vstack([jac[:3], z_tip @ jac[3:]])
+
+    # ------------------------------------------------------------------ rigid-link dynamics
+    def mass_matrix(self, q, payload: float = 0.0) -> np.ndarray:
+        """Link mass matrix ``M(q)`` [kg m^2], shape (n, n)."""
+        model, data = self.pin_model(payload)
+        m = pin.crba(model, data, np.asarray(q, dtype=float))
+        return np.triu(m) + np.triu(m, 1).T
+
+    def gravity(self, q, payload: float = 0.0) -> np.ndarray:
+        """Gravity torque ``g(q)`` [Nm]."""
+        model, data = self.pin_model(payload)
+        return pin.computeGeneralizedGravity(model, data, np.asarray(q, dtype=float)).copy()
+
+    def coriolis(self, q, dq, payload: float = 0.0) -> np.ndarray:
+        """Coriolis and centrifugal torque ``C(q, dq) dq`` [Nm]."""
+        model, data = self.pin_model(payload)
+        q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+        return pin.nonLinearEffects(model, data, q, dq) - self.gravity(q, payload)
+
+    def link_torque(self, q, dq, ddq, payload: float = 0.0) -> np.ndarray:
+        """Rigid-link inverse dynamics ``M ddq + C dq + D dq + g`` (eq 10, left side) [Nm]."""
+        model, data = self.pin_model(payload)
+        tau = pin.rnea(model, data, *(np.asarray(v, dtype=float) for v in (q, dq, ddq)))
+        return tau + self.joint_friction * dq
+
+    # ------------------------------------------------------------------ springs and coupling
+    def spring_torque(self, deflection) -> np.ndarray:
+        """Spring torques ``k_e(delta)`` [Nm] for deflections [rad], shape (..., n)."""
+        d = np.asarray(deflection, dtype=float)
+        return np.stack([s.torque(d[..., i]) for i, s in enumerate(self.springs)], axis=-1)
+
+    def spring_deflection(self, torque) -> np.ndarray:
+        """Inverse spring characteristic ``k_e^-1(tau)`` [rad], shape (..., n)."""
+        t = np.asarray(torque, dtype=float)
+        return np.stack([s.deflection(t[..., i]) for i, s in enumerate(self.springs)], axis=-1)
+
+    def spring_energy(self, deflection) -> np.ndarray:
+        """Potential energy [J] stored in the springs, summed over joints, shape (...)."""
+        d = np.asarray(deflection, dtype=float)
+        return sum(s.energy(d[..., i]) for i, s in enumerate(self.springs))
+
+    def deflection(self, q, theta) -> np.ndarray:
+        """Spring deflection ``theta - q - alpha_c(q)`` (eqs 2, 9) [rad], shape (..., n)."""
+        q = np.asarray(q, dtype=float)
+        return np.asarray(theta, dtype=float) - q - q @ self.coupling.T
+
+    def spring_torque_on_links(self, tau_e) -> np.ndarray:
+        """Torque the springs put on the links, ``tau_e + tau_c = (I + P)^T tau_e`` [Nm]."""
+        tau_e = np.asarray(tau_e, dtype=float)
+        return tau_e + tau_e @ self.coupling
+
+    def spring_torque_from_link_torque(self, tau_link) -> np.ndarray:
+        """Spring torques that balance a link torque: solves ``(I + P)^T tau_e = tau_link``."""
+        tau_link = np.asarray(tau_link, dtype=float)
+        return np.linalg.solve(np.eye(self.n) + self.coupling.T, tau_link.T).T
+
+    def motor_angles_from_spring_torque(self, q, tau_e) -> np.ndarray:
+        """Motor angles that produce spring torques ``tau_e`` at joint angles q (eqs 2, 12) [rad]."""
+        q = np.asarray(q, dtype=float)
+        return self.spring_deflection(tau_e) + q + q @ self.coupling.T
+
+    def equilibrium_motor_angles(self, q, payload: float = 0.0) -> np.ndarray:
+        """Motor angles that hold q at rest against gravity (eq 15) [rad]."""
+        tau_e = self.spring_torque_from_link_torque(self.gravity(q, payload))
+        return self.motor_angles_from_spring_torque(q, tau_e)
+
+    # ------------------------------------------------------------------ motor electrics (eq 3)
+    def motor_current(self, tau_m) -> np.ndarray:
+        """Armature current [A] for joint-side motor torque [Nm]: ``i = tau_m / (z k_t)``."""
+        return np.asarray(tau_m, dtype=float) / (self.gear_ratio * self.torque_constant)
+
+    def motor_speed(self, dtheta) -> np.ndarray:
+        """Motor-side speed [rad/s] for joint-side motor rate [rad/s]: ``z dtheta``."""
+        return np.asarray(dtheta, dtype=float) * self.gear_ratio
+
+    def motor_voltage(self, tau_m, dtheta) -> np.ndarray:
+        """Terminal voltage [V]: ``u = R_a i + k_v z dtheta`` (eq 3)."""
+        return self.resistance * self.motor_current(tau_m) + self.speed_constant * self.motor_speed(dtheta)
+
+    # ------------------------------------------------------------------ elastic-joint ODE
+    def split_state(self, x):
+        """``(q, dq, theta, dtheta)`` views of a state array, shape (..., 4n)."""
+        x = np.asarray(x, dtype=float)
+        n = self.n
+        return x[..., :n], x[..., n:2 * n], x[..., 2 * n:3 * n], x[..., 3 * n:]
+
+    def xdot(self, x, tau_m, tau_ext=None, payload: float = 0.0) -> np.ndarray:
+        """Elastic-joint dynamics (eqs 9-11 with the cable reaction), numeric, via Pinocchio ABA.
+
+        ``M ddq + C dq + D dq + g = (I + P)^T k_e(delta) + tau_ext``,
+        ``I_m ddtheta + D_m dtheta + k_e(delta) = tau_m``.
+        """
+        q, dq, theta, dtheta = self.split_state(x)
+        tau_e = self.spring_torque(self.deflection(q, theta))
+        tau_ext = np.zeros(self.n) if tau_ext is None else np.asarray(tau_ext, dtype=float)
+        model, data = self.pin_model(payload)
+        ddq = pin.aba(model, data, q, dq, self.spring_torque_on_links(tau_e) + tau_ext - self.joint_friction * dq)
+        ddtheta = (np.asarray(tau_m, dtype=float) - self.motor_damping * dtheta - tau_e) / self.motor_inertia
+        return np.concatenate([dq, ddq, dtheta, ddtheta])
+
+    def energy(self, x, payload: float = 0.0) -> float:
+        """Total mechanical energy [J]: link kinetic + gravity + springs + rotor kinetic."""
+        q, dq, theta, dtheta = self.split_state(x)
+        model, data = self.pin_model(payload)
+        kinetic = pin.computeKineticEnergy(model, data, q, dq)
+        potential = pin.computePotentialEnergy(model, data, q)
+        rotor = 0.5 * np.sum(self.motor_inertia * dtheta**2)
+        return float(kinetic + potential + rotor + self.spring_energy(self.deflection(q, theta)))
+
+    def rest_state(self, q, payload: float = 0.0) -> np.ndarray:
+        """State at rest at q with the springs at their static equilibrium, shape (4n,)."""
+        q = np.asarray(q, dtype=float)
+        zero = np.zeros(self.n)
+        return np.concatenate([q, zero, self.equilibrium_motor_angles(q, payload), zero])
+
+    @cached_property
+    def symbolic(self):
+        """CasADi Functions of this model (:class:`~biorob_ocp.symbolic.SymbolicModel`)."""
+        from .symbolic import SymbolicModel
+
+        return SymbolicModel.build(self)
+
+
+def pitch_from_rotation(rot: np.ndarray, gravity: np.ndarray) -> float:
+    """Angle [rad] of the frame's x-axis above the horizontal, measured about its z-axis."""
+    up = -np.asarray(gravity) / np.linalg.norm(gravity)
+    x_axis, z_axis = rot[:, 0], rot[:, 2]
+    outward = np.cross(up, z_axis)
+    return float(np.arctan2(x_axis @ up, x_axis @ outward / np.linalg.norm(outward)))
+
+
+def robot_from_config(cfg: RobotConfig) -> RobotModel:
+    """Turn a validated robot config into a :class:`RobotModel`."""
+    joints = cfg.joints
+    n = len(joints)
+    motors = [j.motor or cfg.motor for j in joints]
+    coupling = np.zeros((n, n))
+    for c in cfg.couplings:
+        coupling[c.joint - 1, c.over_joint - 1] = c.deflection_pulley_radius / c.joint_pulley_radius
+    return RobotModel(
+        name=cfg.name,
+        dh=_frozen([[j.dh.a, j.dh.alpha, j.dh.d, j.dh.theta_offset] for j in joints]),
+        joint_names=tuple(j.name for j in joints),
+        q_lower=_frozen([j.limits.lower for j in joints]),
+        q_upper=_frozen([j.limits.upper for j in joints]),
+        link_mass=_frozen([j.link.mass for j in joints]),
+        link_com=_frozen([j.link.com for j in joints]),
+        link_inertia=_frozen([j.link.inertia_matrix() for j in joints]),
+        joint_friction=_frozen([j.friction for j in joints]),
+        springs=tuple(spring_from_config(j.spring) for j in joints),
+        max_deflection=_frozen([j.max_deflection for j in joints]),
+        gear_ratio=_frozen([j.gear.ratio for j in joints]),
+        gear_inertia=_frozen([j.gear.inertia for j in joints]),
+        gear_friction=_frozen([j.gear.friction for j in joints]),
+        rotor_inertia=_frozen([m.rotor_inertia for m in motors]),
+        rotor_friction=_frozen([m.rotor_friction for m in motors]),
+        resistance=_frozen([m.resistance for m in motors]),
+        torque_constant=_frozen([m.torque_constant for m in motors]),
+        speed_constant=_frozen([m.speed_constant for m in motors]),
+        max_motor_speed=_frozen([m.max_speed for m in motors]),
+        supply_voltage=cfg.drive.supply_voltage,
+        max_current=cfg.drive.max_current,
+        max_torque=cfg.drive.max_torque,
+        coupling=_frozen(coupling),
+        gravity_vector=_frozen(cfg.gravity),
+        default_payload=cfg.default_payload,
+    )
+
+
+def load_robot(path: str | Path) -> RobotModel:
+    """Load and validate a robot config (YAML) into a :class:`RobotModel`."""
+    return robot_from_config(load_config(path, RobotConfig))

@@ -1,0 +1,190 @@
+"""Symbolic elastic-joint dynamics in CasADi: a compact recursive Newton-Euler algorithm.
+
+The PyPI ``pin`` wheel has no ``pinocchio.casadi``; this RNEA reads the same
+``pinocchio.Model`` (``jointPlacements``, ``inertias``; revolute-z joints) and follows
+Pinocchio's conventions: spatial quantities in the local joint frame, linear part first.
+The payload is a symbolic parameter: a point mass at the tip, added linearly to the last
+body's spatial inertia.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+_EZ = ca.DM([0.0, 0.0, 1.0])
+
+
+def _rot_z(angle) -> ca.SX:
+    c, s = ca.cos(angle), ca.sin(angle)
+    return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+@dataclass(frozen=True)
+class BodyInertia:
+    """Spatial inertia at the joint-frame origin: mass [kg], first moment h = m*c [kg m],
+    rotational inertia about the origin [kg m^2]."""
+
+    mass: object
+    first_moment: object
+    rotational: object
+
+    @staticmethod
+    def from_pinocchio(inertia: pin.Inertia) -> BodyInertia:
+        c = inertia.lever
+        m = inertia.mass
+        skew_c = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
+        return BodyInertia(m, m * c, inertia.inertia - m * skew_c @ skew_c)
+
+    @staticmethod
+    def point_mass(mass, position: np.ndarray) -> BodyInertia:
+        p = np.asarray(position, dtype=float)
+        return BodyInertia(mass, mass * ca.DM(p), mass * ca.DM(p @ p * np.eye(3) - np.outer(p, p)))
+
+    def __add__(self, other: BodyInertia) -> BodyInertia:
+        return BodyInertia(self.mass + other.mass, self.first_moment + other.first_moment,
+                           self.rotational + other.rotational)
+
+    def momentum(self, v, w):
+        """Spatial momentum (linear, angular at the origin) of the twist (v, w)."""
+        h = self.first_moment
+        return self.mass * v - ca.cross(h, w), self.rotational @ w + ca.cross(h, v)
+
+
+def rnea(model: pin.Model, q, dq, ddq, payload=0.0, payload_position=None, with_gravity=True):
+    """Joint torques ``M(q) ddq + C(q, dq) dq + g(q)`` [Nm] for a revolute-z serial chain.
+
+    Parameters
+    ----------
+    model : pinocchio.Model  the chain (jointPlacements, inertias, gravity)
+    q, dq, ddq : casadi SX, shape (n,)  joint angles [rad], rates [rad/s], accelerations [rad/s^2]
+    payload : SX or float  point mass [kg] at ``payload_position`` in the last joint frame [m]
+    """
+    n = model.nq
+    bodies = [BodyInertia.from_pinocchio(model.inertias[i]) for i in range(1, n + 1)]
+    if payload_position is not None:
+        bodies[-1] = bodies[-1] + BodyInertia.point_mass(payload, payload_position)
+    g0 = ca.DM(model.gravity.linear) if with_gravity else ca.DM.zeros(3)
+    v, w = ca.DM.zeros(3), ca.DM.zeros(3)
+    a, alpha = -g0, ca.DM.zeros(3)
+    rotations, offsets, forces = [], [], []
+    for i in range(n):
+        placement = model.jointPlacements[i + 1]
+        rot = ca.DM(placement.rotation) @ _rot_z(q[i])
+        p = ca.DM(placement.translation)
+        # parent motion expressed in this joint's frame, then the joint's own motion added;
+        # the velocity-product term is the spatial cross product (v_in, w_in) x (0, e_z dq)
+        v_in, w_in = rot.T @ (v + ca.cross(w, p)), rot.T @ w
+        a_in, alpha_in = rot.T @ (a + ca.cross(alpha, p)), rot.T @ alpha
+        joint_rate = _EZ * dq[i]
+        v, w = v_in, w_in + joint_rate
+        a = a_in + ca.cross(v_in, joint_rate)
+        alpha = alpha_in + _EZ * ddq[i] + ca.cross(w_in, joint_rate)
+        hv, hw = bodies[i].momentum(v, w)
+        ha, halpha = bodies[i].momentum(a, alpha)
+        f = ha + ca.cross(w, hv)
+        tau = halpha + ca.cross(w, hw) + ca.cross(v, hv)
+        rotations.append(rot)
+        offsets.append(p)
+        forces.append([f, tau])
+    torques = [None] * n
+    for i in range(n - 1, -1, -1):
+        f, tau = forces[i]
+        torques[i] = tau[2]
+        if i > 0:
+            rot, p = rotations[i], offsets[i]
+            forces[i - 1][0] = forces[i - 1][0] + rot @ f
+            forces[i - 1][1] = forces[i - 1][1] + rot @ tau + ca.cross(p, rot @ f)
+    return ca.vertcat(*torques)
+
+
+def _spring_vector(springs, values, method: str):
+    return ca.vertcat(*[getattr(s, method)(values[i]) for i, s in enumerate(springs)])
+
+
+@dataclass(frozen=True)
+class SymbolicModel:
+    """Named CasADi Functions of a :class:`~biorob_ocp.model.RobotModel` (SX, payload symbolic).
+
+    Functions (inputs -> outputs):
+
+    - ``rnea(q, dq, ddq, payload) -> tau``  rigid-link inverse dynamics without friction [Nm]
+    - ``mass_matrix(q, payload) -> M``, ``coriolis(q, dq, payload) -> Cdq``, ``gravity(q, payload) -> g``
+    - ``tip(q) -> p``  tip position [m]
+    - ``spring_torque(delta) -> tau_e``, ``spring_deflection(tau_e) -> delta``
+    - ``link_acceleration(q, dq, tau, payload) -> ddq``  ``M^-1 (tau - C dq - g)``
+    - ``ode(x, tau_m, tau_ext, payload) -> xdot``  the elastic-joint ODE
+    """
+
+    rnea: ca.Function
+    mass_matrix: ca.Function
+    coriolis: ca.Function
+    gravity: ca.Function
+    tip: ca.Function
+    spring_torque: ca.Function
+    spring_deflection: ca.Function
+    link_acceleration: ca.Function
+    ode: ca.Function
+
+    @staticmethod
+    def build(robot) -> SymbolicModel:
+        n = robot.n
+        model, _ = robot.pin_model()
+        tip_offset = robot.tip_placement.translation
+        q, dq, ddq, tau = (ca.SX.sym(name, n) for name in ("q", "dq", "ddq", "tau"))
+        payload = ca.SX.sym("payload")
+
+        def inverse_dynamics(q_, dq_, ddq_, with_gravity=True):
+            return rnea(model, q_, dq_, ddq_, payload, tip_offset, with_gravity)
+
+        zero = ca.DM.zeros(n)
+        full = inverse_dynamics(q, dq, ddq)
+        grav = inverse_dynamics(q, zero, zero)
+        mass = ca.jacobian(inverse_dynamics(q, zero, ddq, with_gravity=False), ddq)
+        cdq = inverse_dynamics(q, dq, zero, with_gravity=False)
+        accel = ca.solve(mass, tau - cdq - grav)
+
+        delta, tau_e_in = ca.SX.sym("delta", n), ca.SX.sym("tau_e", n)
+        spring_torque = ca.Function("spring_torque", [delta], [_spring_vector(robot.springs, delta, "torque")],
+                                    ["delta"], ["tau_e"])
+        spring_deflection = ca.Function("spring_deflection", [tau_e_in],
+                                        [_spring_vector(robot.springs, tau_e_in, "deflection")],
+                                        ["tau_e"], ["delta"])
+        link_acceleration = ca.Function("link_acceleration", [q, dq, tau, payload], [accel],
+                                        ["q", "dq", "tau", "payload"], ["ddq"])
+
+        x, tau_m, tau_ext = ca.SX.sym("x", 4 * n), ca.SX.sym("tau_m", n), ca.SX.sym("tau_ext", n)
+        xq, xdq, xth, xdth = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+        coupling = ca.DM(robot.coupling)
+        tau_e = spring_torque(xth - xq - coupling @ xq)
+        link_tau = tau_e + coupling.T @ tau_e + tau_ext - ca.DM(robot.joint_friction) * xdq
+        xddq = link_acceleration(xq, xdq, link_tau, payload)
+        xddth = (tau_m - ca.DM(robot.motor_damping) * xdth - tau_e) / ca.DM(robot.motor_inertia)
+        ode = ca.Function("ode", [x, tau_m, tau_ext, payload], [ca.vertcat(xdq, xddq, xdth, xddth)],
+                          ["x", "tau_m", "tau_ext", "payload"], ["xdot"])
+
+        tip = _tip_position(model, q, tip_offset)
+        return SymbolicModel(
+            rnea=ca.Function("rnea", [q, dq, ddq, payload], [full], ["q", "dq", "ddq", "payload"], ["tau"]),
+            mass_matrix=ca.Function("mass_matrix", [q, payload], [mass], ["q", "payload"], ["M"]),
+            coriolis=ca.Function("coriolis", [q, dq, payload], [cdq], ["q", "dq", "payload"], ["Cdq"]),
+            gravity=ca.Function("gravity", [q, payload], [grav], ["q", "payload"], ["g"]),
+            tip=ca.Function("tip", [q], [tip], ["q"], ["p"]),
+            spring_torque=spring_torque,
+            spring_deflection=spring_deflection,
+            link_acceleration=link_acceleration,
+            ode=ode,
+        )
+
+
+def _tip_position(model: pin.Model, q, tip_offset) -> ca.SX:
+    """Forward kinematics of the revolute-z chain to the tip point [m]."""
+    rot, pos = ca.DM.eye(3), ca.DM.zeros(3)
+    for i in range(model.nq):
+        placement = model.jointPlacements[i + 1]
+        pos = pos + rot @ ca.DM(placement.translation)
+        rot = rot @ ca.DM(placement.rotation) @ _rot_z(q[i])
+    return pos + rot @ ca.DM(tip_offset)
