@@ -18,6 +18,7 @@ install: $(STAMP)
 
 plan: $(STAMP)
 	$(BIN)/biorob-ocp model configs/robots/biorob_x4.yaml
+	$(BIN)/biorob-ocp plan $(CONFIG) --method filtered-cubic --out $(OUT)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

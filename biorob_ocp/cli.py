@@ -31,6 +31,21 @@ def _cmd_model(args) -> int:
     return ExitCode.OK
 
 
+def _cmd_plan(args) -> int:
+    from .planning import Method, plan, write_plan
+    from .task import load_task
+
+    task = load_task(args.config)
+    result = plan(task, Method(args.method))
+    target = write_plan(task, result, args.out)
+    print(f"{result.method.value}: {result.status.value}, duration {result.trajectory.duration:.3f} s, "
+          f"planned in {result.plan_time_s:.2f} s -> {target}")
+    return ExitCode.OK
+
+
+METHODS = ["filtered-cubic", "ruckig", "toppra", "optimal"]
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="biorob-ocp", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -40,6 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--pose", type=_pose, help="joint angles [rad]; default: all zero (arm stretched)")
     model.add_argument("--payload", type=float, help="payload [kg]; default: the config's default_payload")
     model.set_defaults(run=_cmd_model)
+
+    plan = sub.add_parser("plan", help="plan a task: DIR/<method>/trajectory.csv and summary.json")
+    plan.add_argument("config", help="task config (YAML), e.g. configs/pick_place.yaml")
+    plan.add_argument("--method", choices=METHODS, default="optimal")
+    plan.add_argument("--out", default="out", help="output folder (default: out)")
+    plan.set_defaults(run=_cmd_plan)
     return parser
 
 

@@ -265,3 +265,52 @@ def load_config(path: str | Path, schema: type[S]) -> S:
         return schema.model_validate(data)
     except ValidationError as err:
         raise _config_error(path, schema, err) from None
+
+
+# ----------------------------------------------------------------------------- task schema
+class Pose(Strict):
+    """Gripper tip position [m] (base frame) and pitch [rad] (x-axis above the horizontal)."""
+
+    position: tuple[float, float, float]
+    pitch: float = Field(default=-1.5707963267948966, description="-pi/2: pointing straight down")
+
+
+class Dwell(Strict):
+    """Rest at pick and place [s]; the payload weight is taken up or released during it."""
+
+    pick: Positive = 0.6
+    place: Positive = 0.6
+
+
+class SpeedRule(Strict):
+    """Default time stamps: each segment takes the longest of its distance / speed, and min_time."""
+
+    line_speed: Positive = Field(0.12, description="average tip speed on straight segments [m/s]")
+    joint_speed: Positive = Field(0.9, description="average speed of the fastest joint on joint moves [rad/s]")
+    min_time: Positive = Field(0.4, description="shortest segment [s]")
+
+
+class FilteredCubicSettings(Strict):
+    """Paper §6: piecewise cubic through the joint waypoints, then two first-order low-pass filters."""
+
+    time_constants: tuple[Positive, Positive] = (0.05, 0.05)
+
+
+class PathSettings(Strict):
+    line_spacing: Positive = Field(0.005, description="sample spacing on straight segments [m]")
+    joint_spacing: Positive = Field(0.03, description="sample spacing on joint moves [rad]")
+
+
+class TaskConfig(Strict):
+    robot: str = Field(description="robot config, relative to the task file")
+    payload_kg: NonNegative = 0.5
+    table_height: float = Field(0.0, description="z of the table surface [m]")
+    home: list[float]
+    pick: Pose
+    place: Pose
+    approach_height: Positive = 0.10
+    dwell: Dwell = Dwell()
+    speed_rule: SpeedRule = SpeedRule()
+    path: PathSettings = PathSettings()
+    sample_time: Positive = Field(0.001, description="trajectory sample time [s]")
+    filtered_cubic: FilteredCubicSettings = FilteredCubicSettings()

@@ -1,0 +1,106 @@
+"""Output files: trajectory CSV (DESIGN.md §7 contract), JSON, and all-or-nothing output folders."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError
+
+
+def trajectory_columns(n: int) -> list[str]:
+    """``t, q1..qn, dq1..dqn, theta1..thetan, dtheta1..dthetan, tau_m1..tau_mn, payload_kg``."""
+    names = ["t"]
+    for prefix in ("q", "dq", "theta", "dtheta", "tau_m"):
+        names += [f"{prefix}{i + 1}" for i in range(n)]
+    return names + ["payload_kg"]
+
+
+def write_csv(path: Path, columns: list[str], table: np.ndarray) -> None:
+    """A CSV with a header line; numbers to 10 significant digits (reproducible text)."""
+    np.savetxt(path, table, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
+
+
+def write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(_plain(data), indent=2) + "\n")
+
+
+def _plain(value):
+    """JSON-ready copy: numpy scalars and arrays to Python numbers and lists."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float):
+        return round(value, 10)
+    return value
+
+
+def read_trajectory_csv(path: str | Path, n: int) -> dict[str, np.ndarray]:
+    """Read a trajectory CSV; returns arrays by group: t (N,), q, dq, theta, dtheta, tau_m (N, n),
+    payload_kg (N,) (zero when the column is absent).
+
+    Raises
+    ------
+    ConfigError  missing columns, NaN, or time not strictly increasing.
+    """
+    path = Path(path)
+    try:
+        with path.open() as fh:
+            header = fh.readline().strip().split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except FileNotFoundError:
+        raise ConfigError(str(path), "<file>", "no such file", "check the path") from None
+    except ValueError as exc:
+        raise ConfigError(str(path), "<rows>", f"not a numeric CSV ({exc})", "check the rows") from None
+    required = [c for c in trajectory_columns(n) if c != "payload_kg"]
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise ConfigError(str(path), missing[0], "column missing",
+                          f"the CSV needs the columns {', '.join(required)}")
+    if data.shape[1] != len(header):
+        raise ConfigError(str(path), "<rows>", "rows and header differ in length", "check the CSV")
+    col = {name: data[:, i] for i, name in enumerate(header)}
+    for name in required:
+        bad = ~np.isfinite(col[name])
+        if bad.any():
+            raise ConfigError(str(path), name, f"not a number in row {int(np.argmax(bad)) + 2}",
+                              "give finite values")
+    if data.shape[0] < 2 or np.any(np.diff(col["t"]) <= 0):
+        raise ConfigError(str(path), "t", "time is not strictly increasing", "sort the rows by time")
+    out = {"t": col["t"], "payload_kg": col.get("payload_kg", np.zeros(data.shape[0]))}
+    for prefix in ("q", "dq", "theta", "dtheta", "tau_m"):
+        out[prefix] = np.column_stack([col[f"{prefix}{i + 1}"] for i in range(n)])
+    return out
+
+
+@contextlib.contextmanager
+def atomic_directory(target: Path):
+    """Yield a fresh temporary folder beside ``target``; on success it replaces ``target``.
+
+    On an exception the temporary folder is removed and ``target`` is left as it was.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = target.with_name(f".{target.name}.old")
+    if target.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(target, old)
+    os.replace(tmp, target)
+    shutil.rmtree(old, ignore_errors=True)
