@@ -46,6 +46,36 @@ def _cmd_plan(args) -> int:
 METHODS = ["filtered-cubic", "ruckig", "toppra", "optimal"]
 
 
+def _cmd_simulate(args) -> int:
+    from pathlib import Path
+
+    from .planning import Method, plan, planned_motion
+    from .results import read_trajectory_csv
+    from .sim import get_scenario, simulate, simulation_metrics, write_simulation
+    from .task import load_task
+
+    task = load_task(args.config)
+    settings = task.config.simulation
+    scenario_name = args.scenario or settings.scenario
+    scenario = get_scenario(scenario_name, task.config.scenarios)
+    if args.trajectory:
+        motion, label = read_trajectory_csv(args.trajectory, task.robot.n), "trajectory"
+    else:
+        motion, label = planned_motion(plan(task, Method(args.method))), args.method
+    sim = simulate(task.robot, motion, settings, scenario)
+    metrics = {"method": label, "scenario": scenario_name, **simulation_metrics(task.robot, sim,
+                                                                                 settings.settle_tolerance_mm)}
+    target = write_simulation(sim, metrics, Path(args.out) / label / scenario_name)
+    if sim.diverged:
+        print(f"error: simulation diverged at t = {sim.t[-1]:.3f} s: {sim.diverged}; partial result in {target}",
+              file=sys.stderr)
+        return ExitCode.LIMIT_VIOLATED
+    print(f"{label} / {scenario_name}: max joint error {metrics['max_joint_error_rad']:.4f} rad, "
+          f"max tip error {metrics['max_tip_error_mm']:.1f} mm, residual oscillation "
+          f"{metrics['residual_oscillation_mm']:.2f} mm -> {target}")
+    return ExitCode.OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="biorob-ocp", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -61,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--method", choices=METHODS, default="optimal")
     plan.add_argument("--out", default="out", help="output folder (default: out)")
     plan.set_defaults(run=_cmd_plan)
+
+    simulate = sub.add_parser("simulate", help="plan (or read a trajectory CSV) and simulate it in closed loop")
+    simulate.add_argument("config", help="task config (YAML)")
+    simulate.add_argument("--method", choices=METHODS, default="filtered-cubic")
+    simulate.add_argument("--trajectory", help="a trajectory CSV to simulate instead of planning")
+    simulate.add_argument("--scenario", help="nominal, disturbance, model-error, payload-error or one of the task's")
+    simulate.add_argument("--out", default="out", help="output folder (default: out)")
+    simulate.set_defaults(run=_cmd_simulate)
     return parser
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import difflib
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, Literal, TypeVar
 
 import numpy as np
 import yaml
@@ -301,6 +301,56 @@ class PathSettings(Strict):
     joint_spacing: Positive = Field(0.03, description="sample spacing on joint moves [rad]")
 
 
+class TorquePulse(Strict):
+    """An external torque [Nm] on one joint (1-based) from ``start`` to ``end`` [s after the start]."""
+
+    joint: Annotated[int, Field(ge=1)]
+    torque: float
+    start: NonNegative
+    end: NonNegative
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.start < self.end:
+            raise ValueError(f"start ({self.start}) must be before end ({self.end})")
+        return self
+
+
+class ScenarioConfig(Strict):
+    """A simulation scenario: disturbances on the plant and model errors the controller ignores."""
+
+    pulses: list[TorquePulse] = []
+    link_mass_factor: dict[int, Positive] = Field(default_factory=dict, description="joint -> factor")
+    friction_factor: Positive = 1.0
+    payload_factor: NonNegative = 1.0
+
+
+class LqrWeights(Strict):
+    """LQR weights per joint on the errors of (q, dq, theta, dtheta) and on the torque."""
+
+    q: Positive = 3000.0
+    dq: Positive = 300.0
+    theta: Positive = 100.0
+    dtheta: Positive = 1.0
+    torque: Positive = 1.0
+
+
+class SimulationSettings(Strict):
+    scenario: str = "nominal"
+    rate_hz: Positive = 1000.0
+    substeps: Annotated[int, Field(ge=1, le=50)] = 2
+    setpoint: Literal["steady-state", "full"] = "steady-state"
+    feedforward: bool = False
+    controller: Literal["full-state", "motor-only"] = "full-state"
+    lqr: LqrWeights = LqrWeights()
+    gain_update: Positive = Field(0.05, description="gain schedule step [s]")
+    encoder_resolution: NonNegative = Field(0.0, description="[rad]; 0: ideal encoders")
+    noise_std: NonNegative = Field(0.0, description="position noise [rad]")
+    seed: int = 0
+    hold_time: Positive = Field(1.5, description="simulated rest after the plan ends [s]")
+    settle_tolerance_mm: Positive = 1.0
+
+
 class TaskConfig(Strict):
     robot: str = Field(description="robot config, relative to the task file")
     payload_kg: NonNegative = 0.5
@@ -314,3 +364,5 @@ class TaskConfig(Strict):
     path: PathSettings = PathSettings()
     sample_time: Positive = Field(0.001, description="trajectory sample time [s]")
     filtered_cubic: FilteredCubicSettings = FilteredCubicSettings()
+    simulation: SimulationSettings = SimulationSettings()
+    scenarios: dict[str, ScenarioConfig] = Field(default_factory=dict, description="extra named scenarios")

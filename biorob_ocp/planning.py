@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .inverse import MotorReference, motor_reference
-from .results import atomic_directory, trajectory_columns, write_csv, write_json
+from .results import PlannedMotion, atomic_directory, trajectory_columns, write_csv, write_json
 from .task import Task
 from .timing import JointTrajectory, filtered_cubic
 
@@ -92,15 +92,16 @@ def plan_summary(task: Task, p: Plan) -> dict:
     }
 
 
-def trajectory_table(p: Plan) -> np.ndarray:
+def planned_motion(p: Plan) -> PlannedMotion:
+    """The plan as the trajectory CSV holds it."""
     traj, motor = p.trajectory, p.motor
-    return np.column_stack([traj.t, traj.q, traj.dq, motor.theta, motor.dtheta, motor.tau_m, traj.payload[0]])
+    return PlannedMotion(traj.t, traj.q, traj.dq, motor.theta, motor.dtheta, motor.tau_m, traj.payload[0])
 
 
 def write_plan(task: Task, p: Plan, out: Path) -> Path:
     """Write ``out/<method>/trajectory.csv`` and ``summary.json``, all or nothing."""
     target = Path(out) / p.method.value
     with atomic_directory(target) as tmp:
-        write_csv(tmp / "trajectory.csv", trajectory_columns(task.robot.n), trajectory_table(p))
+        write_csv(tmp / "trajectory.csv", trajectory_columns(task.robot.n), planned_motion(p).table())
         write_json(tmp / "summary.json", plan_summary(task, p))
     return target

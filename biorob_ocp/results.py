@@ -7,6 +7,7 @@ import json
 import os
 import shutil
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,7 @@ def write_json(path: Path, data: dict) -> None:
 
 
 def _plain(value):
-    """JSON-ready copy: numpy scalars and arrays to Python numbers and lists."""
+    """JSON-ready copy: numpy scalars and arrays to Python numbers and lists, NaN to null."""
     if isinstance(value, dict):
         return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -40,15 +41,45 @@ def _plain(value):
     if isinstance(value, np.ndarray):
         return _plain(value.tolist())
     if isinstance(value, np.generic):
-        return value.item()
+        return _plain(value.item())
     if isinstance(value, float):
-        return round(value, 10)
+        return round(value, 10) if np.isfinite(value) else None  # JSON has no NaN or infinity
     return value
 
 
-def read_trajectory_csv(path: str | Path, n: int) -> dict[str, np.ndarray]:
-    """Read a trajectory CSV; returns arrays by group: t (N,), q, dq, theta, dtheta, tau_m (N, n),
-    payload_kg (N,) (zero when the column is absent).
+@dataclass(frozen=True)
+class PlannedMotion:
+    """A planned motion as the trajectory CSV holds it: joint and motor set-points over time.
+
+    t (N,) [s]; q, dq, theta, dtheta (N, n) [rad, rad/s]; tau_m (N, n) [Nm]; payload (N,) [kg].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+    tau_m: np.ndarray
+    payload: np.ndarray
+
+    def table(self) -> np.ndarray:
+        """Rows in the column order of :func:`trajectory_columns`."""
+        return np.column_stack([self.t, self.q, self.dq, self.theta, self.dtheta, self.tau_m, self.payload])
+
+    def resampled(self, t: np.ndarray) -> PlannedMotion:
+        """Linear interpolation onto the times t (held at the ends)."""
+        def at(values):
+            values = np.asarray(values)
+            if values.ndim == 1:
+                return np.interp(t, self.t, values)
+            return np.column_stack([np.interp(t, self.t, values[:, i]) for i in range(values.shape[1])])
+
+        return PlannedMotion(t, at(self.q), at(self.dq), at(self.theta), at(self.dtheta), at(self.tau_m),
+                             at(self.payload))
+
+
+def read_trajectory_csv(path: str | Path, n: int) -> PlannedMotion:
+    """Read a trajectory CSV (payload zero when its column is absent).
 
     Raises
     ------
@@ -78,10 +109,9 @@ def read_trajectory_csv(path: str | Path, n: int) -> dict[str, np.ndarray]:
                               "give finite values")
     if data.shape[0] < 2 or np.any(np.diff(col["t"]) <= 0):
         raise ConfigError(str(path), "t", "time is not strictly increasing", "sort the rows by time")
-    out = {"t": col["t"], "payload_kg": col.get("payload_kg", np.zeros(data.shape[0]))}
-    for prefix in ("q", "dq", "theta", "dtheta", "tau_m"):
-        out[prefix] = np.column_stack([col[f"{prefix}{i + 1}"] for i in range(n)])
-    return out
+    groups = {p: np.column_stack([col[f"{p}{i + 1}"] for i in range(n)])
+              for p in ("q", "dq", "theta", "dtheta", "tau_m")}
+    return PlannedMotion(col["t"], **groups, payload=col.get("payload_kg", np.zeros(data.shape[0])))
 
 
 @contextlib.contextmanager

@@ -1,0 +1,28 @@
+"""Closed-loop elastic-joint simulation with the paper's controller (installed as ``biorob_ocp.sim``)."""
+
+from .controller import ControlReference, control_reference, gain_schedule, joint_models, lqr_gains
+from .metrics import simulation_metrics, tip_positions
+from .output import simulation_columns, write_simulation
+from .scenarios import PRESETS, external_torque, get_scenario, plant_robot, scenario_names
+from .simulator import Simulation, closed_loop_step, drive_torque_limits, simulate
+
+__all__ = [
+    "PRESETS",
+    "ControlReference",
+    "Simulation",
+    "closed_loop_step",
+    "control_reference",
+    "drive_torque_limits",
+    "external_torque",
+    "gain_schedule",
+    "get_scenario",
+    "joint_models",
+    "lqr_gains",
+    "plant_robot",
+    "scenario_names",
+    "simulate",
+    "simulation_columns",
+    "simulation_metrics",
+    "tip_positions",
+    "write_simulation",
+]

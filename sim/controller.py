@@ -1,0 +1,124 @@
+"""The paper's joint controller (Fig. 7): motor set-point from the inverse model, gravity
+compensation or the plan's torque as feed-forward, and linear feedback on each joint's
+``(q, dq, theta, dtheta)`` errors with gains from LQR on the linearised joint.
+
+The linearised joint i at an operating point: the link inertia it sees with the other joints
+free, ``m = 1 / (M(q)^-1)_ii`` (smaller than ``M_ii``: with a payload the wrist is strongly coupled
+to the elbow and shoulder, and gains designed for ``M_ii`` go unstable), spring stiffness
+``k = k_e'(delta_i)`` at the static deflection, motor inertia ``I_m`` and the frictions:
+
+    m ddq      = k (theta - q) - D dq
+    I_m ddtheta = u - k (theta - q) - D_m dtheta
+
+The reduced controller (Fig. 9a) feeds back the motor only: its gains come from LQR on the motor
+with the link held at its set-point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from biorob_ocp.config import LqrWeights
+from biorob_ocp.model import RobotModel
+
+
+def lqr_gains(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
+    """Continuous-time LQR gains for a batch of systems, ``u = -K x``.
+
+    a : (N, m, m), b : (N, m, 1), q : (m, m), r : torque weight. Returns K, shape (N, m).
+    The stable invariant subspace of the Hamiltonian gives ``P = X2 X1^-1``, ``K = b^T P / r``.
+    """
+    m = a.shape[1]
+    g = b @ b.transpose(0, 2, 1) / r
+    hamiltonian = np.block([[a, -g], [np.broadcast_to(-q, a.shape), -a.transpose(0, 2, 1)]])
+    values, vectors = np.linalg.eig(hamiltonian)
+    stable = np.argsort(values.real, axis=1)[:, :m]
+    basis = np.take_along_axis(vectors, stable[:, None, :], axis=2)
+    p = np.real(np.linalg.solve(basis[:, :m].transpose(0, 2, 1), basis[:, m:].transpose(0, 2, 1))
+                .transpose(0, 2, 1))
+    return (b.transpose(0, 2, 1) @ p)[:, 0] / r
+
+
+def joint_models(m, k, motor_inertia, d, d_m, motor_only: bool):
+    """Linearised joint ``(A, B)`` batches; arguments are arrays of shape (N,)."""
+    count, zero, one = m.size, np.zeros(m.size), np.ones(m.size)
+    if motor_only:
+        a = np.stack([np.stack([zero, one], -1), np.stack([-k / motor_inertia, -d_m / motor_inertia], -1)], 1)
+        b = np.stack([zero, 1 / motor_inertia], -1)[:, :, None]
+        return a, b
+    a = np.stack([np.stack([zero, one, zero, zero], -1),
+                  np.stack([-k / m, -d / m, k / m, zero], -1),
+                  np.stack([zero, zero, zero, one], -1),
+                  np.stack([k / motor_inertia, zero, -k / motor_inertia, -d_m / motor_inertia], -1)], 1)
+    b = np.stack([zero, zero, zero, 1 / motor_inertia], -1)[:, :, None]
+    assert a.shape == (count, 4, 4)
+    return a, b
+
+
+def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weights: LqrWeights,
+                  motor_only: bool, every: int) -> np.ndarray:
+    """LQR gains on the errors of (q, dq, theta, dtheta) along the reference, recomputed every
+    ``every`` samples and interpolated in between, shape (N, n, 4)."""
+    index = np.unique(np.append(np.arange(0, len(q_d), every), len(q_d) - 1))
+    inertia = np.array([1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q_d[i], payload[i]))) for i in index])
+    tau_e = np.array([robot.spring_torque_from_link_torque(robot.gravity(q_d[i], payload[i])) for i in index])
+    deflection = robot.spring_deflection(tau_e)
+    gains = np.zeros((index.size, robot.n, 4))
+    weight = np.diag([weights.theta, weights.dtheta] if motor_only else
+                     [weights.q, weights.dq, weights.theta, weights.dtheta])
+    for j, spring in enumerate(robot.springs):
+        a, b = joint_models(inertia[:, j], spring.stiffness(deflection[:, j]),
+                            np.full(index.size, robot.motor_inertia[j]), np.full(index.size, robot.joint_friction[j]),
+                            np.full(index.size, robot.motor_damping[j]), motor_only)
+        gains[:, j, 2 * motor_only:] = lqr_gains(a, b, weight, weights.torque)
+    samples = np.arange(len(q_d))
+    flat = gains.reshape(index.size, -1)
+    return np.column_stack([np.interp(samples, index, flat[:, c]) for c in range(flat.shape[1])]).reshape(
+        len(q_d), robot.n, 4)
+
+
+@lru_cache(maxsize=8)
+def _steady_state_setpoint(robot: RobotModel) -> ca.Function:
+    """Eq 15 and its rate: ``(q, dq, payload) -> (theta_d, dtheta_d, tau_e)``."""
+    n, sym = robot.n, robot.symbolic
+    q, dq, payload = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("payload")
+    coupling = ca.DM(robot.coupling)
+    tau_e = ca.solve(ca.DM.eye(n) + coupling.T, sym.gravity(q, payload))
+    theta = sym.spring_deflection(tau_e) + q + coupling @ q
+    dtheta = ca.jtimes(theta, q, dq)
+    return ca.Function("steady_state_setpoint", [q, dq, payload], [theta, dtheta, tau_e],
+                       ["q", "dq", "payload"], ["theta_d", "dtheta_d", "tau_e"])
+
+
+@dataclass(frozen=True)
+class ControlReference:
+    """What the controller tracks at each control step, arrays of shape (N, n)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+    feedforward: np.ndarray     # torque added to the feedback [Nm]
+    gains: np.ndarray           # (N, n, 4)
+
+
+def control_reference(robot: RobotModel, motion, settings) -> ControlReference:
+    """Set-points and feed-forward for a planned motion on the control grid.
+
+    ``settings.setpoint``: ``steady-state`` (eq 15 from q_d) or ``full`` (the plan's motor
+    trajectory: eq 13, or the OCP's motor states). Feed-forward: the plan's motor torque when
+    ``settings.feedforward``, otherwise the steady-state spring torque (gravity compensation,
+    exact at rest).
+    """
+    f = _steady_state_setpoint(robot).map(motion.t.size)
+    theta_ss, dtheta_ss, tau_e = (np.array(v).T for v in f(motion.q.T, motion.dq.T, motion.payload[None, :]))
+    full = settings.setpoint == "full"
+    theta, dtheta = (motion.theta, motion.dtheta) if full else (theta_ss, dtheta_ss)
+    feedforward = motion.tau_m if settings.feedforward else tau_e
+    every = max(1, int(round(settings.gain_update * settings.rate_hz)))
+    gains = gain_schedule(robot, motion.q, motion.payload, settings.lqr, settings.controller == "motor-only", every)
+    return ControlReference(motion.q, motion.dq, theta, dtheta, feedforward, gains)

@@ -1,0 +1,185 @@
+"""Closed-loop elastic-joint simulation: the paper's controller at the control rate, the plant
+integrated by RK4 with substeps, torque held over each control period (zero-order hold).
+
+One control period is a compiled CasADi Function (measurement, velocity by backward difference,
+feedback, drive saturation, plant integration); ``mapaccum`` rolls it out over the whole motion
+without a Python loop per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from biorob_ocp.compile import compiled
+from biorob_ocp.model import RobotModel
+from biorob_ocp.results import PlannedMotion
+
+from .controller import ControlReference, control_reference
+from .scenarios import external_torque, plant_robot
+
+
+def drive_torque_limits(robot: RobotModel, dtheta):
+    """Torque bounds [Nm] the drive can deliver at motor rate ``dtheta`` [rad/s] (joint side):
+    the torque limit, the current limit and the voltage left after the back-EMF (eq 3)."""
+    scale = robot.gear_ratio * robot.torque_constant          # Nm per A, joint side
+    if isinstance(dtheta, (ca.SX, ca.MX)):
+        scale, resistance = ca.DM(scale), ca.DM(robot.resistance)
+        emf = ca.DM(robot.speed_constant * robot.gear_ratio) * dtheta
+        fmin, fmax = ca.fmin, ca.fmax
+    else:
+        resistance, emf = robot.resistance, robot.speed_constant * robot.gear_ratio * dtheta
+        fmin, fmax = np.minimum, np.maximum
+    i_max = robot.max_current
+    upper = fmin(fmin(robot.max_torque, scale * i_max), scale * (robot.supply_voltage - emf) / resistance)
+    lower = fmax(fmax(-robot.max_torque, -scale * i_max), scale * (-robot.supply_voltage - emf) / resistance)
+    return lower, upper
+
+
+@lru_cache(maxsize=16)
+def closed_loop_step(plant: RobotModel, dt: float, substeps: int, resolution: float) -> ca.Function:
+    """``(s, p) -> (s_next, y)`` for one control period.
+
+    s = (x (4n), measured q and theta of the previous period (2n));
+    p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (4n), tau_ext, payload, noise (2n));
+    y = (applied torque, commanded torque).
+    """
+    n = plant.n
+    s = ca.SX.sym("s", 6 * n)
+    p = ca.SX.sym("p", 5 * n + 4 * n + n + 1 + 2 * n)
+    x, previous = s[:4 * n], s[4 * n:]
+    q_d, dq_d, th_d, dth_d, ff = (p[i * n:(i + 1) * n] for i in range(5))
+    gains = ca.reshape(p[5 * n:9 * n], n, 4)            # row j: joint j's gains (column-major)
+    tau_ext, payload, noise = p[9 * n:10 * n], p[10 * n], p[10 * n + 1:]
+
+    measured = ca.vertcat(x[:n], x[2 * n:3 * n]) + noise
+    if resolution > 0:
+        measured = ca.floor(measured / resolution + 0.5) * resolution
+    rates = (measured - previous) / dt
+    error = ca.horzcat(q_d - measured[:n], dq_d - rates[:n], th_d - measured[n:], dth_d - rates[n:])
+    command = ff + ca.sum2(gains * error)
+    lower, upper = drive_torque_limits(plant, x[3 * n:])
+    applied = ca.fmin(ca.fmax(command, lower), upper)
+
+    ode = plant.symbolic.ode
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = ode(x, applied, tau_ext, payload)
+        k2 = ode(x + 0.5 * h * k1, applied, tau_ext, payload)
+        k3 = ode(x + 0.5 * h * k2, applied, tau_ext, payload)
+        k4 = ode(x + h * k3, applied, tau_ext, payload)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured), ca.vertcat(applied, command)],
+                       ["s", "p"], ["s_next", "y"])
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A closed-loop run. Arrays over the control steps, shape (N, n) unless said.
+
+    ``x`` holds the plant state at each step's start, ``tau_m`` the torque applied over the step.
+    ``diverged`` names why the run stopped early (NaN, a joint far past its limit), else "".
+    """
+
+    t: np.ndarray               # (N,) [s]
+    x: np.ndarray               # (N, 4n)
+    tau_m: np.ndarray           # applied [Nm]
+    tau_cmd: np.ndarray         # commanded, before saturation [Nm]
+    tau_ext: np.ndarray
+    payload: np.ndarray         # (N,) plant payload [kg]
+    reference: ControlReference
+    diverged: str = ""
+
+    @property
+    def q(self):
+        return self.x[:, : self.tau_m.shape[1]]
+
+
+def extend_with_hold(motion: PlannedMotion, hold: float, dt: float) -> PlannedMotion:
+    """The motion on the control grid, followed by ``hold`` seconds at rest at its last point."""
+    t = np.arange(int(np.ceil((motion.t[-1] - motion.t[0] + hold) / dt)) + 1) * dt + motion.t[0]
+    on_grid = motion.resampled(t)
+    after = t > motion.t[-1]
+    for rates in (on_grid.dq, on_grid.dtheta):
+        rates[after] = 0.0
+    return on_grid
+
+
+def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, divergence_margin: float = 0.5
+             ) -> Simulation:
+    """Run the closed loop along ``motion`` in ``scenario`` (see :mod:`sim.scenarios`).
+
+    The controller uses ``robot``; the plant is ``robot`` with the scenario's model errors. The
+    run starts at rest at the motion's first point with the springs settled.
+    """
+    dt = 1.0 / settings.rate_hz
+    motion = extend_with_hold(motion, settings.hold_time, dt)
+    n, steps = robot.n, motion.t.size
+    reference = control_reference(robot, motion, settings)
+    plant = plant_robot(robot, scenario)
+    payload = motion.payload * scenario.payload_factor
+    tau_ext = external_torque(scenario, motion.t - motion.t[0], n)
+    rng = np.random.default_rng(settings.seed)
+    noise = rng.normal(0.0, settings.noise_std, (steps, 2 * n)) if settings.noise_std > 0 else np.zeros((steps, 2 * n))
+    params = np.column_stack([reference.q, reference.dq, reference.theta, reference.dtheta, reference.feedforward,
+                              reference.gains.transpose(0, 2, 1).reshape(steps, -1), tau_ext, payload, noise])
+    x0 = plant.rest_state(motion.q[0], payload[0])
+    s0 = np.concatenate([x0, x0[:n], x0[2 * n:3 * n]])
+    states, outputs = rollout(closed_loop_step(plant, dt, settings.substeps, settings.encoder_resolution), s0, params)
+    x = states[:, :4 * n]
+    stop, why = _divergence(robot, x, divergence_margin)
+    keep = slice(0, stop)
+    return Simulation(motion.t[keep], x[keep], outputs[keep, :n], outputs[keep, n:], tau_ext[keep], payload[keep],
+                      reference, why)
+
+
+CHUNK = 1000  # control steps per compiled rollout call
+
+
+@lru_cache(maxsize=16)
+def _chunk_rollout(step: ca.Function) -> ca.Function:
+    """``CHUNK`` steps in one compiled C loop (the loop, not only the step, is compiled)."""
+    return compiled(step.mapaccum("rollout", CHUNK), ("-O3", "-march=native"))
+
+
+def rollout(step: ca.Function, s0: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Apply ``step`` along the rows of ``params``; returns the state at each step's start (N, ns)
+    and the outputs (N, ny). Rolled out in chunks of a cached ``mapaccum``."""
+    steps = params.shape[0]
+    chunks = -(-steps // CHUNK)
+    padded = np.ascontiguousarray(np.vstack([params, np.repeat(params[-1:], chunks * CHUNK - steps, axis=0)]))
+    states = np.empty((chunks * CHUNK + 1, s0.size))
+    outputs = np.empty((chunks * CHUNK, _chunk_rollout(step).size1_out(1)))
+    states[0] = s0
+    # zero-copy evaluation: a column-major (rows x CHUNK) CasADi matrix is a C-order (CHUNK, rows) array
+    buffer, evaluate = _chunk_rollout(step).buffer()
+    for c in range(chunks):
+        rows = slice(c * CHUNK, (c + 1) * CHUNK)
+        start = np.array(states[c * CHUNK])
+        buffer.set_arg(0, memoryview(start))
+        buffer.set_arg(1, memoryview(padded[rows]))
+        buffer.set_res(0, memoryview(states[c * CHUNK + 1:(c + 1) * CHUNK + 1]))
+        buffer.set_res(1, memoryview(outputs[rows]))
+        evaluate()
+    return states[:steps], outputs[:steps]
+
+
+def _divergence(robot: RobotModel, x: np.ndarray, margin: float) -> tuple[int, str]:
+    """First step where the state is not finite or a joint is ``margin`` rad past its limit."""
+    n = robot.n
+    q = x[:, :n]
+    bad_value = ~np.all(np.isfinite(x), axis=1)
+    with np.errstate(invalid="ignore"):
+        past = np.any((q < robot.q_lower - margin) | (q > robot.q_upper + margin), axis=1)
+    bad = bad_value | past
+    if not bad.any():
+        return len(x), ""
+    i = int(np.argmax(bad))
+    if bad_value[i]:
+        return i, f"the state is not finite at step {i}"
+    j = int(np.argmax((q[i] < robot.q_lower - margin) | (q[i] > robot.q_upper + margin)))
+    return i, (f"joint {j + 1} reached {q[i, j]:.2f} rad at step {i}, more than {margin} rad past its "
+               f"limits [{robot.q_lower[j]:.2f}, {robot.q_upper[j]:.2f}]")
