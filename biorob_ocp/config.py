@@ -326,9 +326,11 @@ class ScenarioConfig(Strict):
 
 
 class LqrWeights(Strict):
-    """LQR weights per joint on the errors of (q, dq, theta, dtheta) and on the torque."""
+    """LQR weights per joint on the errors of (integral of q, q, dq, theta, dtheta) and on the
+    torque; ``integral: 0`` drops the integral action (the paper's controller)."""
 
-    q: Positive = 3000.0
+    integral: NonNegative = 0.0
+    q: Positive = 30000.0
     dq: Positive = 300.0
     theta: Positive = 100.0
     dtheta: Positive = 1.0

@@ -2,6 +2,12 @@
 compensation or the plan's torque as feed-forward, and linear feedback on each joint's
 ``(q, dq, theta, dtheta)`` errors with gains from LQR on the linearised joint.
 
+One option beyond the paper: an integral of the joint error (LQR on the joint augmented with it,
+weight ``lqr.integral``, default 0: the paper's controller). The paper's steady state is exact only
+with an exact model; with the link-4 mass doubled (Fig. 11a) the proportional controller holds the
+home pose 0.18 rad off at the wrist, the integral (``integral: 300000``) removes that error at the
+price of slower damping (measured decay of a shoulder oscillation 2.9/s instead of 5.6/s).
+
 The linearised joint i at an operating point: the link inertia it sees with the other joints
 free, ``m = 1 / (M(q)^-1)_ii`` (smaller than ``M_ii``: with a payload the wrist is strongly coupled
 to the elbow and shoulder, and gains designed for ``M_ii`` go unstable), spring stiffness
@@ -43,42 +49,49 @@ def lqr_gains(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarr
     return (b.transpose(0, 2, 1) @ p)[:, 0] / r
 
 
-def joint_models(m, k, motor_inertia, d, d_m, motor_only: bool):
-    """Linearised joint ``(A, B)`` batches; arguments are arrays of shape (N,)."""
-    count, zero, one = m.size, np.zeros(m.size), np.ones(m.size)
+def joint_models(m, k, motor_inertia, d, d_m, motor_only: bool, integral: bool):
+    """Linearised joint ``(A, B)`` batches; arguments are arrays of shape (N,).
+
+    States: (theta, dtheta) for the motor alone, else (q, dq, theta, dtheta), preceded by the
+    integral of q when ``integral``.
+    """
+    zero, one = np.zeros(m.size), np.ones(m.size)
     if motor_only:
         a = np.stack([np.stack([zero, one], -1), np.stack([-k / motor_inertia, -d_m / motor_inertia], -1)], 1)
         b = np.stack([zero, 1 / motor_inertia], -1)[:, :, None]
         return a, b
-    a = np.stack([np.stack([zero, one, zero, zero], -1),
-                  np.stack([-k / m, -d / m, k / m, zero], -1),
-                  np.stack([zero, zero, zero, one], -1),
-                  np.stack([k / motor_inertia, zero, -k / motor_inertia, -d_m / motor_inertia], -1)], 1)
-    b = np.stack([zero, zero, zero, 1 / motor_inertia], -1)[:, :, None]
-    assert a.shape == (count, 4, 4)
-    return a, b
+    rows = [[zero, one, zero, zero], [-k / m, -d / m, k / m, zero], [zero, zero, zero, one],
+            [k / motor_inertia, zero, -k / motor_inertia, -d_m / motor_inertia]]
+    inputs = [zero, zero, zero, 1 / motor_inertia]
+    if integral:
+        rows = [[zero, one, zero, zero, zero]] + [[zero, *row] for row in rows]
+        inputs = [zero, *inputs]
+    a = np.stack([np.stack(row, -1) for row in rows], 1)
+    return a, np.stack(inputs, -1)[:, :, None]
 
 
 def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weights: LqrWeights,
                   motor_only: bool, every: int) -> np.ndarray:
-    """LQR gains on the errors of (q, dq, theta, dtheta) along the reference, recomputed every
-    ``every`` samples and interpolated in between, shape (N, n, 4)."""
+    """LQR gains on the errors of (integral of q, q, dq, theta, dtheta) along the reference,
+    recomputed every ``every`` samples and interpolated in between, shape (N, n, 5)."""
     index = np.unique(np.append(np.arange(0, len(q_d), every), len(q_d) - 1))
     inertia = np.array([1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q_d[i], payload[i]))) for i in index])
     tau_e = np.array([robot.spring_torque_from_link_torque(robot.gravity(q_d[i], payload[i])) for i in index])
     deflection = robot.spring_deflection(tau_e)
-    gains = np.zeros((index.size, robot.n, 4))
+    gains = np.zeros((index.size, robot.n, 5))
+    integral = weights.integral > 0 and not motor_only
     weight = np.diag([weights.theta, weights.dtheta] if motor_only else
-                     [weights.q, weights.dq, weights.theta, weights.dtheta])
+                     [weights.integral] * integral + [weights.q, weights.dq, weights.theta, weights.dtheta])
+    first = 3 if motor_only else 1 - integral
     for j, spring in enumerate(robot.springs):
         a, b = joint_models(inertia[:, j], spring.stiffness(deflection[:, j]),
                             np.full(index.size, robot.motor_inertia[j]), np.full(index.size, robot.joint_friction[j]),
-                            np.full(index.size, robot.motor_damping[j]), motor_only)
-        gains[:, j, 2 * motor_only:] = lqr_gains(a, b, weight, weights.torque)
+                            np.full(index.size, robot.motor_damping[j]), motor_only, integral)
+        gains[:, j, first:] = lqr_gains(a, b, weight, weights.torque)
     samples = np.arange(len(q_d))
     flat = gains.reshape(index.size, -1)
     return np.column_stack([np.interp(samples, index, flat[:, c]) for c in range(flat.shape[1])]).reshape(
-        len(q_d), robot.n, 4)
+        len(q_d), robot.n, 5)
 
 
 @lru_cache(maxsize=8)
@@ -103,7 +116,7 @@ class ControlReference:
     theta: np.ndarray
     dtheta: np.ndarray
     feedforward: np.ndarray     # torque added to the feedback [Nm]
-    gains: np.ndarray           # (N, n, 4)
+    gains: np.ndarray           # (N, n, 5): on the errors of (integral of q, q, dq, theta, dtheta)
 
 
 def control_reference(robot: RobotModel, motion, settings) -> ControlReference:

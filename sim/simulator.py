@@ -43,26 +43,29 @@ def drive_torque_limits(robot: RobotModel, dtheta):
 def closed_loop_step(plant: RobotModel, dt: float, substeps: int, resolution: float) -> ca.Function:
     """``(s, p) -> (s_next, y)`` for one control period.
 
-    s = (x (4n), measured q and theta of the previous period (2n));
-    p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (4n), tau_ext, payload, noise (2n));
+    s = (x (4n), measured q and theta of the previous period (2n), integral of the q error (n));
+    p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (5n), tau_ext, payload, noise (2n));
     y = (applied torque, commanded torque).
+    The integral stops while the drive saturates (anti-windup).
     """
     n = plant.n
-    s = ca.SX.sym("s", 6 * n)
-    p = ca.SX.sym("p", 5 * n + 4 * n + n + 1 + 2 * n)
-    x, previous = s[:4 * n], s[4 * n:]
+    s = ca.SX.sym("s", 7 * n)
+    p = ca.SX.sym("p", 5 * n + 5 * n + n + 1 + 2 * n)
+    x, previous, integral = s[:4 * n], s[4 * n:6 * n], s[6 * n:]
     q_d, dq_d, th_d, dth_d, ff = (p[i * n:(i + 1) * n] for i in range(5))
-    gains = ca.reshape(p[5 * n:9 * n], n, 4)            # row j: joint j's gains (column-major)
-    tau_ext, payload, noise = p[9 * n:10 * n], p[10 * n], p[10 * n + 1:]
+    gains = ca.reshape(p[5 * n:10 * n], n, 5)           # row j: joint j's gains (column-major)
+    tau_ext, payload, noise = p[10 * n:11 * n], p[11 * n], p[11 * n + 1:]
 
     measured = ca.vertcat(x[:n], x[2 * n:3 * n]) + noise
     if resolution > 0:
         measured = ca.floor(measured / resolution + 0.5) * resolution
     rates = (measured - previous) / dt
-    error = ca.horzcat(q_d - measured[:n], dq_d - rates[:n], th_d - measured[n:], dth_d - rates[n:])
+    error = ca.horzcat(integral, q_d - measured[:n], dq_d - rates[:n], th_d - measured[n:], dth_d - rates[n:])
     command = ff + ca.sum2(gains * error)
     lower, upper = drive_torque_limits(plant, x[3 * n:])
     applied = ca.fmin(ca.fmax(command, lower), upper)
+    saturated = ca.fabs(applied - command) > 0
+    integral = integral + ca.if_else(saturated, 0, dt * (q_d - measured[:n]))
 
     ode = plant.symbolic.ode
     h = dt / substeps
@@ -72,7 +75,7 @@ def closed_loop_step(plant: RobotModel, dt: float, substeps: int, resolution: fl
         k3 = ode(x + 0.5 * h * k2, applied, tau_ext, payload)
         k4 = ode(x + h * k3, applied, tau_ext, payload)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured), ca.vertcat(applied, command)],
+    return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured, integral), ca.vertcat(applied, command)],
                        ["s", "p"], ["s_next", "y"])
 
 
@@ -127,7 +130,7 @@ def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, diver
     params = np.column_stack([reference.q, reference.dq, reference.theta, reference.dtheta, reference.feedforward,
                               reference.gains.transpose(0, 2, 1).reshape(steps, -1), tau_ext, payload, noise])
     x0 = plant.rest_state(motion.q[0], payload[0])
-    s0 = np.concatenate([x0, x0[:n], x0[2 * n:3 * n]])
+    s0 = np.concatenate([x0, x0[:n], x0[2 * n:3 * n], np.zeros(n)])
     states, outputs = rollout(closed_loop_step(plant, dt, settings.substeps, settings.encoder_resolution), s0, params)
     x = states[:, :4 * n]
     stop, why = _divergence(robot, x, divergence_margin)

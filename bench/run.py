@@ -1,0 +1,99 @@
+"""Benchmarks, measured side by side in one run; medians of repeats and their ratios.
+
+    python bench/run.py [--only sim,timing,ocp] [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from biorob_ocp.planning import Method, plan, planned_motion
+from biorob_ocp.sim import drive_torque_limits, get_scenario, simulate
+from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout
+from biorob_ocp.task import load_task
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = ROOT / "configs" / "pick_place.yaml"
+
+
+def median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def scipy_reference_rollout(robot, sim, steps: int, dt: float) -> np.ndarray:
+    """The same closed loop in Python: the controller per period, solve_ivp (RK45) on Pinocchio's ABA."""
+    ref = sim.reference
+    n = robot.n
+    x = sim.x[0].copy()
+    previous = np.concatenate([x[:n], x[2 * n:3 * n]])
+    out = [x]
+    for k in range(steps):
+        measured = np.concatenate([x[:n], x[2 * n:3 * n]])
+        rates = (measured - previous) / dt
+        error = np.stack([np.zeros(n), ref.q[k] - measured[:n], ref.dq[k] - rates[:n], ref.theta[k] - measured[n:],
+                          ref.dtheta[k] - rates[n:]], axis=1)
+        command = ref.feedforward[k] + np.sum(ref.gains[k] * error, axis=1)
+        lower, upper = drive_torque_limits(robot, x[3 * n:])
+        tau = np.clip(command, lower, upper)
+        ext, payload = sim.tau_ext[k], sim.payload[k]
+        x = solve_ivp(lambda _, y: robot.xdot(y, tau, ext, payload), (0.0, dt), x, rtol=1e-8, atol=1e-10).y[:, -1]
+        previous = measured
+        out.append(x)
+    return np.array(out)
+
+
+def bench_sim(repeats: int) -> None:
+    task = load_task(TASK)
+    robot, settings = task.robot, task.config.simulation
+    motion = planned_motion(plan(task, Method.FILTERED_CUBIC))
+    scenario = get_scenario("disturbance")
+    sim = simulate(robot, motion, settings, scenario)  # compiles (or loads) the closed-loop step once
+    dt = 1.0 / settings.rate_hz
+    grid = extend_with_hold(motion, settings.hold_time, dt)
+    simulated = grid.t[-1] - grid.t[0]
+    step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution)
+    n = robot.n
+    s0 = np.concatenate([sim.x[0], sim.x[0, :n], sim.x[0, 2 * n:3 * n], np.zeros(n)])
+    ref = sim.reference
+    params = np.column_stack([ref.q, ref.dq, ref.theta, ref.dtheta, ref.feedforward,
+                              ref.gains.transpose(0, 2, 1).reshape(len(ref.q), -1), sim.tau_ext, sim.payload,
+                              np.zeros((len(ref.q), 2 * n))])
+    t_roll = median_time(lambda: rollout(step, s0, params), repeats)
+    t_full = median_time(lambda: simulate(robot, motion, settings, scenario), repeats)
+    horizon = 1000  # steps of the slow reference
+    t_ref = median_time(lambda: scipy_reference_rollout(robot, sim, horizon, dt), 1)
+    x_ref = scipy_reference_rollout(robot, sim, horizon, dt)
+    agreement = np.abs(x_ref[-1] - sim.x[horizon]).max()
+    per_step_roll, per_step_ref = t_roll / len(grid.t), t_ref / horizon
+    print(f"sim: {simulated:.2f} s of motion at {settings.rate_hz:.0f} Hz, {settings.substeps} RK4 substeps")
+    print(f"  compiled rollout         {t_roll * 1e3:8.1f} ms   real-time factor {simulated / t_roll:7.0f}x")
+    print(f"  simulate() incl. set-up  {t_full * 1e3:8.1f} ms   real-time factor {simulated / t_full:7.0f}x")
+    print(f"  scipy solve_ivp loop     {per_step_ref * 1e6:8.1f} us/step (1 s horizon), compiled "
+          f"{per_step_roll * 1e6:.2f} us/step: ratio {per_step_ref / per_step_roll:.0f}x; "
+          f"states agree to {agreement:.1e}")
+
+
+BENCHES = {"sim": bench_sim}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--only", default=",".join(BENCHES), help="comma-separated: " + ", ".join(BENCHES))
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    for name in args.only.split(","):
+        BENCHES[name](args.repeats)
+
+
+if __name__ == "__main__":
+    main()

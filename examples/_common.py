@@ -1,0 +1,16 @@
+"""Helpers shared by the examples: paths and a non-interactive matplotlib."""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_TASK = ROOT / "configs" / "pick_place.yaml"
+
+
+def output_dir() -> Path:
+    out = ROOT / "out" / "examples"
+    out.mkdir(parents=True, exist_ok=True)
+    return out

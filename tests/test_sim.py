@@ -1,0 +1,233 @@
+"""The closed-loop simulator: physics, controller behaviour, saturation, scenarios, CLI."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from biorob_ocp.config import SimulationSettings
+from biorob_ocp.planning import Method, plan, planned_motion
+from biorob_ocp.results import PlannedMotion, trajectory_columns, write_csv
+from biorob_ocp.sim import (closed_loop_step, drive_torque_limits, get_scenario, simulate, simulation_metrics)
+from biorob_ocp.sim.controller import lqr_gains
+from biorob_ocp.sim.simulator import rollout
+from biorob_ocp.task import load_task
+from conftest import ROOT, random_state
+
+TASK = ROOT / "configs" / "pick_place.yaml"
+POSE = np.array([0.3, 0.8, -1.3, -0.9])
+N_PARAMS = 53
+
+
+@pytest.fixture(scope="module")
+def task():
+    return load_task(TASK)
+
+
+def hold(robot, q, seconds, payload=0.0, dt=1e-3):
+    """A motion that holds q (the controller computes its eq 15 set-point)."""
+    t = np.arange(int(seconds / dt) + 1) * dt
+    count = t.size
+    theta = robot.equilibrium_motor_angles(q, payload)
+    return PlannedMotion(t, np.tile(q, (count, 1)), np.zeros((count, 4)), np.tile(theta, (count, 1)),
+                         np.zeros((count, 4)), np.zeros((count, 4)), np.full(count, payload))
+
+
+def pulse_scenario(joint, torque=3.0, start=0.2, end=0.3):
+    return get_scenario("nominal").model_copy(update={"pulses": [
+        get_scenario("disturbance").pulses[0].model_copy(update={"joint": joint, "torque": torque,
+                                                                "start": start, "end": end})]})
+
+
+def test_energy_conserved_with_controller_and_friction_off(robot, rng):
+    zero = np.zeros(4)
+    # an ideal drive (no voltage limit to brake a fast rotor through its back-EMF)
+    free = dataclasses.replace(robot, joint_friction=zero, gear_friction=zero, rotor_friction=zero,
+                               supply_voltage=1e9, max_current=1e9)
+    step = closed_loop_step(free, 1e-3, 4, 0.0)
+    x0 = random_state(free, rng)
+    s0 = np.concatenate([x0, x0[:4], x0[8:12], np.zeros(4)])
+    params = np.zeros((2000, N_PARAMS))  # no gains, no feed-forward, no external torque
+    states, outputs = rollout(step, s0, params)
+    assert np.all(outputs == 0.0)
+    energy = np.array([free.energy(x) for x in states[::20, :16]])
+    assert np.abs(energy - energy[0]).max() / abs(energy[0]) < 1e-6
+    assert np.ptp(states[:, :4], axis=0).max() > 0.1  # it really moved
+
+
+def test_simulator_agrees_with_pinocchio_aba_integration(task):
+    """The compiled closed loop, replayed: the applied torques through an RK4 on Pinocchio's ABA."""
+    robot = task.robot
+    settings = task.config.simulation
+    sim = simulate(robot, planned_motion(plan(task, Method.FILTERED_CUBIC)), settings, get_scenario("disturbance"))
+    dt, sub = 1.0 / settings.rate_hz, settings.substeps
+    h = dt / sub
+    x = sim.x[0].copy()
+    for k in range(2500):
+        tau, ext, payload = sim.tau_m[k], sim.tau_ext[k], sim.payload[k]
+        for _ in range(sub):
+            k1 = robot.xdot(x, tau, ext, payload)
+            k2 = robot.xdot(x + 0.5 * h * k1, tau, ext, payload)
+            k3 = robot.xdot(x + 0.5 * h * k2, tau, ext, payload)
+            k4 = robot.xdot(x + h * k3, tau, ext, payload)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        np.testing.assert_allclose(x, sim.x[k + 1], atol=1e-8)
+
+
+def test_eq15_setpoint_holds_a_pose_with_zero_steady_state_error(robot):
+    settings = SimulationSettings(hold_time=0.1)
+    for payload in (0.0, 1.0):
+        sim = simulate(robot, hold(robot, POSE, 10.0, payload), settings, pulse_scenario(2))
+        error = np.abs(sim.q - POSE)
+        assert error[300:400].max() > 1e-2  # the pulse pushed the arm away
+        assert error[-200:].max() < 1e-5    # and the controller brings it back (slowest mode ~1/s)
+
+
+def _decay_rate(t, error, early=(0.3, 0.8), late=(1.3, 1.8)):
+    """Decay rate [1/s] of the error envelope: the log-ratio of its peaks in two windows."""
+    def peak(window):
+        return np.abs(error[(t >= window[0]) & (t < window[1])]).max()
+
+    return np.log(peak(early) / peak(late)) / (late[0] - early[0])
+
+
+def test_full_state_feedback_damps_what_motor_only_leaves_ringing(robot):
+    """Fig. 9: after a torque pulse on the shoulder, joint feedback damps the link oscillation."""
+    rates = {}
+    for controller in ("full-state", "motor-only"):
+        settings = SimulationSettings(controller=controller, hold_time=0.1)
+        sim = simulate(robot, hold(robot, POSE, 3.0), settings, pulse_scenario(2, torque=2.0, end=0.25))
+        rates[controller] = _decay_rate(sim.t, sim.q[:, 1] - POSE[1])
+    assert rates["full-state"] > 3 * rates["motor-only"]
+    assert rates["motor-only"] < 1.0  # motor-only: the link rings for seconds
+
+
+def test_saturation_respects_torque_voltage_and_current(robot):
+    settings = SimulationSettings(hold_time=0.1)
+    far = POSE + np.array([1.5, 0.6, 0.8, 0.8])
+    motion = hold(robot, far, 2.0)
+    motion = dataclasses.replace(motion, q=np.vstack([POSE, motion.q[1:]]))  # a step: far beyond the drive
+    sim = simulate(robot, motion, settings, get_scenario("nominal"))
+    metrics = simulation_metrics(robot, sim, 1.0)
+    assert metrics["saturation_share"] > 0.05
+    dtheta = sim.x[:, 12:]
+    lower, upper = drive_torque_limits(robot, dtheta)
+    assert np.all(sim.tau_m <= upper + 1e-9) and np.all(sim.tau_m >= lower - 1e-9)
+    assert np.abs(sim.tau_m).max() <= robot.max_torque + 1e-9
+    assert np.abs(robot.motor_current(sim.tau_m)).max() <= robot.max_current + 1e-9
+    # the voltage limit binds where the drive must push against the back-EMF
+    assert np.abs(robot.motor_voltage(sim.tau_m, dtheta)).max() <= robot.supply_voltage + 1e-9
+
+
+def test_disturbance_scenario_returns_to_the_trajectory(task):
+    settings = task.config.simulation
+    motion = planned_motion(plan(task, Method.FILTERED_CUBIC))
+    nominal = simulate(task.robot, motion, settings, get_scenario("nominal"))
+    pushed = simulate(task.robot, motion, settings, get_scenario("disturbance"))
+    during = (pushed.t > 0.9) & (pushed.t < 1.3)
+    gap = np.abs(pushed.q - nominal.q).max(axis=1)
+    assert gap[during].max() > 0.05
+    assert gap[-100:].max() < 1e-4
+
+
+def test_batched_lqr_matches_scipy(rng):
+    from scipy.linalg import solve_continuous_are
+
+    a = rng.normal(size=(3, 4, 4))
+    b = rng.normal(size=(3, 4, 1))
+    q = np.diag([10.0, 1.0, 5.0, 0.5])
+    gains = lqr_gains(a, b, q, 2.0)
+    for i in range(3):
+        p = solve_continuous_are(a[i], b[i], q, np.array([[2.0]]))
+        np.testing.assert_allclose(gains[i], (b[i].T @ p).ravel() / 2.0, rtol=1e-8)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=ROOT)
+
+
+def test_simulate_cli_writes_csv_and_metrics(tmp_path):
+    result = run_cli("simulate", TASK, "--method", "filtered-cubic", "--scenario", "disturbance", "--out", tmp_path)
+    assert result.returncode == 0, result.stderr
+    folder = tmp_path / "filtered-cubic" / "disturbance"
+    header = (folder / "simulation.csv").read_text().splitlines()[0].split(",")
+    for name in ("t", "q1", "dtheta4", "tau_m2", "tau_ext2", "payload_kg", "q_d3", "theta_d4"):
+        assert name in header
+    data = np.loadtxt(folder / "simulation.csv", delimiter=",", skiprows=1)
+    col = {name: data[:, i] for i, name in enumerate(header)}
+    pulse = (col["t"] >= 0.9) & (col["t"] < 1.1)
+    assert np.all(col["tau_ext2"][pulse] == 5.0) and np.all(col["tau_ext2"][~pulse] == 0.0)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    # one figure recomputed from the CSV: the RMS joint error
+    error = np.column_stack([col[f"q{i}"] - col[f"q_d{i}"] for i in range(1, 5)])
+    assert metrics["rms_joint_error_rad"] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-6)
+    for key in ("max_tip_error_mm", "overshoot_rad", "residual_oscillation_mm", "settle_time_s", "peak_voltage_v",
+                "peak_current_a", "saturation_share", "electrical_energy_j"):
+        assert key in metrics
+
+
+def test_simulating_a_trajectory_csv_equals_simulating_the_plan(tmp_path):
+    assert run_cli("plan", TASK, "--method", "filtered-cubic", "--out", tmp_path).returncode == 0
+    csv = tmp_path / "filtered-cubic" / "trajectory.csv"
+    from_csv = run_cli("simulate", TASK, "--trajectory", csv, "--out", tmp_path / "a")
+    from_plan = run_cli("simulate", TASK, "--method", "filtered-cubic", "--out", tmp_path / "b")
+    assert from_csv.returncode == 0 and from_plan.returncode == 0
+    a = json.loads((tmp_path / "a" / "trajectory" / "nominal" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "b" / "filtered-cubic" / "nominal" / "metrics.json").read_text())
+    assert a["max_tip_error_mm"] == pytest.approx(b["max_tip_error_mm"], rel=1e-6)
+
+
+def _write_trajectory(path, columns, rows):
+    write_csv(path, columns, np.asarray(rows, dtype=float))
+
+
+@pytest.mark.parametrize("damage, words", [
+    ("drop_column", "column missing"),
+    ("time_backwards", "not strictly increasing"),
+    ("nan", "not a number"),
+])
+def test_bad_trajectory_csv_is_exit_2(tmp_path, robot, damage, words):
+    columns = trajectory_columns(4)
+    motion = hold(robot, POSE, 0.05)
+    rows = motion.table()
+    if damage == "drop_column":
+        columns, rows = columns[:3] + columns[4:], np.delete(rows, 3, axis=1)
+    elif damage == "time_backwards":
+        rows[5, 0] = rows[3, 0]
+    else:
+        rows[7, 6] = np.nan
+    path = tmp_path / "bad.csv"
+    _write_trajectory(path, columns, rows)
+    result = run_cli("simulate", TASK, "--trajectory", path, "--out", tmp_path / "out")
+    assert result.returncode == 2
+    line = result.stderr.strip()
+    assert "\n" not in line and line.startswith(f"error: {path}: ") and words in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_unknown_scenario_is_exit_2(tmp_path):
+    result = run_cli("simulate", TASK, "--scenario", "earthquake", "--out", tmp_path)
+    assert result.returncode == 2 and "unknown scenario 'earthquake'" in result.stderr
+    assert "nominal, disturbance, model-error, payload-error" in result.stderr
+
+
+def test_diverging_simulation_is_flagged_with_a_partial_result(tmp_path, robot):
+    """A trajectory that drives joint 1 far past its limit: stopped, flagged, exit 1, no traceback."""
+    motion = hold(robot, POSE, 3.0)
+    target = motion.q.copy()
+    target[:, 0] = np.linspace(POSE[0], 6.0, len(target))
+    motion = dataclasses.replace(motion, q=target)
+    path = tmp_path / "wild.csv"
+    _write_trajectory(path, trajectory_columns(4), motion.table())
+    result = run_cli("simulate", TASK, "--trajectory", path, "--out", tmp_path / "out")
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert "diverged" in result.stderr and "joint 1" in result.stderr
+    folder = tmp_path / "out" / "trajectory" / "nominal"
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert "joint 1" in metrics["diverged"]
+    rows = len((folder / "simulation.csv").read_text().splitlines()) - 1
+    assert 0 < rows < len(motion.t)
