@@ -83,7 +83,19 @@ def bench_sim(repeats: int) -> None:
           f"states agree to {agreement:.1e}")
 
 
-BENCHES = {"sim": bench_sim}
+def bench_timing(repeats: int) -> None:
+    task = load_task(TASK)
+    print("timing: plan compute time on the default task (median of repeats), motion duration")
+    base = None
+    for method in (Method.FILTERED_CUBIC, Method.RUCKIG, Method.TOPPRA):
+        result = plan(task, method)
+        elapsed = median_time(lambda: plan(task, method), repeats)
+        base = base or elapsed
+        print(f"  {method.value:<15} {elapsed * 1e3:8.1f} ms  ({elapsed / base:4.2f}x filtered-cubic)  "
+              f"duration {result.trajectory.duration:6.3f} s")
+
+
+BENCHES = {"timing": bench_timing, "sim": bench_sim}
 
 
 def main() -> None:

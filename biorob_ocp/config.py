@@ -296,6 +296,28 @@ class FilteredCubicSettings(Strict):
     time_constants: tuple[Positive, Positive] = (0.05, 0.05)
 
 
+class JointLimitSettings(Strict):
+    """Limits for ruckig and toppra, per joint; a missing entry is derived from the motors:
+    velocity from the motor speed limit, acceleration from the torque left after gravity,
+    jerk as ``jerk_per_acceleration`` times the acceleration."""
+
+    velocity: list[NonNegative] | None = None          # [rad/s]
+    acceleration: list[NonNegative] | None = None      # [rad/s^2]
+    jerk: list[NonNegative] | None = None              # [rad/s^3]
+    speed_margin: Annotated[float, Field(gt=0, le=1)] = 0.7
+    torque_margin: Annotated[float, Field(gt=0, le=1)] = 0.8
+    max_acceleration: Positive = 10.0                    # [rad/s^2] cap on the derived acceleration
+    jerk_per_acceleration: Positive = 10.0               # [1/s]
+
+
+class RetimingSettings(Strict):
+    """Smoothing of the ruckig/toppra result so that eq 14 (fourth derivative) exists: two
+    first-order filters, which keep velocity, acceleration and jerk within their bounds."""
+
+    time_constants: tuple[Positive, Positive] = (0.02, 0.02)
+    grid_points: Annotated[int, Field(ge=10)] = 120      # toppra grid per segment
+
+
 class PathSettings(Strict):
     line_spacing: Positive = Field(0.005, description="sample spacing on straight segments [m]")
     joint_spacing: Positive = Field(0.03, description="sample spacing on joint moves [rad]")
@@ -366,5 +388,7 @@ class TaskConfig(Strict):
     path: PathSettings = PathSettings()
     sample_time: Positive = Field(0.001, description="trajectory sample time [s]")
     filtered_cubic: FilteredCubicSettings = FilteredCubicSettings()
+    limits: JointLimitSettings = JointLimitSettings()
+    retiming: RetimingSettings = RetimingSettings()
     simulation: SimulationSettings = SimulationSettings()
     scenarios: dict[str, ScenarioConfig] = Field(default_factory=dict, description="extra named scenarios")

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .inverse import MotorReference, motor_reference
+from .retiming import check_static_feasibility, retimed
 from .results import PlannedMotion, atomic_directory, trajectory_columns, write_csv, write_json
 from .task import Task
 from .timing import JointTrajectory, filtered_cubic
@@ -44,7 +45,10 @@ class Plan:
 
 def _time_parameterization(task: Task, method: Method) -> JointTrajectory:
     if method is Method.FILTERED_CUBIC:
+        check_static_feasibility(task)
         return filtered_cubic(task)
+    if method in (Method.RUCKIG, Method.TOPPRA):
+        return retimed(task, method.value)
     raise NotImplementedError(f"method {method.value} is not available yet")
 
 
