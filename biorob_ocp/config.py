@@ -318,6 +318,24 @@ class RetimingSettings(Strict):
     grid_points: Annotated[int, Field(ge=10)] = 120      # toppra grid per segment
 
 
+class OptimalSettings(Strict):
+    """The pick-and-place optimal control problem (problems/pick_place.py)."""
+
+    objective: Literal["min-time", "min-effort", "mix"] = "min-time"
+    intervals_per_phase: Annotated[int, Field(ge=4, le=400)] = 30
+    substeps: Annotated[int, Field(ge=1, le=8)] = 1
+    torque_rate_weight: NonNegative = Field(1e-3, description="on sum |u_k+1 - u_k|^2 [1/Nm^2]")
+    effort_weight: NonNegative = Field(1e-2, description="mix: on int |tau_m - tau_static|^2 dt")
+    effort_duration_factor: Positive = Field(1.0, description="min-effort: phase durations = this x initial guess")
+    corridor_tolerance: Positive = Field(0.002, description="straight approach: tip within [m] of the line")
+    pitch_tolerance: Positive = Field(0.05, description="gripper pitch within [rad] of the target on approach")
+    table_clearance: NonNegative = Field(0.02, description="tip height above the table off the approach [m]")
+    solver: Literal["ipopt", "fatrop", "sqp"] = "ipopt"
+    max_iterations: Annotated[int, Field(ge=1)] = 500
+    tolerance: Positive = 1e-6
+    initial_guess: Literal["ruckig", "toppra"] = "ruckig"
+
+
 class PathSettings(Strict):
     line_spacing: Positive = Field(0.005, description="sample spacing on straight segments [m]")
     joint_spacing: Positive = Field(0.03, description="sample spacing on joint moves [rad]")
@@ -390,5 +408,6 @@ class TaskConfig(Strict):
     filtered_cubic: FilteredCubicSettings = FilteredCubicSettings()
     limits: JointLimitSettings = JointLimitSettings()
     retiming: RetimingSettings = RetimingSettings()
+    optimal: OptimalSettings = OptimalSettings()
     simulation: SimulationSettings = SimulationSettings()
     scenarios: dict[str, ScenarioConfig] = Field(default_factory=dict, description="extra named scenarios")

@@ -49,12 +49,24 @@ def _time_parameterization(task: Task, method: Method) -> JointTrajectory:
         return filtered_cubic(task)
     if method in (Method.RUCKIG, Method.TOPPRA):
         return retimed(task, method.value)
-    raise NotImplementedError(f"method {method.value} is not available yet")
+    raise ValueError(f"{method.value} is not a time parameterization")
 
 
-def plan(task: Task, method: Method) -> Plan:
-    """Plan ``task`` with ``method``: joint trajectory, then motor set-points by eqs 13-14."""
+def plan(task: Task, method: Method, warm_start=None) -> Plan:
+    """Plan ``task`` with ``method``: a joint trajectory, then motor set-points by eqs 13-14; or,
+    for ``optimal``, the OCP on the elastic model started from the configured initial guess
+    (``warm_start``: a previous optimal Plan of the same task structure)."""
     start = time.perf_counter()
+    if method is Method.OPTIMAL:
+        from .problems.pick_place import solve_pick_place
+
+        guess = plan(task, Method(task.config.optimal.initial_guess))
+        solved = solve_pick_place(task, guess, warm_start.details["solution"] if warm_start else None)
+        details = {"iterations": solved.iterations, "solve_time_s": solved.solve_time_s,
+                   "build_time_s": solved.build_time_s, "objective": solved.objective,
+                   "solver": task.config.optimal.solver, "objective_kind": task.config.optimal.objective,
+                   "solution": solved}
+        return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start, details)
     traj = _time_parameterization(task, method)
     motor = motor_reference(task.robot, traj)
     return Plan(method, Status.SUCCESS, traj, motor, time.perf_counter() - start)
@@ -92,7 +104,7 @@ def plan_summary(task: Task, p: Plan) -> dict:
         "payload_kg": task.payload,
         "waypoints": [{"name": v.name, "time_s": v.time, "position": v.position} for v in p.trajectory.visits],
         "reference_peaks": reference_peaks(task, p),
-        **p.details,
+        **{k: v for k, v in p.details.items() if k != "solution"},
     }
 
 

@@ -113,7 +113,7 @@ class SymbolicModel:
 
     - ``rnea(q, dq, ddq, payload) -> tau``  rigid-link inverse dynamics without friction [Nm]
     - ``mass_matrix(q, payload) -> M``, ``coriolis(q, dq, payload) -> Cdq``, ``gravity(q, payload) -> g``
-    - ``tip(q) -> p``  tip position [m]
+    - ``tip(q) -> p``  tip position [m]; ``tip_pitch(q) -> pitch``  gripper pitch [rad]
     - ``spring_torque(delta) -> tau_e``, ``spring_deflection(tau_e) -> delta``
     - ``link_acceleration(q, dq, tau, payload) -> ddq``  ``M^-1 (tau - C dq - g)``
     - ``ode(x, tau_m, tau_ext, payload) -> xdot``  the elastic-joint ODE
@@ -124,6 +124,7 @@ class SymbolicModel:
     coriolis: ca.Function
     gravity: ca.Function
     tip: ca.Function
+    tip_pitch: ca.Function
     spring_torque: ca.Function
     spring_deflection: ca.Function
     link_acceleration: ca.Function
@@ -133,7 +134,7 @@ class SymbolicModel:
     def build(robot) -> SymbolicModel:
         n = robot.n
         model, _ = robot.pin_model()
-        tip_offset = robot.tip_placement.translation
+        tip_offset = robot.tip_placement.translation  # the payload point
         q, dq, ddq, tau = (ca.SX.sym(name, n) for name in ("q", "dq", "ddq", "tau"))
         payload = ca.SX.sym("payload")
 
@@ -166,13 +167,18 @@ class SymbolicModel:
         ode = ca.Function("ode", [x, tau_m, tau_ext, payload], [ca.vertcat(xdq, xddq, xdth, xddth)],
                           ["x", "tau_m", "tau_ext", "payload"], ["xdot"])
 
-        tip = _tip_position(model, q, tip_offset)
+        tip, tip_rotation = _tip_frame(model, q, robot.tip_placement)
+        up = -ca.DM(robot.gravity_vector) / float(np.linalg.norm(robot.gravity_vector))
+        x_axis, z_axis = tip_rotation[:, 0], tip_rotation[:, 2]
+        outward = ca.cross(up, z_axis)
+        pitch = ca.atan2(ca.dot(x_axis, up), ca.dot(x_axis, outward) / ca.norm_2(outward))
         return SymbolicModel(
             rnea=ca.Function("rnea", [q, dq, ddq, payload], [full], ["q", "dq", "ddq", "payload"], ["tau"]),
             mass_matrix=ca.Function("mass_matrix", [q, payload], [mass], ["q", "payload"], ["M"]),
             coriolis=ca.Function("coriolis", [q, dq, payload], [cdq], ["q", "dq", "payload"], ["Cdq"]),
             gravity=ca.Function("gravity", [q, payload], [grav], ["q", "payload"], ["g"]),
             tip=ca.Function("tip", [q], [tip], ["q"], ["p"]),
+            tip_pitch=ca.Function("tip_pitch", [q], [pitch], ["q"], ["pitch"]),
             spring_torque=spring_torque,
             spring_deflection=spring_deflection,
             link_acceleration=link_acceleration,
@@ -180,11 +186,11 @@ class SymbolicModel:
         )
 
 
-def _tip_position(model: pin.Model, q, tip_offset) -> ca.SX:
-    """Forward kinematics of the revolute-z chain to the tip point [m]."""
+def _tip_frame(model: pin.Model, q, tip_placement: pin.SE3):
+    """Forward kinematics of the revolute-z chain: tip position [m] and rotation."""
     rot, pos = ca.DM.eye(3), ca.DM.zeros(3)
     for i in range(model.nq):
         placement = model.jointPlacements[i + 1]
         pos = pos + rot @ ca.DM(placement.translation)
         rot = rot @ ca.DM(placement.rotation) @ _rot_z(q[i])
-    return pos + rot @ ca.DM(tip_offset)
+    return pos + rot @ ca.DM(tip_placement.translation), rot @ ca.DM(tip_placement.rotation)

@@ -1,0 +1,467 @@
+"""Building blocks of multiple-shooting optimal control problems on the elastic-joint model.
+
+Small pieces that follow the transcription, composed by ``problems/``:
+
+- :func:`lifted_rk4_stage`: one shooting interval, RK4 with substeps, the link accelerations at the
+  RK stages lifted to decision variables with the inverse-dynamics residual
+  ``RNEA(q, dq, A) + D dq - (I + P)^T tau_e = 0`` (no mass-matrix inverse anywhere);
+- :class:`Phase` and :class:`Transcription`: decision variables of a sequence of phases with their
+  own (free or fixed) durations, continuity and residual constraints;
+- constraint builders: drive limits (torque, current, voltage, motor speed), spring deflection,
+  tip height, straight corridors, tip targets;
+- :func:`solve`: IPOPT (default), FATROP or SQP with OSQP, with a status Enum.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .model import RobotModel
+
+
+class SolveStatus(Enum):
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    MAX_ITERATIONS = "max_iterations"
+    FAILED = "failed"
+
+
+# ----------------------------------------------------------------------------- dynamics
+@lru_cache(maxsize=8)
+def lifted_rk4_stage(robot: RobotModel, substeps: int) -> ca.Function:
+    """``(x, u, a, h, payload) -> (x_next, residual)`` for one interval of length h [s].
+
+    ``a`` holds the link accelerations at the 4 RK stages of each substep, shape (4 n substeps,);
+    ``residual`` (same shape) is zero when they satisfy the link dynamics. The motor side is
+    explicit: ``ddtheta = (u - D_m dtheta - tau_e) / I_m``.
+    """
+    n, sym = robot.n, robot.symbolic
+    x, u = ca.SX.sym("x", 4 * n), ca.SX.sym("u", n)
+    a = ca.SX.sym("a", 4 * n * substeps)
+    h, payload = ca.SX.sym("h"), ca.SX.sym("payload")
+    coupling = ca.DM(robot.coupling)
+    friction, motor_inertia, motor_damping = (ca.DM(v) for v in (robot.joint_friction, robot.motor_inertia,
+                                                                robot.motor_damping))
+    residuals = []
+
+    def derivative(state, accel):
+        q, dq, th, dth = state[:n], state[n:2 * n], state[2 * n:3 * n], state[3 * n:]
+        tau_e = sym.spring_torque(th - q - coupling @ q)
+        residuals.append(sym.rnea(q, dq, accel, payload) + friction * dq - tau_e - coupling.T @ tau_e)
+        return ca.vertcat(dq, accel, dth, (u - motor_damping * dth - tau_e) / motor_inertia)
+
+    step = h / substeps
+    state = x
+    for s in range(substeps):
+        stage = [a[(4 * s + i) * n:(4 * s + i + 1) * n] for i in range(4)]
+        k1 = derivative(state, stage[0])
+        k2 = derivative(state + 0.5 * step * k1, stage[1])
+        k3 = derivative(state + 0.5 * step * k2, stage[2])
+        k4 = derivative(state + step * k3, stage[3])
+        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("lifted_rk4_stage", [x, u, a, h, payload], [state, ca.vertcat(*residuals)],
+                       ["x", "u", "a", "h", "payload"], ["x_next", "residual"])
+
+
+@dataclass(frozen=True)
+class StageDerivatives:
+    """Compiled first and second derivatives of one lifted RK4 interval.
+
+    ``z = (x, u, a, h)``; ``c(z) = (x_next, residual)``. ``jacobian(z, payload) -> dc/dz`` and
+    ``hessian(z, payload, lam) -> triu(d^2 (lam . c) / dz^2)``, C code compiled once and cached
+    on disk (:mod:`biorob_ocp.compile`); the sparsity patterns are those of the outputs.
+    """
+
+    jacobian: ca.Function
+    hessian: ca.Function
+    jacobian_sparsity: ca.Sparsity
+    hessian_sparsity: ca.Sparsity
+    size_z: int
+    size_c: int
+
+
+@lru_cache(maxsize=8)
+def stage_derivatives(robot: RobotModel, substeps: int) -> StageDerivatives:
+    from .compile import compiled
+
+    stage = lifted_rk4_stage(robot, substeps)
+    n = robot.n
+    sizes = [4 * n, n, 4 * n * substeps, 1]
+    z, payload = ca.SX.sym("z", sum(sizes)), ca.SX.sym("payload")
+    parts = ca.vertsplit(z, np.cumsum([0, *sizes]).tolist())
+    c = ca.vertcat(*stage(*parts, payload))
+    lam = ca.SX.sym("lam", c.shape[0])
+    jac = ca.jacobian(c, z)
+    hess = ca.triu(ca.hessian(ca.dot(lam, c), z)[0])
+    return StageDerivatives(compiled(ca.Function("stage_jacobian", [z, payload], [jac])),
+                            compiled(ca.Function("stage_hessian", [z, payload, lam], [hess])),
+                            jac.sparsity(), hess.sparsity(), z.shape[0], c.shape[0])
+
+
+@lru_cache(maxsize=8)
+def rk4_integrator(robot: RobotModel, substeps: int) -> ca.Function:
+    """``(x, u, h, payload) -> x_next``: plain RK4 on the explicit ODE (verification, output)."""
+    n = robot.n
+    x, u, h, payload = ca.SX.sym("x", 4 * n), ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("payload")
+    ode = robot.symbolic.ode
+    zero = ca.DM.zeros(n)
+    step = h / substeps
+    state = x
+    for _ in range(substeps):
+        k1 = ode(state, u, zero, payload)
+        k2 = ode(state + 0.5 * step * k1, u, zero, payload)
+        k3 = ode(state + 0.5 * step * k2, u, zero, payload)
+        k4 = ode(state + step * k3, u, zero, payload)
+        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("rk4", [x, u, h, payload], [state], ["x", "u", "h", "payload"], ["x_next"])
+
+
+# ----------------------------------------------------------------------------- transcription
+@dataclass(frozen=True)
+class Phase:
+    """A phase of a move: its intervals, payload [kg] and duration bounds [s] (equal: fixed)."""
+
+    name: str
+    intervals: int
+    payload: float
+    duration_guess: float
+    duration_bounds: tuple[float, float]
+
+
+@dataclass
+class Constraint:
+    """A named block of constraints ``lower <= g <= upper`` (MX), with per-row labels."""
+
+    name: str
+    g: ca.MX
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+@dataclass
+class Transcription:
+    """Decision variables of a multiple-shooting transcription over consecutive phases.
+
+    ``X`` (4n, N+1) node states, ``U`` (n, N) inputs held over each interval, ``A`` link
+    accelerations at the RK stages (4 n substeps, N), ``T`` the phase durations.
+    """
+
+    robot: RobotModel
+    phases: tuple[Phase, ...]
+    substeps: int
+    X: ca.MX = field(init=False)
+    U: ca.MX = field(init=False)
+    A: ca.MX = field(init=False)
+    T: ca.MX = field(init=False)
+    constraints: list[Constraint] = field(default_factory=list, init=False)
+
+    def __post_init__(self):
+        n, N = self.robot.n, self.intervals
+        self.X = ca.MX.sym("X", 4 * n, N + 1)
+        self.U = ca.MX.sym("U", n, N)
+        self.A = ca.MX.sym("A", 4 * n * self.substeps, N)
+        self.T = ca.MX.sym("T", len(self.phases))
+
+    @property
+    def intervals(self) -> int:
+        return sum(p.intervals for p in self.phases)
+
+    def phase_of_interval(self) -> np.ndarray:
+        return np.concatenate([np.full(p.intervals, i) for i, p in enumerate(self.phases)])
+
+    def phase_nodes(self, index: int) -> slice:
+        """Node indices of phase ``index``, both ends included."""
+        start = sum(p.intervals for p in self.phases[:index])
+        return slice(start, start + self.phases[index].intervals + 1)
+
+    def interval_lengths(self) -> ca.MX:
+        owner = self.phase_of_interval()
+        counts = np.array([p.intervals for p in self.phases], dtype=float)
+        return ca.horzcat(*[self.T[i] / counts[i] for i in owner])
+
+    def payloads(self) -> np.ndarray:
+        return np.array([self.phases[i].payload for i in self.phase_of_interval()])
+
+    def variables(self) -> ca.MX:
+        return ca.vertcat(self.T, ca.vec(self.X), ca.vec(self.U), ca.vec(self.A))
+
+    def stage_indices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where each interval's ``z = (x_k, u_k, a_k, h_k)`` sits in :meth:`variables`, and the
+        scale ``dz/dw`` (1, or ``1/N_p`` for ``h_k = T_p / N_p``); both shape (N, size of z)."""
+        n, N, P = self.robot.n, self.intervals, len(self.phases)
+        nx, nu, na = 4 * n, n, 4 * n * self.substeps
+        k = np.arange(N)[:, None]
+        x_at = P + k * nx + np.arange(nx)
+        u_at = P + nx * (N + 1) + k * nu + np.arange(nu)
+        a_at = P + nx * (N + 1) + nu * N + k * na + np.arange(na)
+        owner = self.phase_of_interval()[:, None]
+        index = np.hstack([x_at, u_at, a_at, owner])
+        counts = np.array([p.intervals for p in self.phases], dtype=float)
+        scale = np.hstack([np.ones((N, nx + nu + na)), 1.0 / counts[owner]])
+        return index, scale
+
+    def add(self, name: str, g, lower, upper) -> None:
+        g = ca.vec(g)
+        size = g.shape[0]
+        self.constraints.append(Constraint(name, g, np.broadcast_to(lower, (size,)).astype(float).copy(),
+                                           np.broadcast_to(upper, (size,)).astype(float).copy()))
+
+    def dynamics(self) -> ca.MX:
+        """Per interval ``(x_next - x_k+1, residual)``, stacked interval by interval: the rows of
+        ``c(z_k) - (x_k+1, 0)`` whose derivatives :class:`StageDerivatives` provides."""
+        stage = lifted_rk4_stage(self.robot, self.substeps).map(self.intervals)
+        x_next, residual = stage(self.X[:, :-1], self.U, self.A, self.interval_lengths(), self.payloads()[None, :])
+        return ca.vec(ca.vertcat(x_next - self.X[:, 1:], residual))
+
+
+# ----------------------------------------------------------------------------- constraints
+def add_drive_limits(tr: Transcription) -> None:
+    """Voltage ``|R i + k_v z dtheta| <= V`` at both ends of each interval (the torque is held),
+    and spring deflection at the nodes. Torque, current and motor speed are box bounds
+    (:func:`variable_bounds`)."""
+    robot, n = tr.robot, tr.robot.n
+    ohm = ca.DM(robot.resistance / (robot.gear_ratio * robot.torque_constant))
+    emf = ca.DM(robot.speed_constant * robot.gear_ratio)
+    dtheta = tr.X[3 * n:, :]
+    for end, columns in (("start", slice(0, -1)), ("end", slice(1, None))):
+        volts = ohm * tr.U + emf * dtheta[:, columns]
+        tr.add(f"voltage (interval {end})", volts, -robot.supply_voltage, robot.supply_voltage)
+    coupling = ca.DM(np.eye(n) + robot.coupling)
+    deflection = tr.X[2 * n:3 * n, :] - coupling @ tr.X[:n, :]
+    tr.add("spring deflection", deflection, -np.tile(robot.max_deflection, tr.intervals + 1),
+           np.tile(robot.max_deflection, tr.intervals + 1))
+
+
+def tip_map(robot: RobotModel, count: int) -> tuple[ca.Function, ca.Function]:
+    return robot.symbolic.tip.map(count), robot.symbolic.tip_pitch.map(count)
+
+
+def add_min_tip_height(tr: Transcription, phase: int, height: float) -> None:
+    nodes = tr.X[: tr.robot.n, tr.phase_nodes(phase)]
+    tip, _ = tip_map(tr.robot, nodes.shape[1])
+    tr.add(f"tip above the table ({tr.phases[phase].name})", tip(nodes)[2, :], height, np.inf)
+
+
+def add_corridor(tr: Transcription, phase: int, point: np.ndarray, pitch: float, tolerance: float,
+                 pitch_tolerance: float, low: float, high: float) -> None:
+    """The tip stays within ``tolerance`` [m] of the vertical line through ``point``, between
+    heights ``low`` and ``high``, with the gripper pitch within ``pitch_tolerance`` [rad]."""
+    nodes = tr.X[: tr.robot.n, tr.phase_nodes(phase)]
+    tip, tip_pitch = tip_map(tr.robot, nodes.shape[1])
+    p = tip(nodes)
+    name = tr.phases[phase].name
+    tr.add(f"straight corridor ({name})", p[:2, :] - ca.DM(point[:2]), -tolerance, tolerance)
+    tr.add(f"corridor height ({name})", p[2, :], low - tolerance, high + tolerance)
+    tr.add(f"gripper pitch ({name})", tip_pitch(nodes) - pitch, -pitch_tolerance, pitch_tolerance)
+
+
+def add_tip_target(tr: Transcription, node: int, point: np.ndarray, pitch: float, name: str) -> None:
+    q = tr.X[: tr.robot.n, node]
+    tr.add(f"tip at {name}", tr.robot.symbolic.tip(q) - ca.DM(point), 0.0, 0.0)
+    tr.add(f"pitch at {name}", tr.robot.symbolic.tip_pitch(q) - pitch, 0.0, 0.0)
+
+
+def variable_bounds(tr: Transcription, x_start: np.ndarray, x_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Box bounds: durations, joint limits, motor speed, torque and current; fixed end states."""
+    robot, n, N = tr.robot, tr.robot.n, tr.intervals
+    t_lo = np.array([p.duration_bounds[0] for p in tr.phases])
+    t_hi = np.array([p.duration_bounds[1] for p in tr.phases])
+    x_lo = np.concatenate([robot.q_lower, np.full(n, -np.inf), np.full(n, -np.inf), -robot.max_joint_speed])
+    x_hi = np.concatenate([robot.q_upper, np.full(n, np.inf), np.full(n, np.inf), robot.max_joint_speed])
+    x_lo, x_hi = np.tile(x_lo[:, None], (1, N + 1)), np.tile(x_hi[:, None], (1, N + 1))
+    x_lo[:, 0] = x_hi[:, 0] = x_start
+    x_lo[:, -1] = x_hi[:, -1] = x_end
+    u_max = np.minimum(robot.max_torque, robot.gear_ratio * robot.torque_constant * robot.max_current)
+    u_lo, u_hi = np.tile(-u_max[:, None], (1, N)), np.tile(u_max[:, None], (1, N))
+    a_size = 4 * n * tr.substeps * N
+    lower = np.concatenate([t_lo, x_lo.ravel(order="F"), u_lo.ravel(order="F"), np.full(a_size, -np.inf)])
+    upper = np.concatenate([t_hi, x_hi.ravel(order="F"), u_hi.ravel(order="F"), np.full(a_size, np.inf)])
+    return lower, upper
+
+
+# ----------------------------------------------------------------------------- objectives
+def min_time(tr: Transcription) -> ca.MX:
+    return ca.sum1(tr.T)
+
+
+def torque_rate(tr: Transcription) -> ca.MX:
+    """``sum_k |u_k+1 - u_k|^2`` [Nm^2]."""
+    return ca.sumsqr(ca.diff(tr.U, 1, 1))
+
+
+def effort(tr: Transcription, static_torque: np.ndarray) -> ca.MX:
+    """``sum_k h_k |u_k - u_static|^2`` [Nm^2 s]: torque spent beyond holding the arm."""
+    deviation = tr.U - ca.DM(static_torque)
+    return ca.sum2(tr.interval_lengths() * ca.sum1(deviation**2))
+
+
+# ----------------------------------------------------------------------------- solving
+@dataclass(frozen=True)
+class Solution:
+    """A solved transcription: status, values, iterations, times and the binding constraint."""
+
+    status: SolveStatus
+    T: np.ndarray
+    X: np.ndarray
+    U: np.ndarray
+    A: np.ndarray
+    objective: float
+    iterations: int
+    solve_time_s: float
+    build_time_s: float
+    worst_constraint: str
+    worst_violation: float
+    multipliers: tuple[np.ndarray, np.ndarray]
+
+    def flat(self) -> np.ndarray:
+        return np.concatenate([self.T, self.X.ravel(order="F"), self.U.ravel(order="F"), self.A.ravel(order="F")])
+
+
+def _status(stats: dict) -> SolveStatus:
+    text = stats.get("return_status", "")
+    if stats.get("success"):
+        return SolveStatus.OPTIMAL
+    if "nfeasib" in text:
+        return SolveStatus.INFEASIBLE
+    if "Maximum" in text or "max_iter" in text.lower():
+        return SolveStatus.MAX_ITERATIONS
+    return SolveStatus.FAILED
+
+
+IPOPT_EXTRA = {}
+
+
+def solver_options(solver: str, max_iterations: int, tolerance: float) -> tuple[str, dict]:
+    if solver == "ipopt":
+        return "ipopt", {"ipopt.max_iter": max_iterations, "ipopt.tol": tolerance, "ipopt.print_level": int(__import__("os").environ.get("BIOROB_IPOPT_PRINT", 0)),
+                         "ipopt.sb": "yes", "print_time": False,
+                         **IPOPT_EXTRA}
+    if solver == "sqp":
+        return "sqpmethod", {"qpsol": "osqp", "max_iter": max_iterations, "tol_pr": tolerance, "tol_du": 1e-4,
+                             "print_header": False, "print_iteration": False, "print_status": False,
+                             "print_time": False, "convexify_strategy": "eigen-clip",
+                             "qpsol_options": {"error_on_fail": False, "osqp": {"verbose": False,
+                                                                                "eps_abs": 1e-8, "eps_rel": 1e-8,
+                                                                                "max_iter": 20000}}}
+    if solver == "fatrop":
+        return "fatrop", {"structure_detection": "auto", "print_time": False, "fatrop.print_level": 0,
+                          "fatrop.max_iter": max_iterations, "fatrop.tol": tolerance}
+    raise ValueError(f"unknown solver {solver}")
+
+
+def _scatter(shape, rows, cols, weights, sources: np.ndarray, count: int):
+    """A constant map from ``count`` source values to the nonzeros of a sparse matrix: entry e at
+    (rows[e], cols[e]) gets ``weights[e] * source[sources[e]]``; entries that meet add up.
+    Returns the matrix's sparsity and the (nnz x count) map."""
+    sparsity = ca.Sparsity.triplet(shape[0], shape[1], rows.tolist(), cols.tolist())
+    nz_rows, nz_cols = (np.array(v) for v in sparsity.get_triplet())  # column-major order
+    targets = np.searchsorted(nz_cols * shape[0] + nz_rows, cols * shape[0] + rows).tolist()
+    gather = ca.DM(ca.Sparsity.triplet(sparsity.nnz(), count, targets, sources.tolist()), weights)
+    return sparsity, gather
+
+
+def derivative_functions(tr: Transcription, w: ca.MX, f: ca.MX, g_rest: ca.MX) -> tuple[ca.MX, ca.Function, ca.Function]:
+    """``g`` and the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f, lam_g) -> triu(H)``
+    for the NLP whose constraints are ``(dynamics, g_rest)``.
+
+    The dynamics rows (the bulk of the problem) take their derivatives from the compiled
+    :class:`StageDerivatives`, scattered into the NLP by constant sparse maps (chain rule through
+    ``z_k = (x_k, u_k, a_k, T_p / N_p)``); the remaining constraints and the objective are
+    differentiated by CasADi.
+    """
+    d = stage_derivatives(tr.robot, tr.substeps)
+    N, nw, nx = tr.intervals, w.shape[0], 4 * tr.robot.n
+    index, scale = tr.stage_indices()
+    Z = ca.vertcat(tr.X[:, :-1], tr.U, tr.A, tr.interval_lengths())
+    payload = ca.DM(tr.payloads()).T
+    g_dyn = tr.dynamics()
+    rows_dyn = N * d.size_c
+
+    # Jacobian: stage entries, then -1 for x_k+1 in the continuity rows
+    jr, jc = (np.array(v) for v in d.jacobian_sparsity.get_triplet())
+    k = np.repeat(np.arange(N), len(jr))
+    rows = np.concatenate([k * d.size_c + np.tile(jr, N), (np.arange(N)[:, None] * d.size_c + np.arange(nx)).ravel()])
+    cols = np.concatenate([index[k, np.tile(jc, N)],
+                           (len(tr.phases) + (np.arange(N)[:, None] + 1) * nx + np.arange(nx)).ravel()])
+    weights = np.concatenate([scale[k, np.tile(jc, N)], -np.ones(N * nx)])
+    stage_count = N * len(jr)
+    sources = np.concatenate([np.arange(stage_count), np.full(N * nx, stage_count)])
+    sparsity, gather = _scatter((rows_dyn, nw), rows, cols, weights, sources, stage_count + 1)
+    stage_jac = d.jacobian.map(N)(Z, payload)
+    J_dyn = ca.MX(sparsity, ca.mtimes(gather, ca.vertcat(stage_jac.nz[:], 1)))
+    p, lam_f, lam_g = ca.MX.sym("p", 0), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", rows_dyn + g_rest.shape[0])
+    g = ca.vertcat(g_dyn, g_rest)
+    J = ca.vertcat(J_dyn, ca.jacobian(g_rest, w))
+    jac_g = ca.Function("nlp_jac_g", [w, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
+
+    # Hessian of the Lagrangian: stage blocks (upper triangle in w), plus the rest by AD
+    hr, hc = (np.array(v) for v in d.hessian_sparsity.get_triplet())
+    k = np.repeat(np.arange(N), len(hr))
+    a, b = index[k, np.tile(hr, N)], index[k, np.tile(hc, N)]
+    weights = scale[k, np.tile(hr, N)] * scale[k, np.tile(hc, N)]
+    h_sparsity, h_gather = _scatter((nw, nw), np.minimum(a, b), np.maximum(a, b), weights,
+                                    np.arange(N * len(hr)), N * len(hr))
+    stage_hess = d.hessian.map(N)(Z, payload, ca.reshape(lam_g[:rows_dyn], d.size_c, N))
+    H_dyn = ca.MX(h_sparsity, ca.mtimes(h_gather, stage_hess.nz[:]))
+    rest = lam_f * f + ca.dot(lam_g[rows_dyn:], g_rest)
+    H = H_dyn + ca.triu(ca.hessian(rest, w)[0])
+    hess_lag = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    return g, jac_g, hess_lag
+
+
+def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.ndarray, guess: np.ndarray,
+          solver: str = "ipopt", max_iterations: int = 500, tolerance: float = 1e-6,
+          multipliers: tuple[np.ndarray, np.ndarray] | None = None) -> Solution:
+    """Solve the transcription from ``guess`` (a flat vector in :meth:`Transcription.variables`
+    order); optionally warm-started with the multipliers of a previous solution."""
+    start = time.perf_counter()
+    w = tr.variables()
+    g_rest = ca.vertcat(*[c.g for c in tr.constraints])
+    g, jac_g, hess_lag = derivative_functions(tr, w, objective, g_rest)
+    rows_dyn = g.shape[0] - g_rest.shape[0]
+    blocks = [Constraint("dynamics (continuity and link residual)", g[:rows_dyn], np.zeros(rows_dyn),
+                         np.zeros(rows_dyn)), *tr.constraints]
+    lbg = np.concatenate([c.lower for c in blocks])
+    ubg = np.concatenate([c.upper for c in blocks])
+    lbx, ubx = variable_bounds(tr, x_start, x_end)
+    plugin, options = solver_options(solver, max_iterations, tolerance)
+    if plugin == "ipopt":
+        options.update({"jac_g": jac_g, "hess_lag": hess_lag})
+    if multipliers is not None and plugin == "ipopt":
+        options.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                        "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4})
+    nlp = ca.nlpsol("pick_place", plugin, {"x": w, "f": objective, "g": g}, options)
+    build = time.perf_counter() - start
+    arguments = {"x0": np.clip(guess, lbx, ubx), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+    if multipliers is not None:
+        arguments.update({"lam_x0": multipliers[0], "lam_g0": multipliers[1]})
+    start = time.perf_counter()
+    result = nlp(**arguments)
+    solve_time = time.perf_counter() - start
+    stats = nlp.stats()
+    import os
+    if os.environ.get("BIOROB_OCP_DEBUG"):
+        print({k: round(v, 3) for k, v in stats.items() if k.startswith("t_wall")}, stats.get("iter_count"))
+    values = np.array(result["x"]).ravel()
+    g_value = np.array(result["g"]).ravel()
+    violation = np.maximum(lbg - g_value, g_value - ubg)
+    worst, offset = ("none", 0.0), 0
+    for c in blocks:
+        size = c.g.shape[0]
+        block = violation[offset:offset + size].max(initial=-np.inf)
+        if block > worst[1]:
+            worst = (c.name, float(block))
+        offset += size
+    n, N, P = tr.robot.n, tr.intervals, len(tr.phases)
+    cut = np.cumsum([P, 4 * n * (N + 1), n * N])
+    return Solution(_status(stats), values[:P], values[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
+                    values[cut[1]:cut[2]].reshape(n, N, order="F"),
+                    values[cut[2]:].reshape(4 * n * tr.substeps, N, order="F"), float(result["f"]),
+                    int(stats.get("iter_count", -1)), solve_time, build, worst[0], worst[1],
+                    (np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel()))
