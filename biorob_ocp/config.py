@@ -322,7 +322,7 @@ class OptimalSettings(Strict):
     """The pick-and-place optimal control problem (problems/pick_place.py)."""
 
     objective: Literal["min-time", "min-effort", "mix"] = "min-time"
-    intervals_per_phase: Annotated[int, Field(ge=4, le=400)] = 30
+    intervals_per_phase: Annotated[int, Field(ge=4, le=400)] = 15
     substeps: Annotated[int, Field(ge=1, le=8)] = 1
     torque_rate_weight: NonNegative = Field(1e-3, description="on sum |u_k+1 - u_k|^2 [1/Nm^2]")
     effort_weight: NonNegative = Field(1e-2, description="mix: on int |tau_m - tau_static|^2 dt")
@@ -330,8 +330,11 @@ class OptimalSettings(Strict):
     corridor_tolerance: Positive = Field(0.002, description="straight approach: tip within [m] of the line")
     pitch_tolerance: Positive = Field(0.05, description="gripper pitch within [rad] of the target on approach")
     table_clearance: NonNegative = Field(0.02, description="tip height above the table off the approach [m]")
+    drive_margin: Annotated[float, Field(gt=0, le=1)] = Field(
+        0.9, description="plan within this share of the torque, current, voltage and speed limits: room for "
+                         "the feedback, and for the motor speed between the shooting nodes")
     solver: Literal["ipopt", "fatrop", "sqp"] = "ipopt"
-    max_iterations: Annotated[int, Field(ge=1)] = 500
+    max_iterations: Annotated[int, Field(ge=1)] = 300
     tolerance: Positive = 1e-6
     initial_guess: Literal["ruckig", "toppra"] = "ruckig"
 
@@ -381,8 +384,8 @@ class SimulationSettings(Strict):
     scenario: str = "nominal"
     rate_hz: Positive = 1000.0
     substeps: Annotated[int, Field(ge=1, le=50)] = 2
-    setpoint: Literal["steady-state", "full"] = "steady-state"
-    feedforward: bool = False
+    setpoint: Literal["steady-state", "full"] = "full"
+    feedforward: bool = True
     controller: Literal["full-state", "motor-only"] = "full-state"
     lqr: LqrWeights = LqrWeights()
     gain_update: Positive = Field(0.05, description="gain schedule step [s]")

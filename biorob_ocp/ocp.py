@@ -221,9 +221,9 @@ class Transcription:
 
 
 # ----------------------------------------------------------------------------- constraints
-def add_drive_limits(tr: Transcription) -> None:
-    """Voltage ``|R i + k_v z dtheta| <= V`` at both ends of each interval (the torque is held),
-    and spring deflection at the nodes. Torque, current and motor speed are box bounds
+def add_drive_limits(tr: Transcription, margin: float = 1.0) -> None:
+    """Voltage ``|R i + k_v z dtheta| <= margin V`` at both ends of each interval (the torque is
+    held), and spring deflection at the nodes. Torque, current and motor speed are box bounds
     (:func:`variable_bounds`)."""
     robot, n = tr.robot, tr.robot.n
     ohm = ca.DM(robot.resistance / (robot.gear_ratio * robot.torque_constant))
@@ -231,7 +231,7 @@ def add_drive_limits(tr: Transcription) -> None:
     dtheta = tr.X[3 * n:, :]
     for end, columns in (("start", slice(0, -1)), ("end", slice(1, None))):
         volts = ohm * tr.U + emf * dtheta[:, columns]
-        tr.add(f"voltage (interval {end})", volts, -robot.supply_voltage, robot.supply_voltage)
+        tr.add(f"voltage (interval {end})", volts, -margin * robot.supply_voltage, margin * robot.supply_voltage)
     coupling = ca.DM(np.eye(n) + robot.coupling)
     deflection = tr.X[2 * n:3 * n, :] - coupling @ tr.X[:n, :]
     tr.add("spring deflection", deflection, -np.tile(robot.max_deflection, tr.intervals + 1),
@@ -267,17 +267,20 @@ def add_tip_target(tr: Transcription, node: int, point: np.ndarray, pitch: float
     tr.add(f"pitch at {name}", tr.robot.symbolic.tip_pitch(q) - pitch, 0.0, 0.0)
 
 
-def variable_bounds(tr: Transcription, x_start: np.ndarray, x_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Box bounds: durations, joint limits, motor speed, torque and current; fixed end states."""
+def variable_bounds(tr: Transcription, x_start: np.ndarray, x_end: np.ndarray, margin: float = 1.0
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Box bounds: durations, joint limits, motor speed, torque and current (the drive limits
+    times ``margin``); fixed end states."""
     robot, n, N = tr.robot, tr.robot.n, tr.intervals
     t_lo = np.array([p.duration_bounds[0] for p in tr.phases])
     t_hi = np.array([p.duration_bounds[1] for p in tr.phases])
-    x_lo = np.concatenate([robot.q_lower, np.full(n, -np.inf), np.full(n, -np.inf), -robot.max_joint_speed])
-    x_hi = np.concatenate([robot.q_upper, np.full(n, np.inf), np.full(n, np.inf), robot.max_joint_speed])
+    speed = margin * robot.max_joint_speed
+    x_lo = np.concatenate([robot.q_lower, np.full(n, -np.inf), np.full(n, -np.inf), -speed])
+    x_hi = np.concatenate([robot.q_upper, np.full(n, np.inf), np.full(n, np.inf), speed])
     x_lo, x_hi = np.tile(x_lo[:, None], (1, N + 1)), np.tile(x_hi[:, None], (1, N + 1))
     x_lo[:, 0] = x_hi[:, 0] = x_start
     x_lo[:, -1] = x_hi[:, -1] = x_end
-    u_max = np.minimum(robot.max_torque, robot.gear_ratio * robot.torque_constant * robot.max_current)
+    u_max = margin * np.minimum(robot.max_torque, robot.gear_ratio * robot.torque_constant * robot.max_current)
     u_lo, u_hi = np.tile(-u_max[:, None], (1, N)), np.tile(u_max[:, None], (1, N))
     a_size = 4 * n * tr.substeps * N
     lower = np.concatenate([t_lo, x_lo.ravel(order="F"), u_lo.ravel(order="F"), np.full(a_size, -np.inf)])
@@ -334,14 +337,11 @@ def _status(stats: dict) -> SolveStatus:
     return SolveStatus.FAILED
 
 
-IPOPT_EXTRA = {}
-
-
 def solver_options(solver: str, max_iterations: int, tolerance: float) -> tuple[str, dict]:
     if solver == "ipopt":
-        return "ipopt", {"ipopt.max_iter": max_iterations, "ipopt.tol": tolerance, "ipopt.print_level": int(__import__("os").environ.get("BIOROB_IPOPT_PRINT", 0)),
+        return "ipopt", {"ipopt.max_iter": max_iterations, "ipopt.tol": tolerance, "ipopt.print_level": 0,
                          "ipopt.sb": "yes", "print_time": False,
-                         **IPOPT_EXTRA}
+                         }
     if solver == "sqp":
         return "sqpmethod", {"qpsol": "osqp", "max_iter": max_iterations, "tol_pr": tolerance, "tol_du": 1e-4,
                              "print_header": False, "print_iteration": False, "print_status": False,
@@ -417,7 +417,7 @@ def derivative_functions(tr: Transcription, w: ca.MX, f: ca.MX, g_rest: ca.MX) -
 
 def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.ndarray, guess: np.ndarray,
           solver: str = "ipopt", max_iterations: int = 500, tolerance: float = 1e-6,
-          multipliers: tuple[np.ndarray, np.ndarray] | None = None) -> Solution:
+          multipliers: tuple[np.ndarray, np.ndarray] | None = None, margin: float = 1.0) -> Solution:
     """Solve the transcription from ``guess`` (a flat vector in :meth:`Transcription.variables`
     order); optionally warm-started with the multipliers of a previous solution."""
     start = time.perf_counter()
@@ -429,7 +429,7 @@ def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.nd
                          np.zeros(rows_dyn)), *tr.constraints]
     lbg = np.concatenate([c.lower for c in blocks])
     ubg = np.concatenate([c.upper for c in blocks])
-    lbx, ubx = variable_bounds(tr, x_start, x_end)
+    lbx, ubx = variable_bounds(tr, x_start, x_end, margin)
     plugin, options = solver_options(solver, max_iterations, tolerance)
     if plugin == "ipopt":
         options.update({"jac_g": jac_g, "hess_lag": hess_lag})
@@ -445,9 +445,6 @@ def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.nd
     result = nlp(**arguments)
     solve_time = time.perf_counter() - start
     stats = nlp.stats()
-    import os
-    if os.environ.get("BIOROB_OCP_DEBUG"):
-        print({k: round(v, 3) for k, v in stats.items() if k.startswith("t_wall")}, stats.get("iter_count"))
     values = np.array(result["x"]).ravel()
     g_value = np.array(result["g"]).ravel()
     violation = np.maximum(lbg - g_value, g_value - ubg)

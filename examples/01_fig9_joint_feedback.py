@@ -6,7 +6,7 @@ plots the shoulder's tracking and the tip error. Writes out/examples/fig9_joint_
 
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import DEFAULT_TASK, output_dir
+from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
 
 from biorob_ocp.planning import Method, plan, planned_motion
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics, tip_positions
@@ -18,7 +18,7 @@ def main():
     motion = planned_motion(plan(task, Method.FILTERED_CUBIC))
     fig, (ax_q, ax_tip) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for controller in ("full-state", "motor-only"):
-        settings = task.config.simulation.model_copy(update={"controller": controller})
+        settings = task.config.simulation.model_copy(update={"controller": controller, **PAPER_CONTROLLER})
         sim = simulate(task.robot, motion, settings, get_scenario("nominal"))
         metrics = simulation_metrics(task.robot, sim, settings.settle_tolerance_mm)
         tip_error = 1e3 * np.linalg.norm(tip_positions(task.robot, sim.q)

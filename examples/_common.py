@@ -14,3 +14,6 @@ def output_dir() -> Path:
     out = ROOT / "out" / "examples"
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+# The paper's controller (Fig. 7): eq 15 set-point, gravity compensation, no torque feed-forward
+PAPER_CONTROLLER = {"setpoint": "steady-state", "feedforward": False}

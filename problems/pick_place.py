@@ -86,7 +86,7 @@ def build_move(task: Task, move: Move, durations: list[float]) -> tuple[ocp.Tran
         bounds = (guess_t, guess_t) if fixed else (0.05, 10.0 * guess + 1.0)
         phases.append(ocp.Phase(seg.name, cfg.intervals_per_phase, move.payload, guess_t, bounds))
     tr = ocp.Transcription(robot, tuple(phases), cfg.substeps)
-    ocp.add_drive_limits(tr)
+    ocp.add_drive_limits(tr, cfg.drive_margin)
     for i, seg in enumerate(move.segments):
         end = task.waypoints[seg.end]
         if seg.kind is SegmentKind.LINE:
@@ -210,7 +210,7 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
         else:
             guess, multipliers = guess_from_plan(tr, guess_plan.trajectory, guess_plan.motor, move_windows), None
         sol = ocp.solve(tr, objective, move.x_start, move.x_end, guess, cfg.solver, cfg.max_iterations,
-                        cfg.tolerance, multipliers)
+                        cfg.tolerance, multipliers, cfg.drive_margin)
         solutions.append(sol)
         if sol.status is not ocp.SolveStatus.OPTIMAL:
             break

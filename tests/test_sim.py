@@ -20,6 +20,7 @@ from conftest import ROOT, random_state
 TASK = ROOT / "configs" / "pick_place.yaml"
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
 N_PARAMS = 53
+PAPER = {"setpoint": "steady-state", "feedforward": False}  # the paper's controller: eq 15, gravity compensation
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +79,7 @@ def test_simulator_agrees_with_pinocchio_aba_integration(task):
 
 
 def test_eq15_setpoint_holds_a_pose_with_zero_steady_state_error(robot):
-    settings = SimulationSettings(hold_time=0.1)
+    settings = SimulationSettings(hold_time=0.1, **PAPER)
     for payload in (0.0, 1.0):
         sim = simulate(robot, hold(robot, POSE, 10.0, payload), settings, pulse_scenario(2))
         error = np.abs(sim.q - POSE)
@@ -98,7 +99,7 @@ def test_full_state_feedback_damps_what_motor_only_leaves_ringing(robot):
     """Fig. 9: after a torque pulse on the shoulder, joint feedback damps the link oscillation."""
     rates = {}
     for controller in ("full-state", "motor-only"):
-        settings = SimulationSettings(controller=controller, hold_time=0.1)
+        settings = SimulationSettings(controller=controller, hold_time=0.1, **PAPER)
         sim = simulate(robot, hold(robot, POSE, 3.0), settings, pulse_scenario(2, torque=2.0, end=0.25))
         rates[controller] = _decay_rate(sim.t, sim.q[:, 1] - POSE[1])
     assert rates["full-state"] > 3 * rates["motor-only"]
@@ -106,7 +107,7 @@ def test_full_state_feedback_damps_what_motor_only_leaves_ringing(robot):
 
 
 def test_saturation_respects_torque_voltage_and_current(robot):
-    settings = SimulationSettings(hold_time=0.1)
+    settings = SimulationSettings(hold_time=0.1, **PAPER)
     far = POSE + np.array([1.5, 0.6, 0.8, 0.8])
     motion = hold(robot, far, 2.0)
     motion = dataclasses.replace(motion, q=np.vstack([POSE, motion.q[1:]]))  # a step: far beyond the drive
@@ -220,7 +221,9 @@ def test_diverging_simulation_is_flagged_with_a_partial_result(tmp_path, robot):
     motion = hold(robot, POSE, 3.0)
     target = motion.q.copy()
     target[:, 0] = np.linspace(POSE[0], 6.0, len(target))
-    motion = dataclasses.replace(motion, q=target)
+    theta = motion.theta.copy()
+    theta[:, 0] = target[:, 0]  # joint 1 carries no gravity: its motor follows it one to one
+    motion = dataclasses.replace(motion, q=target, theta=theta)
     path = tmp_path / "wild.csv"
     _write_trajectory(path, trajectory_columns(4), motion.table())
     result = run_cli("simulate", TASK, "--trajectory", path, "--out", tmp_path / "out")

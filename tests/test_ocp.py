@@ -1,0 +1,169 @@
+"""The pick-and-place OCP: derivatives, constraints, re-integration, min-time vs TOPPRA,
+verification in the simulator, warm start, infeasibility."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import casadi as ca
+import numpy as np
+import pytest
+import yaml
+
+from biorob_ocp import ocp
+from biorob_ocp.planning import Method, plan, planned_motion, reference_peaks
+from biorob_ocp.problems import pick_place as pp
+from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
+from biorob_ocp.sim.simulator import drive_torque_limits
+from biorob_ocp.task import SegmentKind, load_task
+from conftest import ROOT
+
+TASK = ROOT / "configs" / "pick_place.yaml"
+
+
+@pytest.fixture(scope="module")
+def task():
+    return load_task(TASK)
+
+
+@pytest.fixture(scope="module")
+def optimal(task):
+    return plan(task, Method.OPTIMAL)
+
+
+def test_compiled_stage_derivatives_match_casadi_ad(task):
+    """Oracle: the compiled, scattered Jacobian and Hessian equal CasADi's own AD of the NLP."""
+    small = dataclasses.replace(task, config=task.config.model_copy(
+        update={"optimal": task.config.optimal.model_copy(update={"intervals_per_phase": 4})}))
+    move = pp.moves_of(small)[1]
+    tr, objective = pp.build_move(small, move, [0.4, 0.8, 0.4])
+    w = tr.variables()
+    g_rest = ca.vertcat(*[c.g for c in tr.constraints])
+    g, jac_g, hess_lag = ocp.derivative_functions(tr, w, objective, g_rest)
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=w.shape[0]) * 0.3
+    x[:3] = [0.4, 0.8, 0.4]
+    lam_g = rng.normal(size=g.shape[0])
+    _, jac = jac_g(x, [])
+    np.testing.assert_allclose(np.array(jac), np.array(ca.Function("j", [w], [ca.jacobian(g, w)])(x)), atol=1e-9)
+    auto = ca.Function("h", [w], [ca.triu(ca.hessian(0.7 * objective + ca.dot(lam_g, g), w)[0])])(x)
+    np.testing.assert_allclose(np.array(hess_lag(x, [], 0.7, lam_g)), np.array(auto), rtol=1e-9, atol=1e-8)
+
+
+def test_plan_is_optimal_and_within_limits(task, optimal):
+    robot = task.robot
+    assert optimal.status.value == "optimal"
+    margin = task.config.optimal.drive_margin
+    peaks = reference_peaks(task, optimal)
+    # the integrated plan, between the nodes too, stays within the drive limits (planned with a margin)
+    assert peaks["motor_torque_nm"].max() <= margin * robot.max_torque + 1e-6
+    assert peaks["current_a"].max() <= robot.max_current
+    assert peaks["voltage_v"].max() <= robot.supply_voltage
+    assert np.all(peaks["motor_speed_rad_s"] <= robot.max_motor_speed)
+    assert np.all(peaks["spring_deflection_rad"] <= robot.max_deflection + 1e-9)
+    traj = optimal.trajectory
+    assert np.all(traj.q >= robot.q_lower - 1e-9) and np.all(traj.q <= robot.q_upper + 1e-9)
+    tips = np.array([robot.tip_position(q) for q in traj.q[::5]])
+    assert tips[:, 2].min() >= task.config.table_height - 1e-6
+    # it ends at full rest at home, with the springs settled
+    end = np.concatenate([traj.q[-1], traj.dq[-1], optimal.motor.theta[-1], optimal.motor.dtheta[-1]])
+    np.testing.assert_allclose(end, robot.rest_state(task.waypoints["home"].q), atol=1e-6)
+
+
+def test_corridors_and_waypoints(task, optimal):
+    robot, traj = task.robot, optimal.trajectory
+    tolerance = task.config.optimal.corridor_tolerance
+    for visit in traj.visits:
+        k = int(np.argmin(np.abs(traj.t - visit.time)))
+        assert np.linalg.norm(robot.tip_position(traj.q[k]) - visit.position) < 1e-4, visit.name
+    moving = [s for s in task.segments if s.kind is not SegmentKind.DWELL]
+    times = [v.time for v in traj.visits]
+    dwell_after = {"descend_pick": task.config.dwell.pick, "descend_place": task.config.dwell.place}
+    start = 0.0
+    for seg, end in zip(moving, times[1:]):
+        window = (traj.t >= start) & (traj.t <= end)
+        if seg.kind is SegmentKind.LINE:
+            target = task.waypoints[seg.end].position
+            tips = np.array([robot.tip_position(q) for q in traj.q[window]])
+            # between the nodes too: the corridor holds to within a millimetre
+            assert np.abs(tips[:, :2] - target[:2]).max() < tolerance + 1e-3, seg.name
+        start = end + dwell_after.get(seg.name, 0.0)
+
+
+def test_fine_reintegration_stays_near_the_nodes(task, optimal):
+    """Each interval re-integrated with 40 RK4 steps ends near the next node."""
+    fine = ocp.rk4_integrator(task.robot, 40)
+    worst = 0.0
+    for move, sol in zip(pp.moves_of(task), optimal.details["solution"].solutions):
+        tr, _ = pp.build_move(task, move, list(sol.T))
+        owner = tr.phase_of_interval()
+        for k in range(tr.intervals):
+            h = sol.T[owner[k]] / tr.phases[owner[k]].intervals
+            end = np.array(fine(sol.X[:, k], sol.U[:, k], h, tr.phases[owner[k]].payload)).ravel()
+            worst = max(worst, np.abs(end[:4] - sol.X[:4, k + 1]).max())
+    assert worst < 2e-3  # joint angles [rad]: one RK4 step per interval, measured ~1e-3
+
+
+def test_min_time_is_no_slower_than_toppra(task, optimal):
+    toppra = plan(task, Method.TOPPRA)
+    assert optimal.trajectory.duration <= toppra.trajectory.duration
+
+
+def test_simulator_verifies_the_plan(task, optimal):
+    """Plan torque as feed-forward with the paper's feedback: limits hold, the arm settles at place."""
+    settings = task.config.simulation.model_copy(update={"setpoint": "full", "feedforward": True})
+    sim = simulate(task.robot, planned_motion(optimal), settings, get_scenario("nominal"))
+    metrics = simulation_metrics(task.robot, sim, settings.settle_tolerance_mm)
+    lower, upper = drive_torque_limits(task.robot, sim.x[:, 12:])
+    assert np.all(sim.tau_m <= upper + 1e-9) and np.all(sim.tau_m >= lower - 1e-9)
+    assert metrics["saturation_share"] == 0.0
+    assert metrics["residual_oscillation_place_mm"] < 1.0
+    assert metrics["residual_oscillation_mm"] < 1.0
+    assert metrics["max_tip_error_mm"] < 5.0
+
+
+def test_warm_start_from_a_moved_place_point(task, optimal, tmp_path):
+    raw = yaml.safe_load(TASK.read_text())
+    raw["place"]["position"] = [0.45, 0.28, 0.05]
+    moved = ROOT / "configs" / f".moved_{tmp_path.name}.yaml"
+    moved.write_text(yaml.safe_dump(raw))
+    try:
+        moved_task = load_task(moved)
+    finally:
+        moved.unlink()
+    warm = plan(moved_task, Method.OPTIMAL, warm_start=optimal)
+    cold_iterations = optimal.details["iterations"]
+    assert warm.status.value == "optimal"
+    assert warm.details["iterations"] < 0.5 * cold_iterations
+    place = next(v for v in warm.trajectory.visits if v.name == "place")
+    np.testing.assert_allclose(place.position, [0.45, 0.28, 0.05])
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=ROOT)
+
+
+def test_plan_optimal_cli_summary(tmp_path):
+    result = run_cli("plan", TASK, "--method", "optimal", "--out", tmp_path)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "optimal" / "summary.json").read_text())
+    assert summary["status"] == "optimal"
+    for key in ("iterations", "solve_time_s", "objective", "duration_s", "waypoints"):
+        assert key in summary
+    assert summary["iterations"] > 0 and summary["duration_s"] > 1.0
+
+
+def test_payload_beyond_the_motors_is_infeasible_exit_3(tmp_path):
+    text = TASK.read_text().replace("payload_kg: 0.5", "payload_kg: 2.5", 1)
+    bad = ROOT / "configs" / f".heavy_{tmp_path.name}.yaml"
+    bad.write_text(text)
+    try:
+        result = run_cli("plan", bad, "--method", "optimal", "--out", tmp_path / "out")
+    finally:
+        bad.unlink()
+    assert result.returncode == 3
+    line = result.stderr.strip()
+    assert line.startswith("error: infeasible: motor torque joint 2") and "\n" not in line
+    assert not (tmp_path / "out").exists()
