@@ -16,9 +16,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# plan the default task with all four methods (optimal included), simulate and verify each,
+# print the comparison table, write plots to out/; then gate on the optimal plan's limits
 plan: $(STAMP)
-	$(BIN)/biorob-ocp model configs/robots/biorob_x4.yaml
-	$(BIN)/biorob-ocp plan $(CONFIG) --method filtered-cubic --out $(OUT)
+	$(BIN)/biorob-ocp compare $(CONFIG) --out $(OUT)
+	$(BIN)/biorob-ocp check $(CONFIG) --out $(OUT)/check --junit $(OUT)/check/junit.xml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -95,7 +95,48 @@ def bench_timing(repeats: int) -> None:
               f"duration {result.trajectory.duration:6.3f} s")
 
 
-BENCHES = {"timing": bench_timing, "sim": bench_sim}
+def bench_ocp(repeats: int) -> None:
+    import yaml
+
+    from biorob_ocp import ocp
+    from biorob_ocp.problems import pick_place as pp
+
+    task = load_task(TASK)
+    guess = plan(task, Method.RUCKIG)
+    windows = pp._windows(task, guess.trajectory, sum(task.config.retiming.time_constants))
+    cfg = task.config.optimal
+    intervals = len([s for s in task.segments if s.kind.value != "dwell"]) * cfg.intervals_per_phase
+    print(f"ocp: default pick-and-place, {intervals} intervals in 3 moves, IPOPT (MUMPS), one core")
+    results = [plan(task, Method.OPTIMAL) for _ in range(repeats)]
+    solve = float(np.median([r.details["solve_time_s"] for r in results]))
+    total = float(np.median([r.plan_time_s for r in results]))
+    print(f"  cold: solve {solve:.2f} s, {results[0].details['iterations']} iterations, plan incl. guess and set-up "
+          f"{total:.2f} s, motion {results[0].trajectory.duration:.3f} s")
+    raw = yaml.safe_load(TASK.read_text())
+    raw["place"]["position"] = [0.45, 0.28, 0.05]
+    moved_path = TASK.with_name(".bench_moved.yaml")
+    moved_path.write_text(yaml.safe_dump(raw))
+    try:
+        moved = load_task(moved_path)
+    finally:
+        moved_path.unlink()
+    warm = [plan(moved, Method.OPTIMAL, warm_start=results[0]) for _ in range(repeats)]
+    print(f"  warm start (place moved by 3 cm): solve {np.median([w.details['solve_time_s'] for w in warm]):.2f} s, "
+          f"{warm[0].details['iterations']} iterations")
+    move = pp.moves_of(task)[0]
+    tr, objective = pp.build_move(task, move, [b - a for a, b in windows[:2]])
+    start_guess = pp.guess_from_plan(tr, guess.trajectory, guess.motor, windows[:2])
+    timings = {}
+    for compiled in (True, False):
+        sols = [ocp.solve(tr, objective, move.x_start, move.x_end, start_guess, margin=cfg.drive_margin,
+                          compiled_derivatives=compiled) for _ in range(repeats)]
+        timings[compiled] = (float(np.median([s.solve_time_s for s in sols])), sols[0].iterations)
+    (fast, it_fast), (slow, it_slow) = timings[True], timings[False]
+    print(f"  move 1, compiled stage derivatives {fast:.2f} s ({it_fast} it) vs CasADi AD {slow:.2f} s "
+          f"({it_slow} it): {slow / fast:.1f}x")
+
+
+BENCHES = {"timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp}
 
 
 def main() -> None:

@@ -49,7 +49,8 @@ METHODS = ["filtered-cubic", "ruckig", "toppra", "optimal"]
 def _cmd_simulate(args) -> int:
     from pathlib import Path
 
-    from .planning import Method, plan, planned_motion
+    from .planning import Method, plan, plan_summary, planned_motion
+    from .report import rest_windows
     from .results import read_trajectory_csv
     from .sim import get_scenario, simulate, simulation_metrics, write_simulation
     from .task import load_task
@@ -61,10 +62,12 @@ def _cmd_simulate(args) -> int:
     if args.trajectory:
         motion, label = read_trajectory_csv(args.trajectory, task.robot.n), "trajectory"
     else:
-        motion, label = planned_motion(plan(task, Method(args.method))), args.method
+        planned = plan(task, Method(args.method))
+        motion, label = planned_motion(planned), args.method
     sim = simulate(task.robot, motion, settings, scenario)
-    metrics = {"method": label, "scenario": scenario_name, **simulation_metrics(task.robot, sim,
-                                                                                 settings.settle_tolerance_mm)}
+    windows = None if args.trajectory else rest_windows(task, plan_summary(task, planned)["waypoints"], sim.t[-1])
+    metrics = {"method": label, "scenario": scenario_name,
+               **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows)}
     target = write_simulation(sim, metrics, Path(args.out) / label / scenario_name)
     if sim.diverged:
         print(f"error: simulation diverged at t = {sim.t[-1]:.3f} s: {sim.diverged}; partial result in {target}",
@@ -73,6 +76,74 @@ def _cmd_simulate(args) -> int:
     print(f"{label} / {scenario_name}: max joint error {metrics['max_joint_error_rad']:.4f} rad, "
           f"max tip error {metrics['max_tip_error_mm']:.1f} mm, residual oscillation "
           f"{metrics['residual_oscillation_mm']:.2f} mm -> {target}")
+    return ExitCode.OK
+
+
+def _scenarios(task, names):
+    from .sim import get_scenario
+
+    names = names or [task.config.simulation.scenario]
+    for name in names:
+        get_scenario(name, task.config.scenarios)  # unknown names are bad input: exit 2 before any work
+    return names
+
+
+def _cmd_check(args) -> int:
+    from pathlib import Path
+
+    from .planning import Method
+    from .report import run_methods
+    from .results import atomic_directory, write_json
+    from .task import load_task
+    from .verify import checks_as_dicts, write_junit
+
+    task = load_task(args.config)
+    methods = [Method(m) for m in (args.method or ["optimal"])]
+    scenarios = _scenarios(task, args.scenario)
+    out = Path(args.out)
+    with atomic_directory(out) as tmp:
+        runs = run_methods(task, methods, scenarios, tmp, previous=out if out.is_dir() else None,
+                           progress=not args.quiet)
+        constraints = [c for run in runs for c in checks_as_dicts(run.checks, method=run.method.value,
+                                                                  scenario=run.scenario)]
+        passed = all(run.passed for run in runs)
+        write_json(tmp / "verification.json", {
+            "passed": passed, "task": str(task.path), "robot": task.robot.name,
+            "runs": [{"method": r.method.value, "scenario": r.scenario, "passed": r.passed} for r in runs],
+            "constraints": constraints})
+    if args.junit:
+        junit = Path(args.junit)
+        junit.parent.mkdir(parents=True, exist_ok=True)
+        partial = junit.with_name(f".{junit.name}.tmp")
+        write_junit(partial, {(r.method.value, r.scenario): r.checks for r in runs})
+        partial.replace(junit)
+    for run in runs:
+        failed = [c for c in run.checks if not c.passed]
+        verdict = "all limits hold" if not failed else "violated: " + ", ".join(
+            f"{c.name}{'' if c.joint is None else f' joint {c.joint}'} ({c.max:.4g} > {c.limit:.4g} {c.unit})"
+            for c in failed[:4])
+        print(f"{run.method.value} / {run.scenario}: {len(run.checks)} constraints, {verdict}")
+    print(f"verification: {'passed' if passed else 'FAILED'} -> {out / 'verification.json'}")
+    return ExitCode.OK if passed else ExitCode.LIMIT_VIOLATED
+
+
+def _cmd_compare(args) -> int:
+    from pathlib import Path
+
+    from .planning import Method
+    from .report import comparison_markdown, run_methods, write_comparison
+    from .results import atomic_directory
+    from .task import load_task
+
+    task = load_task(args.config)
+    scenarios = _scenarios(task, args.scenario and [args.scenario])
+    out = Path(args.out)
+    with atomic_directory(out) as tmp:
+        runs = run_methods(task, [Method(m) for m in METHODS], scenarios, tmp,
+                           previous=out if out.is_dir() else None, progress=not args.quiet)
+        data = write_comparison(task, runs, tmp)
+    print(comparison_markdown(data))
+    print(f"comparison -> {out / 'comparison.md'}, {out / 'comparison.json'} and PNG plots")
     return ExitCode.OK
 
 
@@ -99,6 +170,22 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--scenario", help="nominal, disturbance, model-error, payload-error or one of the task's")
     simulate.add_argument("--out", default="out", help="output folder (default: out)")
     simulate.set_defaults(run=_cmd_simulate)
+
+    check = sub.add_parser("check", help="plan, simulate and verify every limit; exit 1 if one is violated")
+    check.add_argument("config", help="task config (YAML)")
+    check.add_argument("--out", required=True, help="output folder; plans already in it are reused")
+    check.add_argument("--method", action="append", choices=METHODS, help="repeatable; default: optimal")
+    check.add_argument("--scenario", action="append", help="repeatable; default: the task's scenario")
+    check.add_argument("--junit", help="also write JUnit XML here (one test case per constraint)")
+    check.add_argument("--quiet", action="store_true", help="no progress display")
+    check.set_defaults(run=_cmd_check)
+
+    compare = sub.add_parser("compare", help="all four methods on one task: comparison.json/.md and plots")
+    compare.add_argument("config", help="task config (YAML)")
+    compare.add_argument("--out", required=True, help="output folder")
+    compare.add_argument("--scenario", help="default: the task's scenario")
+    compare.add_argument("--quiet", action="store_true", help="no progress display")
+    compare.set_defaults(run=_cmd_compare)
     return parser
 
 

@@ -333,7 +333,7 @@ class OptimalSettings(Strict):
     drive_margin: Annotated[float, Field(gt=0, le=1)] = Field(
         0.9, description="plan within this share of the torque, current, voltage and speed limits: room for "
                          "the feedback, and for the motor speed between the shooting nodes")
-    solver: Literal["ipopt", "fatrop", "sqp"] = "ipopt"
+    solver: Literal["ipopt"] = "ipopt"  # FATROP and sqpmethod/OSQP: see the README's known limits
     max_iterations: Annotated[int, Field(ge=1)] = 300
     tolerance: Positive = 1e-6
     initial_guess: Literal["ruckig", "toppra"] = "ruckig"
@@ -396,6 +396,13 @@ class SimulationSettings(Strict):
     settle_tolerance_mm: Positive = 1.0
 
 
+class VerificationSettings(Strict):
+    """What ``biorob-ocp check`` accepts beyond the robot's own limits."""
+
+    waypoint_tolerance_mm: Positive = Field(2.0, description="tip at pick/place, late in the dwell")
+    residual_oscillation_mm: Positive = Field(1.0, description="tip peak-to-peak at rest after arriving")
+
+
 class TaskConfig(Strict):
     robot: str = Field(description="robot config, relative to the task file")
     payload_kg: NonNegative = 0.5
@@ -413,4 +420,5 @@ class TaskConfig(Strict):
     retiming: RetimingSettings = RetimingSettings()
     optimal: OptimalSettings = OptimalSettings()
     simulation: SimulationSettings = SimulationSettings()
+    verification: VerificationSettings = VerificationSettings()
     scenarios: dict[str, ScenarioConfig] = Field(default_factory=dict, description="extra named scenarios")

@@ -9,7 +9,7 @@ Small pieces that follow the transcription, composed by ``problems/``:
   own (free or fixed) durations, continuity and residual constraints;
 - constraint builders: drive limits (torque, current, voltage, motor speed), spring deflection,
   tip height, straight corridors, tip targets;
-- :func:`solve`: IPOPT (default), FATROP or SQP with OSQP, with a status Enum.
+- :func:`solve`: IPOPT with the compiled derivatives, with a status Enum.
 """
 
 from __future__ import annotations
@@ -342,16 +342,6 @@ def solver_options(solver: str, max_iterations: int, tolerance: float) -> tuple[
         return "ipopt", {"ipopt.max_iter": max_iterations, "ipopt.tol": tolerance, "ipopt.print_level": 0,
                          "ipopt.sb": "yes", "print_time": False,
                          }
-    if solver == "sqp":
-        return "sqpmethod", {"qpsol": "osqp", "max_iter": max_iterations, "tol_pr": tolerance, "tol_du": 1e-4,
-                             "print_header": False, "print_iteration": False, "print_status": False,
-                             "print_time": False, "convexify_strategy": "eigen-clip",
-                             "qpsol_options": {"error_on_fail": False, "osqp": {"verbose": False,
-                                                                                "eps_abs": 1e-8, "eps_rel": 1e-8,
-                                                                                "max_iter": 20000}}}
-    if solver == "fatrop":
-        return "fatrop", {"structure_detection": "auto", "print_time": False, "fatrop.print_level": 0,
-                          "fatrop.max_iter": max_iterations, "fatrop.tol": tolerance}
     raise ValueError(f"unknown solver {solver}")
 
 
@@ -417,9 +407,11 @@ def derivative_functions(tr: Transcription, w: ca.MX, f: ca.MX, g_rest: ca.MX) -
 
 def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.ndarray, guess: np.ndarray,
           solver: str = "ipopt", max_iterations: int = 500, tolerance: float = 1e-6,
-          multipliers: tuple[np.ndarray, np.ndarray] | None = None, margin: float = 1.0) -> Solution:
+          multipliers: tuple[np.ndarray, np.ndarray] | None = None, margin: float = 1.0,
+          compiled_derivatives: bool = True) -> Solution:
     """Solve the transcription from ``guess`` (a flat vector in :meth:`Transcription.variables`
-    order); optionally warm-started with the multipliers of a previous solution."""
+    order); optionally warm-started with the multipliers of a previous solution.
+    ``compiled_derivatives=False`` lets CasADi differentiate the NLP itself (for benchmarks)."""
     start = time.perf_counter()
     w = tr.variables()
     g_rest = ca.vertcat(*[c.g for c in tr.constraints])
@@ -431,9 +423,9 @@ def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.nd
     ubg = np.concatenate([c.upper for c in blocks])
     lbx, ubx = variable_bounds(tr, x_start, x_end, margin)
     plugin, options = solver_options(solver, max_iterations, tolerance)
-    if plugin == "ipopt":
+    if compiled_derivatives:
         options.update({"jac_g": jac_g, "hess_lag": hess_lag})
-    if multipliers is not None and plugin == "ipopt":
+    if multipliers is not None:
         options.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
                         "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4})
     nlp = ca.nlpsol("pick_place", plugin, {"x": w, "f": objective, "g": g}, options)

@@ -100,6 +100,7 @@ def plan_summary(task: Task, p: Plan) -> dict:
         "duration_s": p.trajectory.duration,
         "plan_time_s": p.plan_time_s,
         "task": str(task.path),
+        "config_hash": task.config_hash,
         "robot": task.robot.name,
         "payload_kg": task.payload,
         "waypoints": [{"name": v.name, "time_s": v.time, "position": v.position} for v in p.trajectory.visits],

@@ -62,6 +62,14 @@ class Task:
     def payload(self) -> float:
         return self.config.payload_kg
 
+    @property
+    def config_hash(self) -> str:
+        """Fingerprint of the task and robot files: a plan made from them can be reused."""
+        import hashlib
+
+        robot = (self.path.parent / self.config.robot).resolve()
+        return hashlib.sha256(self.path.read_bytes() + robot.read_bytes()).hexdigest()[:16]
+
     def line_segments(self) -> list[Segment]:
         return [s for s in self.segments if s.kind is SegmentKind.LINE]
 

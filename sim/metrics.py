@@ -56,9 +56,14 @@ def _peak_to_peak_mm(points: np.ndarray) -> float:
     return float(1e3 * np.ptp(points, axis=0).max()) if len(points) else 0.0
 
 
-def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: float) -> dict:
+def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: float,
+                       windows: dict[str, tuple[float, float]] | None = None) -> dict:
     """RMS/max joint error, tip error, overshoot, residual oscillation, settle time, drive peaks,
-    saturation share and electrical energy of a run."""
+    saturation share and electrical energy of a run.
+
+    ``windows`` ``{"place": (t0, t1), "final": (t0, t1)}`` [s]: where the plan says the arm is at
+    rest at place and, finally, home; without them the rests are found in the reference.
+    """
     n, count = robot.n, len(sim.t)
     dt = float(sim.t[1] - sim.t[0])
     q_d = sim.reference.q[:count]
@@ -78,8 +83,16 @@ def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: 
         direction = np.sign(q_d[rest.start] - q_d[before])
         beyond = direction * (sim.q[rest.start:rest.end] - q_d[rest.start])
         overshoot = max(overshoot, float(np.max(beyond, initial=0.0)))
-    final = phases[-1] if phases and phases[-1].end == count else None
-    place = place_rest(sim, phases)
+    if windows is not None:
+        def window(name):
+            t0, t1 = windows[name]
+            inside = np.flatnonzero((sim.t >= t0) & (sim.t <= t1))
+            return Rest(int(inside[0]), int(inside[-1]) + 1) if inside.size else None
+
+        final, place = window("final"), window("place")
+    else:
+        final = phases[-1] if phases and phases[-1].end == count else None
+        place = place_rest(sim, phases)
     settle = float("nan")
     if final is not None:
         outside = np.flatnonzero(tip_error[final.start:] > settle_tolerance_mm)
