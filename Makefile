@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CONFIG ?= configs/pick_place.yaml
 OUT ?= out
 
-.PHONY: install plan test bench model clean
+.PHONY: install plan test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)

@@ -171,21 +171,20 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--out", default="out", help="output folder (default: out)")
     simulate.set_defaults(run=_cmd_simulate)
 
-    check = sub.add_parser("check", help="plan, simulate and verify every limit; exit 1 if one is violated")
-    check.add_argument("config", help="task config (YAML)")
-    check.add_argument("--out", required=True, help="output folder; plans already in it are reused")
+    def batch(name, help_text, run):
+        command = sub.add_parser(name, help=help_text)
+        command.add_argument("config", help="task config (YAML)")
+        command.add_argument("--out", required=True, help="output folder; plans already in it are reused")
+        command.add_argument("--quiet", action="store_true", help="no progress display")
+        command.set_defaults(run=run)
+        return command
+
+    check = batch("check", "plan, simulate and verify every limit; exit 1 if one is violated", _cmd_check)
     check.add_argument("--method", action="append", choices=METHODS, help="repeatable; default: optimal")
     check.add_argument("--scenario", action="append", help="repeatable; default: the task's scenario")
     check.add_argument("--junit", help="also write JUnit XML here (one test case per constraint)")
-    check.add_argument("--quiet", action="store_true", help="no progress display")
-    check.set_defaults(run=_cmd_check)
-
-    compare = sub.add_parser("compare", help="all four methods on one task: comparison.json/.md and plots")
-    compare.add_argument("config", help="task config (YAML)")
-    compare.add_argument("--out", required=True, help="output folder")
-    compare.add_argument("--scenario", help="default: the task's scenario")
-    compare.add_argument("--quiet", action="store_true", help="no progress display")
-    compare.set_defaults(run=_cmd_compare)
+    batch("compare", "all four methods on one task: comparison.json/.md and plots", _cmd_compare).add_argument(
+        "--scenario", help="default: the task's scenario")
     return parser
 
 

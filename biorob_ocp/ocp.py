@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from .model import RobotModel
+from .symbolic import rk4
 
 
 class SolveStatus(Enum):
@@ -109,16 +110,8 @@ def rk4_integrator(robot: RobotModel, substeps: int) -> ca.Function:
     """``(x, u, h, payload) -> x_next``: plain RK4 on the explicit ODE (verification, output)."""
     n = robot.n
     x, u, h, payload = ca.SX.sym("x", 4 * n), ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("payload")
-    ode = robot.symbolic.ode
-    zero = ca.DM.zeros(n)
-    step = h / substeps
-    state = x
-    for _ in range(substeps):
-        k1 = ode(state, u, zero, payload)
-        k2 = ode(state + 0.5 * step * k1, u, zero, payload)
-        k3 = ode(state + 0.5 * step * k2, u, zero, payload)
-        k4 = ode(state + step * k3, u, zero, payload)
-        state = state + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    ode, zero = robot.symbolic.ode, ca.DM.zeros(n)
+    state = rk4(lambda s: ode(s, u, zero, payload), x, h, substeps)
     return ca.Function("rk4", [x, u, h, payload], [state], ["x", "u", "h", "payload"], ["x_next"])
 
 

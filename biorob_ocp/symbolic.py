@@ -101,6 +101,18 @@ def rnea(model: pin.Model, q, dq, ddq, payload=0.0, payload_position=None, with_
     return ca.vertcat(*torques)
 
 
+def rk4(xdot, x, h, substeps: int = 1):
+    """``substeps`` classic RK4 steps of total length h for ``x' = xdot(x)`` (CasADi or numpy)."""
+    step = h / substeps
+    for _ in range(substeps):
+        k1 = xdot(x)
+        k2 = xdot(x + 0.5 * step * k1)
+        k3 = xdot(x + 0.5 * step * k2)
+        k4 = xdot(x + step * k3)
+        x = x + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
 def _spring_vector(springs, values, method: str):
     return ca.vertcat(*[getattr(s, method)(values[i]) for i, s in enumerate(springs)])
 

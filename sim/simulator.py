@@ -17,6 +17,7 @@ import numpy as np
 from biorob_ocp.compile import compiled
 from biorob_ocp.model import RobotModel
 from biorob_ocp.results import PlannedMotion
+from biorob_ocp.symbolic import rk4
 
 from .controller import ControlReference, control_reference
 from .scenarios import external_torque, plant_robot
@@ -68,13 +69,7 @@ def closed_loop_step(plant: RobotModel, dt: float, substeps: int, resolution: fl
     integral = integral + ca.if_else(saturated, 0, dt * (q_d - measured[:n]))
 
     ode = plant.symbolic.ode
-    h = dt / substeps
-    for _ in range(substeps):
-        k1 = ode(x, applied, tau_ext, payload)
-        k2 = ode(x + 0.5 * h * k1, applied, tau_ext, payload)
-        k3 = ode(x + 0.5 * h * k2, applied, tau_ext, payload)
-        k4 = ode(x + h * k3, applied, tau_ext, payload)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = rk4(lambda state: ode(state, applied, tau_ext, payload), x, dt, substeps)
     return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured, integral), ca.vertcat(applied, command)],
                        ["s", "p"], ["s_next", "y"])
 

@@ -1,5 +1,7 @@
 """Shared fixtures: the reference BioRob model and a seeded random generator."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,11 +11,25 @@ from biorob_ocp import load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT_CONFIG = ROOT / "configs" / "robots" / "biorob_x4.yaml"
+TASK = ROOT / "configs" / "pick_place.yaml"
+
+
+def run_cli(*args):
+    """Run ``biorob-ocp`` in a subprocess from the repository root."""
+    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=ROOT)
 
 
 @pytest.fixture(scope="session")
 def robot():
     return load_robot(ROBOT_CONFIG)
+
+
+@pytest.fixture(scope="session")
+def task():
+    from biorob_ocp.task import load_task
+
+    return load_task(TASK)
 
 
 @pytest.fixture
@@ -32,12 +48,9 @@ def random_state(robot, rng, spread=1.0):
 
 def rk4(f, x, dt, steps):
     """Fixed-step RK4 of ``xdot = f(x)``; returns the trajectory, shape (steps + 1, len(x))."""
+    from biorob_ocp.symbolic import rk4 as rk4_step
+
     out = [x]
     for _ in range(steps):
-        k1 = f(x)
-        k2 = f(x + 0.5 * dt * k1)
-        k3 = f(x + 0.5 * dt * k2)
-        k4 = f(x + dt * k3)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out.append(x)
+        out.append(rk4_step(f, out[-1], dt))
     return np.array(out)

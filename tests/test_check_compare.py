@@ -1,27 +1,24 @@
 """``biorob-ocp check`` and ``compare``: exit codes, verification.json, JUnit, comparison, plots."""
 
 import json
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
-
-TASK = ROOT / "configs" / "pick_place.yaml"
+from conftest import run_cli as _run_cli, ROOT, TASK
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args), "--quiet"],
-                          capture_output=True, text=True, cwd=ROOT)
+
+
+def run_quiet(*args):
+    return _run_cli(*args, "--quiet")
 
 
 @pytest.fixture(scope="module")
 def compared(tmp_path_factory):
     out = tmp_path_factory.mktemp("compare") / "out"
-    result = run_cli("compare", TASK, "--out", out)
+    result = run_quiet("compare", TASK, "--out", out)
     assert result.returncode == 0, result.stderr
     return out, result
 
@@ -66,7 +63,7 @@ def test_a_comparison_value_recomputed_from_the_simulation_csv(compared):
 
 def test_check_passes_the_optimal_plan_and_writes_junit(tmp_path):
     junit = tmp_path / "junit.xml"
-    result = run_cli("check", TASK, "--out", tmp_path / "out", "--junit", junit)
+    result = run_quiet("check", TASK, "--out", tmp_path / "out", "--junit", junit)
     assert result.returncode == 0, result.stdout + result.stderr
     verification = json.loads((tmp_path / "out" / "verification.json").read_text())
     assert verification["passed"] is True
@@ -80,7 +77,7 @@ def test_check_passes_the_optimal_plan_and_writes_junit(tmp_path):
     # a second check reuses the plan already in the folder (same config): the same figures, up to
     # the CSV's 10 significant digits
     plan_before = (tmp_path / "out" / "optimal" / "trajectory.csv").read_bytes()
-    again = run_cli("check", TASK, "--out", tmp_path / "out")
+    again = run_quiet("check", TASK, "--out", tmp_path / "out")
     assert again.returncode == 0
     assert (tmp_path / "out" / "optimal" / "trajectory.csv").read_bytes() == plan_before
     rerun = json.loads((tmp_path / "out" / "verification.json").read_text())["constraints"]
@@ -95,7 +92,7 @@ def test_check_exits_1_on_a_baseline_timed_too_fast(tmp_path):
     fast = ROOT / "configs" / f".fast_{tmp_path.name}.yaml"
     fast.write_text(text)
     try:
-        result = run_cli("check", fast, "--out", tmp_path / "out", "--method", "filtered-cubic",
+        result = run_quiet("check", fast, "--out", tmp_path / "out", "--method", "filtered-cubic",
                          "--junit", tmp_path / "junit.xml")
     finally:
         fast.unlink()
@@ -120,7 +117,7 @@ def test_bad_input_is_exit_2_and_leaves_the_folder_alone(tmp_path, command, edit
     bad = ROOT / "configs" / f".bad_{command}_{tmp_path.name}.yaml"
     bad.write_text(TASK.read_text().replace(edit[0], edit[1], 1))
     try:
-        result = run_cli(command, bad, "--out", out)
+        result = run_quiet(command, bad, "--out", out)
     finally:
         bad.unlink()
     assert result.returncode == 2

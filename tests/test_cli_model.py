@@ -1,16 +1,10 @@
 """``biorob-ocp model``: the summary, and one-line errors with exit code 2 on bad robot configs."""
 
-import subprocess
-import sys
 
 import pytest
 
-from conftest import ROBOT_CONFIG
+from conftest import ROBOT_CONFIG, run_cli
 
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
-                          capture_output=True, text=True)
 
 
 def test_model_summary_prints_every_joint():

@@ -3,8 +3,6 @@ verification in the simulator, warm start, infeasibility."""
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import casadi as ca
 import numpy as np
@@ -17,14 +15,8 @@ from biorob_ocp.problems import pick_place as pp
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from biorob_ocp.sim.simulator import drive_torque_limits
 from biorob_ocp.task import SegmentKind, load_task
-from conftest import ROOT
+from conftest import ROOT, TASK, run_cli
 
-TASK = ROOT / "configs" / "pick_place.yaml"
-
-
-@pytest.fixture(scope="module")
-def task():
-    return load_task(TASK)
 
 
 @pytest.fixture(scope="module")
@@ -139,10 +131,6 @@ def test_warm_start_from_a_moved_place_point(task, optimal, tmp_path):
     place = next(v for v in warm.trajectory.visits if v.name == "place")
     np.testing.assert_allclose(place.position, [0.45, 0.28, 0.05])
 
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=ROOT)
 
 
 def test_plan_optimal_cli_summary(tmp_path):

@@ -1,7 +1,5 @@
 """Ruckig and TOPPRA along the task's path: limits on a fine grid, durations, waypoints, errors."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pinocchio as pin
@@ -10,7 +8,7 @@ import pytest
 from biorob_ocp.planning import Method, plan
 from biorob_ocp.retiming import joint_limits
 from biorob_ocp.task import SegmentKind, load_task
-from conftest import ROOT
+from conftest import ROOT, TASK, run_cli
 
 TASKS = ["pick_place.yaml", "long_transfer.yaml", "heavy_payload.yaml"]
 
@@ -90,10 +88,6 @@ def test_lines_stay_straight(planned, method):
             offset = tips - a
             assert np.linalg.norm(offset - np.outer(offset @ d, d), axis=1).max() < 0.5e-3
 
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=ROOT)
 
 
 @pytest.mark.parametrize("method", ["ruckig", "toppra"])

@@ -2,8 +2,6 @@
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -15,17 +13,11 @@ from biorob_ocp.sim import (closed_loop_step, drive_torque_limits, get_scenario,
 from biorob_ocp.sim.controller import lqr_gains
 from biorob_ocp.sim.simulator import rollout
 from biorob_ocp.task import load_task
-from conftest import ROOT, random_state
+from conftest import TASK, random_state, run_cli
 
-TASK = ROOT / "configs" / "pick_place.yaml"
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
 N_PARAMS = 53
 PAPER = {"setpoint": "steady-state", "feedforward": False}  # the paper's controller: eq 15, gravity compensation
-
-
-@pytest.fixture(scope="module")
-def task():
-    return load_task(TASK)
 
 
 def hold(robot, q, seconds, payload=0.0, dt=1e-3):
@@ -145,10 +137,6 @@ def test_batched_lqr_matches_scipy(rng):
         p = solve_continuous_are(a[i], b[i], q, np.array([[2.0]]))
         np.testing.assert_allclose(gains[i], (b[i].T @ p).ravel() / 2.0, rtol=1e-8)
 
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=ROOT)
 
 
 def test_simulate_cli_writes_csv_and_metrics(tmp_path):

@@ -2,8 +2,6 @@
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,14 +10,8 @@ from biorob_ocp.inverse import motor_reference
 from biorob_ocp.kinematics import DifferentialIK, solve_ik
 from biorob_ocp.task import SegmentKind, load_task
 from biorob_ocp.timing import filter_derivatives, filtered_cubic, knots_from_speed_rule, piecewise_cubic
-from conftest import ROOT
+from conftest import ROOT, TASK, run_cli
 
-TASK = ROOT / "configs" / "pick_place.yaml"
-
-
-@pytest.fixture(scope="module")
-def task():
-    return load_task(TASK)
 
 
 @pytest.fixture(scope="module")
@@ -140,10 +132,6 @@ def test_steady_state_reference_is_eq15(task, baseline):
         q, payload = baseline.q[i], baseline.payload[0, i]
         np.testing.assert_allclose(ref.theta[i], robot.equilibrium_motor_angles(q, payload), atol=1e-12)
 
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=ROOT)
 
 
 def test_plan_filtered_cubic_writes_the_contract(tmp_path):
