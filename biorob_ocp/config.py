@@ -333,8 +333,10 @@ class OptimalSettings(Strict):
     drive_margin: Annotated[float, Field(gt=0, le=1)] = Field(
         0.9, description="plan within this share of the torque, current, voltage and speed limits: room for "
                          "the feedback, and for the motor speed between the shooting nodes")
+    reintegration_tolerance: Positive = Field(
+        0.01, description="largest joint-angle gap [rad] of a shooting node to its fine re-integration")
     solver: Literal["ipopt"] = "ipopt"  # FATROP and sqpmethod/OSQP: see the README's known limits
-    max_iterations: Annotated[int, Field(ge=1)] = 300
+    max_iterations: Annotated[int, Field(ge=1)] = 1000
     tolerance: Positive = 1e-6
     initial_guess: Literal["ruckig", "toppra"] = "ruckig"
 

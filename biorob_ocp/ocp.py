@@ -30,6 +30,7 @@ class SolveStatus(Enum):
     OPTIMAL = "optimal"
     INFEASIBLE = "infeasible"
     MAX_ITERATIONS = "max_iterations"
+    INACCURATE = "inaccurate"   # solved, but the fine re-integration leaves the nodes
     FAILED = "failed"
 
 
@@ -281,6 +282,15 @@ def variable_bounds(tr: Transcription, x_start: np.ndarray, x_end: np.ndarray, m
     return lower, upper
 
 
+def reintegration_error(tr: Transcription, sol: "Solution", substeps: int = 20) -> np.ndarray:
+    """Per interval, the largest joint-angle gap [rad] between the next node and the interval
+    re-integrated with ``substeps`` RK4 steps on the explicit ODE, shape (N,)."""
+    fine = rk4_integrator(tr.robot, substeps).map(tr.intervals)
+    lengths = np.array([sol.T[i] / tr.phases[i].intervals for i in tr.phase_of_interval()])
+    ends = np.array(fine(sol.X[:, :-1], sol.U, lengths[None, :], tr.payloads()[None, :]))
+    return np.abs(ends[: tr.robot.n] - sol.X[: tr.robot.n, 1:]).max(axis=0)
+
+
 # ----------------------------------------------------------------------------- objectives
 def min_time(tr: Transcription) -> ca.MX:
     return ca.sum1(tr.T)
@@ -314,6 +324,7 @@ class Solution:
     worst_constraint: str
     worst_violation: float
     multipliers: tuple[np.ndarray, np.ndarray]
+    phases: tuple[Phase, ...]
 
     def flat(self) -> np.ndarray:
         return np.concatenate([self.T, self.X.ravel(order="F"), self.U.ravel(order="F"), self.A.ravel(order="F")])
@@ -446,4 +457,4 @@ def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.nd
                     values[cut[1]:cut[2]].reshape(n, N, order="F"),
                     values[cut[2]:].reshape(4 * n * tr.substeps, N, order="F"), float(result["f"]),
                     int(stats.get("iter_count", -1)), solve_time, build, worst[0], worst[1],
-                    (np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel()))
+                    (np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel()), tr.phases)

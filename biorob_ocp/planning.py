@@ -64,6 +64,8 @@ def plan(task: Task, method: Method, warm_start=None) -> Plan:
         solved = solve_pick_place(task, guess, warm_start.details["solution"] if warm_start else None)
         details = {"iterations": solved.iterations, "solve_time_s": solved.solve_time_s,
                    "build_time_s": solved.build_time_s, "objective": solved.objective,
+                   "reintegration_error_rad": solved.reintegration_error_rad,
+                   "intervals": sum(len(s.U[0]) for s in solved.solutions),
                    "solver": task.config.optimal.solver, "objective_kind": task.config.optimal.objective,
                    "solution": solved}
         return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start, details)

@@ -57,8 +57,8 @@ def static_torque(robot: RobotModel, q, payload: float) -> np.ndarray:
     return robot.spring_torque_from_link_torque(robot.gravity(q, payload))
 
 
-def check_static_feasibility(task: Task) -> None:
-    """Every sample of the path must be holdable at rest within the motor torque limit.
+def check_static_feasibility(task: Task, share: float = 1.0) -> None:
+    """Every sample of the path must be holdable at rest within ``share`` of the motor torque limit.
 
     Raises
     ------
@@ -69,13 +69,15 @@ def check_static_feasibility(task: Task) -> None:
         payload = max(seg.payload)
         for q in seg.samples:
             torque = np.abs(static_torque(robot, q, payload))
-            if torque.max() > robot.max_torque:
+            if torque.max() > share * robot.max_torque:
                 j = int(np.argmax(torque))
+                limit = f"{robot.max_torque:g} Nm limit" if share == 1.0 else \
+                    f"planning margin {share:g} x {robot.max_torque:g} Nm"
                 raise InfeasibleError(
                     f"motor torque joint {j + 1} ({robot.joint_names[j]})",
                     f"holding the arm on '{seg.name}' towards '{seg.end}' with {payload:.2f} kg needs "
-                    f"{torque[j]:.2f} Nm, above the {robot.max_torque:g} Nm limit; lighten the payload or "
-                    "move the waypoint closer to the base")
+                    f"{torque[j]:.2f} Nm, above the {limit}; lighten the payload or move the waypoint "
+                    "closer to the base")
 
 
 def joint_limits(task: Task, seg: Segment) -> JointLimits:

@@ -18,6 +18,7 @@ payload ramp, torque by eq 14.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
@@ -55,7 +56,7 @@ class OptimalPlan:
     solve_time_s: float
     build_time_s: float
     objective: float
-    binding: str
+    reintegration_error_rad: float  # largest joint-angle gap of a node to its fine re-integration
 
 
 def moves_of(task: Task) -> list[Move]:
@@ -193,13 +194,13 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
     ``guess_plan`` is a :class:`~biorob_ocp.planning.Plan` (ruckig or toppra) used as the initial
     guess; ``warm_start``, a previous solution of the same task structure (e.g. a moved place point).
     """
-    check_static_feasibility(task)
     cfg, robot, dt = task.config.optimal, task.robot, task.config.sample_time
+    check_static_feasibility(task, cfg.drive_margin)
     windows = _windows(task, guess_plan.trajectory, sum(task.config.retiming.time_constants))
     moves = moves_of(task)
     dwells = [s for s in task.segments if s.kind is SegmentKind.DWELL]
     solutions, pieces, visits = [], [], [Visit("home", 0.0, task.waypoints["home"].position)]
-    clock, used = 0.0, 0
+    clock, used, accuracy = 0.0, 0, 0.0
     for m, move in enumerate(moves):
         move_windows = windows[used:used + len(move.segments)]
         used += len(move.segments)
@@ -211,6 +212,13 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
             guess, multipliers = guess_from_plan(tr, guess_plan.trajectory, guess_plan.motor, move_windows), None
         sol = ocp.solve(tr, objective, move.x_start, move.x_end, guess, cfg.solver, cfg.max_iterations,
                         cfg.tolerance, multipliers, cfg.drive_margin)
+        if sol.status is ocp.SolveStatus.OPTIMAL:
+            error = float(ocp.reintegration_error(tr, sol).max())
+            accuracy = max(accuracy, error)
+            if error > cfg.reintegration_tolerance:
+                sol = dataclasses.replace(sol, status=ocp.SolveStatus.INACCURATE, worst_constraint=(
+                    f"re-integration error {error:.3g} rad > {cfg.reintegration_tolerance:g}: the shooting "
+                    "intervals are too long; raise optimal.intervals_per_phase"), worst_violation=error)
         solutions.append(sol)
         if sol.status is not ocp.SolveStatus.OPTIMAL:
             break
@@ -237,7 +245,7 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
     payload = np.concatenate([p[3] for p in pieces] + [[moves[-1].payload]])
     trajectory, motor = _trajectory(robot, t, x, u, payload, tuple(visits))
     return OptimalPlan(status, tuple(solutions), trajectory, motor, total["iterations"], total["solve"],
-                       total["build"], total["objective"], "")
+                       total["build"], total["objective"], accuracy)
 
 
 def _trajectory(robot, t, x, u, payload, visits):
@@ -259,7 +267,6 @@ class OptimalControlFailure(InfeasibleError):
     """The solver did not find an optimal solution; names the constraint that binds most."""
 
     def __init__(self, status, constraint, violation, move, totals):
-        super().__init__(constraint, f"{status.value} in move {move} of 3 (largest violation "
-                                     f"{violation:.3g}: '{constraint}')")
+        super().__init__(constraint, f"{status.value} in move {move} of 3 (largest violation {violation:.3g})")
         self.status = status
         self.totals = totals

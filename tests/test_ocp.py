@@ -84,17 +84,17 @@ def test_corridors_and_waypoints(task, optimal):
 
 
 def test_fine_reintegration_stays_near_the_nodes(task, optimal):
-    """Each interval re-integrated with 40 RK4 steps ends near the next node."""
+    """Each interval re-integrated with 40 RK4 steps (written out here) ends near the next node."""
     fine = ocp.rk4_integrator(task.robot, 40)
     worst = 0.0
-    for move, sol in zip(pp.moves_of(task), optimal.details["solution"].solutions):
-        tr, _ = pp.build_move(task, move, list(sol.T))
-        owner = tr.phase_of_interval()
-        for k in range(tr.intervals):
-            h = sol.T[owner[k]] / tr.phases[owner[k]].intervals
-            end = np.array(fine(sol.X[:, k], sol.U[:, k], h, tr.phases[owner[k]].payload)).ravel()
+    for sol in optimal.details["solution"].solutions:
+        owner = np.concatenate([np.full(p.intervals, i) for i, p in enumerate(sol.phases)])
+        for k in range(len(owner)):
+            phase = sol.phases[owner[k]]
+            end = np.array(fine(sol.X[:, k], sol.U[:, k], sol.T[owner[k]] / phase.intervals, phase.payload)).ravel()
             worst = max(worst, np.abs(end[:4] - sol.X[:4, k + 1]).max())
-    assert worst < 2e-3  # joint angles [rad]: one RK4 step per interval, measured ~1e-3
+    assert worst < 2e-3  # joint angles [rad]: one RK4 step per interval, measured 7e-4
+    assert optimal.details["reintegration_error_rad"] == pytest.approx(worst, rel=0.05)
 
 
 def test_min_time_is_no_slower_than_toppra(task, optimal):
