@@ -103,7 +103,7 @@ def bench_ocp(repeats: int) -> None:
 
     task = load_task(TASK)
     guess = plan(task, Method.RUCKIG)
-    windows = pp._windows(task, guess.trajectory, sum(task.config.retiming.time_constants))
+    windows = pp.segment_windows(task, guess.trajectory, sum(task.config.retiming.time_constants))
     cfg = task.config.optimal
     intervals = len([s for s in task.segments if s.kind.value != "dwell"]) * cfg.intervals_per_phase
     print(f"ocp: default pick-and-place, {intervals} intervals in 3 moves, IPOPT (MUMPS), one core")

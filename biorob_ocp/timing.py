@@ -13,11 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.signal import lfilter, lfilter_zi
+from scipy.signal import lfilter
 
 from .task import SegmentKind, Task
 
-DERIVATIVES = 5  # q, dq, ddq, d3q, d4q: eq 14 needs the fourth derivative of q_d
 
 
 @dataclass(frozen=True)

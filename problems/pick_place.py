@@ -116,7 +116,7 @@ def _interp(t_new, t, values):
 def guess_from_plan(tr: ocp.Transcription, plan_traj: JointTrajectory, motor: MotorReference,
                     windows: list[tuple[float, float]]) -> np.ndarray:
     """A flat initial guess: the plan (ruckig/toppra through the inverse model) on the node grid."""
-    n, S = tr.robot.n, tr.substeps
+    S = tr.substeps
     t, x = plan_traj.t, np.column_stack([plan_traj.q, plan_traj.dq, motor.theta, motor.dtheta])
     node_t, stage_t = [], []
     for (t0, t1), phase in zip(windows, tr.phases):
@@ -134,7 +134,7 @@ def guess_from_plan(tr: ocp.Transcription, plan_traj: JointTrajectory, motor: Mo
                            A.reshape(A.shape[0], -1).T.ravel(order="F")])
 
 
-def _windows(task: Task, plan_traj: JointTrajectory, lag: float) -> list[tuple[float, float]]:
+def segment_windows(task: Task, plan_traj: JointTrajectory, lag: float) -> list[tuple[float, float]]:
     """Raw (unsmoothed) start and end times of each moving segment of a retimed plan: a segment
     ends at its visit, and starts where the previous one ended or, after a dwell, the dwell ended."""
     ends = [max(v.time - lag, 0.0) for v in plan_traj.visits[1:]]
@@ -185,7 +185,7 @@ def _dwell(task: Task, seg: Segment, t0: float, dt: float):
     jets[0] = seg.samples[0]
     ref = motor_reference(robot, JointTrajectory(t, jets, payload, ()))
     x = np.column_stack([jets[0], jets[1], ref.theta, ref.dtheta])
-    return t, x, ref.tau_m, payload[0], ref
+    return t, x, ref.tau_m, payload[0]
 
 
 def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = None) -> OptimalPlan:
@@ -196,7 +196,7 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
     """
     cfg, robot, dt = task.config.optimal, task.robot, task.config.sample_time
     check_static_feasibility(task, cfg.drive_margin)
-    windows = _windows(task, guess_plan.trajectory, sum(task.config.retiming.time_constants))
+    windows = segment_windows(task, guess_plan.trajectory, sum(task.config.retiming.time_constants))
     moves = moves_of(task)
     dwells = [s for s in task.segments if s.kind is SegmentKind.DWELL]
     solutions, pieces, visits = [], [], [Visit("home", 0.0, task.waypoints["home"].position)]
@@ -228,12 +228,12 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
             clock += sol.T[i]
             visits.append(Visit(seg.end, clock, task.waypoints[seg.end].position))
         if m < len(dwells):
-            td, xd, ud, pd, _ = _dwell(task, dwells[m], clock, dt)
+            td, xd, ud, pd = _dwell(task, dwells[m], clock, dt)
             pieces.append((np.concatenate([[clock], td]), np.vstack([x[-1], xd]),
                            np.vstack([static_torque(robot, x[-1, :robot.n], move.payload), ud]),
                            np.concatenate([[move.payload], pd])))
             clock += int(np.ceil(dwells[m].duration / dt - 1e-9)) * dt
-    status = solutions[-1].status if solutions[-1].status is not ocp.SolveStatus.OPTIMAL else ocp.SolveStatus.OPTIMAL
+    status = solutions[-1].status
     total = dict(iterations=sum(s.iterations for s in solutions), solve=sum(s.solve_time_s for s in solutions),
                  build=sum(s.build_time_s for s in solutions), objective=sum(s.objective for s in solutions))
     if status is not ocp.SolveStatus.OPTIMAL:

@@ -8,7 +8,7 @@ import pytest
 from biorob_ocp.planning import Method, plan
 from biorob_ocp.retiming import joint_limits
 from biorob_ocp.task import SegmentKind, load_task
-from conftest import ROOT, TASK, run_cli
+from conftest import ROOT, run_cli
 
 TASKS = ["pick_place.yaml", "long_transfer.yaml", "heavy_payload.yaml"]
 

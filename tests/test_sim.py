@@ -12,7 +12,6 @@ from biorob_ocp.results import PlannedMotion, trajectory_columns, write_csv
 from biorob_ocp.sim import (closed_loop_step, drive_torque_limits, get_scenario, simulate, simulation_metrics)
 from biorob_ocp.sim.controller import lqr_gains
 from biorob_ocp.sim.simulator import rollout
-from biorob_ocp.task import load_task
 from conftest import TASK, random_state, run_cli
 
 POSE = np.array([0.3, 0.8, -1.3, -0.9])

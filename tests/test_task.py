@@ -8,7 +8,7 @@ import pytest
 
 from biorob_ocp.inverse import motor_reference
 from biorob_ocp.kinematics import DifferentialIK, solve_ik
-from biorob_ocp.task import SegmentKind, load_task
+from biorob_ocp.task import SegmentKind
 from biorob_ocp.timing import filter_derivatives, filtered_cubic, knots_from_speed_rule, piecewise_cubic
 from conftest import ROOT, TASK, run_cli
 
