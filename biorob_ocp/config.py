@@ -322,7 +322,7 @@ class OptimalSettings(Strict):
     """The pick-and-place optimal control problem (problems/pick_place.py)."""
 
     objective: Literal["min-time", "min-effort", "mix"] = "min-time"
-    intervals_per_phase: Annotated[int, Field(ge=4, le=400)] = 15
+    intervals_per_phase: Annotated[int, Field(ge=4, le=400)] = 30
     substeps: Annotated[int, Field(ge=1, le=8)] = 1
     torque_rate_weight: NonNegative = Field(1e-3, description="on sum |u_k+1 - u_k|^2 [1/Nm^2]")
     effort_weight: NonNegative = Field(1e-2, description="mix: on int |tau_m - tau_static|^2 dt")

@@ -64,11 +64,14 @@ class Task:
 
     @property
     def config_hash(self) -> str:
-        """Fingerprint of the task and robot files: a plan made from them can be reused."""
+        """Fingerprint of the task and robot files and the toolkit's version: a plan made from
+        them can be reused."""
         import hashlib
+        from importlib.metadata import version
 
         robot = (self.path.parent / self.config.robot).resolve()
-        return hashlib.sha256(self.path.read_bytes() + robot.read_bytes()).hexdigest()[:16]
+        content = self.path.read_bytes() + robot.read_bytes() + version("biorob-ocp").encode()
+        return hashlib.sha256(content).hexdigest()[:16]
 
     def line_segments(self) -> list[Segment]:
         return [s for s in self.segments if s.kind is SegmentKind.LINE]

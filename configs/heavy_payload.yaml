@@ -9,5 +9,5 @@ place: {position: [0.35, 0.20, 0.06], pitch: -1.5707963267948966}
 approach_height: 0.10
 dwell: {pick: 0.8, place: 0.8}
 speed_rule: {line_speed: 0.08, joint_speed: 0.6, min_time: 0.5}
-# the slow loaded moves need more shooting intervals to keep the RK4 steps short
-optimal: {intervals_per_phase: 30}
+# its loaded moves are slow (~1 s): more shooting intervals keep each RK4 step short
+optimal: {intervals_per_phase: 45}

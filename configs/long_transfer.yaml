@@ -8,5 +8,3 @@ place: {position: [-0.12, 0.50, 0.08], pitch: -1.5707963267948966}
 approach_height: 0.12
 dwell: {pick: 0.6, place: 0.6}
 speed_rule: {line_speed: 0.15, joint_speed: 1.2, min_time: 0.4}
-# a smoother torque profile for the long swing, so the tip settles within 1 mm at home
-optimal: {torque_rate_weight: 0.01}
