@@ -433,7 +433,7 @@ def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.nd
         options.update({"jac_g": jac_g, "hess_lag": hess_lag})
     if multipliers is not None:
         options.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-                        "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4})
+                        "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-8})
     nlp = ca.nlpsol("pick_place", plugin, {"x": w, "f": objective, "g": g}, options)
     build = time.perf_counter() - start
     arguments = {"x0": np.clip(guess, lbx, ubx), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
