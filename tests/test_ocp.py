@@ -93,7 +93,7 @@ def test_fine_reintegration_stays_near_the_nodes(task, optimal):
             phase = sol.phases[owner[k]]
             end = np.array(fine(sol.X[:, k], sol.U[:, k], sol.T[owner[k]] / phase.intervals, phase.payload)).ravel()
             worst = max(worst, np.abs(end[:4] - sol.X[:4, k + 1]).max())
-    assert worst < 2e-3  # joint angles [rad]: one RK4 step per interval, measured 7e-4
+    assert worst < 2e-4  # joint angles [rad]: one RK4 step per interval, measured 3e-5
     assert optimal.details["reintegration_error_rad"] == pytest.approx(worst, rel=0.05)
 
 
