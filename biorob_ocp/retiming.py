@@ -73,9 +73,11 @@ def check_static_feasibility(task: Task, share: float = 1.0) -> None:
                 j = int(np.argmax(torque))
                 limit = f"{robot.max_torque:g} Nm limit" if share == 1.0 else \
                     f"planning margin {share:g} x {robot.max_torque:g} Nm"
+                where = (f"at '{seg.end}' during '{seg.name}'" if seg.kind is SegmentKind.DWELL
+                         else f"on '{seg.name}' towards '{seg.end}'")
                 raise InfeasibleError(
                     f"motor torque joint {j + 1} ({robot.joint_names[j]})",
-                    f"holding the arm on '{seg.name}' towards '{seg.end}' with {payload:.2f} kg needs "
+                    f"holding the arm {where} with {payload:.2f} kg needs "
                     f"{torque[j]:.2f} Nm, above the {limit}; lighten the payload or move the waypoint "
                     "closer to the base")
 
