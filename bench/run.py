@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -123,6 +124,12 @@ def bench_ocp(repeats: int) -> None:
     warm = [plan(moved, Method.OPTIMAL, warm_start=results[0]) for _ in range(repeats)]
     print(f"  warm start (place moved by 3 cm): solve {np.median([w.details['solve_time_s'] for w in warm]):.2f} s, "
           f"{warm[0].details['iterations']} iterations")
+    fatrop_task = dataclasses.replace(task, config=task.config.model_copy(
+        update={"optimal": cfg.model_copy(update={"solver": "fatrop"})}))
+    fatrop = plan(fatrop_task, Method.OPTIMAL)  # one run: it takes ~20 s
+    print(f"  FATROP on the same problem: solve {fatrop.details['solve_time_s']:.2f} s, "
+          f"{fatrop.details['iterations']} iterations, motion {fatrop.trajectory.duration:.3f} s; "
+          f"IPOPT/FATROP solve time ratio {solve / fatrop.details['solve_time_s']:.2f}")
     move = pp.moves_of(task)[0]
     tr, objective = pp.build_move(task, move, [b - a for a, b in windows[:2]])
     start_guess = pp.guess_from_plan(tr, guess.trajectory, guess.motor, windows[:2])

@@ -25,8 +25,9 @@ import casadi as ca
 import numpy as np
 
 from biorob_ocp import ocp
-from biorob_ocp.errors import InfeasibleError
+from biorob_ocp.errors import ConfigError, InfeasibleError
 from biorob_ocp.inverse import MotorReference, motor_reference
+from biorob_ocp.ocp_fatrop import solve_fatrop
 from biorob_ocp.retiming import check_static_feasibility, static_torque
 from biorob_ocp.task import Segment, SegmentKind, Task
 from biorob_ocp.timing import JointTrajectory, Visit, payload_schedule
@@ -107,6 +108,34 @@ def build_move(task: Task, move: Move, durations: list[float]) -> tuple[ocp.Tran
     else:
         objective = ocp.min_time(tr) + cfg.effort_weight * ocp.effort(tr, hold) + regularisation
     return tr, objective
+
+
+class NodeConstraints:
+    """The path constraints of :func:`build_move` node by node, for stage-wise solvers (FATROP):
+    ``node_constraints(k, q) -> [(g, lower, upper)]`` with g a CasADi expression of q."""
+
+    def __init__(self, task: Task, move: Move, tr: ocp.Transcription):
+        self.task, self.move, self.tr = task, move, tr
+        self.rate_weight = task.config.optimal.torque_rate_weight
+
+    def node_constraints(self, k: int, q) -> list:
+        cfg, robot, out = self.task.config.optimal, self.task.robot, []
+        tip, pitch = robot.symbolic.tip(q), robot.symbolic.tip_pitch(q)
+        for i, seg in enumerate(self.move.segments):
+            nodes = self.tr.phase_nodes(i)
+            if not nodes.start <= k < nodes.stop:
+                continue
+            end = self.task.waypoints[seg.end]
+            if seg.kind is SegmentKind.LINE:
+                low, high = sorted([self.task.waypoints[seg.start].position[2], end.position[2]])
+                tol = cfg.corridor_tolerance
+                out += [(tip[:2] - end.position[:2], -tol, tol), (tip[2], low - tol, high + tol),
+                        (pitch - end.pitch, -cfg.pitch_tolerance, cfg.pitch_tolerance)]
+            else:
+                out.append((tip[2], self.task.config.table_height + cfg.table_clearance, np.inf))
+            if i < len(self.move.segments) - 1 and k == nodes.stop - 1:
+                out.append((ca.vertcat(tip - end.position, pitch - end.pitch), 0.0, 0.0))
+        return out
 
 
 def _interp(t_new, t, values):
@@ -196,6 +225,9 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
     """
     cfg, robot, dt = task.config.optimal, task.robot, task.config.sample_time
     check_static_feasibility(task, cfg.drive_margin)
+    if cfg.solver == "fatrop" and cfg.objective != "min-time":
+        raise ConfigError(str(task.path), "optimal.solver", "fatrop here solves the min-time objective only",
+                          "use solver: ipopt for min-effort or mix")
     windows = segment_windows(task, guess_plan.trajectory, sum(task.config.retiming.time_constants))
     moves = moves_of(task)
     dwells = [s for s in task.segments if s.kind is SegmentKind.DWELL]
@@ -210,8 +242,12 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
             guess, multipliers = previous.flat(), previous.multipliers
         else:
             guess, multipliers = guess_from_plan(tr, guess_plan.trajectory, guess_plan.motor, move_windows), None
-        sol = ocp.solve(tr, objective, move.x_start, move.x_end, guess, cfg.solver, cfg.max_iterations,
-                        cfg.tolerance, multipliers, cfg.drive_margin)
+        if cfg.solver == "fatrop":
+            sol = solve_fatrop(tr, NodeConstraints(task, move, tr), move.x_start, move.x_end, guess,
+                               cfg.max_iterations, cfg.tolerance, cfg.drive_margin)
+        else:
+            sol = ocp.solve(tr, objective, move.x_start, move.x_end, guess, cfg.solver, cfg.max_iterations,
+                            cfg.tolerance, multipliers, cfg.drive_margin)
         if sol.status is ocp.SolveStatus.OPTIMAL:
             error = float(ocp.reintegration_error(tr, sol).max())
             accuracy = max(accuracy, error)

@@ -155,3 +155,16 @@ def test_payload_beyond_the_motors_is_infeasible_exit_3(tmp_path):
     line = result.stderr.strip()
     assert line.startswith("error: infeasible: motor torque joint 2") and "\n" not in line
     assert not (tmp_path / "out").exists()
+
+
+def test_fatrop_and_ipopt_find_the_same_minimum_time(task):
+    """Oracle: the same problem through two solvers and two layouts (IPOPT with compiled
+    derivatives, FATROP stage-wise through Opti) reaches the same optimum."""
+    durations = {}
+    for solver in ("ipopt", "fatrop"):
+        small = dataclasses.replace(task, config=task.config.model_copy(update={"optimal": task.config.optimal.model_copy(
+            update={"intervals_per_phase": 10, "solver": solver})}))
+        result = plan(small, Method.OPTIMAL)
+        assert result.status.value == "optimal"
+        durations[solver] = result.trajectory.duration
+    assert durations["fatrop"] == pytest.approx(durations["ipopt"], rel=2e-3)
