@@ -84,7 +84,6 @@ class StageDerivatives:
     hessian: ca.Function
     jacobian_sparsity: ca.Sparsity
     hessian_sparsity: ca.Sparsity
-    size_z: int
     size_c: int
 
 
@@ -103,7 +102,7 @@ def stage_derivatives(robot: RobotModel, substeps: int) -> StageDerivatives:
     hess = ca.triu(ca.hessian(ca.dot(lam, c), z)[0])
     return StageDerivatives(compiled(ca.Function("stage_jacobian", [z, payload], [jac])),
                             compiled(ca.Function("stage_hessian", [z, payload, lam], [hess])),
-                            jac.sparsity(), hess.sparsity(), z.shape[0], c.shape[0])
+                            jac.sparsity(), hess.sparsity(), c.shape[0])
 
 
 @lru_cache(maxsize=8)
@@ -124,7 +123,6 @@ class Phase:
     name: str
     intervals: int
     payload: float
-    duration_guess: float
     duration_bounds: tuple[float, float]
 
 

@@ -24,11 +24,10 @@ class Method(Enum):
 
 
 class Status(Enum):
+    """The status of a plan that was made; failures are raised as errors, never returned."""
+
     SUCCESS = "success"
     OPTIMAL = "optimal"
-    INFEASIBLE = "infeasible"
-    MAX_ITERATIONS = "max_iterations"
-    FAILED = "failed"
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,7 @@ def build_move(task: Task, move: Move, durations: list[float]) -> tuple[ocp.Tran
     for seg, guess in zip(move.segments, durations):
         guess_t = guess * (cfg.effort_duration_factor if fixed else 1.0)
         bounds = (guess_t, guess_t) if fixed else (0.05, 10.0 * guess + 1.0)
-        phases.append(ocp.Phase(seg.name, cfg.intervals_per_phase, move.payload, guess_t, bounds))
+        phases.append(ocp.Phase(seg.name, cfg.intervals_per_phase, move.payload, bounds))
     tr = ocp.Transcription(robot, tuple(phases), cfg.substeps)
     ocp.add_drive_limits(tr, cfg.drive_margin)
     for i, seg in enumerate(move.segments):
