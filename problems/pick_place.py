@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -179,6 +180,12 @@ def segment_windows(task: Task, plan_traj: JointTrajectory, lag: float) -> list[
     return windows
 
 
+@lru_cache(maxsize=64)
+def _substeps(robot, steps: int) -> ca.Function:
+    """``steps`` RK4 steps of one interval, every state returned (mapaccum)."""
+    return ocp.rk4_integrator(robot, 1).mapaccum(steps)
+
+
 def sample_solution(robot, tr: ocp.Transcription, sol: ocp.Solution, t0: float, dt: float):
     """States integrated (RK4, step <= dt) from each node with the interval's torque held.
 
@@ -190,7 +197,7 @@ def sample_solution(robot, tr: ocp.Transcription, sol: ocp.Solution, t0: float, 
         phase = tr.phases[owner[k]]
         h = sol.T[owner[k]] / phase.intervals
         steps = max(1, int(np.ceil(h / dt - 1e-9)))
-        step = ocp.rk4_integrator(robot, 1).mapaccum(steps)
+        step = _substeps(robot, steps)
         path = np.array(step(sol.X[:, k], sol.U[:, k], h / steps, phase.payload))
         times.append(clock + np.arange(steps) * h / steps)
         states.append(np.column_stack([sol.X[:, k], path[:, :-1]]).T)
