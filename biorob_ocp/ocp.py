@@ -7,8 +7,8 @@ Small pieces that follow the transcription, composed by ``problems/``:
   ``RNEA(q, dq, A) + D dq - (I + P)^T tau_e = 0`` (no mass-matrix inverse anywhere);
 - :class:`Phase` and :class:`Transcription`: decision variables of a sequence of phases with their
   own (free or fixed) durations, continuity and residual constraints;
-- constraint builders: drive limits (torque, current, voltage, motor speed), spring deflection,
-  tip height, straight corridors, tip targets;
+- constraint builders: drive limits (torque, current, voltage, motor speed), spring deflection
+  (task constraints such as corridors are the problem's: ``Transcription.add``);
 - :func:`solve`: IPOPT with the compiled derivatives, with a status Enum.
 """
 
@@ -228,35 +228,6 @@ def add_drive_limits(tr: Transcription, margin: float = 1.0) -> None:
     deflection = tr.X[2 * n:3 * n, :] - coupling @ tr.X[:n, :]
     tr.add("spring deflection", deflection, -np.tile(robot.max_deflection, tr.intervals + 1),
            np.tile(robot.max_deflection, tr.intervals + 1))
-
-
-def tip_map(robot: RobotModel, count: int) -> tuple[ca.Function, ca.Function]:
-    return robot.symbolic.tip.map(count), robot.symbolic.tip_pitch.map(count)
-
-
-def add_min_tip_height(tr: Transcription, phase: int, height: float) -> None:
-    nodes = tr.X[: tr.robot.n, tr.phase_nodes(phase)]
-    tip, _ = tip_map(tr.robot, nodes.shape[1])
-    tr.add(f"tip above the table ({tr.phases[phase].name})", tip(nodes)[2, :], height, np.inf)
-
-
-def add_corridor(tr: Transcription, phase: int, point: np.ndarray, pitch: float, tolerance: float,
-                 pitch_tolerance: float, low: float, high: float) -> None:
-    """The tip stays within ``tolerance`` [m] of the vertical line through ``point``, between
-    heights ``low`` and ``high``, with the gripper pitch within ``pitch_tolerance`` [rad]."""
-    nodes = tr.X[: tr.robot.n, tr.phase_nodes(phase)]
-    tip, tip_pitch = tip_map(tr.robot, nodes.shape[1])
-    p = tip(nodes)
-    name = tr.phases[phase].name
-    tr.add(f"straight corridor ({name})", p[:2, :] - ca.DM(point[:2]), -tolerance, tolerance)
-    tr.add(f"corridor height ({name})", p[2, :], low - tolerance, high + tolerance)
-    tr.add(f"gripper pitch ({name})", tip_pitch(nodes) - pitch, -pitch_tolerance, pitch_tolerance)
-
-
-def add_tip_target(tr: Transcription, node: int, point: np.ndarray, pitch: float, name: str) -> None:
-    q = tr.X[: tr.robot.n, node]
-    tr.add(f"tip at {name}", tr.robot.symbolic.tip(q) - ca.DM(point), 0.0, 0.0)
-    tr.add(f"pitch at {name}", tr.robot.symbolic.tip_pitch(q) - pitch, 0.0, 0.0)
 
 
 def variable_bounds(tr: Transcription, x_start: np.ndarray, x_end: np.ndarray, margin: float = 1.0

@@ -20,7 +20,7 @@ from . import ocp
 def solve_fatrop(tr: ocp.Transcription, spec, x_start, x_end, guess: np.ndarray, max_iterations: int,
                  tolerance: float, margin: float) -> ocp.Solution:
     """Solve a move given as a :class:`~biorob_ocp.ocp.Transcription` (its phases and sizes) and
-    ``spec``: the per-node path constraints (``spec.node_constraints(k, q) -> [(g, lo, hi)]``) and
+    ``spec``: the per-node path constraints (``spec.node_constraints(k, q) -> [(name, g, lo, hi)]``) and
     the torque-rate weight (``spec.rate_weight``). The min-time objective; ``guess`` in the IPOPT
     layout of :meth:`~biorob_ocp.ocp.Transcription.variables`. The derivatives are CasADi's (FATROP
     takes no user Hessian), evaluated in CasADi's virtual machine."""
@@ -69,7 +69,7 @@ def solve_fatrop(tr: ocp.Transcription, spec, x_start, x_end, guess: np.ndarray,
         opti.subject_to(opti.bounded(robot.q_lower, q, robot.q_upper))
         opti.subject_to(opti.bounded(-speed, x[3 * n:], speed))
         opti.subject_to(opti.bounded(-robot.max_deflection, x[2 * n:3 * n] - coupled @ q, robot.max_deflection))
-        for g, lo, hi in spec.node_constraints(k, q):
+        for _, g, lo, hi in spec.node_constraints(k, q):
             opti.subject_to(opti.bounded(lo, g, hi) if np.any(np.asarray(lo) != np.asarray(hi)) else g == lo)
         if k == N:
             opti.subject_to(x == x_end)

@@ -90,16 +90,10 @@ def build_move(task: Task, move: Move, durations: list[float]) -> tuple[ocp.Tran
         phases.append(ocp.Phase(seg.name, cfg.intervals_per_phase, move.payload, bounds))
     tr = ocp.Transcription(robot, tuple(phases), cfg.substeps)
     ocp.add_drive_limits(tr, cfg.drive_margin)
-    for i, seg in enumerate(move.segments):
-        end = task.waypoints[seg.end]
-        if seg.kind is SegmentKind.LINE:
-            start = task.waypoints[seg.start]
-            low, high = sorted([start.position[2], end.position[2]])
-            ocp.add_corridor(tr, i, end.position, end.pitch, cfg.corridor_tolerance, cfg.pitch_tolerance, low, high)
-        else:
-            ocp.add_min_tip_height(tr, i, task.config.table_height + cfg.table_clearance)
-        if i < len(move.segments) - 1:
-            ocp.add_tip_target(tr, tr.phase_nodes(i).stop - 1, end.position, end.pitch, seg.end)
+    nodes = NodeConstraints(task, move, tr)
+    for k in range(tr.intervals + 1):
+        for name, g, lower, upper in nodes.node_constraints(k, tr.X[:robot.n, k]):
+            tr.add(name, g, lower, upper)
     hold = static_torque(robot, task.waypoints[move.segments[-1].end].q, move.payload)[:, None]
     regularisation = cfg.torque_rate_weight * ocp.torque_rate(tr)
     if cfg.objective == "min-time":
@@ -112,8 +106,12 @@ def build_move(task: Task, move: Move, durations: list[float]) -> tuple[ocp.Tran
 
 
 class NodeConstraints:
-    """The path constraints of :func:`build_move` node by node, for stage-wise solvers (FATROP):
-    ``node_constraints(k, q) -> [(g, lower, upper)]`` with g a CasADi expression of q."""
+    """The task's path constraints at node k, for both layouts (IPOPT's and FATROP's stage-wise):
+    ``node_constraints(k, q) -> [(name, g, lower, upper)]`` with g a CasADi expression of q.
+
+    On a straight segment the tip stays within ``corridor_tolerance`` of the vertical line through
+    its end, between the segment's heights, with the gripper pitch within ``pitch_tolerance``;
+    elsewhere it stays ``table_clearance`` above the table; each phase ends on its waypoint."""
 
     def __init__(self, task: Task, move: Move, tr: ocp.Transcription):
         self.task, self.move, self.tr = task, move, tr
@@ -130,12 +128,14 @@ class NodeConstraints:
             if seg.kind is SegmentKind.LINE:
                 low, high = sorted([self.task.waypoints[seg.start].position[2], end.position[2]])
                 tol = cfg.corridor_tolerance
-                out += [(tip[:2] - end.position[:2], -tol, tol), (tip[2], low - tol, high + tol),
-                        (pitch - end.pitch, -cfg.pitch_tolerance, cfg.pitch_tolerance)]
+                out += [(f"straight corridor ({seg.name})", tip[:2] - end.position[:2], -tol, tol),
+                        (f"corridor height ({seg.name})", tip[2], low - tol, high + tol),
+                        (f"gripper pitch ({seg.name})", pitch - end.pitch, -cfg.pitch_tolerance, cfg.pitch_tolerance)]
             else:
-                out.append((tip[2], self.task.config.table_height + cfg.table_clearance, np.inf))
+                out.append((f"tip above the table ({seg.name})", tip[2],
+                            self.task.config.table_height + cfg.table_clearance, np.inf))
             if i < len(self.move.segments) - 1 and k == nodes.stop - 1:
-                out.append((ca.vertcat(tip - end.position, pitch - end.pitch), 0.0, 0.0))
+                out.append((f"tip at {seg.end}", ca.vertcat(tip - end.position, pitch - end.pitch), 0.0, 0.0))
         return out
 
 
