@@ -213,17 +213,36 @@ class Transcription:
 
 
 # ----------------------------------------------------------------------------- constraints
+@dataclass(frozen=True)
+class DriveLimits:
+    """The drive limits a plan keeps, ``margin`` times the robot's, joint side, shape (n,):
+    torque (the torque and current limits) [Nm], motor rate [rad/s], and the voltage model
+    ``u = ohm tau + emf dtheta`` [V]."""
+
+    torque: np.ndarray
+    rate: np.ndarray
+    voltage: float
+    ohm: np.ndarray
+    emf: np.ndarray
+
+    @staticmethod
+    def of(robot: RobotModel, margin: float) -> DriveLimits:
+        scale = robot.gear_ratio * robot.torque_constant
+        return DriveLimits(margin * np.minimum(robot.max_torque, scale * robot.max_current),
+                           margin * robot.max_joint_speed, margin * robot.supply_voltage,
+                           robot.resistance / scale, robot.speed_constant * robot.gear_ratio)
+
+
 def add_drive_limits(tr: Transcription, margin: float = 1.0) -> None:
     """Voltage ``|R i + k_v z dtheta| <= margin V`` at both ends of each interval (the torque is
     held), and spring deflection at the nodes. Torque, current and motor speed are box bounds
     (:func:`variable_bounds`)."""
     robot, n = tr.robot, tr.robot.n
-    ohm = ca.DM(robot.resistance / (robot.gear_ratio * robot.torque_constant))
-    emf = ca.DM(robot.speed_constant * robot.gear_ratio)
+    drive = DriveLimits.of(robot, margin)
     dtheta = tr.X[3 * n:, :]
     for end, columns in (("start", slice(0, -1)), ("end", slice(1, None))):
-        volts = ohm * tr.U + emf * dtheta[:, columns]
-        tr.add(f"voltage (interval {end})", volts, -margin * robot.supply_voltage, margin * robot.supply_voltage)
+        volts = ca.DM(drive.ohm) * tr.U + ca.DM(drive.emf) * dtheta[:, columns]
+        tr.add(f"voltage (interval {end})", volts, -drive.voltage, drive.voltage)
     coupling = ca.DM(np.eye(n) + robot.coupling)
     deflection = tr.X[2 * n:3 * n, :] - coupling @ tr.X[:n, :]
     tr.add("spring deflection", deflection, -np.tile(robot.max_deflection, tr.intervals + 1),
@@ -237,13 +256,14 @@ def variable_bounds(tr: Transcription, x_start: np.ndarray, x_end: np.ndarray, m
     robot, n, N = tr.robot, tr.robot.n, tr.intervals
     t_lo = np.array([p.duration_bounds[0] for p in tr.phases])
     t_hi = np.array([p.duration_bounds[1] for p in tr.phases])
-    speed = margin * robot.max_joint_speed
+    drive = DriveLimits.of(robot, margin)
+    speed = drive.rate
     x_lo = np.concatenate([robot.q_lower, np.full(n, -np.inf), np.full(n, -np.inf), -speed])
     x_hi = np.concatenate([robot.q_upper, np.full(n, np.inf), np.full(n, np.inf), speed])
     x_lo, x_hi = np.tile(x_lo[:, None], (1, N + 1)), np.tile(x_hi[:, None], (1, N + 1))
     x_lo[:, 0] = x_hi[:, 0] = x_start
     x_lo[:, -1] = x_hi[:, -1] = x_end
-    u_max = margin * np.minimum(robot.max_torque, robot.gear_ratio * robot.torque_constant * robot.max_current)
+    u_max = drive.torque
     u_lo, u_hi = np.tile(-u_max[:, None], (1, N)), np.tile(u_max[:, None], (1, N))
     a_size = 4 * n * tr.substeps * N
     lower = np.concatenate([t_lo, x_lo.ravel(order="F"), u_lo.ravel(order="F"), np.full(a_size, -np.inf)])

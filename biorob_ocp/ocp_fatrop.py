@@ -31,10 +31,8 @@ def solve_fatrop(tr: ocp.Transcription, spec, x_start, x_end, guess: np.ndarray,
     owner = tr.phase_of_interval()
     counts = np.array([p.intervals for p in tr.phases])
     first = set(np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist())
-    u_max = margin * np.minimum(robot.max_torque, robot.gear_ratio * robot.torque_constant * robot.max_current)
-    speed = margin * robot.max_joint_speed
-    ohm = robot.resistance / (robot.gear_ratio * robot.torque_constant)
-    emf = robot.speed_constant * robot.gear_ratio
+    drive = ocp.DriveLimits.of(robot, margin)
+    u_max, speed, ohm, emf, volts = drive.torque, drive.rate, drive.ohm, drive.emf, drive.voltage
     coupled = np.eye(n) + robot.coupling
     opti = ca.Opti()
     xs, us, as_, hs = [], [], [], []
@@ -57,14 +55,12 @@ def solve_fatrop(tr: ocp.Transcription, spec, x_start, x_end, guess: np.ndarray,
             p = tr.phases[owner[k]]
             opti.subject_to(opti.bounded(p.duration_bounds[0] / p.intervals, h, p.duration_bounds[1] / p.intervals))
             opti.subject_to(opti.bounded(-u_max, u, u_max))
-            opti.subject_to(opti.bounded(-margin * robot.supply_voltage, ohm * u + emf * x[3 * n:],
-                                         margin * robot.supply_voltage))
+            opti.subject_to(opti.bounded(-volts, ohm * u + emf * x[3 * n:], volts))
             objective += h
             if k > 0:
                 objective += spec.rate_weight * ca.sumsqr(u - u_prev)
         if k > 0:
-            opti.subject_to(opti.bounded(-margin * robot.supply_voltage, ohm * u_prev + emf * x[3 * n:],
-                                         margin * robot.supply_voltage))
+            opti.subject_to(opti.bounded(-volts, ohm * u_prev + emf * x[3 * n:], volts))
         q = x[:n]
         opti.subject_to(opti.bounded(robot.q_lower, q, robot.q_upper))
         opti.subject_to(opti.bounded(-speed, x[3 * n:], speed))
