@@ -130,6 +130,16 @@ def bench_ocp(repeats: int) -> None:
     print(f"  FATROP on the same problem: solve {fatrop.details['solve_time_s']:.2f} s, "
           f"{fatrop.details['iterations']} iterations, motion {fatrop.trajectory.duration:.3f} s; "
           f"IPOPT/FATROP solve time ratio {solve / fatrop.details['solve_time_s']:.2f}")
+    effort = {}
+    for solver in ("ipopt", "sqp"):
+        effort_task = dataclasses.replace(task, config=task.config.model_copy(
+            update={"optimal": cfg.model_copy(update={"solver": solver, "objective": "min-effort"})}))
+        runs = [plan(effort_task, Method.OPTIMAL) for _ in range(max(1, repeats // 2))]
+        effort[solver] = (float(np.median([r.details["solve_time_s"] for r in runs])), runs[0].details)
+    (t_ipopt, d_ipopt), (t_sqp, d_sqp) = effort["ipopt"], effort["sqp"]
+    print(f"  min-effort (fixed durations): IPOPT {t_ipopt:.2f} s ({d_ipopt['iterations']} it, objective "
+          f"{d_ipopt['objective']:.6f}) vs SQP-OSQP {t_sqp:.2f} s ({d_sqp['iterations']} it, objective "
+          f"{d_sqp['objective']:.6f}); IPOPT/SQP solve time ratio {t_ipopt / t_sqp:.2f}")
     move = pp.moves_of(task)[0]
     tr, objective = pp.build_move(task, move, [b - a for a, b in windows[:2]])
     start_guess = pp.guess_from_plan(tr, guess.trajectory, guess.motor, windows[:2])

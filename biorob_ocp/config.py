@@ -335,8 +335,9 @@ class OptimalSettings(Strict):
                          "the feedback, and for the motor speed between the shooting nodes")
     reintegration_tolerance: Positive = Field(
         0.01, description="largest joint-angle gap [rad] of a shooting node to its fine re-integration")
-    solver: Literal["ipopt", "fatrop"] = Field(
-        "ipopt", description="ipopt: compiled derivatives (fast); fatrop: stage-wise, min-time objective only")
+    solver: Literal["ipopt", "fatrop", "sqp"] = Field(
+        "ipopt", description="ipopt: compiled derivatives (fast); fatrop: stage-wise, min-time objective only; "
+                 "sqp: SQP with OSQP as its QP solver, min-effort objective only")
     max_iterations: Annotated[int, Field(ge=1)] = 1000
     tolerance: Positive = 1e-6
     initial_guess: Literal["ruckig", "toppra"] = "ruckig"

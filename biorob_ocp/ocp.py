@@ -9,7 +9,8 @@ Small pieces that follow the transcription, composed by ``problems/``:
   own (free or fixed) durations, continuity and residual constraints;
 - constraint builders: drive limits (torque, current, voltage, motor speed), spring deflection
   (task constraints such as corridors are the problem's: ``Transcription.add``);
-- :func:`solve`: IPOPT with the compiled derivatives, with a status Enum.
+- :func:`solve`: IPOPT, or SQP with OSQP (:mod:`biorob_ocp.sqp`), on the compiled derivatives,
+  with a status Enum.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 
+from . import sqp
 from .model import RobotModel
 from .symbolic import rk4
 
@@ -400,12 +403,47 @@ def derivative_functions(tr: Transcription, w: ca.MX, f: ca.MX, g_rest: ca.MX) -
     return g, jac_g, hess_lag
 
 
+def scipy_csc(m: ca.DM) -> sparse.csc_matrix:
+    colind, row = m.sparsity().get_ccs()
+    return sparse.csc_matrix((np.array(m.nonzeros()), row, colind), shape=m.shape)
+
+
+def sqp_nlp(tr: Transcription, w: ca.MX, f: ca.MX, jac_g: ca.Function, hess_lag: ca.Function,
+            bounds: tuple[np.ndarray, ...]) -> sqp.NLP:
+    """The transcription as an :class:`~biorob_ocp.sqp.NLP` on the compiled derivatives; the
+    proximal term goes on the durations and the torques."""
+    p = ca.MX.sym("p", 0)
+    g, J = jac_g(w, p)
+    first = ca.Function("sqp_first_order", [w], [f, ca.gradient(f, w), g, J])
+    values = ca.Function("sqp_values", [w], [f, g])
+    lam_g = ca.MX.sym("lam_g", g.shape[0])
+    upper = hess_lag(w, p, 1.0, lam_g)
+    hessian = ca.Function("sqp_hessian", [w, lam_g], [upper + upper.T - ca.diag(ca.diag(upper))])
+    n, N, P = tr.robot.n, tr.intervals, len(tr.phases)
+    free = np.zeros(w.shape[0], dtype=bool)
+    free[:P] = True
+    free[P + 4 * n * (N + 1):P + 4 * n * (N + 1) + n * N] = True
+
+    def evaluate(x):
+        f_x, grad, g_x, J_x = first(x)
+        return float(f_x), np.array(grad).ravel(), np.array(g_x).ravel(), scipy_csc(J_x)
+
+    def evaluate_values(x):
+        f_x, g_x = values(x)
+        return float(f_x), np.array(g_x).ravel()
+
+    durations = np.zeros(w.shape[0], dtype=bool)
+    durations[:P] = True
+    return sqp.NLP(evaluate, evaluate_values, lambda x, lam: scipy_csc(hessian(x, lam)), *bounds, free, durations)
+
+
 def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.ndarray, guess: np.ndarray,
           solver: str = "ipopt", max_iterations: int = 500, tolerance: float = 1e-6,
           multipliers: tuple[np.ndarray, np.ndarray] | None = None, margin: float = 1.0,
           compiled_derivatives: bool = True) -> Solution:
     """Solve the transcription from ``guess`` (a flat vector in :meth:`Transcription.variables`
-    order); optionally warm-started with the multipliers of a previous solution.
+    order) with ``solver`` ``ipopt`` or ``sqp``; optionally warm-started with the multipliers of a
+    previous solution.
     ``compiled_derivatives=False`` lets CasADi differentiate the NLP itself (for benchmarks)."""
     start = time.perf_counter()
     w = tr.variables()
@@ -417,23 +455,34 @@ def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.nd
     lbg = np.concatenate([c.lower for c in blocks])
     ubg = np.concatenate([c.upper for c in blocks])
     lbx, ubx = variable_bounds(tr, x_start, x_end, margin)
-    plugin, options = solver_options(solver, max_iterations, tolerance)
-    if compiled_derivatives:
-        options.update({"jac_g": jac_g, "hess_lag": hess_lag})
-    if multipliers is not None:
-        options.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-                        "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-8})
-    nlp = ca.nlpsol("pick_place", plugin, {"x": w, "f": objective, "g": g}, options)
-    build = time.perf_counter() - start
-    arguments = {"x0": np.clip(guess, lbx, ubx), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
-    if multipliers is not None:
-        arguments.update({"lam_x0": multipliers[0], "lam_g0": multipliers[1]})
-    start = time.perf_counter()
-    result = nlp(**arguments)
-    solve_time = time.perf_counter() - start
-    stats = nlp.stats()
-    values = np.array(result["x"]).ravel()
-    g_value = np.array(result["g"]).ravel()
+    lam_x0, lam_g0 = (None, None) if multipliers is None else multipliers
+    if solver == "sqp":
+        nlp = sqp_nlp(tr, w, objective, jac_g, hess_lag, (lbx, ubx, lbg, ubg))
+        build = time.perf_counter() - start
+        answer = sqp.solve(nlp, guess, lam_g0, sqp.Settings(max_iterations, tolerance))
+        status = {"solved": SolveStatus.OPTIMAL, "max_iterations": SolveStatus.MAX_ITERATIONS,
+                  "infeasible": SolveStatus.INFEASIBLE}.get(answer.status, SolveStatus.FAILED)
+        values, g_value, f_value, solve_time = answer.x, answer.g, answer.f, answer.solve_time_s
+        iterations, lam_x, lam_g = answer.iterations, answer.lam_x, answer.lam_g
+    else:
+        plugin, options = solver_options(solver, max_iterations, tolerance)
+        if compiled_derivatives:
+            options.update({"jac_g": jac_g, "hess_lag": hess_lag})
+        if multipliers is not None:
+            options.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                            "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-8})
+        nlp = ca.nlpsol("pick_place", plugin, {"x": w, "f": objective, "g": g}, options)
+        build = time.perf_counter() - start
+        arguments = {"x0": np.clip(guess, lbx, ubx), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+        if multipliers is not None:
+            arguments.update({"lam_x0": lam_x0, "lam_g0": lam_g0})
+        start = time.perf_counter()
+        result = nlp(**arguments)
+        solve_time = time.perf_counter() - start
+        stats = nlp.stats()
+        status, iterations = _status(stats), int(stats.get("iter_count", -1))
+        values, g_value, f_value = (np.array(result[k]).ravel() for k in ("x", "g", "f"))
+        lam_x, lam_g = (np.array(result[k]).ravel() for k in ("lam_x", "lam_g"))
     violation = np.maximum(lbg - g_value, g_value - ubg)
     worst, offset = ("none", 0.0), 0
     for c in blocks:
@@ -444,8 +493,7 @@ def solve(tr: Transcription, objective: ca.MX, x_start: np.ndarray, x_end: np.nd
         offset += size
     n, N, P = tr.robot.n, tr.intervals, len(tr.phases)
     cut = np.cumsum([P, 4 * n * (N + 1), n * N])
-    return Solution(_status(stats), values[:P], values[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
+    return Solution(status, values[:P], values[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
                     values[cut[1]:cut[2]].reshape(n, N, order="F"),
-                    values[cut[2]:].reshape(4 * n * tr.substeps, N, order="F"), float(result["f"]),
-                    int(stats.get("iter_count", -1)), solve_time, build, worst[0], worst[1],
-                    (np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel()), tr.phases)
+                    values[cut[2]:].reshape(4 * n * tr.substeps, N, order="F"), float(np.squeeze(f_value)),
+                    iterations, solve_time, build, worst[0], worst[1], (lam_x, lam_g), tr.phases)

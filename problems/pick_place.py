@@ -235,6 +235,9 @@ def solve_pick_place(task: Task, guess_plan, warm_start: OptimalPlan | None = No
     if cfg.solver == "fatrop" and cfg.objective != "min-time":
         raise ConfigError(str(task.path), "optimal.solver", "fatrop here solves the min-time objective only",
                           "use solver: ipopt for min-effort or mix")
+    if cfg.solver == "sqp" and cfg.objective != "min-effort":
+        raise ConfigError(str(task.path), "optimal.solver", "sqp (OSQP) here solves the min-effort objective "
+                          "(fixed durations) only", "use solver: ipopt for min-time or mix")
     windows = segment_windows(task, guess_plan.trajectory, sum(task.config.retiming.time_constants))
     moves = moves_of(task)
     dwells = [s for s in task.segments if s.kind is SegmentKind.DWELL]
