@@ -20,6 +20,17 @@ def run_cli(*args):
                           capture_output=True, text=True, cwd=ROOT)
 
 
+def plan_optimal_variant(text: str, out):
+    """``biorob-ocp plan --method optimal`` on a variant of the default task, written beside it
+    (so its relative robot path holds) and removed afterwards."""
+    variant = ROOT / "configs" / f".variant_{Path(out).parent.name}.yaml"
+    variant.write_text(text)
+    try:
+        return run_cli("plan", variant, "--method", "optimal", "--out", out)
+    finally:
+        variant.unlink()
+
+
 @pytest.fixture(scope="session")
 def robot():
     return load_robot(ROBOT_CONFIG)

@@ -15,7 +15,7 @@ from biorob_ocp.problems import pick_place as pp
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from biorob_ocp.sim.simulator import drive_torque_limits
 from biorob_ocp.task import SegmentKind, load_task
-from conftest import ROOT, TASK, run_cli
+from conftest import ROOT, TASK, plan_optimal_variant, run_cli
 
 
 
@@ -144,13 +144,7 @@ def test_plan_optimal_cli_summary(tmp_path):
 
 
 def test_payload_beyond_the_motors_is_infeasible_exit_3(tmp_path):
-    text = TASK.read_text().replace("payload_kg: 0.5", "payload_kg: 2.5", 1)
-    bad = ROOT / "configs" / f".heavy_{tmp_path.name}.yaml"
-    bad.write_text(text)
-    try:
-        result = run_cli("plan", bad, "--method", "optimal", "--out", tmp_path / "out")
-    finally:
-        bad.unlink()
+    result = plan_optimal_variant(TASK.read_text().replace("payload_kg: 0.5", "payload_kg: 2.5", 1), tmp_path / "out")
     assert result.returncode == 3
     line = result.stderr.strip()
     assert line.startswith("error: infeasible: motor torque joint 2") and "\n" not in line

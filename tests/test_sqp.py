@@ -11,7 +11,7 @@ import yaml
 from biorob_ocp import sqp
 from biorob_ocp.ocp import scipy_csc
 from biorob_ocp.planning import Method, plan
-from conftest import ROOT, TASK, run_cli
+from conftest import TASK, plan_optimal_variant
 
 
 def test_sqp_matches_ipopt_on_hs071():
@@ -62,12 +62,7 @@ def test_sqp_and_ipopt_find_the_same_minimum_effort(task):
 def test_sqp_with_min_time_is_a_one_line_config_error(tmp_path):
     raw = yaml.safe_load(TASK.read_text())
     raw.setdefault("optimal", {})["solver"] = "sqp"  # with the default objective, min-time
-    bad = ROOT / "configs" / f".sqp_{tmp_path.name}.yaml"
-    bad.write_text(yaml.safe_dump(raw))
-    try:
-        result = run_cli("plan", bad, "--method", "optimal", "--out", tmp_path / "out")
-    finally:
-        bad.unlink()
+    result = plan_optimal_variant(yaml.safe_dump(raw), tmp_path / "out")
     assert result.returncode == 2
     line = result.stderr.strip()
     assert "\n" not in line and "optimal.solver" in line and "min-effort" in line and "ipopt" in line
