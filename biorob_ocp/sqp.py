@@ -79,7 +79,6 @@ class Result:
     lam_x: np.ndarray
     lam_g: np.ndarray
     iterations: int
-    qp_iterations: int
     solve_time_s: float
 
 
@@ -160,7 +159,7 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
     qp.setup(P=p_pattern.with_values(data["Px"]), q=data["q"], A=a_pattern.with_values(data["Ax"]), **bounds(g),
              verbose=False, eps_abs=accuracy, eps_rel=accuracy, polishing=True, max_iter=4000, warm_starting=True,
              eps_prim_inf=1e-9, eps_dual_inf=1e-9)
-    status, qp_iterations, iteration, filter_ = "max_iterations", 0, 0, []
+    status, iteration, filter_ = "max_iterations", 0, []
     for iteration in range(1, s.max_iterations + 1):
         for _ in range(8):  # raise the penalty until the QP is convex for OSQP
             with _quiet_stderr():
@@ -169,7 +168,6 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
             qp.warm_start(x=np.zeros(n), y=np.concatenate([lam_g, lam_x]))
             with _quiet_stderr():
                 answer = qp.solve(raise_error=False)
-            qp_iterations += answer.info.iter
             if answer.info.status != "problem non convex":
                 break
             penalty *= 10.0
@@ -207,7 +205,6 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
             qp.update(**bounds(g_trial - J @ d))
             with _quiet_stderr():
                 correction = qp.solve(raise_error=False)
-            qp_iterations += correction.info.iter
             if _usable(correction):
                 ok, f_type, _ = acceptable(correction.x, alpha)
                 if ok:
@@ -229,4 +226,4 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
         proximal = max(1e-10, proximal / 4.0) if alpha == 1.0 else min(1e4, proximal * 4.0)
         f, grad, g, J = nlp.evaluate(x)
         H = nlp.hessian(x, lam_g)
-    return Result(status, x, f, g, lam_x, lam_g, iteration, qp_iterations, time.perf_counter() - start)
+    return Result(status, x, f, g, lam_x, lam_g, iteration, time.perf_counter() - start)
