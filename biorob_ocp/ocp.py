@@ -419,10 +419,11 @@ def sqp_nlp(tr: Transcription, w: ca.MX, f: ca.MX, jac_g: ca.Function, hess_lag:
     lam_g = ca.MX.sym("lam_g", g.shape[0])
     upper = hess_lag(w, p, 1.0, lam_g)
     hessian = ca.Function("sqp_hessian", [w, lam_g], [upper + upper.T - ca.diag(ca.diag(upper))])
-    n, N, P = tr.robot.n, tr.intervals, len(tr.phases)
-    free = np.zeros(w.shape[0], dtype=bool)
-    free[:P] = True
-    free[P + 4 * n * (N + 1):P + 4 * n * (N + 1) + n * N] = True
+    n, index = tr.robot.n, tr.stage_indices()[0]
+    durations = np.zeros(w.shape[0], dtype=bool)
+    durations[index[:, -1]] = True
+    free = durations.copy()
+    free[index[:, 4 * n:5 * n].ravel()] = True  # the torques u_k
 
     def evaluate(x):
         f_x, grad, g_x, J_x = first(x)
@@ -432,8 +433,6 @@ def sqp_nlp(tr: Transcription, w: ca.MX, f: ca.MX, jac_g: ca.Function, hess_lag:
         f_x, g_x = values(x)
         return float(f_x), np.array(g_x).ravel()
 
-    durations = np.zeros(w.shape[0], dtype=bool)
-    durations[:P] = True
     return sqp.NLP(evaluate, evaluate_values, lambda x, lam: scipy_csc(hessian(x, lam)), *bounds, free, durations)
 
 
