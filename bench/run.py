@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from biorob_ocp.planning import Method, plan, planned_motion
+from biorob_ocp.planner import Method, plan, planned_motion
 from biorob_ocp.sim import drive_torque_limits, get_scenario, simulate
 from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout
 from biorob_ocp.task import load_task

@@ -1,17 +1,34 @@
-"""biorob-ocp: optimal-control trajectory planning for series-elastic robot arms."""
+"""biorob-ocp: optimal-control trajectory planning for series-elastic robot arms.
+
+The library API that the ``biorob-ocp`` command wraps::
+
+    task = biorob_ocp.load_task("configs/pick_place.yaml")
+    plan = biorob_ocp.plan(task, biorob_ocp.Method.OPTIMAL)        # a typed Plan
+    run = biorob_ocp.simulate(task, plan, "payload-error")         # closed loop, metrics, checks
+    verdict = biorob_ocp.check(task, "out/check")                  # writes verification.json
+    table = biorob_ocp.compare(task, "out/compare")                # writes comparison.json/.md, plots
+"""
+
+from importlib import import_module
 
 from .errors import BiorobError, ConfigError, ExitCode, InfeasibleError
 from .model import RobotModel, load_robot, robot_from_config
+from .names import Method, ObjectiveKind, SolverName
 from .springs import CubicSpring, TableSpring
 
+_LAZY = {"load_task": ".task", "plan": ".planner", "simulate": ".verification", "check": ".verification",
+         "compare": ".comparison"}
+
+
+def __getattr__(name: str):
+    """The planning and verification API, imported on first use (the CLI starts fast)."""
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module 'biorob_ocp' has no attribute '{name}'")
+
+
 __all__ = [
-    "BiorobError",
-    "ConfigError",
-    "CubicSpring",
-    "ExitCode",
-    "InfeasibleError",
-    "RobotModel",
-    "TableSpring",
-    "load_robot",
-    "robot_from_config",
+    "BiorobError", "ConfigError", "CubicSpring", "ExitCode", "InfeasibleError", "Method", "ObjectiveKind",
+    "RobotModel", "SolverName", "TableSpring", "check", "compare", "load_robot", "load_task", "plan",
+    "robot_from_config", "simulate",
 ]

@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .model import RobotModel
-from .timing import JointTrajectory
+from .trajectory import JointTrajectory
 
 
 @dataclass(frozen=True)

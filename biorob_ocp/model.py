@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from .config import RobotConfig, load_config
+from .drive import DriveLimits
 from .springs import Spring, spring_from_config
 
 
@@ -215,10 +216,18 @@ class RobotModel:
         q = np.asarray(q, dtype=float)
         return self.spring_deflection(tau_e) + q + q @ self.coupling.T
 
+    def static_torque(self, q, payload: float = 0.0) -> np.ndarray:
+        """Spring (and motor) torques that hold q at rest against gravity [Nm]."""
+        return self.spring_torque_from_link_torque(self.gravity(q, payload))
+
     def equilibrium_motor_angles(self, q, payload: float = 0.0) -> np.ndarray:
         """Motor angles that hold q at rest against gravity (eq 15) [rad]."""
-        tau_e = self.spring_torque_from_link_torque(self.gravity(q, payload))
-        return self.motor_angles_from_spring_torque(q, tau_e)
+        return self.motor_angles_from_spring_torque(q, self.static_torque(q, payload))
+
+    def drive_limits(self, margin: float) -> DriveLimits:
+        """The drive limits, ``margin`` times the robot's (the planner keeps a margin, the
+        simulator's drive has none)."""
+        return DriveLimits.of(self, margin)
 
     # ------------------------------------------------------------------ motor electrics (eq 3)
     def motor_current(self, tau_m) -> np.ndarray:

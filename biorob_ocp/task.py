@@ -1,12 +1,14 @@
-"""A pick-and-place task: the validated config, its robot, and the geometric joint path.
+"""A task: the validated config, its robot, and the geometric joint path.
 
-The path: home -> above pick -> straight down -> dwell (grasp) -> straight up -> transfer ->
+Pick and place: home -> above pick -> straight down -> dwell (grasp) -> straight up -> transfer ->
 straight down to place -> dwell (release) -> straight up -> home. Straight segments are sampled
 finely and solved by IK in sequence; joint moves are straight lines in joint space.
+Point to point: one joint move from ``start`` to ``goal``, rest to rest.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -14,9 +16,15 @@ from pathlib import Path
 import numpy as np
 
 from .config import TaskConfig, load_config
-from .errors import ConfigError
+from .errors import ConfigError, InfeasibleError
 from .kinematics import DifferentialIK, UnreachableError, ik_along_line, solve_ik
 from .model import RobotModel, load_robot
+from .trajectory import Visit
+
+
+class TaskKind(Enum):
+    PICK_PLACE = "pick-place"
+    POINT_TO_POINT = "point-to-point"
 
 
 class SegmentKind(Enum):
@@ -63,15 +71,41 @@ class Task:
         return self.config.payload_kg
 
     @property
+    def kind(self) -> TaskKind:
+        return TaskKind.POINT_TO_POINT if self.config.is_point_to_point else TaskKind.PICK_PLACE
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        """The waypoints a plan is judged at: pick and place, or the goal of a joint move."""
+        return ("goal",) if self.kind is TaskKind.POINT_TO_POINT else ("pick", "place")
+
+    def rest_after(self, name: str) -> float | None:
+        """How long the plan rests at target ``name`` [s]: its dwell, or None (the end of the run)."""
+        return {"pick": self.config.dwell.pick, "place": self.config.dwell.place}.get(name) \
+            if self.kind is TaskKind.PICK_PLACE else None
+
+    def first_visit(self) -> Visit:
+        start = self.segments[0].start
+        return Visit(start, 0.0, self.waypoints[start].position)
+
+    @property
     def config_hash(self) -> str:
-        """Fingerprint of the task and robot files and the toolkit's version: a plan made from
-        them can be reused."""
+        """Fingerprint of the task's settings, the robot file and the toolkit's version: a plan
+        made from them can be reused."""
         import hashlib
         from importlib.metadata import version
 
         robot = (self.path.parent / self.config.robot).resolve()
-        content = self.path.read_bytes() + robot.read_bytes() + version("biorob-ocp").encode()
+        content = self.config.model_dump_json().encode() + robot.read_bytes() + version("biorob-ocp").encode()
         return hashlib.sha256(content).hexdigest()[:16]
+
+    def variant(self, **sections) -> Task:
+        """The same task with settings changed and validated, e.g. ``variant(optimal={"solver": "fatrop"})``
+        (a section given as a mapping updates that section; the path is not rebuilt)."""
+        data = self.config.model_dump()
+        for key, value in sections.items():
+            data[key] = {**data[key], **value} if isinstance(value, dict) and isinstance(data.get(key), dict) else value
+        return dataclasses.replace(self, config=TaskConfig.model_validate(data))
 
     def line_segments(self) -> list[Segment]:
         return [s for s in self.segments if s.kind is SegmentKind.LINE]
@@ -91,30 +125,63 @@ def load_task(path: str | Path) -> Task:
         raise ConfigError(str(path), "robot", f"no robot config at {robot_path}",
                           "give a path relative to the task file")
     robot = load_robot(robot_path)
-    _check_task(path, cfg, robot)
-    try:
-        waypoints, segments = _build_path(cfg, robot)
-    except UnreachableError as exc:
-        raise ConfigError(str(path), exc.constraint, exc.detail) from None
-    _check_clearance(path, cfg, robot, segments)
+    if cfg.is_point_to_point:
+        start = _joint_angles(path, robot, cfg.move.start, "move.start")
+        goal = _joint_angles(path, robot, cfg.move.goal, "move.goal")
+        if np.abs(goal - start).max() < 1e-6:
+            raise ConfigError(str(path), "move.goal", "equals move.start: there is nothing to move",
+                              "give a goal that differs from the start")
+        waypoints, segments = _point_to_point_path(cfg, robot, start, goal)
+        fix = "lower table_height or choose start and goal with the tip above it"
+    else:
+        _check_pick_place(path, cfg, robot)
+        try:
+            waypoints, segments = _build_path(cfg, robot)
+        except UnreachableError as exc:
+            raise ConfigError(str(path), exc.constraint, exc.detail) from None
+        fix = "raise approach_height or home"
+    _check_clearance(path, cfg, robot, segments, fix)
     return Task(path, cfg, robot, waypoints, tuple(segments))
 
 
-def _check_task(path: Path, cfg: TaskConfig, robot: RobotModel) -> None:
-    home = np.asarray(cfg.home)
-    if home.shape != (robot.n,):
-        raise ConfigError(str(path), "home", f"expected {robot.n} joint angles, got {home.size}",
+def _joint_angles(path: Path, robot: RobotModel, values, field: str) -> np.ndarray:
+    q = np.asarray(values, dtype=float)
+    if q.shape != (robot.n,):
+        raise ConfigError(str(path), field, f"expected {robot.n} joint angles, got {q.size}",
                           "give one angle per joint [rad]")
-    outside = (home < robot.q_lower) | (home > robot.q_upper)
+    outside = (q < robot.q_lower) | (q > robot.q_upper)
     if outside.any():
         k = int(np.argmax(outside))
-        raise ConfigError(str(path), f"home[{k}]", f"{home[k]:.3f} rad is outside the joint limits "
-                          f"[{robot.q_lower[k]:.2f}, {robot.q_upper[k]:.2f}]", "move it inside")
+        raise ConfigError(str(path), f"{field}[{k}]", f"{q[k]:.3f} rad is outside the joint limits of joint "
+                          f"{k + 1} [{robot.q_lower[k]:.2f}, {robot.q_upper[k]:.2f}]", "move it inside")
+    return q
+
+
+def _check_pick_place(path: Path, cfg: TaskConfig, robot: RobotModel) -> None:
+    _joint_angles(path, robot, cfg.home, "home")
     for name in ("pick", "place"):
         z = getattr(cfg, name).position[2]
-        if z < cfg.table_height:
+        if z < cfg.table:
             raise ConfigError(str(path), f"{name}.position", f"z = {z:.3f} m is below the table "
-                              f"(table_height {cfg.table_height:.3f} m)", "raise it above the table")
+                              f"(table_height {cfg.table:.3f} m)", "raise it above the table")
+
+
+def joint_move(name: str, start: Waypoint, end: Waypoint, payload: float, cfg: TaskConfig) -> Segment:
+    """A straight line in joint space, sampled every ``path.joint_spacing``, timed by the speed rule."""
+    q0, q1 = start.q, end.q
+    count = max(2, int(np.ceil(np.abs(q1 - q0).max() / cfg.path.joint_spacing)) + 1)
+    samples = q0 + np.linspace(0, 1, count)[:, None] * (q1 - q0)
+    duration = max(np.abs(q1 - q0).max() / cfg.speed_rule.joint_speed, cfg.speed_rule.min_time)
+    return Segment(name, SegmentKind.JOINT, start.name, end.name, samples, (payload, payload), duration)
+
+
+def _waypoint(robot: RobotModel, name: str, q: np.ndarray) -> Waypoint:
+    return Waypoint(name, robot.tip_position(q), robot.tip_pitch(q), q)
+
+
+def _point_to_point_path(cfg: TaskConfig, robot: RobotModel, start: np.ndarray, goal: np.ndarray):
+    waypoints = {"start": _waypoint(robot, "start", start), "goal": _waypoint(robot, "goal", goal)}
+    return waypoints, [joint_move("move", waypoints["start"], waypoints["goal"], cfg.payload_kg, cfg)]
 
 
 def _build_path(cfg: TaskConfig, robot: RobotModel):
@@ -130,15 +197,8 @@ def _build_path(cfg: TaskConfig, robot: RobotModel):
         q_above = solve_ik(robot, above, pose.pitch, q_ref, "approach_height", ik)
         poses[name] = (above, q_above, pose)
         q_ref = q_above
-    waypoints = {"home": Waypoint("home", robot.tip_position(home), robot.tip_pitch(home), home)}
+    waypoints = {"home": _waypoint(robot, "home", home)}
     segments: list[Segment] = []
-
-    def joint_move(name, start, q_end, end, payload):
-        q0 = waypoints[start].q
-        count = max(2, int(np.ceil(np.abs(q_end - q0).max() / spacing.joint_spacing)) + 1)
-        samples = q0 + np.linspace(0, 1, count)[:, None] * (q_end - q0)
-        duration = max(np.abs(q_end - q0).max() / rule.joint_speed, rule.min_time)
-        segments.append(Segment(name, SegmentKind.JOINT, start, end, samples, (payload, payload), duration))
 
     def line(name, start, end, position, pitch, payload):
         p0 = waypoints[start].position
@@ -158,25 +218,53 @@ def _build_path(cfg: TaskConfig, robot: RobotModel):
         above, q_above, pose = poses[name]
         above_name = f"above_{name}"
         waypoints[above_name] = Waypoint(above_name, above, pose.pitch, q_above)
-        joint_move(f"to_{above_name}", previous, q_above, above_name, carried)
+        segments.append(joint_move(f"to_{above_name}", waypoints[previous], waypoints[above_name], carried, cfg))
         line(f"descend_{name}", above_name, name, pose.position, pose.pitch, carried)
         after = payload if name == "pick" else 0.0
         dwell({"pick": "grasp", "place": "release"}[name], name, dwell_time, carried, after)
         carried = after
         line(f"lift_{name}", name, above_name, above, pose.pitch, carried)
         previous = above_name
-    joint_move("return_home", previous, home, "home", carried)
+    segments.append(joint_move("return_home", waypoints[previous], waypoints["home"], carried, cfg))
     return waypoints, segments
 
 
-def _check_clearance(path: Path, cfg: TaskConfig, robot: RobotModel, segments) -> None:
+def _check_clearance(path: Path, cfg: TaskConfig, robot: RobotModel, segments, fix: str) -> None:
     """Joint moves must keep the tip above the table (straight segments end on it by design)."""
+    if cfg.table is None:
+        return
+    field = "table_height" if cfg.is_point_to_point else "approach_height"
     for seg in segments:
         if seg.kind is not SegmentKind.JOINT:
             continue
         for q in seg.samples:
             z = robot.tip_position(q)[2]
-            if z < cfg.table_height:
-                raise ConfigError(str(path), "approach_height",
-                                  f"the joint move '{seg.name}' brings the tip to z = {z:.3f} m, below "
-                                  f"the table at {cfg.table_height:.3f} m", "raise approach_height or home")
+            if z < cfg.table:
+                raise ConfigError(str(path), field, f"the joint move '{seg.name}' brings the tip to z = {z:.3f} m, "
+                                  f"below the table at {cfg.table:.3f} m", fix)
+
+
+def check_static_feasibility(task: Task, share: float = 1.0) -> None:
+    """Every sample of the path must be holdable at rest within ``share`` of the motor torque limit.
+
+    Raises
+    ------
+    InfeasibleError  naming the waypoint (the end of the segment), the joint and the torque.
+    """
+    robot = task.robot
+    for seg in task.segments:
+        payload = max(seg.payload)
+        for q in seg.samples:
+            torque = np.abs(robot.static_torque(q, payload))
+            if torque.max() > share * robot.max_torque:
+                j = int(np.argmax(torque))
+                limit = f"{robot.max_torque:g} Nm limit" if share == 1.0 else \
+                    f"planning margin {share:g} x {robot.max_torque:g} Nm"
+                where = (f"at '{seg.end}' during '{seg.name}'" if seg.kind is SegmentKind.DWELL
+                         else f"on '{seg.name}' towards '{seg.end}'")
+                raise InfeasibleError(
+                    f"motor torque joint {j + 1} ({robot.joint_names[j]})",
+                    f"holding the arm {where} with {payload:.2f} kg needs "
+                    f"{torque[j]:.2f} Nm, above the {limit}; lighten the payload or move the waypoint "
+                    "closer to the base")
+

@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
 
-from biorob_ocp.planning import Method, plan, planned_motion
+from biorob_ocp.planner import Method, plan, planned_motion
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics, tip_positions
 from biorob_ocp.task import load_task
 

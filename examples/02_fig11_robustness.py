@@ -7,7 +7,7 @@ Writes out/examples/fig11_robustness.png.
 import matplotlib.pyplot as plt
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
 
-from biorob_ocp.planning import Method, plan, planned_motion
+from biorob_ocp.planner import Method, plan, planned_motion
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from biorob_ocp.task import load_task
 

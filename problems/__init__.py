@@ -1,0 +1,22 @@
+"""The optimal control problems, each composed from the OCP core (``biorob_ocp.ocp``).
+
+A problem lists its schedule of rest-to-rest moves and holds, its own path constraints and its
+objective (:class:`biorob_ocp.ocp.Problem`); :func:`biorob_ocp.ocp.solve_problem` does the rest.
+"""
+
+from biorob_ocp.task import Task, TaskKind
+
+from .base import RestToRestProblem
+from .pick_place import PickPlace
+from .point_to_point import PointToPoint
+
+PROBLEMS: dict[TaskKind, type[RestToRestProblem]] = {TaskKind.PICK_PLACE: PickPlace,
+                                                    TaskKind.POINT_TO_POINT: PointToPoint}
+
+
+def problem_for(task: Task) -> RestToRestProblem:
+    """The OCP of a task, by its kind."""
+    return PROBLEMS[task.kind](task)
+
+
+__all__ = ["PROBLEMS", "PickPlace", "PointToPoint", "RestToRestProblem", "problem_for"]

@@ -4,7 +4,7 @@ from .controller import ControlReference, control_reference, gain_schedule, join
 from .metrics import simulation_metrics, tip_positions
 from .output import simulation_columns, write_simulation
 from .scenarios import PRESETS, external_torque, get_scenario, plant_robot, scenario_names
-from .simulator import Simulation, closed_loop_step, drive_torque_limits, simulate
+from .simulator import Simulation, closed_loop_step, simulate
 
 __all__ = [
     "PRESETS",
@@ -12,7 +12,6 @@ __all__ = [
     "Simulation",
     "closed_loop_step",
     "control_reference",
-    "drive_torque_limits",
     "external_torque",
     "gain_schedule",
     "get_scenario",

@@ -23,12 +23,11 @@ with the link held at its set-point.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
-import casadi as ca
 import numpy as np
 
 from biorob_ocp.config import LqrWeights
+from biorob_ocp.inverse import motor_reference_function
 from biorob_ocp.model import RobotModel
 
 
@@ -76,7 +75,7 @@ def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weigh
     recomputed every ``every`` samples and interpolated in between, shape (N, n, 5)."""
     index = np.unique(np.append(np.arange(0, len(q_d), every), len(q_d) - 1))
     inertia = np.array([1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q_d[i], payload[i]))) for i in index])
-    tau_e = np.array([robot.spring_torque_from_link_torque(robot.gravity(q_d[i], payload[i])) for i in index])
+    tau_e = np.array([robot.static_torque(q_d[i], payload[i]) for i in index])
     deflection = robot.spring_deflection(tau_e)
     gains = np.zeros((index.size, robot.n, 5))
     integral = weights.integral > 0 and not motor_only
@@ -92,19 +91,6 @@ def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weigh
     flat = gains.reshape(index.size, -1)
     return np.column_stack([np.interp(samples, index, flat[:, c]) for c in range(flat.shape[1])]).reshape(
         len(q_d), robot.n, 5)
-
-
-@lru_cache(maxsize=8)
-def _steady_state_setpoint(robot: RobotModel) -> ca.Function:
-    """Eq 15 and its rate: ``(q, dq, payload) -> (theta_d, dtheta_d, tau_e)``."""
-    n, sym = robot.n, robot.symbolic
-    q, dq, payload = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("payload")
-    coupling = ca.DM(robot.coupling)
-    tau_e = ca.solve(ca.DM.eye(n) + coupling.T, sym.gravity(q, payload))
-    theta = sym.spring_deflection(tau_e) + q + coupling @ q
-    dtheta = ca.jtimes(theta, q, dq)
-    return ca.Function("steady_state_setpoint", [q, dq, payload], [theta, dtheta, tau_e],
-                       ["q", "dq", "payload"], ["theta_d", "dtheta_d", "tau_e"])
 
 
 @dataclass(frozen=True)
@@ -127,8 +113,10 @@ def control_reference(robot: RobotModel, motion, settings) -> ControlReference:
     ``settings.feedforward``, otherwise the steady-state spring torque (gravity compensation,
     exact at rest).
     """
-    f = _steady_state_setpoint(robot).map(motion.t.size)
-    theta_ss, dtheta_ss, tau_e = (np.array(v).T for v in f(motion.q.T, motion.dq.T, motion.payload[None, :]))
+    count, zero = motion.t.size, np.zeros((robot.n, motion.t.size))
+    steady = motor_reference_function(robot, steady_state=True).map(count)
+    theta_ss, dtheta_ss, _, tau_e, _ = (np.array(v).T for v in steady(
+        motion.q.T, motion.dq.T, zero, zero, zero, motion.payload[None, :], np.zeros((1, count)), np.zeros((1, count))))
     full = settings.setpoint == "full"
     theta, dtheta = (motion.theta, motion.dtheta) if full else (theta_ss, dtheta_ss)
     feedforward = motion.tau_m if settings.feedforward else tau_e

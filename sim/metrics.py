@@ -62,7 +62,7 @@ def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: 
     saturation share and electrical energy of a run.
 
     ``windows`` ``{"place": (t0, t1), "final": (t0, t1)}`` [s]: where the plan says the arm is at
-    rest at place and, finally, home; without them the rests are found in the reference.
+    rest at place (if it has one) and, finally; without them the rests are found in the reference.
     """
     n, count = robot.n, len(sim.t)
     dt = float(sim.t[1] - sim.t[0])
@@ -85,6 +85,8 @@ def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: 
         overshoot = max(overshoot, float(np.max(beyond, initial=0.0)))
     if windows is not None:
         def window(name):
+            if name not in windows:
+                return None
             t0, t1 = windows[name]
             inside = np.flatnonzero((sim.t >= t0) & (sim.t <= t1))
             return Rest(int(inside[0]), int(inside[-1]) + 1) if inside.size else None

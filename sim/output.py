@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from biorob_ocp.results import atomic_directory, write_csv, write_json
+from biorob_ocp.files import atomic_directory, write_csv, write_json
 
 from .simulator import Simulation
 

@@ -16,28 +16,11 @@ import numpy as np
 
 from biorob_ocp.compile import compiled
 from biorob_ocp.model import RobotModel
-from biorob_ocp.results import PlannedMotion
+from biorob_ocp.files import PlannedMotion
 from biorob_ocp.symbolic import rk4
 
 from .controller import ControlReference, control_reference
 from .scenarios import external_torque, plant_robot
-
-
-def drive_torque_limits(robot: RobotModel, dtheta):
-    """Torque bounds [Nm] the drive can deliver at motor rate ``dtheta`` [rad/s] (joint side):
-    the torque limit, the current limit and the voltage left after the back-EMF (eq 3)."""
-    scale = robot.gear_ratio * robot.torque_constant          # Nm per A, joint side
-    if isinstance(dtheta, (ca.SX, ca.MX)):
-        scale, resistance = ca.DM(scale), ca.DM(robot.resistance)
-        emf = ca.DM(robot.speed_constant * robot.gear_ratio) * dtheta
-        fmin, fmax = ca.fmin, ca.fmax
-    else:
-        resistance, emf = robot.resistance, robot.speed_constant * robot.gear_ratio * dtheta
-        fmin, fmax = np.minimum, np.maximum
-    i_max = robot.max_current
-    upper = fmin(fmin(robot.max_torque, scale * i_max), scale * (robot.supply_voltage - emf) / resistance)
-    lower = fmax(fmax(-robot.max_torque, -scale * i_max), scale * (-robot.supply_voltage - emf) / resistance)
-    return lower, upper
 
 
 @lru_cache(maxsize=16)
@@ -63,7 +46,7 @@ def closed_loop_step(plant: RobotModel, dt: float, substeps: int, resolution: fl
     rates = (measured - previous) / dt
     error = ca.horzcat(integral, q_d - measured[:n], dq_d - rates[:n], th_d - measured[n:], dth_d - rates[n:])
     command = ff + ca.sum2(gains * error)
-    lower, upper = drive_torque_limits(plant, x[3 * n:])
+    lower, upper = plant.drive_limits(1.0).torque_range(x[3 * n:])
     applied = ca.fmin(ca.fmax(command, lower), upper)
     saturated = ca.fabs(applied - command) > 0
     integral = integral + ca.if_else(saturated, 0, dt * (q_d - measured[:n]))

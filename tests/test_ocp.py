@@ -1,7 +1,6 @@
 """The pick-and-place OCP: derivatives, constraints, re-integration, min-time vs TOPPRA,
 verification in the simulator, warm start, infeasibility."""
 
-import dataclasses
 import json
 
 import casadi as ca
@@ -10,10 +9,10 @@ import pytest
 import yaml
 
 from biorob_ocp import ocp
-from biorob_ocp.planning import Method, plan, planned_motion, reference_peaks
-from biorob_ocp.problems import pick_place as pp
+from biorob_ocp.ocp.solvers.full_space import derivative_functions
+from biorob_ocp.planner import Method, plan, reference_peaks
+from biorob_ocp.problems import problem_for
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
-from biorob_ocp.sim.simulator import drive_torque_limits
 from biorob_ocp.task import SegmentKind, load_task
 from conftest import ROOT, TASK, plan_optimal_variant, run_cli
 
@@ -26,13 +25,14 @@ def optimal(task):
 
 def test_compiled_stage_derivatives_match_casadi_ad(task):
     """Oracle: the compiled, scattered Jacobian and Hessian equal CasADi's own AD of the NLP."""
-    small = dataclasses.replace(task, config=task.config.model_copy(
-        update={"optimal": task.config.optimal.model_copy(update={"intervals_per_phase": 4})}))
-    move = pp.moves_of(small)[1]
-    tr, objective = pp.build_move(small, move, [0.4, 0.8, 0.4])
-    w = tr.variables()
-    g_rest = ca.vertcat(*[c.g for c in tr.constraints])
-    g, jac_g, hess_lag = ocp.derivative_functions(tr, w, objective, g_rest)
+    small = task.variant(optimal={"intervals_per_phase": 4})
+    problem = problem_for(small)
+    move = [m for m in problem.schedule() if isinstance(m, ocp.Move)][1]
+    built = ocp.build_ocp(problem, move, [0.4, 0.8, 0.4])
+    tr = built.transcription
+    w, objective = tr.variables(), built.objective.total(tr)
+    g_rest = ca.vertcat(*[g for _, g, _, _ in ocp.constraints.stacked(tr, built.constraints)])
+    g, jac_g, hess_lag = derivative_functions(tr, w, objective, g_rest)
     rng = np.random.default_rng(3)
     x = rng.normal(size=w.shape[0]) * 0.3
     x[:3] = [0.4, 0.8, 0.4]
@@ -87,14 +87,14 @@ def test_fine_reintegration_stays_near_the_nodes(task, optimal):
     """Each interval re-integrated with 40 RK4 steps (written out here) ends near the next node."""
     fine = ocp.rk4_integrator(task.robot, 40)
     worst = 0.0
-    for sol in optimal.details["solution"].solutions:
+    for sol in optimal.solution.solutions:
         owner = np.concatenate([np.full(p.intervals, i) for i, p in enumerate(sol.phases)])
         for k in range(len(owner)):
             phase = sol.phases[owner[k]]
             end = np.array(fine(sol.X[:, k], sol.U[:, k], sol.T[owner[k]] / phase.intervals, phase.payload)).ravel()
             worst = max(worst, np.abs(end[:4] - sol.X[:4, k + 1]).max())
     assert worst < 2e-4  # joint angles [rad]: one RK4 step per interval, measured 3e-5
-    assert optimal.details["reintegration_error_rad"] == pytest.approx(worst, rel=0.05)
+    assert optimal.report.reintegration_error_rad == pytest.approx(worst, rel=0.05)
 
 
 def test_min_time_is_no_slower_than_toppra(task, optimal):
@@ -105,9 +105,9 @@ def test_min_time_is_no_slower_than_toppra(task, optimal):
 def test_simulator_verifies_the_plan(task, optimal):
     """Plan torque as feed-forward with the paper's feedback: limits hold, the arm settles at place."""
     settings = task.config.simulation.model_copy(update={"setpoint": "full", "feedforward": True})
-    sim = simulate(task.robot, planned_motion(optimal), settings, get_scenario("nominal"))
+    sim = simulate(task.robot, optimal.motion, settings, get_scenario("nominal"))
     metrics = simulation_metrics(task.robot, sim, settings.settle_tolerance_mm)
-    lower, upper = drive_torque_limits(task.robot, sim.x[:, 12:])
+    lower, upper = task.robot.drive_limits(1.0).torque_range(sim.x[:, 12:])
     assert np.all(sim.tau_m <= upper + 1e-9) and np.all(sim.tau_m >= lower - 1e-9)
     assert metrics["saturation_share"] == 0.0
     assert metrics["residual_oscillation_place_mm"] < 1.0
@@ -125,9 +125,9 @@ def test_warm_start_from_a_moved_place_point(task, optimal, tmp_path):
     finally:
         moved.unlink()
     warm = plan(moved_task, Method.OPTIMAL, warm_start=optimal)
-    cold_iterations = optimal.details["iterations"]
+    cold_iterations = optimal.report.iterations
     assert warm.status.value == "optimal"
-    assert warm.details["iterations"] < 0.5 * cold_iterations
+    assert warm.report.iterations < 0.5 * cold_iterations
     place = next(v for v in warm.trajectory.visits if v.name == "place")
     np.testing.assert_allclose(place.position, [0.45, 0.28, 0.05])
 
@@ -156,8 +156,7 @@ def test_fatrop_and_ipopt_find_the_same_minimum_time(task):
     derivatives, FATROP stage-wise through Opti) reaches the same optimum."""
     durations = {}
     for solver in ("ipopt", "fatrop"):
-        small = dataclasses.replace(task, config=task.config.model_copy(update={"optimal": task.config.optimal.model_copy(
-            update={"intervals_per_phase": 10, "solver": solver})}))
+        small = task.variant(optimal={"intervals_per_phase": 10, "solver": solver})
         result = plan(small, Method.OPTIMAL)
         assert result.status.value == "optimal"
         durations[solver] = result.trajectory.duration

@@ -5,8 +5,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from biorob_ocp.planning import Method, plan
-from biorob_ocp.retiming import joint_limits
+from biorob_ocp.planner import Method, plan
+from biorob_ocp.path_timing import joint_limits
 from biorob_ocp.task import SegmentKind, load_task
 from conftest import ROOT, run_cli
 

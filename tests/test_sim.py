@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from biorob_ocp.config import SimulationSettings
-from biorob_ocp.planning import Method, plan, planned_motion
-from biorob_ocp.results import PlannedMotion, trajectory_columns, write_csv
-from biorob_ocp.sim import (closed_loop_step, drive_torque_limits, get_scenario, simulate, simulation_metrics)
+from biorob_ocp.planner import Method, plan
+from biorob_ocp.files import PlannedMotion, trajectory_columns, write_csv
+from biorob_ocp.sim import (closed_loop_step, get_scenario, simulate, simulation_metrics)
 from biorob_ocp.sim.controller import lqr_gains
 from biorob_ocp.sim.simulator import rollout
 from conftest import TASK, random_state, run_cli
@@ -54,7 +54,7 @@ def test_simulator_agrees_with_pinocchio_aba_integration(task):
     """The compiled closed loop, replayed: the applied torques through an RK4 on Pinocchio's ABA."""
     robot = task.robot
     settings = task.config.simulation
-    sim = simulate(robot, planned_motion(plan(task, Method.FILTERED_CUBIC)), settings, get_scenario("disturbance"))
+    sim = simulate(robot, plan(task, Method.FILTERED_CUBIC).motion, settings, get_scenario("disturbance"))
     dt, sub = 1.0 / settings.rate_hz, settings.substeps
     h = dt / sub
     x = sim.x[0].copy()
@@ -106,7 +106,7 @@ def test_saturation_respects_torque_voltage_and_current(robot):
     metrics = simulation_metrics(robot, sim, 1.0)
     assert metrics["saturation_share"] > 0.05
     dtheta = sim.x[:, 12:]
-    lower, upper = drive_torque_limits(robot, dtheta)
+    lower, upper = robot.drive_limits(1.0).torque_range(dtheta)
     assert np.all(sim.tau_m <= upper + 1e-9) and np.all(sim.tau_m >= lower - 1e-9)
     assert np.abs(sim.tau_m).max() <= robot.max_torque + 1e-9
     assert np.abs(robot.motor_current(sim.tau_m)).max() <= robot.max_current + 1e-9
@@ -116,7 +116,7 @@ def test_saturation_respects_torque_voltage_and_current(robot):
 
 def test_disturbance_scenario_returns_to_the_trajectory(task):
     settings = task.config.simulation
-    motion = planned_motion(plan(task, Method.FILTERED_CUBIC))
+    motion = plan(task, Method.FILTERED_CUBIC).motion
     nominal = simulate(task.robot, motion, settings, get_scenario("nominal"))
     pushed = simulate(task.robot, motion, settings, get_scenario("disturbance"))
     during = (pushed.t > 0.9) & (pushed.t < 1.3)

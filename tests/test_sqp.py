@@ -1,16 +1,15 @@
 """SQP with OSQP (``biorob_ocp.sqp``): against IPOPT on a classic NLP and on the OCP, and its
 config restriction."""
 
-import dataclasses
 
 import casadi as ca
 import numpy as np
 import pytest
 import yaml
 
-from biorob_ocp import sqp
-from biorob_ocp.ocp import scipy_csc
-from biorob_ocp.planning import Method, plan
+from biorob_ocp.ocp.solvers import sqp_algorithm as sqp
+from biorob_ocp.ocp.solvers.sqp import scipy_csc
+from biorob_ocp.planner import Method, plan
 from conftest import TASK, plan_optimal_variant
 
 
@@ -46,12 +45,11 @@ def test_sqp_and_ipopt_find_the_same_minimum_effort(task):
     """Oracle: the min-effort pick and place (fixed durations) through SQP-OSQP and IPOPT."""
     found = {}
     for solver in ("ipopt", "sqp"):
-        small = dataclasses.replace(task, config=task.config.model_copy(update={"optimal": task.config.optimal.model_copy(
-            update={"intervals_per_phase": 20, "solver": solver, "objective": "min-effort"})}))
+        small = task.variant(optimal={"intervals_per_phase": 20, "solver": solver, "objective": "min-effort"})
         result = plan(small, Method.OPTIMAL)
         assert result.status.value == "optimal"
         found[solver] = result
-    ipopt, osqp_sqp = found["ipopt"].details["solution"], found["sqp"].details["solution"]
+    ipopt, osqp_sqp = found["ipopt"].solution, found["sqp"].solution
     assert osqp_sqp.objective == pytest.approx(ipopt.objective, rel=1e-5)
     for a, b in zip(ipopt.solutions, osqp_sqp.solutions):
         np.testing.assert_allclose(b.T, a.T)  # the durations are fixed

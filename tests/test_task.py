@@ -1,6 +1,5 @@
 """Tasks, IK, the filtered-cubic baseline and the inverse model (eqs 13-15)."""
 
-import dataclasses
 import json
 
 import numpy as np
@@ -9,7 +8,8 @@ import pytest
 from biorob_ocp.inverse import motor_reference
 from biorob_ocp.kinematics import DifferentialIK, solve_ik
 from biorob_ocp.task import SegmentKind
-from biorob_ocp.timing import filter_derivatives, filtered_cubic, knots_from_speed_rule, piecewise_cubic
+from biorob_ocp.filtered_cubic import filtered_cubic, knots_from_speed_rule, piecewise_cubic
+from biorob_ocp.trajectory import filter_derivatives
 from conftest import ROOT, TASK, run_cli
 
 
@@ -105,7 +105,7 @@ def test_inverse_model_reproduces_the_joint_trajectory(task):
     reproduce q_d. The open-loop arm is unstable (the motors only push torque), so this runs over
     the first move (home to above the pick), with RK4 taking the torque at its stage times."""
     robot = task.robot
-    fine = dataclasses.replace(task, config=task.config.model_copy(update={"sample_time": 5e-4}))
+    fine = task.variant(sample_time=5e-4)
     traj = filtered_cubic(fine)
     ref = motor_reference(robot, traj)
     first_move_end = knots_from_speed_rule(fine)[0][0].t[-1]

@@ -34,7 +34,7 @@ from scipy.interpolate import CubicSpline
 from .errors import InfeasibleError
 from .model import RobotModel
 from .task import Segment, SegmentKind, Task
-from .timing import JointTrajectory, Visit, filter_derivatives, payload_schedule
+from .trajectory import JointTrajectory, Visit, filter_derivatives, payload_schedule, sample_count
 
 toppra.setup_logging("CRITICAL")
 SHRINK = 0.93           # limit scaling per retry when a limit is exceeded between grid points
@@ -50,36 +50,6 @@ class JointLimits:
     acceleration: np.ndarray
     jerk: np.ndarray
     torque: float
-
-
-def static_torque(robot: RobotModel, q, payload: float) -> np.ndarray:
-    """Motor torque that holds q at rest [Nm]: the spring torques balancing gravity."""
-    return robot.spring_torque_from_link_torque(robot.gravity(q, payload))
-
-
-def check_static_feasibility(task: Task, share: float = 1.0) -> None:
-    """Every sample of the path must be holdable at rest within ``share`` of the motor torque limit.
-
-    Raises
-    ------
-    InfeasibleError  naming the waypoint (the end of the segment), the joint and the torque.
-    """
-    robot = task.robot
-    for seg in task.segments:
-        payload = max(seg.payload)
-        for q in seg.samples:
-            torque = np.abs(static_torque(robot, q, payload))
-            if torque.max() > share * robot.max_torque:
-                j = int(np.argmax(torque))
-                limit = f"{robot.max_torque:g} Nm limit" if share == 1.0 else \
-                    f"planning margin {share:g} x {robot.max_torque:g} Nm"
-                where = (f"at '{seg.end}' during '{seg.name}'" if seg.kind is SegmentKind.DWELL
-                         else f"on '{seg.name}' towards '{seg.end}'")
-                raise InfeasibleError(
-                    f"motor torque joint {j + 1} ({robot.joint_names[j]})",
-                    f"holding the arm {where} with {payload:.2f} kg needs "
-                    f"{torque[j]:.2f} Nm, above the {limit}; lighten the payload or move the waypoint "
-                    "closer to the base")
 
 
 def joint_limits(task: Task, seg: Segment) -> JointLimits:
@@ -100,7 +70,7 @@ def joint_limits(task: Task, seg: Segment) -> JointLimits:
         acceleration = np.asarray(cfg.acceleration, dtype=float)
     else:
         payload = max(seg.payload)
-        gravity = np.max([np.abs(static_torque(robot, q, payload)) for q in seg.samples], axis=0)
+        gravity = np.max([np.abs(robot.static_torque(q, payload)) for q in seg.samples], axis=0)
         inertia = np.max([np.diag(robot.mass_matrix(q, payload)) for q in seg.samples], axis=0)
         headroom = np.maximum(robot.max_torque - gravity, 0.0)
         acceleration = np.minimum(cfg.torque_margin * headroom / (inertia + robot.motor_inertia),
@@ -149,7 +119,7 @@ def _ruckig_s_jets(length: float, v: float, a: float, j: float, dt: float) -> np
     traj = ruckig.Trajectory(1)
     if otg.calculate(inp, traj) != ruckig.Result.Working:
         raise InfeasibleError("ruckig", f"no jerk-limited profile over {length:.3f} rad")
-    t = np.arange(int(np.ceil(traj.duration / dt)) + 1) * dt
+    t = np.arange(sample_count(traj.duration, dt) + 1) * dt
     out = np.zeros((4, t.size))
     eps = 1e-7
     for i, ti in enumerate(np.minimum(t, traj.duration)):
@@ -216,7 +186,7 @@ def _toppra_s_jets(path: CubicSpline, limits: JointLimits, robot: RobotModel, pa
     ds = np.diff(gridpoints)
     sdd = (sd[1:] ** 2 - sd[:-1] ** 2) / (2 * ds)
     times = np.concatenate([[0.0], np.cumsum(2 * ds / (sd[:-1] + sd[1:]))])
-    t = np.arange(int(np.ceil(times[-1] / dt)) + 1) * dt
+    t = np.arange(sample_count(times[-1], dt) + 1) * dt
     i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(ds) - 1)
     tau = np.minimum(t, times[-1]) - times[i]
     out = np.array([gridpoints[i] + sd[i] * tau + 0.5 * sdd[i] * tau**2, sd[i] + sdd[i] * tau, sdd[i],
@@ -242,13 +212,12 @@ def toppra_segment(path: CubicSpline, limits: JointLimits, robot: RobotModel, pa
 # ----------------------------------------------------------------------------- whole task
 def retimed(task: Task, method: str) -> JointTrajectory:
     """The task timed by ``ruckig`` or ``toppra``, segment by segment, then smoothed."""
-    check_static_feasibility(task)
     robot, dt = task.robot, task.config.sample_time
-    pieces, visits, dwells = [], [Visit("home", 0.0, task.waypoints["home"].position)], []
+    pieces, visits, dwells = [], [task.first_visit()], []
     clock = 0
     for seg in task.segments:
         if seg.kind is SegmentKind.DWELL:
-            steps = int(np.ceil(seg.duration / dt - 1e-9))
+            steps = sample_count(seg.duration, dt)
             dwells.append((clock * dt, steps * dt, *seg.payload))
             hold = np.zeros((4, steps, robot.n))
             hold[0] = seg.samples[-1]
@@ -265,7 +234,7 @@ def retimed(task: Task, method: str) -> JointTrajectory:
             visits.append(Visit(seg.end, (clock + steps) * dt, task.waypoints[seg.end].position))
         clock += steps
     smoothing = task.config.retiming.time_constants
-    tail = int(np.ceil(10 * max(smoothing) / dt))
+    tail = sample_count(10 * max(smoothing), dt)
     final = np.zeros((4, tail + 1, robot.n))
     final[0] = task.segments[-1].samples[-1]
     raw = np.concatenate(pieces + [final], axis=1)

@@ -1,112 +1,30 @@
-"""Plan, simulate and verify several methods on one task; the comparison table, JSON and plots.
-
-Used by ``biorob-ocp check`` and ``biorob-ocp compare``.
-"""
+"""The comparison of every method on one task (``biorob-ocp compare``): table, JSON and plots."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-from .planning import Method, plan, plan_summary, planned_motion, write_plan
-from .results import PlannedMotion, read_trajectory_csv, write_json
-from .sim import get_scenario, simulate, simulation_metrics, write_simulation
-from .sim.simulator import Simulation
+from .files import atomic_directory, write_json
+from .names import Method
 from .task import Task
-from .verify import ConstraintCheck, verify_simulation
+from .verification import Run, check_scenarios, rest_windows, run_methods
 
 COMPARED = ("duration_s", "rms_joint_error_rad", "max_joint_error_rad", "max_tip_error_mm",
             "residual_oscillation_mm", "settle_time_s", "peak_motor_torque_nm", "peak_voltage_v",
             "peak_current_a", "electrical_energy_j", "constraints_passed", "plan_time_s")
 
 
-@dataclass(frozen=True)
-class Run:
-    """One method in one scenario: its motion, the closed-loop run, metrics and checks."""
-
-    method: Method
-    scenario: str
-    motion: PlannedMotion
-    summary: dict
-    sim: Simulation
-    metrics: dict
-    checks: list[ConstraintCheck]
-
-    @property
-    def passed(self) -> bool:
-        return all(c.passed for c in self.checks)
-
-
-def _reusable(task: Task, folder: Path) -> tuple[PlannedMotion, dict] | None:
-    try:
-        summary = json.loads((folder / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if summary.get("config_hash") != task.config_hash or not (folder / "trajectory.csv").is_file():
-        return None
-    return read_trajectory_csv(folder / "trajectory.csv", task.robot.n), summary
-
-
-def run_methods(task: Task, methods: list[Method], scenarios: list[str], out: Path, previous: Path | None = None,
-                progress: bool = True) -> list[Run]:
-    """Plan (or reuse the plan in ``previous``), write and simulate every method in every scenario."""
-    runs = []
-    settings = task.config.simulation
-    bar = tqdm(total=len(methods) * (1 + len(scenarios)), desc="biorob-ocp", unit="step", disable=not progress,
-               leave=False)
-    for method in methods:
-        bar.set_postfix_str(f"plan {method.value}")
-        reused = _reusable(task, previous / method.value) if previous is not None else None
-        if reused is not None:
-            motion, summary = reused
-            copy_plan(previous / method.value, out / method.value)
-        else:
-            result = plan(task, method)
-            write_plan(task, result, out)
-            motion, summary = planned_motion(result), plan_summary(task, result)
-        bar.update()
-        for scenario in scenarios:
-            bar.set_postfix_str(f"simulate {method.value} / {scenario}")
-            sim = simulate(task.robot, motion, settings, get_scenario(scenario, task.config.scenarios))
-            metrics = {"method": method.value, "scenario": scenario,
-                       **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm,
-                                            rest_windows(task, summary["waypoints"], sim.t[-1]))}
-            write_simulation(sim, metrics, out / method.value / scenario)
-            runs.append(Run(method, scenario, motion, summary, sim, metrics,
-                            verify_simulation(task, sim, summary["waypoints"])))
-            bar.update()
-    bar.close()
-    return runs
-
-
-def rest_windows(task: Task, waypoints: list[dict], end: float) -> dict[str, tuple[float, float]]:
-    """Where the plan is at rest at place (its dwell) and finally at home, from its waypoint times."""
-    arrival = {w["name"]: w["time_s"] for w in waypoints}
-    return {"place": (arrival["place"], arrival["place"] + task.config.dwell.place),
-            "final": (max(arrival.values()), end)}
-
-
-def copy_plan(source: Path, target: Path) -> None:
-    """Copy a reused plan (trajectory.csv, summary.json) into the new output folder."""
-    import shutil
-
-    target.mkdir(parents=True, exist_ok=True)
-    for name in ("trajectory.csv", "summary.json"):
-        shutil.copyfile(source / name, target / name)
-
-
 def comparison(runs: list[Run]) -> dict:
     """``comparison.json``: per method, the figures of its run (the first scenario)."""
     methods = {}
     for run in runs:
-        if run.method.value in methods:
+        if run.method in methods:
             continue
         m = run.metrics
-        methods[run.method.value] = {
+        methods[run.method] = {
             **{k: m[k] for k in COMPARED if k in m},
             "duration_s": run.summary["duration_s"],
             "plan_time_s": run.summary["plan_time_s"],
@@ -151,7 +69,7 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
     robot = task.robot
     first = {}
     for run in runs:
-        first.setdefault(run.method.value, run)
+        first.setdefault(run.method, run)
     paths = []
 
     def save(fig, name):
@@ -180,7 +98,7 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
         tips = tip_positions(robot, run.sim.q)
         ax3d.plot(tips[:, 0], tips[:, 1], tips[:, 2], label=name)
         top.plot(tips[:, 0], tips[:, 1], label=name)
-    for w in ("pick", "place"):
+    for w in task.targets:
         p = task.waypoints[w].position
         ax3d.scatter(*p, marker="x", color="k")
         top.scatter(p[0], p[1], marker="x", color="k")
@@ -209,22 +127,23 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
     save(fig, "torque.png")
 
     fig, (ax_err, ax_osc) = plt.subplots(1, 2, figsize=(12, 4))
+    target = task.targets[-1]
     for name, run in first.items():
         ref = tip_positions(robot, run.sim.reference.q[: len(run.sim.t)])
         tips = tip_positions(robot, run.sim.q)
         ax_err.semilogy(run.sim.t, 1e3 * np.linalg.norm(tips - ref, axis=1) + 1e-6, label=name)
-        t0, t1 = rest_windows(task, run.summary["waypoints"], run.sim.t[-1])["place"]
+        t0, t1 = rest_windows(task, run.summary["waypoints"], run.sim.t[-1])[target]
         window = (run.sim.t >= t0) & (run.sim.t <= t1)
-        offset = 1e3 * (tips[window] - task.waypoints["place"].position)
+        offset = 1e3 * (tips[window] - task.waypoints[target].position)
         ax_osc.plot(run.sim.t[window] - t0, np.linalg.norm(offset, axis=1), label=name)
     ax_err.set_xlabel("time [s]")
     ax_err.set_ylabel("tip tracking error [mm]")
-    ax_osc.set_xlabel("time since arrival at place [s]")
-    ax_osc.set_ylabel("tip distance from place [mm]")
+    ax_osc.set_xlabel(f"time since arrival at {target} [s]")
+    ax_osc.set_ylabel(f"tip distance from {target} [mm]")
     for ax in (ax_err, ax_osc):
         ax.grid(True)
         ax.legend(fontsize=7)
-    fig.suptitle("Tracking error and residual oscillation at place")
+    fig.suptitle(f"Tracking error and residual oscillation at {target}")
     save(fig, "tracking_and_residual.png")
     return paths
 
@@ -235,3 +154,28 @@ def write_comparison(task: Task, runs: list[Run], folder: Path) -> dict:
     (folder / "comparison.md").write_text(comparison_markdown(data))
     write_plots(task, runs, folder)
     return data
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The outcome of :func:`compare`: every run, and ``comparison.json``'s content."""
+
+    runs: tuple[Run, ...]
+    data: dict
+
+    @property
+    def markdown(self) -> str:
+        return comparison_markdown(self.data)
+
+
+def compare(task: Task, out: Path, scenario: str | None = None, methods: list[Method] = tuple(Method),
+            progress: bool = False) -> Comparison:
+    """Plan, simulate and verify every method in one scenario (default: the task's); writes
+    ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots) all or nothing."""
+    scenarios = check_scenarios(task, [scenario] if scenario else None)
+    out = Path(out)
+    with atomic_directory(out) as tmp:
+        runs = run_methods(task, list(methods), scenarios, tmp, previous=out if out.is_dir() else None,
+                           progress=progress)
+        data = write_comparison(task, runs, tmp)
+    return Comparison(tuple(runs), data)

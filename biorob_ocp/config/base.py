@@ -1,0 +1,26 @@
+"""Base pieces of every config schema: strict immutable models and the number types."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+
+
+class FieldProblem(ValueError):
+    """Raised by a validator to blame a specific field path, e.g. ``couplings[0].over_joint``."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(message)
+        self.field = field
+
+
+class Strict(BaseModel):
+    """Base schema: unknown keys are errors, instances are immutable."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+

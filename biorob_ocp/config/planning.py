@@ -1,0 +1,83 @@
+"""Settings of the planning methods: speed rule, path sampling, limits, smoothing, the OCP."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import Field, field_validator
+
+from ..names import Method, ObjectiveKind, SolverName
+from .base import NonNegative, Positive, Strict
+
+
+class SpeedRule(Strict):
+    """Default time stamps: each segment takes the longest of its distance / speed, and min_time."""
+
+    line_speed: Positive = Field(0.12, description="average tip speed on straight segments [m/s]")
+    joint_speed: Positive = Field(0.9, description="average speed of the fastest joint on joint moves [rad/s]")
+    min_time: Positive = Field(0.4, description="shortest segment [s]")
+
+
+class FilteredCubicSettings(Strict):
+    """Paper §6: piecewise cubic through the joint waypoints, then two first-order low-pass filters."""
+
+    time_constants: tuple[Positive, Positive] = (0.05, 0.05)
+
+
+class JointLimitSettings(Strict):
+    """Limits for ruckig and toppra, per joint; a missing entry is derived from the motors:
+    velocity from the motor speed limit, acceleration from the torque left after gravity,
+    jerk as ``jerk_per_acceleration`` times the acceleration."""
+
+    velocity: list[NonNegative] | None = None          # [rad/s]
+    acceleration: list[NonNegative] | None = None      # [rad/s^2]
+    jerk: list[NonNegative] | None = None              # [rad/s^3]
+    speed_margin: Annotated[float, Field(gt=0, le=1)] = 0.7
+    torque_margin: Annotated[float, Field(gt=0, le=1)] = 0.8
+    max_acceleration: Positive = 10.0                    # [rad/s^2] cap on the derived acceleration
+    jerk_per_acceleration: Positive = 10.0               # [1/s]
+
+
+class RetimingSettings(Strict):
+    """Smoothing of the ruckig/toppra result so that eq 14 (fourth derivative) exists: two
+    first-order filters, which keep velocity, acceleration and jerk within their bounds."""
+
+    time_constants: tuple[Positive, Positive] = (0.02, 0.02)
+    grid_points: Annotated[int, Field(ge=10)] = 120      # toppra grid per segment
+
+
+class OptimalSettings(Strict):
+    """The optimal control problem of a task (``problems/``, built on ``biorob_ocp.ocp``)."""
+
+    objective: ObjectiveKind = ObjectiveKind.MIN_TIME
+    intervals_per_phase: Annotated[int, Field(ge=4, le=400)] = 30
+    substeps: Annotated[int, Field(ge=1, le=8)] = 1
+    torque_rate_weight: NonNegative = Field(1e-3, description="on sum |u_k+1 - u_k|^2 [1/Nm^2]")
+    effort_weight: NonNegative = Field(1e-2, description="mix: on int |tau_m - tau_static|^2 dt")
+    effort_duration_factor: Positive = Field(1.0, description="min-effort: phase durations = this x initial guess")
+    corridor_tolerance: Positive = Field(0.002, description="straight approach: tip within [m] of the line")
+    pitch_tolerance: Positive = Field(0.05, description="gripper pitch within [rad] of the target on approach")
+    table_clearance: NonNegative = Field(0.02, description="tip height above the table off the approach [m]")
+    drive_margin: Annotated[float, Field(gt=0, le=1)] = Field(
+        0.9, description="plan within this share of the torque, current, voltage and speed limits: room for "
+                         "the feedback, and for the motor speed between the shooting nodes")
+    reintegration_tolerance: Positive = Field(
+        0.01, description="largest joint-angle gap [rad] of a shooting node to its fine re-integration")
+    solver: SolverName = Field(
+        SolverName.IPOPT, description="ipopt: compiled derivatives (fast); fatrop: stage-wise; "
+                                      "sqp: SQP with OSQP as its QP solver, min-effort objective only")
+    max_iterations: Annotated[int, Field(ge=1)] = 1000
+    tolerance: Positive = 1e-6
+    initial_guess: Method = Field(Method.RUCKIG, description="ruckig or toppra")
+
+    @field_validator("initial_guess")
+    @classmethod
+    def _a_time_parameterization(cls, method: Method) -> Method:
+        if method not in (Method.RUCKIG, Method.TOPPRA):
+            raise ValueError(f"'{method.value}' cannot seed the OCP; use ruckig or toppra")
+        return method
+
+
+class PathSettings(Strict):
+    line_spacing: Positive = Field(0.005, description="sample spacing on straight segments [m]")
+    joint_spacing: Positive = Field(0.03, description="sample spacing on joint moves [rad]")

@@ -1,0 +1,34 @@
+"""The names a user picks in a config file or on the command line, as Enums."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+
+class Method(Enum):
+    """How a task is planned."""
+
+    FILTERED_CUBIC = "filtered-cubic"   # the paper's baseline: piecewise cubic, two low-pass filters
+    RUCKIG = "ruckig"                   # jerk-limited, time-optimal along the path
+    TOPPRA = "toppra"                   # time-optimal along the path, motor-torque limit
+    OPTIMAL = "optimal"                 # the optimal control problem on the full elastic model
+
+
+class ObjectiveKind(Enum):
+    """What the optimal control problem minimises."""
+
+    MIN_TIME = "min-time"
+    MIN_EFFORT = "min-effort"   # fixed durations
+    MIX = "mix"
+
+
+class SolverName(Enum):
+    """The NLP solvers of the OCP core (``biorob_ocp.ocp.solvers``)."""
+
+    IPOPT = "ipopt"
+    FATROP = "fatrop"
+    SQP = "sqp"
+
+
+def options(enum: type[Enum]) -> str:
+    return ", ".join(str(m.value) for m in enum)

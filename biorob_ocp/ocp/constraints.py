@@ -1,0 +1,124 @@
+"""Constraint blocks of an OCP: named path constraints at the nodes, and box bounds as data.
+
+A :class:`PathConstraint` is ``lower <= g(x_k, u) <= upper`` at a set of nodes k, where ``u`` is
+the torque of the interval that starts at k (``TorqueAt.START``), ends at k (``TorqueAt.END``), or
+none (``TorqueAt.NONE``). Every solver consumes the same blocks: the full-space layouts (IPOPT,
+SQP) stack them over the nodes, FATROP's stage-wise layout puts each node's rows in its stage.
+
+:class:`Bounds` holds the box bounds of every variable as arrays that a user may edit before the
+solve (a per-joint limit, a free end motor angle, a tighter motor speed).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from enum import Enum
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from ..drive import DriveLimits
+from .transcription import Transcription, Values
+
+
+class TorqueAt(Enum):
+    """Which torque a path constraint reads at node k."""
+
+    NONE = "none"       # g(x_k) only
+    START = "start"     # u_k, held over the interval that starts at k (k < N)
+    END = "end"         # u_k-1, held over the interval that ends at k (k > 0)
+
+
+@dataclass(frozen=True)
+class PathConstraint:
+    """``lower <= g(x_k, u) <= upper`` at ``nodes``; ``g`` an SX Function ``(x, u) -> (m,)``."""
+
+    name: str
+    g: ca.Function
+    lower: np.ndarray
+    upper: np.ndarray
+    nodes: tuple[int, ...]
+    torque: TorqueAt = TorqueAt.NONE
+
+    @property
+    def size(self) -> int:
+        return self.g.size1_out(0)
+
+    @property
+    def is_equality(self) -> bool:
+        return bool(np.all(self.lower == self.upper))
+
+
+def path_constraint(name: str, robot_n: int, expression: Callable, lower, upper, nodes,
+                    torque: TorqueAt = TorqueAt.NONE) -> PathConstraint:
+    """A block from ``expression(x, u) -> g`` (CasADi expressions of the state [4n] and torque [n])."""
+    x, u = ca.SX.sym("x", 4 * robot_n), ca.SX.sym("u", robot_n)
+    g = ca.vec(ca.SX(expression(x, u)))
+    m = g.shape[0]
+    identifier = "_".join(re.findall(r"[A-Za-z0-9]+", name))
+    return PathConstraint(name, ca.Function(f"g_{identifier}", [x, u], [g]),
+                          np.broadcast_to(np.asarray(lower, dtype=float), (m,)).copy(),
+                          np.broadcast_to(np.asarray(upper, dtype=float), (m,)).copy(),
+                          tuple(int(k) for k in nodes), torque)
+
+
+def drive_constraints(tr: Transcription, drive: DriveLimits) -> list[PathConstraint]:
+    """Voltage ``|R i + k_v z dtheta| <= V`` at both ends of each interval (the torque is held),
+    and the spring deflection at every node. Torque, current and motor speed are box bounds."""
+    robot, n, N = tr.robot, tr.robot.n, tr.intervals
+    coupled = ca.DM(np.eye(n) + robot.coupling)
+
+    def voltage(x, u):
+        return drive.voltage_of(u, x[3 * n:])
+
+    return [path_constraint("voltage (interval start)", n, voltage, -drive.voltage, drive.voltage, range(N),
+                            TorqueAt.START),
+            path_constraint("voltage (interval end)", n, voltage, -drive.voltage, drive.voltage, range(1, N + 1),
+                            TorqueAt.END),
+            path_constraint("spring deflection", n, lambda x, u: x[2 * n:3 * n] - coupled @ x[:n],
+                            -robot.max_deflection, robot.max_deflection, range(N + 1))]
+
+
+def stacked(tr: Transcription, blocks: list[PathConstraint]) -> list[tuple[str, ca.MX, np.ndarray, np.ndarray]]:
+    """The blocks on the full-space variables: ``(name, g, lower, upper)``, g stacked node by node."""
+    out = []
+    zero = ca.DM.zeros(tr.robot.n, 1)
+    for block in blocks:
+        nodes = np.array(block.nodes, dtype=int)
+        if block.torque is TorqueAt.START:
+            torque = tr.U[:, nodes.tolist()]
+        elif block.torque is TorqueAt.END:
+            torque = tr.U[:, (nodes - 1).tolist()]
+        else:
+            torque = ca.repmat(zero, 1, nodes.size)
+        g = ca.vec(block.g.map(nodes.size)(tr.X[:, nodes.tolist()], torque))
+        out.append((block.name, g, np.tile(block.lower, nodes.size), np.tile(block.upper, nodes.size)))
+    return out
+
+
+@dataclass
+class Bounds:
+    """Box bounds of the decision variables (editable arrays): ``lower`` and ``upper`` as
+    :class:`~.transcription.Values` (durations [s], node states, torques [Nm], accelerations)."""
+
+    lower: Values
+    upper: Values
+
+    @staticmethod
+    def default(tr: Transcription, drive: DriveLimits, x_start: np.ndarray, x_end: np.ndarray) -> Bounds:
+        """Phase durations, joint limits, motor rate and torque (the drive limits), fixed end states."""
+        robot, n, N = tr.robot, tr.robot.n, tr.intervals
+        inf = np.full(n, np.inf)
+        x_lo = np.tile(np.concatenate([robot.q_lower, -inf, -inf, -drive.rate])[:, None], (1, N + 1))
+        x_hi = np.tile(np.concatenate([robot.q_upper, inf, inf, drive.rate])[:, None], (1, N + 1))
+        x_lo[:, 0] = x_hi[:, 0] = x_start
+        x_lo[:, -1] = x_hi[:, -1] = x_end
+        u = np.tile(drive.torque[:, None], (1, N))
+        a = np.full((tr.accelerations_per_interval, N), np.inf)
+        return Bounds(Values(np.array([p.duration_bounds[0] for p in tr.phases]), x_lo, -u, -a),
+                      Values(np.array([p.duration_bounds[1] for p in tr.phases]), x_hi, u, a))
+
+    def flat(self, tr: Transcription) -> tuple[np.ndarray, np.ndarray]:
+        return tr.pack(self.lower), tr.pack(self.upper)

@@ -1,0 +1,299 @@
+"""Rest-to-rest moves: what a task's OCP is made of, and everything between a solution and a plan.
+
+A task's schedule is a sequence of :class:`Move` (an OCP from rest to rest over its phases) and
+:class:`Hold` (the arm still while the payload changes, e.g. a grasp). This module builds each
+move's OCP from the problem's blocks, seeds it from any planned :class:`JointTrajectory`, solves
+it, guards the solution by a fine re-integration, and samples the result into one trajectory and
+motor reference.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Protocol
+
+import numpy as np
+
+from ..errors import InfeasibleError
+from ..inverse import MotorReference, motor_reference
+from ..model import RobotModel
+from ..names import ObjectiveKind
+from ..task import Segment, Task
+from ..trajectory import JointTrajectory, Visit, payload_schedule, sample_count
+from .constraints import Bounds, PathConstraint, drive_constraints
+from .dynamics import rk4_integrator
+from .objectives import Objective
+from .problem import OCP, Solution, SolveStatus
+from .solvers import SOLVERS, SolverOptions, solve
+from .transcription import Phase, Transcription, Values
+
+STAGE_FRACTIONS = np.array([0.0, 0.5, 0.5, 1.0])  # RK4 stage times within a substep
+
+
+@dataclass(frozen=True)
+class Move:
+    """Segments of the path between two full rests (one phase each), the payload they carry [kg]
+    and the rest states at both ends (springs at their static equilibrium)."""
+
+    segments: tuple[Segment, ...]
+    payload: float
+    x_start: np.ndarray
+    x_end: np.ndarray
+
+
+@dataclass(frozen=True)
+class Hold:
+    """The arm held still at a rest while the payload changes (``segment`` is the task's dwell)."""
+
+    segment: Segment
+
+
+class Problem(Protocol):
+    """What a problem provides (``problems/``): its task, the schedule of moves and holds, the
+    task's own path constraints on a move's transcription, and each move's objective."""
+
+    task: Task
+
+    def schedule(self) -> tuple[Move | Hold, ...]: ...
+
+    def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]: ...
+
+    def objective(self, move: Move) -> Objective: ...
+
+
+@dataclass(frozen=True)
+class OptimalPlan:
+    """The solved moves, the sampled trajectory, the motor reference and the solver figures."""
+
+    solutions: tuple[Solution, ...]
+    trajectory: JointTrajectory
+    motor: MotorReference
+    iterations: int
+    solve_time_s: float
+    build_time_s: float
+    objective: float
+    intervals: int
+    reintegration_error_rad: float  # largest joint-angle gap of a node to its fine re-integration
+
+
+class OptimalControlFailure(InfeasibleError):
+    """The solver did not find an optimal solution; names the constraint that binds most."""
+
+    def __init__(self, status: SolveStatus, constraint: str, violation: float, move: int, moves: int):
+        super().__init__(constraint, f"{status.value} in move {move} of {moves} (largest violation {violation:.3g})")
+        self.status = status
+
+
+# ----------------------------------------------------------------------------- building
+def transcription(task: Task, move: Move, guess_durations: list[float]) -> Transcription:
+    """The move's transcription; phase durations free around the guess [s] (fixed for min-effort)."""
+    cfg = task.config.optimal
+    fixed = cfg.objective is ObjectiveKind.MIN_EFFORT
+    phases = []
+    for seg, guess in zip(move.segments, guess_durations):
+        length = guess * cfg.effort_duration_factor
+        bounds = (length, length) if fixed else (0.05, 10.0 * guess + 1.0)
+        phases.append(Phase(seg.name, cfg.intervals_per_phase, move.payload, bounds))
+    return Transcription(task.robot, tuple(phases), cfg.substeps)
+
+
+def build_ocp(problem: Problem, move: Move, guess_durations: list[float]) -> OCP:
+    """One move's OCP: drive limits (with the planning margin), the problem's path constraints,
+    the default box bounds between the move's rests, the problem's objective."""
+    task = problem.task
+    tr = transcription(task, move, guess_durations)
+    drive = task.robot.drive_limits(task.config.optimal.drive_margin)
+    return OCP(tr, drive_constraints(tr, drive) + problem.path_constraints(move, tr),
+               Bounds.default(tr, drive, move.x_start, move.x_end), problem.objective(move))
+
+
+# ----------------------------------------------------------------------------- initial guess
+def _interp(t_new, t, values):
+    return np.column_stack([np.interp(t_new, t, values[:, i]) for i in range(values.shape[1])])
+
+
+def guess_from_trajectory(tr: Transcription, trajectory: JointTrajectory, motor: MotorReference,
+                          windows: list[tuple[float, float]]) -> np.ndarray:
+    """A guess in the transcription's layout: a planned motion (joint trajectory and its motor
+    reference) sampled on the node grid, each phase over its time window [s]."""
+    S = tr.substeps
+    t, x = trajectory.t, np.column_stack([trajectory.q, trajectory.dq, motor.theta, motor.dtheta])
+    node_t, stage_t = [], []
+    for (t0, t1), phase in zip(windows, tr.phases):
+        grid = np.linspace(t0, t1, phase.intervals + 1)
+        node_t.append(grid if not node_t else grid[1:])
+        h = (t1 - t0) / phase.intervals
+        sub = (np.arange(S)[:, None] + STAGE_FRACTIONS[None, :]).ravel() * h / S
+        stage_t.append(grid[:-1, None] + sub[None, :])
+    node_t, stage_t = np.concatenate(node_t), np.vstack(stage_t)
+    A = np.stack([_interp(stage_t[:, j], t, trajectory.ddq) for j in range(stage_t.shape[1])], axis=1)
+    values = Values(
+        np.array([t1 - t0 for t0, t1 in windows]), _interp(node_t, t, x).T, _interp(node_t[:-1], t, motor.tau_m).T,
+        A.reshape(A.shape[0], -1).T)
+    return tr.pack(values)
+
+
+def phase_windows(schedule: tuple[Move | Hold, ...], trajectory: JointTrajectory, lag: float, dt: float
+                  ) -> list[tuple[float, float]]:
+    """Raw (unsmoothed) start and end times [s] of each moving segment of a planned trajectory: a
+    segment ends at its visit (less the smoothing ``lag``), and starts where the previous one
+    ended or, after a hold, where the hold ended."""
+    ends = iter(max(v.time - lag, 0.0) for v in trajectory.visits[1:])
+    windows, start = [], 0.0
+    for item in schedule:
+        if isinstance(item, Hold):
+            start += sample_count(item.segment.duration, dt) * dt
+            continue
+        for _ in item.segments:
+            end = next(ends)
+            windows.append((start, end))
+            start = end
+    return windows
+
+
+# ----------------------------------------------------------------------------- accuracy
+def reintegration_error(tr: Transcription, sol: Solution, substeps: int = 20) -> np.ndarray:
+    """Per interval, the largest joint-angle gap [rad] between the next node and the interval
+    re-integrated with ``substeps`` RK4 steps on the explicit ODE, shape (N,)."""
+    fine = rk4_integrator(tr.robot, substeps).map(tr.intervals)
+    ends = np.array(fine(sol.X[:, :-1], sol.U, tr.interval_lengths(sol.T)[None, :], tr.payloads()[None, :]))
+    return np.abs(ends[: tr.robot.n] - sol.X[: tr.robot.n, 1:]).max(axis=0)
+
+
+def guarded(tr: Transcription, sol: Solution, tolerance: float) -> tuple[Solution, float]:
+    """The solution, marked ``inaccurate`` where a node lies more than ``tolerance`` [rad] from its
+    fine re-integration; and that largest gap."""
+    if sol.status is not SolveStatus.OPTIMAL:
+        return sol, 0.0
+    error = float(reintegration_error(tr, sol).max())
+    if error > tolerance:
+        sol = dataclasses.replace(sol, status=SolveStatus.INACCURATE, worst_constraint=(
+            f"re-integration error {error:.3g} rad > {tolerance:g}: the shooting intervals are too long; raise "
+            "optimal.intervals_per_phase"), worst_violation=error)
+    return sol, error
+
+
+# ----------------------------------------------------------------------------- sampling
+@lru_cache(maxsize=64)
+def _substeps(robot: RobotModel, steps: int):
+    """``steps`` RK4 steps of one interval, every state returned (mapaccum)."""
+    return rk4_integrator(robot, 1).mapaccum(steps)
+
+
+def sample_solution(tr: Transcription, sol: Solution, t0: float, dt: float):
+    """States integrated (RK4, step <= dt) from each node with the interval's torque held.
+
+    Returns times (M,), states (M, 4n), torques (M, n) and payloads (M,), the last node excluded.
+    """
+    times, states, torques, payloads = [], [], [], []
+    owner, clock = tr.phase_of_interval(), t0
+    lengths = tr.interval_lengths(sol.T)
+    for k in range(tr.intervals):
+        phase, h = tr.phases[owner[k]], lengths[k]
+        steps = max(1, sample_count(h, dt))
+        path = np.array(_substeps(tr.robot, steps)(sol.X[:, k], sol.U[:, k], h / steps, phase.payload))
+        times.append(clock + np.arange(steps) * h / steps)
+        states.append(np.column_stack([sol.X[:, k], path[:, :-1]]).T)
+        torques.append(np.tile(sol.U[:, k], (steps, 1)))
+        payloads.append(np.full(steps, phase.payload))
+        clock += h
+    return np.concatenate(times), np.vstack(states), np.vstack(torques), np.concatenate(payloads)
+
+
+def sample_hold(robot: RobotModel, hold: Hold, t0: float, dt: float):
+    """The arm still at the hold's waypoint while the payload ramps: eq 15 and eq 14, from t0 on."""
+    seg = hold.segment
+    t = t0 + np.arange(sample_count(seg.duration, dt)) * dt
+    payload = payload_schedule(t, [(t0, seg.duration, *seg.payload)])
+    jets = np.zeros((5, t.size, robot.n))
+    jets[0] = seg.samples[0]
+    ref = motor_reference(robot, JointTrajectory(t, jets, payload, ()))
+    return t, np.column_stack([jets[0], jets[1], ref.theta, ref.dtheta]), ref.tau_m, payload[0]
+
+
+def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTrajectory, MotorReference]:
+    """JointTrajectory and MotorReference from integrated states (accelerations from the ODE)."""
+    n = robot.n
+    ode = robot.symbolic.ode.map(len(t))
+    xdot = np.array(ode(x.T, u.T, np.zeros((n, len(t))), payload[None, :])).T
+    q, dq, theta, dtheta = x[:, :n], x[:, n:2 * n], x[:, 2 * n:3 * n], x[:, 3 * n:]
+    derivatives = np.full((5, len(t), n), np.nan)  # third and fourth derivatives: not part of an OCP plan
+    derivatives[0], derivatives[1], derivatives[2] = q, dq, xdot[:, n:2 * n]
+    jets = np.zeros((3, len(t)))
+    jets[0] = payload
+    tau_e = robot.spring_torque(robot.deflection(q, theta))
+    return (JointTrajectory(t, derivatives, jets, visits),
+            MotorReference(theta, dtheta, xdot[:, 3 * n:], tau_e, u))
+
+
+# ----------------------------------------------------------------------------- solving
+def solve_problem(problem: Problem, guess: JointTrajectory, guess_motor: MotorReference,
+                  warm_start: OptimalPlan | None = None) -> OptimalPlan:
+    """Solve every move of ``problem`` with the task's solver and sample the result on a
+    <= sample_time grid.
+
+    ``guess`` (with its motor reference) seeds each move; ``warm_start``, a previous plan of the
+    same schedule (e.g. a moved place point), seeds it with its primal-dual point instead.
+
+    Raises
+    ------
+    OptimalControlFailure  a move is not solved to optimality (or inaccurately).
+    """
+    task = problem.task
+    cfg, robot, dt = task.config.optimal, task.robot, task.config.sample_time
+    options = SolverOptions(cfg.max_iterations, cfg.tolerance)
+    schedule = problem.schedule()
+    moves = [item for item in schedule if isinstance(item, Move)]
+    windows = iter(phase_windows(schedule, guess, sum(task.config.retiming.time_constants), dt))
+    solutions, pieces, visits = [], [], [task.first_visit()]
+    clock, accuracy, carried = 0.0, 0.0, moves[0].payload
+    for item in schedule:
+        if isinstance(item, Hold):
+            t, x, u, payload = sample_hold(robot, item, clock, dt)
+            pieces.append((t, x, u, payload))
+            clock += t.size * dt
+            continue
+        move_windows = [next(windows) for _ in item.segments]
+        ocp = build_ocp(problem, item, [t1 - t0 for t0, t1 in move_windows])
+        tr = ocp.transcription
+        if warm_start is not None:
+            previous = warm_start.solutions[len(solutions)]
+            start, multipliers = tr.pack(previous.values), previous.multipliers
+        else:
+            start, multipliers = guess_from_trajectory(tr, guess, guess_motor, move_windows), None
+        sol, error = guarded(tr, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
+        solutions.append(sol)
+        if sol.status is not SolveStatus.OPTIMAL:
+            raise OptimalControlFailure(sol.status, sol.worst_constraint, sol.worst_violation, len(solutions),
+                                        len(moves))
+        accuracy = max(accuracy, error)
+        pieces.append(sample_solution(tr, sol, clock, dt))
+        for i, seg in enumerate(item.segments):
+            clock += sol.T[i]
+            visits.append(Visit(seg.end, clock, task.waypoints[seg.end].position))
+        carried = item.payload
+    last = moves[-1]
+    t = np.concatenate([p[0] for p in pieces] + [[clock]])
+    x = np.vstack([p[1] for p in pieces] + [last.x_end[None, :]])
+    u = np.vstack([p[2] for p in pieces] + [robot.static_torque(last.x_end[:robot.n], carried)[None, :]])
+    payload = np.concatenate([p[3] for p in pieces] + [[carried]])
+    trajectory, motor = _trajectory(robot, t, x, u, payload, tuple(visits))
+    return OptimalPlan(tuple(solutions), trajectory, motor, sum(s.iterations for s in solutions),
+                       sum(s.solve_time_s for s in solutions), sum(s.build_time_s for s in solutions),
+                       sum(s.objective for s in solutions), sum(s.values.U.shape[1] for s in solutions), accuracy)
+
+
+def check_solver(task: Task) -> None:
+    """The task's solver must solve the task's objective (a config error otherwise)."""
+    from ..errors import ConfigError
+    from ..names import options
+
+    cfg = task.config.optimal
+    entry = SOLVERS[cfg.solver]
+    if not entry.supports(cfg.objective):
+        supported = ", ".join(k.value for k in entry.objectives)
+        raise ConfigError(str(task.path), "optimal.solver", f"{cfg.solver.value} solves the {supported} objective "
+                          f"only ({entry.why_not})", f"use solver: ipopt for {cfg.objective.value}; solvers: "
+                          f"{options(type(cfg.solver))}")

@@ -1,0 +1,56 @@
+"""The solvers of the OCP core behind one registry: each takes an :class:`~..problem.OCP` and a
+guess in the transcription's layout and returns a :class:`~..problem.Solution`.
+
+| solver | layout | objectives |
+|---|---|---|
+| ipopt | full space, compiled stage derivatives, MUMPS | min-time, min-effort, mix |
+| fatrop | stage-wise (Opti), CasADi's derivatives | min-time, min-effort, mix |
+| sqp | full space, SQP with OSQP for the QPs | min-effort |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ...names import ObjectiveKind, SolverName
+from ..problem import OCP, Solution
+from .fatrop import solve_fatrop
+from .ipopt import solve_ipopt
+from .options import SolverOptions
+from .sqp import solve_sqp
+
+
+@dataclass(frozen=True)
+class SolverEntry:
+    name: SolverName
+    run: Callable[..., Solution]
+    objectives: frozenset[ObjectiveKind]
+    why_not: str = ""       # why the other objectives are not offered
+
+    def supports(self, kind: ObjectiveKind) -> bool:
+        return kind in self.objectives
+
+
+ALL = frozenset(ObjectiveKind)
+SOLVERS: dict[SolverName, SolverEntry] = {
+    SolverName.IPOPT: SolverEntry(SolverName.IPOPT, solve_ipopt, ALL),
+    SolverName.FATROP: SolverEntry(SolverName.FATROP, solve_fatrop, ALL),
+    SolverName.SQP: SolverEntry(SolverName.SQP, solve_sqp, frozenset({ObjectiveKind.MIN_EFFORT}),
+                                "with free durations the QPs of the indefinite Lagrangian are hard for OSQP"),
+}
+
+
+def solve(problem: OCP, guess: np.ndarray, solver: SolverName = SolverName.IPOPT,
+          options: SolverOptions = SolverOptions(), multipliers: tuple[np.ndarray, np.ndarray] | None = None
+          ) -> Solution:
+    """Solve ``problem`` with ``solver`` from ``guess``; ``multipliers`` warm-start IPOPT and SQP."""
+    entry = SOLVERS[solver]
+    if not entry.supports(problem.objective.kind):
+        raise ValueError(f"{solver.value} does not solve {problem.objective.kind.value}: {entry.why_not}")
+    return entry.run(problem, guess, options, multipliers)
+
+
+__all__ = ["SOLVERS", "SolverEntry", "SolverOptions", "solve"]

@@ -1,0 +1,55 @@
+"""IPOPT (MUMPS) on the full-space NLP with the compiled derivatives."""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..problem import OCP, Solution, SolveStatus
+from .full_space import FullSpaceNLP
+from .options import SolverOptions
+
+
+def status_of(stats: dict) -> SolveStatus:
+    text = stats.get("return_status", "")
+    if stats.get("success"):
+        return SolveStatus.OPTIMAL
+    if "User_Requested_Stop" in text or "interrupt" in text.lower():
+        return SolveStatus.INTERRUPTED
+    if "nfeasib" in text:
+        return SolveStatus.INFEASIBLE
+    if "Maximum" in text or "max_iter" in text.lower():
+        return SolveStatus.MAX_ITERATIONS
+    return SolveStatus.FAILED
+
+
+def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
+                multipliers: tuple[np.ndarray, np.ndarray] | None = None) -> Solution:
+    """Solve from ``guess`` (the transcription's layout), optionally warm-started with the
+    multipliers of a previous solution of the same structure."""
+    start = time.perf_counter()
+    nlp = FullSpaceNLP.of(problem)
+    settings = {"ipopt.max_iter": options.max_iterations, "ipopt.tol": options.tolerance, "ipopt.print_level": 0,
+                "ipopt.sb": "yes", "print_time": False,
+                # MUMPS scaling costs more than it helps on these KKT systems (measured 3x)
+                "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
+    if options.compiled_derivatives:
+        settings.update({"jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag})
+    if multipliers is not None:
+        settings.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                         "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-8})
+    solver = ca.nlpsol("ocp", "ipopt", {"x": nlp.w, "f": nlp.f, "g": nlp.g}, settings)
+    build = time.perf_counter() - start
+    arguments = {"x0": np.clip(guess, nlp.lbx, nlp.ubx), "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg,
+                 "ubg": nlp.ubg}
+    if multipliers is not None:
+        arguments.update({"lam_x0": multipliers[0], "lam_g0": multipliers[1]})
+    start = time.perf_counter()
+    result = solver(**arguments)
+    solve_time = time.perf_counter() - start
+    stats = solver.stats()
+    w, g, f, lam_x, lam_g = (np.array(result[k]).ravel() for k in ("x", "g", "f", "lam_x", "lam_g"))
+    return nlp.solution(problem.transcription, status_of(stats), w, g, float(f[0]), int(stats.get("iter_count", -1)),
+                        solve_time, build, (lam_x, lam_g))

@@ -1,0 +1,15 @@
+"""What every solver is asked for."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Iteration cap, tolerance, and (for benchmarks) whether IPOPT takes the compiled derivatives
+    or lets CasADi differentiate the whole NLP."""
+
+    max_iterations: int = 1000
+    tolerance: float = 1e-6
+    compiled_derivatives: bool = True

@@ -1,0 +1,124 @@
+"""The multiple-shooting transcription: phases, decision variables and the one layout of the
+decision vector that every solver, guess and warm start uses.
+
+``X`` (4n, N+1) node states, ``U`` (n, N) torques held over each interval, ``A`` link
+accelerations at the RK stages (4 n substeps, N), ``T`` the phase durations (P,). The decision
+vector is ``w = (T, vec X, vec U, vec A)`` (column-major): :meth:`Transcription.pack` and
+:meth:`Transcription.unpack` are the only places that know it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..model import RobotModel
+from .dynamics import lifted_rk4_stage
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A phase of a move: its intervals, payload [kg] and duration bounds [s] (equal: fixed)."""
+
+    name: str
+    intervals: int
+    payload: float
+    duration_bounds: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Values:
+    """Values of the decision variables: ``T`` (P,) [s], ``X`` (4n, N+1), ``U`` (n, N) [Nm], ``A``."""
+
+    T: np.ndarray
+    X: np.ndarray
+    U: np.ndarray
+    A: np.ndarray
+
+
+@dataclass
+class Transcription:
+    """Decision variables of a multiple-shooting transcription over consecutive phases (CasADi MX)."""
+
+    robot: RobotModel
+    phases: tuple[Phase, ...]
+    substeps: int
+    X: ca.MX = field(init=False)
+    U: ca.MX = field(init=False)
+    A: ca.MX = field(init=False)
+    T: ca.MX = field(init=False)
+
+    def __post_init__(self):
+        n, N = self.robot.n, self.intervals
+        self.X = ca.MX.sym("X", 4 * n, N + 1)
+        self.U = ca.MX.sym("U", n, N)
+        self.A = ca.MX.sym("A", self.accelerations_per_interval, N)
+        self.T = ca.MX.sym("T", len(self.phases))
+
+    @property
+    def intervals(self) -> int:
+        return sum(p.intervals for p in self.phases)
+
+    @property
+    def accelerations_per_interval(self) -> int:
+        return 4 * self.robot.n * self.substeps
+
+    def phase_of_interval(self) -> np.ndarray:
+        return np.concatenate([np.full(p.intervals, i) for i, p in enumerate(self.phases)])
+
+    def phase_nodes(self, index: int) -> range:
+        """Node indices of phase ``index``, both ends included."""
+        start = sum(p.intervals for p in self.phases[:index])
+        return range(start, start + self.phases[index].intervals + 1)
+
+    def first_intervals(self) -> np.ndarray:
+        """The first interval of each phase."""
+        return np.concatenate([[0], np.cumsum([p.intervals for p in self.phases])[:-1]]).astype(int)
+
+    def interval_lengths(self, T=None):
+        """``h_k = T_p / N_p`` for each interval, shape (1, N): MX of the variables, or numbers for ``T``."""
+        counts = np.array([p.intervals for p in self.phases], dtype=float)
+        owner = self.phase_of_interval()
+        if T is not None:
+            return (np.asarray(T) / counts)[owner]
+        return ca.horzcat(*[self.T[i] / counts[i] for i in owner])
+
+    def payloads(self) -> np.ndarray:
+        return np.array([self.phases[i].payload for i in self.phase_of_interval()])
+
+    # ------------------------------------------------------------------ the layout
+    def variables(self) -> ca.MX:
+        return ca.vertcat(self.T, ca.vec(self.X), ca.vec(self.U), ca.vec(self.A))
+
+    def pack(self, values: Values) -> np.ndarray:
+        return np.concatenate([np.asarray(values.T, dtype=float).ravel(), *(np.asarray(m, dtype=float).ravel(order="F")
+                                                                           for m in (values.X, values.U, values.A))])
+
+    def unpack(self, w: np.ndarray) -> Values:
+        n, N, P = self.robot.n, self.intervals, len(self.phases)
+        cut = np.cumsum([P, 4 * n * (N + 1), n * N])
+        return Values(w[:P], w[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
+                      w[cut[1]:cut[2]].reshape(n, N, order="F"),
+                      w[cut[2]:].reshape(self.accelerations_per_interval, N, order="F"))
+
+    def stage_indices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where each interval's ``z = (x_k, u_k, a_k, h_k)`` sits in the decision vector, and the
+        scale ``dz/dw`` (1, or ``1/N_p`` for ``h_k = T_p / N_p``); both shape (N, size of z)."""
+        w = np.arange(self.variables().shape[0])
+        at = self.unpack(w)
+        owner = self.phase_of_interval()
+        index = np.hstack([at.X[:, :-1].T, at.U.T, at.A.T, at.T[owner][:, None]]).astype(int)
+        counts = np.array([p.intervals for p in self.phases], dtype=float)
+        scale = np.ones(index.shape)
+        scale[:, -1] = 1.0 / counts[owner]
+        return index, scale
+
+    # ------------------------------------------------------------------ dynamics rows
+    def dynamics(self) -> ca.MX:
+        """Per interval ``(x_next - x_k+1, residual)``, stacked interval by interval: the rows of
+        ``c(z_k) - (x_k+1, 0)`` whose derivatives :class:`~.dynamics.StageDerivatives` provides."""
+        stage = lifted_rk4_stage(self.robot, self.substeps).map(self.intervals)
+        x_next, residual = stage(self.X[:, :-1], self.U, self.A, self.interval_lengths(), self.payloads()[None, :])
+        return ca.vec(ca.vertcat(x_next - self.X[:, 1:], residual))

@@ -1,0 +1,144 @@
+"""Plan a task with one method, and write the plan out (``biorob-ocp plan``)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+
+from .files import PlannedMotion, atomic_directory, trajectory_columns, write_csv, write_json
+from .filtered_cubic import filtered_cubic
+from .inverse import MotorReference, motor_reference
+from .names import Method
+from .path_timing import retimed
+from .task import Task, check_static_feasibility
+from .trajectory import JointTrajectory
+
+
+class Status(Enum):
+    """The status of a plan that was made; failures are raised as errors, never returned."""
+
+    SUCCESS = "success"
+    OPTIMAL = "optimal"
+
+
+@dataclass(frozen=True)
+class SolverReport:
+    """How an optimal plan was solved: summed over its moves."""
+
+    solver: str
+    objective_kind: str
+    iterations: int
+    solve_time_s: float
+    build_time_s: float
+    objective: float
+    intervals: int
+    reintegration_error_rad: float
+
+    def summary(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned motion: the joint trajectory, the motor set-points, how it was made and, for an
+    optimal plan, the solver's figures and the solution (a warm start for a re-plan)."""
+
+    method: Method
+    status: Status
+    trajectory: JointTrajectory
+    motor: MotorReference
+    plan_time_s: float
+    report: SolverReport | None = None
+    solution: object | None = None      # biorob_ocp.ocp.OptimalPlan
+
+    @property
+    def motion(self) -> PlannedMotion:
+        """The plan as the trajectory CSV holds it."""
+        traj, motor = self.trajectory, self.motor
+        return PlannedMotion(traj.t, traj.q, traj.dq, motor.theta, motor.dtheta, motor.tau_m, traj.payload[0])
+
+
+def _time_parameterization(task: Task, method: Method) -> JointTrajectory:
+    check_static_feasibility(task)
+    if method is Method.FILTERED_CUBIC:
+        return filtered_cubic(task)
+    return retimed(task, method.value)
+
+
+def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None) -> Plan:
+    """Plan ``task`` with ``method``: a joint trajectory, then motor set-points by eqs 13-14; or,
+    for ``optimal``, the task's OCP (``problems/``) on the elastic model, seeded by the configured
+    time parameterization or by ``warm_start`` (a previous optimal plan of the same task structure).
+
+    Raises
+    ------
+    ConfigError  a solver that does not solve the configured objective.
+    InfeasibleError  the path cannot be held or timed within the limits, or the OCP has no solution.
+    """
+    start = time.perf_counter()
+    if method is not Method.OPTIMAL:
+        traj = _time_parameterization(task, method)
+        return Plan(method, Status.SUCCESS, traj, motor_reference(task.robot, traj), time.perf_counter() - start)
+    from .ocp.moves import check_solver, solve_problem
+    from .problems import problem_for
+
+    cfg = task.config.optimal
+    check_solver(task)
+    check_static_feasibility(task, cfg.drive_margin)
+    guess = plan(task, cfg.initial_guess)
+    solved = solve_problem(problem_for(task), guess.trajectory, guess.motor,
+                           warm_start.solution if warm_start is not None else None)
+    report = SolverReport(cfg.solver.value, cfg.objective.value, solved.iterations, solved.solve_time_s,
+                          solved.build_time_s, solved.objective, solved.intervals, solved.reintegration_error_rad)
+    return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start, report, solved)
+
+
+def reference_peaks(task: Task, p: Plan) -> dict:
+    """Peak values of the planned motor set-points against the robot's limits."""
+    robot, traj, motor = task.robot, p.trajectory, p.motor
+    deflection = robot.deflection(traj.q, motor.theta)
+    return {
+        "motor_torque_nm": np.abs(motor.tau_m).max(axis=0),
+        "current_a": np.abs(robot.motor_current(motor.tau_m)).max(axis=0),
+        "voltage_v": np.abs(robot.motor_voltage(motor.tau_m, motor.dtheta)).max(axis=0),
+        "motor_speed_rad_s": np.abs(robot.motor_speed(motor.dtheta)).max(axis=0),
+        "spring_deflection_rad": np.abs(deflection).max(axis=0),
+        "limits": {
+            "motor_torque_nm": robot.max_torque,
+            "current_a": robot.max_current,
+            "voltage_v": robot.supply_voltage,
+            "motor_speed_rad_s": robot.max_motor_speed,
+            "spring_deflection_rad": robot.max_deflection,
+        },
+    }
+
+
+def plan_summary(task: Task, p: Plan) -> dict:
+    """The ``summary.json`` of a plan."""
+    return {
+        "method": p.method.value,
+        "status": p.status.value,
+        "duration_s": p.trajectory.duration,
+        "plan_time_s": p.plan_time_s,
+        "task": str(task.path),
+        "task_kind": task.kind.value,
+        "config_hash": task.config_hash,
+        "robot": task.robot.name,
+        "payload_kg": task.payload,
+        "waypoints": [{"name": v.name, "time_s": v.time, "position": v.position} for v in p.trajectory.visits],
+        "reference_peaks": reference_peaks(task, p),
+        **(p.report.summary() if p.report is not None else {}),
+    }
+
+
+def write_plan(task: Task, p: Plan, out: Path) -> Path:
+    """Write ``out/<method>/trajectory.csv`` and ``summary.json``, all or nothing."""
+    target = Path(out) / p.method.value
+    with atomic_directory(target) as tmp:
+        write_csv(tmp / "trajectory.csv", trajectory_columns(task.robot.n), p.motion.table())
+        write_json(tmp / "summary.json", plan_summary(task, p))
+    return target

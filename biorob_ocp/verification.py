@@ -1,0 +1,246 @@
+"""Simulate a plan in closed loop and verify it against every limit (``biorob-ocp simulate`` and
+``check``): typed runs, ``verification.json`` and JUnit XML."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import xml.etree.ElementTree as ET
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .files import PlannedMotion, atomic_directory, read_trajectory_csv, write_json
+from .names import Method
+from .planner import Plan, plan, plan_summary, write_plan
+from .sim import get_scenario, simulation_metrics, write_simulation
+from .sim.metrics import tip_positions
+from .sim.simulator import Simulation
+from .sim.simulator import simulate as closed_loop
+from .task import Task
+
+
+@dataclass(frozen=True)
+class ConstraintCheck:
+    """One verified constraint: the worst value seen, its limit, ``margin = limit - max``."""
+
+    name: str
+    joint: int | None   # 1-based, None for task-level constraints
+    max: float
+    limit: float
+    margin: float
+    passed: bool
+    unit: str
+
+
+def _check(name, joint, worst, limit, unit) -> ConstraintCheck:
+    worst, limit = float(worst), float(limit)
+    return ConstraintCheck(name, joint, worst, limit, limit - worst, bool(worst <= limit + 1e-9), unit)
+
+
+def rest_windows(task: Task, waypoints: list[dict], end: float) -> dict[str, tuple[float, float]]:
+    """Where the plan rests [s], from its waypoint times: at each target (its dwell, or until
+    ``end``) and, finally, from the last arrival to ``end``."""
+    arrival = {w["name"]: w["time_s"] for w in waypoints}  # the last visit of each name
+    windows = {}
+    for name in task.targets:
+        if name in arrival:
+            rest = task.rest_after(name)
+            windows[name] = (arrival[name], end if rest is None else arrival[name] + rest)
+    windows["final"] = (max(arrival.values()), end)
+    return windows
+
+
+def verify_simulation(task: Task, sim: Simulation, waypoints: list[dict]) -> list[ConstraintCheck]:
+    """Every limit along a closed-loop run: drive (torque, current, voltage, motor speed), joint
+    range, spring deflection, table clearance, waypoint accuracy, residual oscillation.
+
+    ``waypoints`` are the plan's ``{name, time_s, position}``. At pick and place the tip must be
+    within tolerance over the second half of the dwell and still (peak-to-peak) during it, and
+    still after the final arrival at home; at the goal of a joint move, within tolerance and still
+    from the arrival to the end of the run.
+    """
+    robot, cfg = task.robot, task.config.verification
+    n = robot.n
+    dtheta = sim.x[:, 3 * n:]
+    current = np.abs(robot.motor_current(sim.tau_m)).max(axis=0)
+    voltage = np.abs(robot.motor_voltage(sim.tau_m, dtheta)).max(axis=0)
+    speed = np.abs(robot.motor_speed(dtheta)).max(axis=0)
+    deflection = np.abs(robot.deflection(sim.q, sim.x[:, 2 * n:3 * n])).max(axis=0)
+    out = [_check("simulation stable", None, float(bool(sim.diverged)), 0.0, "")]
+    for j in range(n):
+        out += [
+            _check("motor torque", j + 1, np.abs(sim.tau_m[:, j]).max(), robot.max_torque, "Nm"),
+            _check("motor current", j + 1, current[j], robot.max_current, "A"),
+            _check("motor voltage", j + 1, voltage[j], robot.supply_voltage, "V"),
+            _check("motor speed", j + 1, speed[j], robot.max_motor_speed[j], "rad/s"),
+            _check("joint upper limit", j + 1, sim.q[:, j].max(), robot.q_upper[j], "rad"),
+            _check("joint lower limit", j + 1, -sim.q[:, j].min(), -robot.q_lower[j], "rad"),
+            _check("spring deflection", j + 1, deflection[j], robot.max_deflection[j], "rad"),
+        ]
+    tips = tip_positions(robot, sim.q)
+    if task.config.table is not None:
+        out.append(_check("table clearance", None, task.config.table - tips[:, 2].min(), 0.0, "m"))
+    windows = rest_windows(task, waypoints, float(sim.t[-1]))
+    for name in task.targets:
+        if name not in windows:
+            out.append(_check(f"waypoint accuracy ({name})", None, np.inf, cfg.waypoint_tolerance_mm, "mm"))
+            continue
+        t0, t1 = windows[name]
+        held = (sim.t >= t0) & (sim.t <= t1)
+        judged = held & (sim.t >= t0 + 0.5 * (t1 - t0)) if task.rest_after(name) is not None else held
+        error = 1e3 * np.linalg.norm(tips[judged] - task.waypoints[name].position, axis=1).max() if judged.any() \
+            else np.inf
+        out.append(_check(f"waypoint accuracy ({name})", None, error, cfg.waypoint_tolerance_mm, "mm"))
+        ptp = 1e3 * np.ptp(tips[held], axis=0).max() if held.sum() > 1 else np.inf
+        out.append(_check(f"residual oscillation ({name})", None, ptp, cfg.residual_oscillation_mm, "mm"))
+    if windows["final"] != windows.get(task.targets[-1]):  # a final rest not judged as a target
+        final = sim.t >= windows["final"][0]
+        ptp = 1e3 * np.ptp(tips[final], axis=0).max() if final.sum() > 1 else np.inf
+        out.append(_check("residual oscillation (final)", None, ptp, cfg.residual_oscillation_mm, "mm"))
+    return out
+
+
+def checks_as_dicts(checks: list[ConstraintCheck], **labels) -> list[dict]:
+    return [{**asdict(c), **labels} for c in checks]
+
+
+def write_junit(path: Path, runs: dict[tuple[str, str], list[ConstraintCheck]]) -> None:
+    """JUnit XML: one test suite per (method, scenario), one test case per constraint."""
+    suites = ET.Element("testsuites", name="biorob-ocp check")
+    for (method, scenario), checks in runs.items():
+        failures = sum(not c.passed for c in checks)
+        suite = ET.SubElement(suites, "testsuite", name=f"{method}/{scenario}", tests=str(len(checks)),
+                              failures=str(failures), errors="0")
+        for c in checks:
+            label = c.name if c.joint is None else f"{c.name} joint {c.joint}"
+            case = ET.SubElement(suite, "testcase", classname=f"{method}.{scenario}", name=label)
+            if not c.passed:
+                failure = ET.SubElement(case, "failure", message=f"{c.max:.6g} {c.unit} exceeds {c.limit:.6g} {c.unit}")
+                failure.text = f"margin {c.margin:.6g} {c.unit}"
+    ET.ElementTree(suites).write(path, encoding="utf-8", xml_declaration=True)
+
+
+# ----------------------------------------------------------------------------- runs
+@dataclass(frozen=True)
+class Run:
+    """One plan in one scenario: its motion, the plan summary, the closed-loop run, metrics and checks."""
+
+    method: str
+    scenario: str
+    motion: PlannedMotion
+    summary: dict | None
+    sim: Simulation
+    metrics: dict
+    checks: list[ConstraintCheck]
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+
+def simulate(task: Task, planned: Plan | PlannedMotion, scenario: str = "nominal") -> Run:
+    """Simulate a plan (or a motion read from a trajectory CSV, then judged without the plan's
+    waypoint times: no accuracy checks) in closed loop in ``scenario``, and verify it."""
+    if isinstance(planned, Plan):
+        label, motion, summary = planned.method.value, planned.motion, plan_summary(task, planned)
+    else:
+        label, motion, summary = "trajectory", planned, None
+    return _simulated(task, label, motion, summary, scenario)
+
+
+def _simulated(task: Task, label: str, motion: PlannedMotion, summary: dict | None, scenario: str) -> Run:
+    settings = task.config.simulation
+    sim = closed_loop(task.robot, motion, settings, get_scenario(scenario, task.config.scenarios))
+    windows = rest_windows(task, summary["waypoints"], sim.t[-1]) if summary else None
+    metrics = {"method": label, "scenario": scenario,
+               **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows)}
+    checks = verify_simulation(task, sim, summary["waypoints"]) if summary else []
+    return Run(label, scenario, motion, summary, sim, metrics, checks)
+
+
+def _reusable(task: Task, folder: Path) -> tuple[PlannedMotion, dict] | None:
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if summary.get("config_hash") != task.config_hash or not (folder / "trajectory.csv").is_file():
+        return None
+    return read_trajectory_csv(folder / "trajectory.csv", task.robot.n), summary
+
+
+def run_methods(task: Task, methods: list[Method], scenarios: list[str], out: Path, previous: Path | None = None,
+                progress: bool = True) -> list[Run]:
+    """Plan (or reuse the plan in ``previous``), write and simulate every method in every scenario."""
+    runs = []
+    bar = tqdm(total=len(methods) * (1 + len(scenarios)), desc="biorob-ocp", unit="step", disable=not progress,
+               leave=False)
+    for method in methods:
+        bar.set_postfix_str(f"plan {method.value}")
+        reused = _reusable(task, previous / method.value) if previous is not None else None
+        if reused is not None:
+            motion, summary = reused
+            target = out / method.value
+            target.mkdir(parents=True, exist_ok=True)
+            for name in ("trajectory.csv", "summary.json"):
+                shutil.copyfile(previous / method.value / name, target / name)
+        else:
+            result = plan(task, method)
+            write_plan(task, result, out)
+            motion, summary = result.motion, plan_summary(task, result)
+        bar.update()
+        for scenario in scenarios:
+            bar.set_postfix_str(f"simulate {method.value} / {scenario}")
+            run = _simulated(task, method.value, motion, summary, scenario)
+            write_simulation(run.sim, run.metrics, out / method.value / scenario)
+            runs.append(run)
+            bar.update()
+    bar.close()
+    return runs
+
+
+@dataclass(frozen=True)
+class Verification:
+    """The outcome of :func:`check`: every run and whether every limit held in all of them."""
+
+    runs: tuple[Run, ...]
+
+    @property
+    def passed(self) -> bool:
+        return all(run.passed for run in self.runs)
+
+    def as_json(self, task: Task) -> dict:
+        return {"passed": self.passed, "task": str(task.path), "robot": task.robot.name,
+                "runs": [{"method": r.method, "scenario": r.scenario, "passed": r.passed} for r in self.runs],
+                "constraints": [c for run in self.runs
+                                for c in checks_as_dicts(run.checks, method=run.method, scenario=run.scenario)]}
+
+
+def check_scenarios(task: Task, names: list[str] | None) -> list[str]:
+    """The scenarios to run (default: the task's); unknown names are bad input before any work."""
+    names = names or [task.config.simulation.scenario]
+    for name in names:
+        get_scenario(name, task.config.scenarios)
+    return names
+
+
+def check(task: Task, out: Path, methods: list[Method] = (Method.OPTIMAL,), scenarios: list[str] | None = None,
+          junit: Path | None = None, progress: bool = False) -> Verification:
+    """Plan, simulate and verify ``methods`` in ``scenarios``; writes ``out/`` (plans, runs,
+    ``verification.json``) all or nothing, and JUnit XML to ``junit`` if given. Plans already in
+    ``out`` for the same config are reused."""
+    scenarios = check_scenarios(task, scenarios)
+    out = Path(out)
+    with atomic_directory(out) as tmp:
+        result = Verification(tuple(run_methods(task, list(methods), scenarios, tmp,
+                                                previous=out if out.is_dir() else None, progress=progress)))
+        write_json(tmp / "verification.json", result.as_json(task))
+    if junit is not None:
+        junit = Path(junit)
+        junit.parent.mkdir(parents=True, exist_ok=True)
+        partial = junit.with_name(f".{junit.name}.tmp")
+        write_junit(partial, {(r.method, r.scenario): r.checks for r in result.runs})
+        partial.replace(junit)
+    return result

@@ -1,0 +1,6 @@
+# A point-to-point joint move of the BioRob X4, rest to rest (`biorob-ocp plan configs/point_to_point.yaml`).
+robot: robots/biorob_x4.yaml
+payload_kg: 0.5                                           # carried all along [kg]
+move: {start: [-0.6, 0.9, -1.4, -1.0], goal: [0.6, 0.7, -1.2, -1.0]}   # joint angles [rad]
+table_height: 0.0        # the tip stays optimal.table_clearance above it
+optimal: {intervals_per_phase: 200, substeps: 1, objective: min-time, drive_margin: 1.0}

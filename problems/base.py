@@ -1,0 +1,55 @@
+"""What every problem of ``problems/`` shares: its schedule from the task's path (a move between
+each pair of rests, a hold at each dwell), the objective from the task's settings, and the table.
+
+A problem is a class with ``task``, ``schedule()``, ``path_constraints(move, tr)`` and
+``objective(move)`` (:class:`biorob_ocp.ocp.Problem`); subclass :class:`RestToRestProblem` and
+write ``path_constraints``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from biorob_ocp.ocp import Hold, Move, Objective, PathConstraint, Transcription, path_constraint
+from biorob_ocp.task import SegmentKind, Task
+
+
+@dataclass(frozen=True)
+class RestToRestProblem:
+    """Moves between the full rests of the task's path (its dwells, its ends)."""
+
+    task: Task
+
+    def schedule(self) -> tuple[Move | Hold, ...]:
+        robot, out, current = self.task.robot, [], []
+
+        def close():
+            payload = current[0].payload[0]
+            q0, q1 = self.task.waypoints[current[0].start].q, self.task.waypoints[current[-1].end].q
+            out.append(Move(tuple(current), payload, robot.rest_state(q0, payload), robot.rest_state(q1, payload)))
+
+        for seg in self.task.segments:
+            if seg.kind is SegmentKind.DWELL:
+                close()
+                out.append(Hold(seg))
+                current = []
+            else:
+                current.append(seg)
+        close()
+        return tuple(out)
+
+    def objective(self, move: Move) -> Objective:
+        """The task's objective; the effort counts the torque beyond holding the arm at the move's end."""
+        q_end = self.task.waypoints[move.segments[-1].end].q
+        return Objective.of(self.task.config.optimal, self.task.robot.static_torque(q_end, move.payload))
+
+    def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]:
+        raise NotImplementedError
+
+    def above_table(self, name: str, nodes) -> PathConstraint:
+        """The tip ``optimal.table_clearance`` above the table at ``nodes``."""
+        robot, cfg = self.task.robot, self.task.config
+        return path_constraint(f"tip above the table ({name})", robot.n, lambda x, u: robot.symbolic.tip(x[:robot.n])[2],
+                               cfg.table + cfg.optimal.table_clearance, np.inf, nodes)

@@ -1,0 +1,16 @@
+"""The point-to-point OCP: one joint move from ``start`` to ``goal``, rest to rest at the static
+equilibrium of the payload, in one phase. The tip stays ``optimal.table_clearance`` above the
+table where the task has one; the drive limits and the joint range hold everywhere."""
+
+from __future__ import annotations
+
+from biorob_ocp.ocp import Move, PathConstraint, Transcription
+
+from .base import RestToRestProblem
+
+
+class PointToPoint(RestToRestProblem):
+    def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]:
+        if self.task.config.table is None:
+            return []
+        return [self.above_table(seg.name, tr.phase_nodes(i)) for i, seg in enumerate(move.segments)]
