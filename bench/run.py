@@ -1,20 +1,19 @@
 """Benchmarks, measured side by side in one run; medians of repeats and their ratios.
 
-    python bench/run.py [--only sim,timing,ocp] [--repeats 5]
+    python bench/run.py [--only sim,timing,ocp,p2p] [--repeats 5]
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from biorob_ocp.planner import Method, plan, planned_motion
-from biorob_ocp.sim import drive_torque_limits, get_scenario, simulate
+from biorob_ocp.planner import Method, plan
+from biorob_ocp.sim import get_scenario, simulate
 from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout
 from biorob_ocp.task import load_task
 
@@ -44,7 +43,7 @@ def scipy_reference_rollout(robot, sim, steps: int, dt: float) -> np.ndarray:
         error = np.stack([np.zeros(n), ref.q[k] - measured[:n], ref.dq[k] - rates[:n], ref.theta[k] - measured[n:],
                           ref.dtheta[k] - rates[n:]], axis=1)
         command = ref.feedforward[k] + np.sum(ref.gains[k] * error, axis=1)
-        lower, upper = drive_torque_limits(robot, x[3 * n:])
+        lower, upper = robot.drive_limits(1.0).torque_range(x[3 * n:])
         tau = np.clip(command, lower, upper)
         ext, payload = sim.tau_ext[k], sim.payload[k]
         x = solve_ivp(lambda _, y: robot.xdot(y, tau, ext, payload), (0.0, dt), x, rtol=1e-8, atol=1e-10).y[:, -1]
@@ -56,7 +55,7 @@ def scipy_reference_rollout(robot, sim, steps: int, dt: float) -> np.ndarray:
 def bench_sim(repeats: int) -> None:
     task = load_task(TASK)
     robot, settings = task.robot, task.config.simulation
-    motion = planned_motion(plan(task, Method.FILTERED_CUBIC))
+    motion = plan(task, Method.FILTERED_CUBIC).motion
     scenario = get_scenario("disturbance")
     sim = simulate(robot, motion, settings, scenario)  # compiles (or loads) the closed-loop step once
     dt = 1.0 / settings.rate_hz
@@ -96,64 +95,90 @@ def bench_timing(repeats: int) -> None:
               f"duration {result.trajectory.duration:6.3f} s")
 
 
-def bench_ocp(repeats: int) -> None:
+def _moved_place(task):
     import yaml
 
-    from biorob_ocp import ocp
-    from biorob_ocp.problems import pick_place as pp
-
-    task = load_task(TASK)
-    guess = plan(task, Method.RUCKIG)
-    windows = pp.segment_windows(task, guess.trajectory, sum(task.config.retiming.time_constants))
-    cfg = task.config.optimal
-    intervals = len([s for s in task.segments if s.kind.value != "dwell"]) * cfg.intervals_per_phase
-    print(f"ocp: default pick-and-place, {intervals} intervals in 3 moves, IPOPT (MUMPS), one core")
-    results = [plan(task, Method.OPTIMAL) for _ in range(repeats)]
-    solve = float(np.median([r.details["solve_time_s"] for r in results]))
-    total = float(np.median([r.plan_time_s for r in results]))
-    print(f"  cold: solve {solve:.2f} s, {results[0].details['iterations']} iterations, plan incl. guess and set-up "
-          f"{total:.2f} s, motion {results[0].trajectory.duration:.3f} s")
     raw = yaml.safe_load(TASK.read_text())
     raw["place"]["position"] = [0.45, 0.28, 0.05]
     moved_path = TASK.with_name(".bench_moved.yaml")
     moved_path.write_text(yaml.safe_dump(raw))
     try:
-        moved = load_task(moved_path)
+        return load_task(moved_path)
     finally:
         moved_path.unlink()
-    warm = [plan(moved, Method.OPTIMAL, warm_start=results[0]) for _ in range(repeats)]
-    print(f"  warm start (place moved by 3 cm): solve {np.median([w.details['solve_time_s'] for w in warm]):.2f} s, "
-          f"{warm[0].details['iterations']} iterations")
-    fatrop_task = dataclasses.replace(task, config=task.config.model_copy(
-        update={"optimal": cfg.model_copy(update={"solver": "fatrop"})}))
-    fatrop = plan(fatrop_task, Method.OPTIMAL)  # one run: it takes ~20 s
-    print(f"  FATROP on the same problem: solve {fatrop.details['solve_time_s']:.2f} s, "
-          f"{fatrop.details['iterations']} iterations, motion {fatrop.trajectory.duration:.3f} s; "
-          f"IPOPT/FATROP solve time ratio {solve / fatrop.details['solve_time_s']:.2f}")
+
+
+def _median_report(runs, key):
+    return float(np.median([getattr(r.report, key) for r in runs]))
+
+
+def bench_ocp(repeats: int) -> None:
+    from biorob_ocp import ocp
+    from biorob_ocp.problems import problem_for
+
+    task = load_task(TASK)
+    cfg = task.config.optimal
+    print(f"ocp: default pick-and-place, IPOPT (MUMPS), one core; solve = the solver's run, build = derivatives "
+          f"and solver set-up")
+    results = [plan(task, Method.OPTIMAL) for _ in range(repeats)]
+    first = results[0]
+    print(f"  cold: solve {_median_report(results, 'solve_time_s'):.2f} s, build {_median_report(results, 'build_time_s'):.2f} s, "
+          f"{first.report.iterations} iterations, {first.report.intervals} intervals, plan incl. guess "
+          f"{float(np.median([r.plan_time_s for r in results])):.2f} s, motion {first.trajectory.duration:.3f} s")
+    moved = _moved_place(task)
+    warm = [plan(moved, Method.OPTIMAL, warm_start=first) for _ in range(repeats)]
+    print(f"  warm start (place moved by 3 cm): solve {_median_report(warm, 'solve_time_s'):.2f} s, "
+          f"{warm[0].report.iterations} iterations")
+    fatrop = plan(task.variant(optimal={"solver": "fatrop"}), Method.OPTIMAL)  # one run: it takes ~10 s
+    print(f"  FATROP on the same problem: solve {fatrop.report.solve_time_s:.2f} s, build "
+          f"{fatrop.report.build_time_s:.2f} s, {fatrop.report.iterations} iterations, motion "
+          f"{fatrop.trajectory.duration:.3f} s; IPOPT/FATROP solve time ratio "
+          f"{_median_report(results, 'solve_time_s') / fatrop.report.solve_time_s:.2f}")
     effort = {}
     for solver in ("ipopt", "sqp"):
-        effort_task = dataclasses.replace(task, config=task.config.model_copy(
-            update={"optimal": cfg.model_copy(update={"solver": solver, "objective": "min-effort"})}))
-        runs = [plan(effort_task, Method.OPTIMAL) for _ in range(max(1, repeats // 2))]
-        effort[solver] = (float(np.median([r.details["solve_time_s"] for r in runs])), runs[0].details)
-    (t_ipopt, d_ipopt), (t_sqp, d_sqp) = effort["ipopt"], effort["sqp"]
-    print(f"  min-effort (fixed durations): IPOPT {t_ipopt:.2f} s ({d_ipopt['iterations']} it, objective "
-          f"{d_ipopt['objective']:.6f}) vs SQP-OSQP {t_sqp:.2f} s ({d_sqp['iterations']} it, objective "
-          f"{d_sqp['objective']:.6f}); IPOPT/SQP solve time ratio {t_ipopt / t_sqp:.2f}")
-    move = pp.moves_of(task)[0]
-    tr, objective = pp.build_move(task, move, [b - a for a, b in windows[:2]])
-    start_guess = pp.guess_from_plan(tr, guess.trajectory, guess.motor, windows[:2])
+        runs = [plan(task.variant(optimal={"solver": solver, "objective": "min-effort"}), Method.OPTIMAL)
+                for _ in range(max(1, repeats // 2))]
+        effort[solver] = (_median_report(runs, "solve_time_s"), runs[0].report)
+    (t_ipopt, r_ipopt), (t_sqp, r_sqp) = effort["ipopt"], effort["sqp"]
+    print(f"  min-effort (fixed durations): IPOPT {t_ipopt:.2f} s ({r_ipopt.iterations} it, objective "
+          f"{r_ipopt.objective:.6f}) vs SQP-OSQP {t_sqp:.2f} s ({r_sqp.iterations} it, objective "
+          f"{r_sqp.objective:.6f}); IPOPT/SQP solve time ratio {t_ipopt / t_sqp:.2f}")
+    problem = problem_for(task)
+    guess = plan(task, Method.RUCKIG)
+    schedule = problem.schedule()
+    windows = ocp.moves.phase_windows(schedule, guess.trajectory, sum(task.config.retiming.time_constants),
+                                      task.config.sample_time)[:2]
+    built = ocp.build_ocp(problem, schedule[0], [b - a for a, b in windows])
+    start = ocp.guess_from_trajectory(built.transcription, guess.trajectory, guess.motor, windows)
     timings = {}
     for compiled in (True, False):
-        sols = [ocp.solve(tr, objective, move.x_start, move.x_end, start_guess, margin=cfg.drive_margin,
-                          compiled_derivatives=compiled) for _ in range(repeats)]
+        options = ocp.SolverOptions(cfg.max_iterations, cfg.tolerance, compiled_derivatives=compiled)
+        sols = [ocp.solve(built, start, options=options) for _ in range(repeats)]
         timings[compiled] = (float(np.median([s.solve_time_s for s in sols])), sols[0].iterations)
     (fast, it_fast), (slow, it_slow) = timings[True], timings[False]
     print(f"  move 1, compiled stage derivatives {fast:.2f} s ({it_fast} it) vs CasADi AD {slow:.2f} s "
           f"({it_slow} it): {slow / fast:.1f}x")
 
 
-BENCHES = {"timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp}
+def bench_point_to_point(repeats: int) -> None:
+    """The point-to-point move of configs/point_to_point.yaml (200 intervals) through every solver."""
+    task = load_task(ROOT / "configs" / "point_to_point.yaml")
+    print("point-to-point: configs/point_to_point.yaml, 200 intervals, one phase; medians")
+    rows = {}
+    for solver, objective, count in (("ipopt", "min-time", repeats), ("fatrop", "min-time", 1),
+                                     ("ipopt", "min-effort", repeats), ("sqp", "min-effort", max(1, repeats // 2))):
+        variant = task.variant(optimal={"solver": solver, "objective": objective})
+        runs = [plan(variant, Method.OPTIMAL) for _ in range(count)]
+        rows[solver, objective] = runs
+        print(f"  {solver:<6} {objective:<10} solve {_median_report(runs, 'solve_time_s'):6.2f} s, build "
+              f"{_median_report(runs, 'build_time_s'):5.2f} s, {runs[0].report.iterations:4d} it, duration "
+              f"{runs[0].trajectory.duration:.4f} s, objective {runs[0].report.objective:.6f}")
+    ipopt, fatrop = rows["ipopt", "min-time"], rows["fatrop", "min-time"]
+    print(f"  IPOPT/FATROP solve time ratio {_median_report(ipopt, 'solve_time_s') / _median_report(fatrop, 'solve_time_s'):.2f}, "
+          f"IPOPT/SQP (min-effort) {_median_report(rows['ipopt', 'min-effort'], 'solve_time_s') / _median_report(rows['sqp', 'min-effort'], 'solve_time_s'):.2f}")
+
+
+BENCHES = {"timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point}
 
 
 def main() -> None:

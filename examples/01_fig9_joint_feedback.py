@@ -8,14 +8,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
 
-from biorob_ocp.planner import Method, plan, planned_motion
+from biorob_ocp.planner import Method, plan
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics, tip_positions
 from biorob_ocp.task import load_task
 
 
 def main():
     task = load_task(DEFAULT_TASK)
-    motion = planned_motion(plan(task, Method.FILTERED_CUBIC))
+    motion = plan(task, Method.FILTERED_CUBIC).motion
     fig, (ax_q, ax_tip) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for controller in ("full-state", "motor-only"):
         settings = task.config.simulation.model_copy(update={"controller": controller, **PAPER_CONTROLLER})

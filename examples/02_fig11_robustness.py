@@ -7,14 +7,14 @@ Writes out/examples/fig11_robustness.png.
 import matplotlib.pyplot as plt
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
 
-from biorob_ocp.planner import Method, plan, planned_motion
+from biorob_ocp.planner import Method, plan
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from biorob_ocp.task import load_task
 
 
 def main():
     task = load_task(DEFAULT_TASK)
-    motion = planned_motion(plan(task, Method.FILTERED_CUBIC))
+    motion = plan(task, Method.FILTERED_CUBIC).motion
     settings = task.config.simulation.model_copy(update=PAPER_CONTROLLER)
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, scenario in zip(axes, ("model-error", "disturbance")):

@@ -20,15 +20,21 @@ def run_cli(*args):
                           capture_output=True, text=True, cwd=ROOT)
 
 
-def plan_optimal_variant(text: str, out):
-    """``biorob-ocp plan --method optimal`` on a variant of the default task, written beside it
-    (so its relative robot path holds) and removed afterwards."""
-    variant = ROOT / "configs" / f".variant_{Path(out).parent.name}.yaml"
+def run_cli_on_variant(text: str, tag: str, *args):
+    """``biorob-ocp COMMAND <variant> ARGS...`` on a task file with ``text``, written beside the
+    shipped tasks (so its relative robot path holds) and removed afterwards; ``args[0]`` is the
+    command. Returns the completed process and the variant's path (for its error lines)."""
+    variant = ROOT / "configs" / f".variant_{tag}.yaml"
     variant.write_text(text)
     try:
-        return run_cli("plan", variant, "--method", "optimal", "--out", out)
+        return run_cli(args[0], variant, *args[1:]), variant
     finally:
         variant.unlink()
+
+
+def plan_optimal_variant(text: str, out):
+    """``biorob-ocp plan --method optimal`` on a variant of the default task."""
+    return run_cli_on_variant(text, Path(out).parent.name, "plan", "--method", "optimal", "--out", out)[0]
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,7 @@ import yaml
 from biorob_ocp import Method, load_task, plan
 from biorob_ocp.ocp import Move, build_ocp
 from biorob_ocp.problems import PointToPoint, problem_for
-from conftest import ROOT, run_cli
+from conftest import ROOT, run_cli, run_cli_on_variant
 
 P2P = ROOT / "configs" / "point_to_point.yaml"
 
@@ -20,13 +20,10 @@ def p2p():
     return load_task(P2P)
 
 
-def variant_file(tmp_path, edit):
-    """A variant of the point-to-point task beside it (its robot path is relative)."""
+def edited(edit) -> str:
     raw = yaml.safe_load(P2P.read_text())
     edit(raw)
-    path = ROOT / "configs" / f".p2p_{tmp_path.name}.yaml"
-    path.write_text(yaml.safe_dump(raw))
-    return path
+    return yaml.safe_dump(raw)
 
 
 def test_the_schedule_is_one_move_between_rests_at_the_payloads_equilibrium(p2p):
@@ -86,15 +83,11 @@ def test_check_judges_the_goal(tmp_path):
 @pytest.mark.parametrize("edit, field", [
     (lambda raw: raw.update(home=[0.0, 1.2, -1.6, -1.0]), "move"),
     (lambda raw: raw.pop("move"), "move"),
-    (lambda raw: raw["move"].update(goal=[0.6, 2.9, -1.2, -1.0]), "move.goal[1]"),
+    (lambda raw: raw["move"].update(goal=[0.6, 3.5, -1.2, -1.0]), "move.goal[1]"),
     (lambda raw: raw["move"].update(goal=raw["move"]["start"]), "move.goal"),
 ])
 def test_bad_moves_are_exit_2_naming_the_field(tmp_path, edit, field):
-    path = variant_file(tmp_path, edit)
-    try:
-        result = run_cli("plan", path, "--method", "ruckig", "--out", tmp_path / "out")
-    finally:
-        path.unlink()
+    result, path = run_cli_on_variant(edited(edit), tmp_path.name, "plan", "--method", "ruckig", "--out", tmp_path / "out")
     assert result.returncode == 2, result.stderr
     line = result.stderr.strip()
     assert line.startswith(f"error: {path}: {field}: ") and "\n" not in line and "; " in line
@@ -102,11 +95,8 @@ def test_bad_moves_are_exit_2_naming_the_field(tmp_path, edit, field):
 
 
 def test_a_move_the_motors_cannot_hold_is_infeasible_exit_3(tmp_path):
-    path = variant_file(tmp_path, lambda raw: raw.update(payload_kg=3.0))
-    try:
-        result = run_cli("plan", path, "--method", "optimal", "--out", tmp_path / "out")
-    finally:
-        path.unlink()
+    result, _ = run_cli_on_variant(edited(lambda raw: raw.update(payload_kg=3.0)), tmp_path.name, "plan",
+                                   "--method", "optimal", "--out", tmp_path / "out")
     assert result.returncode == 3
     line = result.stderr.strip()
     assert line.startswith("error: infeasible: motor torque joint ") and "Nm" in line and "\n" not in line

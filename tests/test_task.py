@@ -10,7 +10,7 @@ from biorob_ocp.kinematics import DifferentialIK, solve_ik
 from biorob_ocp.task import SegmentKind
 from biorob_ocp.filtered_cubic import filtered_cubic, knots_from_speed_rule, piecewise_cubic
 from biorob_ocp.trajectory import filter_derivatives
-from conftest import ROOT, TASK, run_cli
+from conftest import ROOT, TASK, run_cli, run_cli_on_variant
 
 
 
@@ -168,12 +168,8 @@ def test_plan_filtered_cubic_writes_the_contract(tmp_path):
 def test_bad_task_is_one_line_exit_2_and_writes_nothing(tmp_path, edit, field, words):
     text = TASK.read_text()
     assert edit[0] in text
-    bad = ROOT / "configs" / f".bad_{tmp_path.name}.yaml"  # beside the real task: same relative robot path
-    bad.write_text(text.replace(edit[0], edit[1], 1))
-    try:
-        result = run_cli("plan", bad, "--method", "filtered-cubic", "--out", tmp_path / "out")
-    finally:
-        bad.unlink()
+    result, bad = run_cli_on_variant(text.replace(edit[0], edit[1], 1), tmp_path.name, "plan", "--method",
+                                     "filtered-cubic", "--out", tmp_path / "out")
     assert result.returncode == 2, result.stderr
     line = result.stderr.strip()
     assert "\n" not in line and "Traceback" not in line

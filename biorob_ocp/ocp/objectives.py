@@ -39,8 +39,10 @@ class Objective:
 
     def stage_cost(self, h, u, u_previous=None):
         """The cost of one interval of length h [s] with torque u [Nm] after ``u_previous``."""
-        cost = self.time * h + self.effort * h * ca.sumsqr(u - ca.DM(self.hold_torque))
-        if u_previous is not None:
+        cost = self.time * h if self.time else 0
+        if self.effort:
+            cost = cost + self.effort * h * ca.sumsqr(u - ca.DM(self.hold_torque))
+        if u_previous is not None and self.torque_rate:
             cost = cost + self.torque_rate * ca.sumsqr(u - u_previous)
         return cost
 

@@ -79,8 +79,8 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
             x, h_prev, u_prev = x_next, h_next, u_next
     opti.minimize(cost)
     start_values = tr.unpack(guess)
-    for k in range(N + 1):
-        opti.set_initial(xs[k], np.clip(start_values.X[:, k], lo.X[:, k], hi.X[:, k]))
+    for k in range(N + 1):   # the states as guessed (clipping them into their bounds slows FATROP down, measured)
+        opti.set_initial(xs[k], start_values.X[:, k])
         if k < N:
             opti.set_initial(us[k], np.clip(start_values.U[:, k], lo.U[:, k], hi.U[:, k]))
             opti.set_initial(as_[k], start_values.A[:, k])
@@ -103,6 +103,6 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
     A = np.column_stack([np.asarray(value(v)).ravel() for v in as_])
     h = np.array([float(value(v)) for v in hs])
     values = Values(h[tr.first_intervals()] * counts, X, U, A)
-    worst = "" if status is SolveStatus.OPTIMAL else stats.get("return_status", "failed")
+    worst = "" if status is SolveStatus.OPTIMAL else f"FATROP stopped (return status {stats.get('return_status', '?')})"
     return Solution(status, values, float(value(cost)), int(stats.get("iter_count", -1)), solve_time,
                     setup + elapsed - solve_time, worst, 0.0, tr.phases)
