@@ -67,7 +67,7 @@ def bench_sim(repeats: int) -> None:
     ref = sim.reference
     params = np.column_stack([ref.q, ref.dq, ref.theta, ref.dtheta, ref.feedforward,
                               ref.gains.transpose(0, 2, 1).reshape(len(ref.q), -1), sim.tau_ext, sim.payload,
-                              np.zeros((len(ref.q), 2 * n))])
+                              np.zeros((len(ref.q), 2 * n)), np.ones((len(ref.q), 2 * n + 2))])
     t_roll = median_time(lambda: rollout(step, s0, params), repeats)
     t_full = median_time(lambda: simulate(robot, motion, settings, scenario), repeats)
     horizon = 1000  # steps of the slow reference

@@ -62,14 +62,14 @@ def _cmd_simulate(args) -> int:
     from .planner import plan
     from .sim import write_simulation
     from .task import load_task
-    from .verification import check_scenarios, simulate
+    from .verification import check_scenarios, scenario_label, simulate
 
     method = parse_name(Method, args.method, "--method")
     task = load_task(args.config)
     scenario = check_scenarios(task, [args.scenario] if args.scenario else None)[0]
     planned = read_trajectory_csv(args.trajectory, task.robot.n) if args.trajectory else plan(task, method)
     run = simulate(task, planned, scenario)
-    target = write_simulation(run.sim, run.metrics, Path(args.out) / run.method / scenario)
+    target = write_simulation(run.sim, run.metrics, Path(args.out) / run.method / scenario_label(scenario))
     if run.sim.diverged:
         print(f"error: simulation diverged at t = {run.sim.t[-1]:.3f} s: {run.sim.diverged}; partial result in "
               f"{target}", file=sys.stderr)
@@ -108,6 +108,19 @@ def _cmd_compare(args) -> int:
     out = Path(args.out)
     print(f"comparison -> {out / 'comparison.md'}, {out / 'comparison.json'} and PNG plots")
     return ExitCode.OK
+
+
+def _cmd_robustness(args) -> int:
+    from .robustness import robustness
+    from .task import load_task
+
+    methods = [parse_name(Method, m, "--method") for m in (args.method or [m.value for m in Method])]
+    task = load_task(args.config)
+    result = robustness(task, Path(args.out), methods, args.samples, args.seed, args.scheduler,
+                        progress=not args.quiet)
+    print(result.markdown)
+    print(f"robustness: {'passed' if result.passed else 'FAILED'} -> {Path(args.out) / 'robustness.json'}")
+    return ExitCode.OK if result.passed else ExitCode.LIMIT_VIOLATED
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -149,6 +162,13 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--junit", help="also write JUnit XML here (one test case per constraint)")
     batch("compare", "all methods on one task: comparison.json/.md and plots", _cmd_compare).add_argument(
         "--scenario", help="default: the task's scenario")
+    robust = batch("robustness", "every method on N plants from the task's uncertainty set (Monte-Carlo on Dask); "
+                   "exit 1 if one misses verification.required_pass_rate", _cmd_robustness)
+    robust.add_argument("--method", action="append", help=f"repeatable, {methods}; default: all")
+    robust.add_argument("--samples", type=int, default=256, help="plants drawn from the set (default: 256)")
+    robust.add_argument("--seed", type=int, default=0, help="seed of the plants (default: 0)")
+    robust.add_argument("--scheduler", help="a Dask scheduler address, e.g. tcp://10.0.0.5:8786; default: a local "
+                                            "cluster, one worker per core; 'serial': in this process")
     return parser
 
 
@@ -159,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     except BiorobError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return int(exc.exit_code)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return int(ExitCode.INTERRUPTED)
 
 
 if __name__ == "__main__":

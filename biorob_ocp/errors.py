@@ -13,6 +13,7 @@ class ExitCode(IntEnum):
     LIMIT_VIOLATED = 1
     BAD_INPUT = 2
     INFEASIBLE = 3
+    INTERRUPTED = 130
 
 
 class BiorobError(Exception):

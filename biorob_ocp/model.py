@@ -10,6 +10,7 @@ the cable routed over a deflection pulley also loads the joint it passes (DESIGN
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -70,6 +71,15 @@ class RobotModel:
     gravity_vector: np.ndarray      # (3,) [m/s^2]
     default_payload: float          # [kg]
     _pin_cache: dict = field(default_factory=dict, init=False, repr=False)
+
+    def __getstate__(self) -> dict:
+        """Pickled without its caches (Pinocchio models, CasADi functions): rebuilt on use (Dask workers)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "_pin_cache"}
+
+    def __setstate__(self, state: dict) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_pin_cache", {})
 
     # ------------------------------------------------------------------ derived parameters
     @property

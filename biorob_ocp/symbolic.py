@@ -44,6 +44,10 @@ class BodyInertia:
         p = np.asarray(position, dtype=float)
         return BodyInertia(mass, mass * ca.DM(p), mass * ca.DM(p @ p * np.eye(3) - np.outer(p, p)))
 
+    def scaled(self, factor) -> BodyInertia:
+        """The body with its mass (and so its first moment and inertia) times ``factor``."""
+        return BodyInertia(self.mass * factor, self.first_moment * factor, self.rotational * factor)
+
     def __add__(self, other: BodyInertia) -> BodyInertia:
         return BodyInertia(self.mass + other.mass, self.first_moment + other.first_moment,
                            self.rotational + other.rotational)
@@ -54,7 +58,7 @@ class BodyInertia:
         return self.mass * v - ca.cross(h, w), self.rotational @ w + ca.cross(h, v)
 
 
-def rnea(model: pin.Model, q, dq, ddq, payload=0.0, payload_position=None, with_gravity=True):
+def rnea(model: pin.Model, q, dq, ddq, payload=0.0, payload_position=None, with_gravity=True, mass_factors=None):
     """Joint torques ``M(q) ddq + C(q, dq) dq + g(q)`` [Nm] for a revolute-z serial chain.
 
     Parameters
@@ -62,9 +66,12 @@ def rnea(model: pin.Model, q, dq, ddq, payload=0.0, payload_position=None, with_
     model : pinocchio.Model  the chain (jointPlacements, inertias, gravity)
     q, dq, ddq : casadi SX, shape (n,)  joint angles [rad], rates [rad/s], accelerations [rad/s^2]
     payload : SX or float  point mass [kg] at ``payload_position`` in the last joint frame [m]
+    mass_factors : SX, shape (n,), optional  each link's mass and inertia scaled (a plant's error)
     """
     n = model.nq
     bodies = [BodyInertia.from_pinocchio(model.inertias[i]) for i in range(1, n + 1)]
+    if mass_factors is not None:
+        bodies = [body.scaled(mass_factors[i]) for i, body in enumerate(bodies)]
     if payload_position is not None:
         bodies[-1] = bodies[-1] + BodyInertia.point_mass(payload, payload_position)
     g0 = ca.DM(model.gravity.linear) if with_gravity else ca.DM.zeros(3)
@@ -129,6 +136,10 @@ class SymbolicModel:
     - ``spring_torque(delta) -> tau_e``, ``spring_deflection(tau_e) -> delta``
     - ``link_acceleration(q, dq, tau, payload) -> ddq``  ``M^-1 (tau - C dq - g)``
     - ``ode(x, tau_m, tau_ext, payload) -> xdot``  the elastic-joint ODE
+    - ``plant_ode(x, tau_m, tau_ext, payload, factors) -> xdot``  the same ODE of a plant whose link
+      masses, spring stiffnesses and frictions are the model's times ``factors`` =
+      (link mass (n), stiffness (n), friction (1)), as ``sim.scenarios.plant_factors`` orders them;
+      ``plant_gravity(q, payload, mass_factors) -> g`` its gravity torque
     """
 
     rnea: ca.Function
@@ -141,6 +152,8 @@ class SymbolicModel:
     spring_deflection: ca.Function
     link_acceleration: ca.Function
     ode: ca.Function
+    plant_ode: ca.Function
+    plant_gravity: ca.Function
 
     @staticmethod
     def build(robot) -> SymbolicModel:
@@ -170,14 +183,35 @@ class SymbolicModel:
                                         ["q", "dq", "tau", "payload"], ["ddq"])
 
         x, tau_m, tau_ext = ca.SX.sym("x", 4 * n), ca.SX.sym("tau_m", n), ca.SX.sym("tau_ext", n)
-        xq, xdq, xth, xdth = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
-        coupling = ca.DM(robot.coupling)
-        tau_e = spring_torque(xth - xq - coupling @ xq)
-        link_tau = tau_e + coupling.T @ tau_e + tau_ext - ca.DM(robot.joint_friction) * xdq
-        xddq = link_acceleration(xq, xdq, link_tau, payload)
-        xddth = (tau_m - ca.DM(robot.motor_damping) * xdth - tau_e) / ca.DM(robot.motor_inertia)
-        ode = ca.Function("ode", [x, tau_m, tau_ext, payload], [ca.vertcat(xdq, xddq, xdth, xddth)],
+        factors = ca.SX.sym("factors", 2 * n + 1)
+
+        def elastic_ode(mass_factors=None, stiffness=1.0, friction=1.0):
+            """Eqs 9-11 with the cable reaction; the link side through ``M^-1`` of the (scaled) RNEA."""
+            xq, xdq, xth, xdth = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+            coupling = ca.DM(robot.coupling)
+            tau_e = stiffness * spring_torque(xth - xq - coupling @ xq)
+            link_tau = tau_e + coupling.T @ tau_e + tau_ext - friction * ca.DM(robot.joint_friction) * xdq
+            if mass_factors is None:
+                xddq = link_acceleration(xq, xdq, link_tau, payload)
+            else:
+                def scaled(q_, dq_, ddq_, with_gravity=True):
+                    return rnea(model, q_, dq_, ddq_, payload, tip_offset, with_gravity, mass_factors)
+
+                m_scaled = ca.jacobian(scaled(xq, zero, ddq, with_gravity=False), ddq)
+                bias = scaled(xq, xdq, zero)
+                xddq = ca.solve(ca.substitute(m_scaled, ddq, zero), link_tau - bias)
+            xddth = (tau_m - friction * ca.DM(robot.motor_damping) * xdth - tau_e) / ca.DM(robot.motor_inertia)
+            return ca.vertcat(xdq, xddq, xdth, xddth)
+
+        ode = ca.Function("ode", [x, tau_m, tau_ext, payload], [elastic_ode()],
                           ["x", "tau_m", "tau_ext", "payload"], ["xdot"])
+        mass_factors = ca.SX.sym("mass_factors", n)
+        plant_gravity = ca.Function("plant_gravity", [q, payload, mass_factors],
+                                    [rnea(model, q, zero, zero, payload, tip_offset, True, mass_factors)],
+                                    ["q", "payload", "mass_factors"], ["g"])
+        plant_ode = ca.Function("plant_ode", [x, tau_m, tau_ext, payload, factors],
+                                [elastic_ode(factors[:n], factors[n:2 * n], factors[2 * n])],
+                                ["x", "tau_m", "tau_ext", "payload", "factors"], ["xdot"])
 
         tip, tip_rotation = _tip_frame(model, q, robot.tip_placement)
         up = -ca.DM(robot.gravity_vector) / float(np.linalg.norm(robot.gravity_vector))
@@ -195,6 +229,8 @@ class SymbolicModel:
             spring_deflection=spring_deflection,
             link_acceleration=link_acceleration,
             ode=ode,
+            plant_ode=plant_ode,
+            plant_gravity=plant_gravity,
         )
 
 

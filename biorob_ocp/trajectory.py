@@ -72,6 +72,9 @@ def _smootherstep(s):
     return (s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s))
 
 
+RAMP_START = 0.25   # the payload starts to change a quarter into its dwell (grasp or release)
+
+
 def payload_schedule(t: np.ndarray, dwells: list[tuple[float, float, float, float]]) -> np.ndarray:
     """Payload and its rates, shape (3, N), from dwells ``(start [s], length [s], before, after)``.
 
@@ -81,7 +84,7 @@ def payload_schedule(t: np.ndarray, dwells: list[tuple[float, float, float, floa
     out[0] = dwells[0][2] if dwells else 0.0
     for start, length, before, after in dwells:
         ramp = 0.5 * length
-        s = (t - start - 0.25 * length) / ramp
+        s = (t - start - RAMP_START * length) / ramp
         inside = (s > 0) & (s < 1)
         value, rate, accel = _smootherstep(s)
         out[0] = np.where(s >= 1, after, np.where(inside, before + (after - before) * value, out[0]))

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .config import ScenarioConfig
 from .files import PlannedMotion, atomic_directory, read_trajectory_csv, write_json
 from .names import Method
 from .planner import Plan, plan, plan_summary, write_plan
@@ -20,6 +21,7 @@ from .sim.metrics import tip_positions
 from .sim.simulator import Simulation
 from .sim.simulator import simulate as closed_loop
 from .task import Task
+from .trajectory import RAMP_START
 
 
 @dataclass(frozen=True)
@@ -53,14 +55,46 @@ def rest_windows(task: Task, waypoints: list[dict], end: float) -> dict[str, tup
     return windows
 
 
+def judged_window(task: Task, name: str, rest: tuple[float, float], sim: Simulation) -> tuple[float, float]:
+    """Where target ``name`` is judged within its rest [s]: at pick and place the
+    ``grasp_window_s`` before the payload starts to change (the grasp, the release: found in the
+    run's payload, else a quarter into the dwell); at a goal, all of the rest."""
+    t0, t1 = rest
+    if task.rest_after(name) is None:
+        return t0, t1
+    inside = np.flatnonzero((sim.t >= t0) & (sim.t <= t1))
+    changing = inside[np.abs(sim.payload[inside] - sim.payload[inside[0]]) > 1e-12] if inside.size else inside
+    change = float(sim.t[changing[0] - 1]) if changing.size else t0 + RAMP_START * (t1 - t0)
+    return max(t0, change - task.config.verification.grasp_window_s), change
+
+
+def sag_mm(task: Task, sim: Simulation, waypoints: list[dict]) -> dict[str, float]:
+    """How far the tip sinks from its place at the grasp (release) while the payload changes, per
+    target with a dwell [mm]: the largest distance from the tip's position at the grasp over the rest
+    of the dwell."""
+    windows = rest_windows(task, waypoints, float(sim.t[-1]))
+    tips = tip_positions(task.robot, sim.q)
+    out = {}
+    for name in task.targets:
+        if name not in windows or task.rest_after(name) is None:
+            continue
+        change = judged_window(task, name, windows[name], sim)[1]
+        after = (sim.t >= change) & (sim.t <= windows[name][1])
+        at = int(np.searchsorted(sim.t, change))
+        if after.any() and at < len(tips):
+            out[name] = float(1e3 * np.linalg.norm(tips[after] - tips[at], axis=1).max())
+    return out
+
+
 def verify_simulation(task: Task, sim: Simulation, waypoints: list[dict]) -> list[ConstraintCheck]:
     """Every limit along a closed-loop run: drive (torque, current, voltage, motor speed), joint
     range, spring deflection, table clearance, waypoint accuracy, residual oscillation.
 
     ``waypoints`` are the plan's ``{name, time_s, position}``. At pick and place the tip must be
-    within tolerance over the second half of the dwell and still (peak-to-peak) during it, and
-    still after the final arrival at home; at the goal of a joint move, within tolerance and still
-    from the arrival to the end of the run.
+    within tolerance and still (peak-to-peak) over ``verification.grasp_window_s`` before the grasp
+    (the payload take-up begins) or the release: where the gripper closes or opens; the arm must
+    be still after the final arrival at home. At the goal of a joint move, within tolerance and
+    still from the arrival to the end of the run.
     """
     robot, cfg = task.robot, task.config.verification
     n = robot.n
@@ -88,10 +122,9 @@ def verify_simulation(task: Task, sim: Simulation, waypoints: list[dict]) -> lis
         if name not in windows:
             out.append(_check(f"waypoint accuracy ({name})", None, np.inf, cfg.waypoint_tolerance_mm, "mm"))
             continue
-        t0, t1 = windows[name]
+        t0, t1 = judged_window(task, name, windows[name], sim)
         held = (sim.t >= t0) & (sim.t <= t1)
-        judged = held & (sim.t >= t0 + 0.5 * (t1 - t0)) if task.rest_after(name) is not None else held
-        error = 1e3 * np.linalg.norm(tips[judged] - task.waypoints[name].position, axis=1).max() if judged.any() \
+        error = 1e3 * np.linalg.norm(tips[held] - task.waypoints[name].position, axis=1).max() if held.any() \
             else np.inf
         out.append(_check(f"waypoint accuracy ({name})", None, error, cfg.waypoint_tolerance_mm, "mm"))
         ptp = 1e3 * np.ptp(tips[held], axis=0).max() if held.sum() > 1 else np.inf
@@ -152,12 +185,21 @@ def simulate(task: Task, planned: Plan | PlannedMotion, scenario: str = "nominal
 
 
 def _simulated(task: Task, label: str, motion: PlannedMotion, summary: dict | None, scenario: str) -> Run:
+    return verify_on_plant(task, motion, summary, get_scenario(scenario, task.config.scenarios), label, scenario)
+
+
+def verify_on_plant(task: Task, motion: PlannedMotion, summary: dict | None, plant: ScenarioConfig,
+                    label: str = "", scenario: str = "") -> Run:
+    """Simulate a motion in closed loop on ``plant`` and verify it (without a plan ``summary``:
+    metrics only)."""
     settings = task.config.simulation
-    sim = closed_loop(task.robot, motion, settings, get_scenario(scenario, task.config.scenarios))
+    sim = closed_loop(task.robot, motion, settings, plant)
     windows = rest_windows(task, summary["waypoints"], sim.t[-1]) if summary else None
     metrics = {"method": label, "scenario": scenario,
                **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows)}
     checks = verify_simulation(task, sim, summary["waypoints"]) if summary else []
+    if summary:
+        metrics["sag_mm"] = sag_mm(task, sim, summary["waypoints"])
     return Run(label, scenario, motion, summary, sim, metrics, checks)
 
 
@@ -194,7 +236,7 @@ def run_methods(task: Task, methods: list[Method], scenarios: list[str], out: Pa
         for scenario in scenarios:
             bar.set_postfix_str(f"simulate {method.value} / {scenario}")
             run = _simulated(task, method.value, motion, summary, scenario)
-            write_simulation(run.sim, run.metrics, out / method.value / scenario)
+            write_simulation(run.sim, run.metrics, out / method.value / scenario_label(scenario))
             runs.append(run)
             bar.update()
     bar.close()
@@ -216,6 +258,11 @@ class Verification:
                 "runs": [{"method": r.method, "scenario": r.scenario, "passed": r.passed} for r in self.runs],
                 "constraints": [c for run in self.runs
                                 for c in checks_as_dicts(run.checks, method=run.method, scenario=run.scenario)]}
+
+
+def scenario_label(name: str) -> str:
+    """The folder name of a scenario: its name, or a scenario file's stem."""
+    return Path(name).stem if name.endswith((".yaml", ".yml")) else name
 
 
 def check_scenarios(task: Task, names: list[str] | None) -> list[str]:

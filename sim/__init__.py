@@ -3,7 +3,7 @@
 from .controller import ControlReference, control_reference, gain_schedule, joint_models, lqr_gains
 from .metrics import simulation_metrics, tip_positions
 from .output import simulation_columns, write_simulation
-from .scenarios import PRESETS, external_torque, get_scenario, plant_robot, scenario_names
+from .scenarios import PRESETS, external_torque, get_scenario, plant_factors, scenario_names
 from .simulator import Simulation, closed_loop_step, simulate
 
 __all__ = [
@@ -17,7 +17,7 @@ __all__ = [
     "get_scenario",
     "joint_models",
     "lqr_gains",
-    "plant_robot",
+    "plant_factors",
     "scenario_names",
     "simulate",
     "simulation_columns",

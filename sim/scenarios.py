@@ -3,11 +3,9 @@ does not know about."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from biorob_ocp.config import ScenarioConfig, TorquePulse
+from biorob_ocp.config import ScenarioConfig, TorquePulse, load_config
 from biorob_ocp.errors import ConfigError
 from biorob_ocp.model import RobotModel
 
@@ -27,30 +25,33 @@ def scenario_names(extra: dict[str, ScenarioConfig] | None = None) -> list[str]:
 
 
 def get_scenario(name: str, extra: dict[str, ScenarioConfig] | None = None, source: str = "--scenario"):
-    """The named scenario: a preset or one defined in the task's ``scenarios``."""
+    """The named scenario: a preset, one defined in the task's ``scenarios``, or a scenario file
+    (YAML, e.g. the worst sample that ``biorob-ocp robustness`` wrote)."""
     table = {**PRESETS, **(extra or {})}
-    if name not in table:
-        raise ConfigError(source, "scenario", f"unknown scenario '{name}'",
-                          f"use one of: {', '.join(table)}")
-    return table[name]
+    if name in table:
+        return table[name]
+    if name.endswith((".yaml", ".yml")):
+        return load_config(name, ScenarioConfig)
+    raise ConfigError(source, "scenario", f"unknown scenario '{name}'",
+                      f"use one of: {', '.join(table)}, or a scenario file (.yaml)")
 
 
-def plant_robot(robot: RobotModel, scenario: ScenarioConfig) -> RobotModel:
-    """The robot the simulator integrates: the controller's model with the scenario's errors."""
-    if not scenario.link_mass_factor and scenario.friction_factor == 1.0:
-        return robot
-    mass = robot.link_mass.copy()
-    inertia = robot.link_inertia.copy()
-    for joint, factor in scenario.link_mass_factor.items():
-        if not 1 <= joint <= robot.n:
-            raise ConfigError("scenario", f"link_mass_factor.{joint}", f"no joint {joint}",
-                              f"use joints 1..{robot.n}")
-        mass[joint - 1] *= factor
-        inertia[joint - 1] *= factor
-    f = scenario.friction_factor
-    return dataclasses.replace(robot, link_mass=mass, link_inertia=inertia,
-                               joint_friction=robot.joint_friction * f,
-                               gear_friction=robot.gear_friction * f, rotor_friction=robot.rotor_friction * f)
+def _per_joint(scenario: ScenarioConfig, field: str, n: int) -> np.ndarray:
+    factors = np.ones(n)
+    for joint, factor in getattr(scenario, field).items():
+        if not 1 <= joint <= n:
+            raise ConfigError("scenario", f"{field}.{joint}", f"no joint {joint}", f"use joints 1..{n}")
+        factors[joint - 1] = factor
+    return factors
+
+
+def plant_factors(robot: RobotModel, scenario: ScenarioConfig) -> np.ndarray:
+    """The plant's parameters as factors on the model's: (link mass (n), spring stiffness (n),
+    friction, motor constant), shape (2n + 2,). The first 2n + 1 are the symbolic model's
+    ``plant_ode`` factors."""
+    n = robot.n
+    return np.concatenate([_per_joint(scenario, "link_mass_factor", n), _per_joint(scenario, "stiffness_factor", n),
+                           [scenario.friction_factor, scenario.motor_constant_factor]])
 
 
 def external_torque(scenario: ScenarioConfig, t: np.ndarray, n: int) -> np.ndarray:

@@ -20,25 +20,29 @@ from biorob_ocp.files import PlannedMotion
 from biorob_ocp.symbolic import rk4
 
 from .controller import ControlReference, control_reference
-from .scenarios import external_torque, plant_robot
+from .scenarios import external_torque, plant_factors
 
 
 @lru_cache(maxsize=16)
-def closed_loop_step(plant: RobotModel, dt: float, substeps: int, resolution: float) -> ca.Function:
-    """``(s, p) -> (s_next, y)`` for one control period.
+def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: float) -> ca.Function:
+    """``(s, p) -> (s_next, y)`` for one control period of the plant ``robot`` times its factors.
 
     s = (x (4n), measured q and theta of the previous period (2n), integral of the q error (n));
-    p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (5n), tau_ext, payload, noise (2n));
-    y = (applied torque, commanded torque).
-    The integral stops while the drive saturates (anti-windup).
+    p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (5n), tau_ext, payload, noise (2n),
+    plant factors (2n + 2, :func:`~.scenarios.plant_factors`)); y = (applied torque, commanded torque).
+    The drive converts the command with the nominal motor constant and saturates it (torque,
+    current, voltage after the plant's back-EMF); the plant's motors deliver that times their
+    constant's factor. The integral stops while the drive saturates (anti-windup). One compiled
+    step serves every plant of a Monte-Carlo run.
     """
-    n = plant.n
+    n = robot.n
     s = ca.SX.sym("s", 7 * n)
-    p = ca.SX.sym("p", 5 * n + 5 * n + n + 1 + 2 * n)
+    p = ca.SX.sym("p", 5 * n + 5 * n + n + 1 + 2 * n + 2 * n + 2)
     x, previous, integral = s[:4 * n], s[4 * n:6 * n], s[6 * n:]
     q_d, dq_d, th_d, dth_d, ff = (p[i * n:(i + 1) * n] for i in range(5))
     gains = ca.reshape(p[5 * n:10 * n], n, 5)           # row j: joint j's gains (column-major)
-    tau_ext, payload, noise = p[10 * n:11 * n], p[11 * n], p[11 * n + 1:]
+    tau_ext, payload, noise = p[10 * n:11 * n], p[11 * n], p[11 * n + 1:13 * n + 1]
+    factors, motor_constant = p[13 * n + 1:15 * n + 2], p[15 * n + 2]
 
     measured = ca.vertcat(x[:n], x[2 * n:3 * n]) + noise
     if resolution > 0:
@@ -46,13 +50,14 @@ def closed_loop_step(plant: RobotModel, dt: float, substeps: int, resolution: fl
     rates = (measured - previous) / dt
     error = ca.horzcat(integral, q_d - measured[:n], dq_d - rates[:n], th_d - measured[n:], dth_d - rates[n:])
     command = ff + ca.sum2(gains * error)
-    lower, upper = plant.drive_limits(1.0).torque_range(x[3 * n:])
-    applied = ca.fmin(ca.fmax(command, lower), upper)
-    saturated = ca.fabs(applied - command) > 0
+    lower, upper = robot.drive_limits(1.0).torque_range(motor_constant * x[3 * n:])
+    delivered = ca.fmin(ca.fmax(command, lower), upper)
+    saturated = ca.fabs(delivered - command) > 0
     integral = integral + ca.if_else(saturated, 0, dt * (q_d - measured[:n]))
+    applied = motor_constant * delivered
 
-    ode = plant.symbolic.ode
-    x = rk4(lambda state: ode(state, applied, tau_ext, payload), x, dt, substeps)
+    ode = robot.symbolic.plant_ode
+    x = rk4(lambda state: ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
     return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured, integral), ca.vertcat(applied, command)],
                        ["s", "p"], ["s_next", "y"])
 
@@ -79,6 +84,15 @@ class Simulation:
         return self.x[:, : self.tau_m.shape[1]]
 
 
+def rest_state(robot: RobotModel, q: np.ndarray, payload: float, factors: np.ndarray) -> np.ndarray:
+    """The plant at rest at q: its springs (stiffness times their factors) carry its gravity
+    (link masses times theirs)."""
+    n = robot.n
+    gravity = np.array(robot.symbolic.plant_gravity(q, payload, factors[:n])).ravel()
+    tau_e = robot.spring_torque_from_link_torque(gravity) / factors[n:2 * n]
+    return np.concatenate([q, np.zeros(n), robot.motor_angles_from_spring_torque(q, tau_e), np.zeros(n)])
+
+
 def extend_with_hold(motion: PlannedMotion, hold: float, dt: float) -> PlannedMotion:
     """The motion on the control grid, followed by ``hold`` seconds at rest at its last point."""
     t = np.arange(int(np.ceil((motion.t[-1] - motion.t[0] + hold) / dt)) + 1) * dt + motion.t[0]
@@ -94,22 +108,24 @@ def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, diver
     """Run the closed loop along ``motion`` in ``scenario`` (see :mod:`sim.scenarios`).
 
     The controller uses ``robot``; the plant is ``robot`` with the scenario's model errors. The
-    run starts at rest at the motion's first point with the springs settled.
+    run starts at rest at the motion's first point with the plant's springs settled.
     """
     dt = 1.0 / settings.rate_hz
     motion = extend_with_hold(motion, settings.hold_time, dt)
     n, steps = robot.n, motion.t.size
     reference = control_reference(robot, motion, settings)
-    plant = plant_robot(robot, scenario)
+    factors = plant_factors(robot, scenario)
     payload = motion.payload * scenario.payload_factor
     tau_ext = external_torque(scenario, motion.t - motion.t[0], n)
-    rng = np.random.default_rng(settings.seed)
-    noise = rng.normal(0.0, settings.noise_std, (steps, 2 * n)) if settings.noise_std > 0 else np.zeros((steps, 2 * n))
+    rng = np.random.default_rng(settings.seed if scenario.seed is None else scenario.seed)
+    noise_std = np.hypot(settings.noise_std, scenario.encoder_noise_rad)
+    noise = rng.normal(0.0, noise_std, (steps, 2 * n)) if noise_std > 0 else np.zeros((steps, 2 * n))
     params = np.column_stack([reference.q, reference.dq, reference.theta, reference.dtheta, reference.feedforward,
-                              reference.gains.transpose(0, 2, 1).reshape(steps, -1), tau_ext, payload, noise])
-    x0 = plant.rest_state(motion.q[0], payload[0])
+                              reference.gains.transpose(0, 2, 1).reshape(steps, -1), tau_ext, payload, noise,
+                              np.tile(factors, (steps, 1))])
+    x0 = rest_state(robot, motion.q[0], payload[0], factors)
     s0 = np.concatenate([x0, x0[:n], x0[2 * n:3 * n], np.zeros(n)])
-    states, outputs = rollout(closed_loop_step(plant, dt, settings.substeps, settings.encoder_resolution), s0, params)
+    states, outputs = rollout(closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution), s0, params)
     x = states[:, :4 * n]
     stop, why = _divergence(robot, x, divergence_margin)
     keep = slice(0, stop)

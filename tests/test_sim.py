@@ -15,7 +15,7 @@ from biorob_ocp.sim.simulator import rollout
 from conftest import TASK, random_state, run_cli
 
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
-N_PARAMS = 53
+N_PARAMS = 63   # the step's parameters; the last 10 are the plant factors (1: the model itself)
 PAPER = {"setpoint": "steady-state", "feedforward": False}  # the paper's controller: eq 15, gravity compensation
 
 
@@ -43,6 +43,7 @@ def test_energy_conserved_with_controller_and_friction_off(robot, rng):
     x0 = random_state(free, rng)
     s0 = np.concatenate([x0, x0[:4], x0[8:12], np.zeros(4)])
     params = np.zeros((2000, N_PARAMS))  # no gains, no feed-forward, no external torque
+    params[:, -10:] = 1.0
     states, outputs = rollout(step, s0, params)
     assert np.all(outputs == 0.0)
     energy = np.array([free.energy(x) for x in states[::20, :16]])
@@ -221,3 +222,23 @@ def test_diverging_simulation_is_flagged_with_a_partial_result(tmp_path, robot):
     assert "joint 1" in metrics["diverged"]
     rows = len((folder / "simulation.csv").read_text().splitlines()) - 1
     assert 0 < rows < len(motion.t)
+
+
+def test_plant_ode_equals_the_aba_of_a_perturbed_robot(robot, rng):
+    """Oracle: the simulator's parametrised plant (one compiled step for every sampled plant)
+    against Pinocchio's ABA on a robot whose masses, springs and frictions were changed."""
+    from biorob_ocp.springs import CubicSpring
+
+    mass, stiffness, friction = rng.uniform(0.7, 1.3, 4), rng.uniform(0.8, 1.2, 4), rng.uniform(0.5, 2.0)
+    springs = tuple(CubicSpring(s.k1 * f, s.k3 * f) for s, f in zip(robot.springs, stiffness))
+    perturbed = dataclasses.replace(robot, link_mass=robot.link_mass * mass,
+                                    link_inertia=robot.link_inertia * mass[:, None, None], springs=springs,
+                                    joint_friction=robot.joint_friction * friction,
+                                    gear_friction=robot.gear_friction * friction,
+                                    rotor_friction=robot.rotor_friction * friction)
+    factors = np.concatenate([mass, stiffness, [friction]])
+    for _ in range(5):
+        x, tau = random_state(robot, rng), rng.normal(size=4)
+        expected = perturbed.xdot(x, tau, None, 0.4)
+        np.testing.assert_allclose(np.array(robot.symbolic.plant_ode(x, tau, 0, 0.4, factors)).ravel(), expected,
+                                   rtol=1e-9, atol=1e-9)

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from .base import NonNegative, Positive, Strict
+from .base import FieldProblem, NonNegative, Positive, Strict
 
 
 class TorquePulse(Strict):
@@ -25,12 +25,48 @@ class TorquePulse(Strict):
 
 
 class ScenarioConfig(Strict):
-    """A simulation scenario: disturbances on the plant and model errors the controller ignores."""
+    """A simulation scenario: disturbances on the plant, model errors the controller ignores
+    (the plant takes them; the plan and the controller keep the nominal model)."""
 
     pulses: list[TorquePulse] = []
-    link_mass_factor: dict[int, Positive] = Field(default_factory=dict, description="joint -> factor")
-    friction_factor: Positive = 1.0
+    link_mass_factor: dict[int, Positive] = Field(default_factory=dict, description="joint -> factor on the "
+                                                  "link's mass and inertia")
+    friction_factor: Positive = Field(1.0, description="on every joint and motor friction")
     payload_factor: NonNegative = 1.0
+    stiffness_factor: dict[int, Positive] = Field(default_factory=dict, description="joint -> factor on its spring")
+    motor_constant_factor: Positive = Field(1.0, description="on the torque and speed constants of every motor")
+    encoder_noise_rad: NonNegative = Field(0.0, description="std of the encoder noise [rad], added to the settings'")
+    seed: int | None = Field(None, description="noise seed; default: simulation.seed")
+
+
+Range = tuple[NonNegative, NonNegative] | NonNegative
+
+
+class UncertaintySet(Strict):
+    """Where the real plant may lie: a uniform range of each factor, or a single number that fixes
+    it. Link masses and stiffnesses are drawn independently per joint."""
+
+    payload_factor: Range = (0.8, 1.2)
+    link_mass_factor: Range = (0.9, 1.1)
+    friction_factor: Range = (0.5, 2.0)
+    stiffness_factor: Range = (0.9, 1.1)
+    motor_constant_factor: Range = (0.95, 1.05)
+    encoder_noise_rad: NonNegative = 0.0
+
+    @model_validator(mode="after")
+    def _ordered_and_positive(self):
+        for name in ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_factor",
+                     "motor_constant_factor"):
+            lo, hi = self.range(name)
+            if lo > hi:
+                raise FieldProblem(name, f"the range [{lo:g}, {hi:g}] has lo > hi; write it as [{hi:g}, {lo:g}]")
+            if lo <= 0 and name != "payload_factor":
+                raise FieldProblem(name, f"a factor of {lo:g} has no physical meaning; use factors above 0")
+        return self
+
+    def range(self, name: str) -> tuple[float, float]:
+        value = getattr(self, name)
+        return (float(value), float(value)) if isinstance(value, (int, float)) else (float(value[0]), float(value[1]))
 
 
 class LqrWeights(Strict):
@@ -62,7 +98,11 @@ class SimulationSettings(Strict):
 
 
 class VerificationSettings(Strict):
-    """What ``biorob-ocp check`` accepts beyond the robot's own limits."""
+    """What ``biorob-ocp check`` and ``robustness`` accept beyond the robot's own limits."""
 
-    waypoint_tolerance_mm: Positive = Field(2.0, description="tip at pick/place, late in the dwell")
+    waypoint_tolerance_mm: Positive = Field(2.0, description="tip at pick/place, before the grasp/release")
     residual_oscillation_mm: Positive = Field(1.0, description="tip peak-to-peak at rest after arriving")
+    grasp_window_s: Positive = Field(0.1, description="pick and place are judged over this window before the "
+                                                      "payload take-up (grasp) or release begins [s]")
+    required_pass_rate: Annotated[float, Field(gt=0, le=1)] = Field(
+        0.95, description="robustness: the share of sampled plants on which every limit must hold")

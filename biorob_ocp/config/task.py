@@ -8,7 +8,7 @@ from pydantic import Field, model_validator
 from .base import FieldProblem, NonNegative, Positive, Strict
 from .planning import (FilteredCubicSettings, JointLimitSettings, OptimalSettings, PathSettings, RetimingSettings,
                        SpeedRule)
-from .simulation import ScenarioConfig, SimulationSettings, VerificationSettings
+from .simulation import ScenarioConfig, SimulationSettings, UncertaintySet, VerificationSettings
 
 
 class Pose(Strict):
@@ -57,6 +57,7 @@ class TaskConfig(Strict):
     simulation: SimulationSettings = SimulationSettings()
     verification: VerificationSettings = VerificationSettings()
     scenarios: dict[str, ScenarioConfig] = Field(default_factory=dict, description="extra named scenarios")
+    uncertainty: UncertaintySet = Field(UncertaintySet(), description="robustness: where the real plant may lie")
 
     @model_validator(mode="after")
     def _one_kind_of_task(self):

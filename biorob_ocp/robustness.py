@@ -1,0 +1,235 @@
+"""Robustness verification (``biorob-ocp robustness``): each method's nominal plan, simulated in
+closed loop on N plants drawn from the task's uncertainty set, and verified on every one.
+
+The plants are drawn once, with their own seed, and the same N plants judge every method; the
+plan and the controller keep the nominal model. The samples run on Dask distributed: an embedded
+``LocalCluster`` (one single-threaded worker process per core) by default, or an existing cluster
+by its scheduler address; ``serial`` runs them in this process (same results).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.stats import binomtest
+from tqdm import tqdm
+
+from .config import ScenarioConfig, UncertaintySet
+from .errors import ConfigError
+from .files import PlannedMotion, atomic_directory, write_json
+from .names import Method
+from .planner import plan, plan_summary, write_plan
+from .task import Task
+
+CHUNK = 8   # samples per Dask task
+FIGURES = {"place_error_mm": "tip error at the last target [mm]", "residual_oscillation_mm": "residual oscillation "
+           "at the last target [mm]", "peak_motor_speed_rad_s": "peak motor speed [rad/s]",
+           "peak_motor_torque_nm": "peak motor torque [Nm]"}
+
+
+def sample_plants(uncertainty: UncertaintySet, n: int, samples: int, seed: int) -> list[ScenarioConfig]:
+    """``samples`` plants drawn uniformly from the set (link masses and springs per joint), each
+    with its own encoder-noise seed; the same seed gives the same plants."""
+    rng = np.random.default_rng(seed)
+    plants = []
+    for i in range(samples):
+        def draw(name, size=None):
+            lo, hi = uncertainty.range(name)
+            return rng.uniform(lo, hi, size)
+
+        plants.append(ScenarioConfig(
+            payload_factor=float(draw("payload_factor")),
+            link_mass_factor={j + 1: float(f) for j, f in enumerate(draw("link_mass_factor", n))},
+            friction_factor=float(draw("friction_factor")),
+            stiffness_factor={j + 1: float(f) for j, f in enumerate(draw("stiffness_factor", n))},
+            motor_constant_factor=float(draw("motor_constant_factor")),
+            encoder_noise_rad=uncertainty.encoder_noise_rad, seed=int(rng.integers(2**31))))
+    return plants
+
+
+@dataclass(frozen=True)
+class SampleResult:
+    """One method on one sampled plant: per constraint name the worst value over the joints, its
+    limit and whether it held; the histogram figures."""
+
+    index: int
+    passed: bool
+    constraints: dict[str, tuple[float, float, bool]]
+    figures: dict[str, float]
+
+
+def evaluate(task: Task, motion: PlannedMotion, summary: dict, plants: list[tuple[int, ScenarioConfig]]
+             ) -> list[SampleResult]:
+    """Simulate and verify one plan on the given ``(index, plant)`` pairs (a Dask task)."""
+    from .verification import verify_on_plant
+
+    out = []
+    last = task.targets[-1]
+    for index, plant in plants:
+        run = verify_on_plant(task, motion, summary, plant)
+        worst: dict[str, tuple[float, float, bool]] = {}
+        for c in run.checks:
+            held = worst.get(c.name)
+            if held is None or c.max - c.limit > held[0] - held[1]:
+                worst[c.name] = (c.max, c.limit, c.passed and (held is None or held[2]))
+            elif not c.passed:
+                worst[c.name] = (held[0], held[1], False)
+        figures = {"place_error_mm": worst[f"waypoint accuracy ({last})"][0],
+                   "residual_oscillation_mm": worst[f"residual oscillation ({last})"][0],
+                   "peak_motor_speed_rad_s": run.metrics["peak_motor_speed_rad_s"],
+                   "peak_motor_torque_nm": run.metrics["peak_motor_torque_nm"]}
+        out.append(SampleResult(index, run.passed, worst, figures))
+    return out
+
+
+def _dask_client(scheduler: str | None):
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=50)
+        return Client(cluster), cluster
+    try:
+        return Client(scheduler, timeout="10s"), None
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError("--scheduler", "scheduler", f"no Dask scheduler answers at {scheduler} ({type(exc).__name__})",
+                          "start one (dask scheduler; dask worker ADDRESS) or leave --scheduler out for a "
+                          "local cluster") from None
+
+
+def run_samples(task: Task, plans: dict[Method, tuple[PlannedMotion, dict]], plants: list[ScenarioConfig],
+                scheduler: str | None = None, progress: bool = False) -> dict[Method, list[SampleResult]]:
+    """Every plan on every plant, in chunks of :data:`CHUNK` samples; ``scheduler`` ``None``
+    (a local Dask cluster), a Dask scheduler address, or ``"serial"`` (in this process)."""
+    indexed = list(enumerate(plants))
+    chunks = [indexed[i:i + CHUNK] for i in range(0, len(indexed), CHUNK)]
+    results: dict[Method, list[SampleResult]] = {m: [] for m in plans}
+    bar = tqdm(total=len(plans) * len(plants), desc="robustness", unit="sample", disable=not progress, leave=False)
+    if scheduler == "serial":
+        for method, (motion, summary) in plans.items():
+            for chunk in chunks:
+                results[method] += evaluate(task, motion, summary, chunk)
+                bar.update(len(chunk))
+    else:
+        from dask.distributed import as_completed
+
+        client, cluster = _dask_client(scheduler)
+        try:
+            shared = client.scatter(task, broadcast=True)
+            futures = {}
+            for method, (motion, summary) in plans.items():
+                for chunk in chunks:
+                    future = client.submit(evaluate, shared, motion, summary, chunk, retries=2, pure=False)
+                    futures[future] = method
+            for future in as_completed(futures):
+                part = future.result()
+                results[futures[future]] += part
+                bar.update(len(part))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    bar.close()
+    return {m: sorted(r, key=lambda s: s.index) for m, r in results.items()}
+
+
+def summarize(results: list[SampleResult], plants: list[ScenarioConfig]) -> dict:
+    """One method's figures in ``robustness.json``."""
+    n = len(results)
+    k = sum(r.passed for r in results)
+    ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+    names = list(results[0].constraints)
+    constraints = {name: {"pass_rate": sum(r.constraints[name][2] for r in results) / n,
+                          "worst": max(r.constraints[name][0] for r in results),
+                          "limit": results[0].constraints[name][1]} for name in names}
+
+    def tightness(r: SampleResult) -> float:
+        return max((value - limit) / max(abs(limit), 1e-9) for value, limit, _ in r.constraints.values())
+
+    worst = max(results, key=tightness)
+    return {"passed": k, "pass_rate": k / n, "ci95": [ci.low, ci.high], "constraints": constraints,
+            "worst_sample": {"index": worst.index, "passed": worst.passed,
+                             "violated": [name for name, (_, _, ok) in worst.constraints.items() if not ok],
+                             "scenario": plants[worst.index].model_dump(), **worst.figures}}
+
+
+def robustness_markdown(data: dict) -> str:
+    lines = [f"Robustness: {data['samples']} plants from the uncertainty set (seed {data['seed']}), required pass "
+             f"rate {data['required_pass_rate']:.0%}", "",
+             "| method | passed | pass rate | 95 % interval | worst place error [mm] | worst residual [mm] | "
+             "most often violated |", "|---|---:|---:|---|---:|---:|---|"]
+    for name, m in data["methods"].items():
+        rates = {c: v["pass_rate"] for c, v in m["constraints"].items() if v["pass_rate"] < 1}
+        often = ", ".join(f"{c} ({1 - r:.0%})" for c, r in sorted(rates.items(), key=lambda kv: kv[1])[:2]) or "none"
+        last = [c for c in m["constraints"] if c.startswith("waypoint accuracy")][-1]
+        residual = [c for c in m["constraints"] if c.startswith("residual oscillation")][-1]
+        lines.append(f"| {name} | {m['passed']}/{data['samples']} | {m['pass_rate']:.3f} | "
+                     f"[{m['ci95'][0]:.3f}, {m['ci95'][1]:.3f}] | {m['constraints'][last]['worst']:.2f} | "
+                     f"{m['constraints'][residual]['worst']:.2f} | {often} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_histograms(results: dict[Method, list[SampleResult]], folder: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for key, label in FIGURES.items():
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for method, samples in results.items():
+            ax.hist([s.figures[key] for s in samples], bins=30, alpha=0.5, label=method.value)
+        ax.set_xlabel(label)
+        ax.set_ylabel("plants")
+        ax.legend(fontsize=8)
+        fig.savefig(folder / f"{key}.png", dpi=100, bbox_inches="tight")
+        plt.close(fig)
+
+
+@dataclass(frozen=True)
+class Robustness:
+    """The outcome of :func:`robustness`: ``robustness.json``'s content, and whether every method
+    meets the required pass rate."""
+
+    data: dict
+
+    @property
+    def passed(self) -> bool:
+        required = self.data["required_pass_rate"]
+        return all(m["pass_rate"] >= required for m in self.data["methods"].values())
+
+    @property
+    def markdown(self) -> str:
+        return robustness_markdown(self.data)
+
+
+def robustness(task: Task, out: Path, methods: list[Method] = tuple(Method), samples: int = 256, seed: int = 0,
+               scheduler: str | None = None, progress: bool = False) -> Robustness:
+    """Plan each method (nominal), run it on ``samples`` plants drawn with ``seed``, and write
+    ``out/`` all or nothing: ``robustness.json``, ``robustness.md``, histograms, each method's plan
+    and its worst plant as a scenario file (``<method>/worst_sample.yaml``, for ``check --scenario``)."""
+    if samples < 1:
+        raise ConfigError("--samples", "samples", f"{samples} samples", "give at least 1")
+    plants = sample_plants(task.config.uncertainty, task.robot.n, samples, seed)
+    out = Path(out)
+    with atomic_directory(out) as tmp:
+        plans = {}
+        for method in methods:
+            planned = plan(task, method)
+            write_plan(task, planned, tmp)
+            plans[method] = (planned.motion, plan_summary(task, planned))
+        results = run_samples(task, plans, plants, scheduler, progress)
+        data = {"samples": samples, "seed": seed, "task": str(task.path),
+                "required_pass_rate": task.config.verification.required_pass_rate,
+                "uncertainty": task.config.uncertainty.model_dump(),
+                "methods": {m.value: summarize(r, plants) for m, r in results.items()}}
+        for method, summary in data["methods"].items():
+            (tmp / method / "worst_sample.yaml").write_text(yaml.safe_dump(summary["worst_sample"]["scenario"]))
+        write_json(tmp / "robustness.json", data)
+        (tmp / "robustness.md").write_text(robustness_markdown(data))
+        write_histograms(results, tmp)
+    return Robustness(data)

@@ -1,0 +1,139 @@
+"""Robustness verification: the sampled plants, grasp and release semantics, Monte-Carlo on a real
+Dask scheduler and worker (127.0.0.1), the worst sample reproduced by check, bad input."""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from biorob_ocp import Method, load_task, plan, simulate
+from biorob_ocp.config import UncertaintySet
+from biorob_ocp.robustness import sample_plants
+from conftest import ROOT, TASK, run_cli, run_cli_on_variant
+
+DASK = Path(sys.executable).with_name("dask")
+
+
+def test_plants_are_drawn_inside_the_set_and_repeat_with_the_seed():
+    band = UncertaintySet(payload_factor=(0.8, 1.2), stiffness_factor=1.05)
+    plants = sample_plants(band, 4, 50, seed=3)
+    assert plants == sample_plants(band, 4, 50, seed=3)
+    assert plants != sample_plants(band, 4, 50, seed=4)
+    payload = np.array([p.payload_factor for p in plants])
+    assert payload.min() >= 0.8 and payload.max() <= 1.2 and np.ptp(payload) > 0.2
+    friction = np.array([p.friction_factor for p in plants])
+    assert friction.min() >= 0.5 and friction.max() <= 2.0
+    assert all(set(p.stiffness_factor.values()) == {1.05} for p in plants)  # a single number fixes the factor
+    masses = np.array([list(p.link_mass_factor.values()) for p in plants])
+    assert masses.shape == (50, 4) and np.ptp(masses, axis=0).min() > 0.1   # independent per joint
+
+
+def test_a_payload_error_changes_nothing_before_the_grasp(task):
+    """The pick is judged before the payload is taken up: a 10 % heavier payload cannot move it."""
+    ruckig = plan(task, Method.RUCKIG)
+    heavier = task.variant(scenarios={"heavy": {"payload_factor": 1.1}})
+    nominal, heavy = simulate(task, ruckig), simulate(heavier, ruckig, "heavy")
+    pick = {r: next(c for c in run.checks if c.name == "waypoint accuracy (pick)") for r, run in
+            (("nominal", nominal), ("heavy", heavy))}
+    assert pick["heavy"].max == pytest.approx(pick["nominal"].max, abs=1e-9)
+    place = {r: next(c for c in run.checks if c.name == "waypoint accuracy (place)") for r, run in
+             (("nominal", nominal), ("heavy", heavy))}
+    assert place["heavy"].max > place["nominal"].max + 1.0   # [mm]: the heavier payload sags at place
+    assert heavy.metrics["sag_mm"]["pick"] > nominal.metrics["sag_mm"]["pick"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def dask_scheduler():
+    """A real ``dask scheduler`` and one ``dask worker`` on 127.0.0.1, stopped after the tests."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                  "--dashboard-address", ":0"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--nworkers", "1", "--host", "127.0.0.1",
+                               "--dashboard-address", ":0"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        from dask.distributed import Client
+
+        deadline = time.time() + 60
+        while True:
+            try:
+                with Client(address, timeout="5s") as client:
+                    client.wait_for_workers(1, timeout=30)
+                break
+            except OSError:
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.5)
+        yield address
+    finally:
+        for process in (worker, scheduler):
+            process.terminate()
+            process.wait(timeout=30)
+
+
+def test_monte_carlo_on_a_dask_cluster_equals_the_serial_run(tmp_path, dask_scheduler):
+    common = ["--method", "ruckig", "--samples", "12", "--seed", "7", "--quiet"]
+    remote = run_cli("robustness", TASK, "--out", tmp_path / "remote", "--scheduler", dask_scheduler, *common)
+    serial = run_cli("robustness", TASK, "--out", tmp_path / "serial", "--scheduler", "serial", *common)
+    assert remote.returncode in (0, 1) and serial.returncode == remote.returncode, remote.stderr + serial.stderr
+    a, b = (json.loads((tmp_path / d / "robustness.json").read_text()) for d in ("remote", "serial"))
+    assert a == b
+    method = a["methods"]["ruckig"]
+    assert a["samples"] == 12 and 0 <= method["passed"] <= 12
+    lo, hi = method["ci95"]
+    assert lo <= method["pass_rate"] <= hi
+    assert remote.returncode == (0 if method["pass_rate"] >= a["required_pass_rate"] else 1)
+    for png in ("place_error_mm.png", "residual_oscillation_mm.png", "peak_motor_speed_rad_s.png",
+                "peak_motor_torque_nm.png"):
+        assert (tmp_path / "remote" / png).stat().st_size > 5000
+
+    # the worst plant, as a scenario file, reproduces its figures through check
+    worst = method["worst_sample"]
+    scenario = tmp_path / "remote" / "ruckig" / "worst_sample.yaml"
+    check = run_cli("check", TASK, "--out", tmp_path / "check", "--method", "ruckig", "--scenario", scenario,
+                    "--quiet")
+    verification = json.loads((tmp_path / "check" / "verification.json").read_text())
+    assert check.returncode == (0 if worst["passed"] else 1)
+    place = next(c for c in verification["constraints"] if c["name"] == "waypoint accuracy (place)")
+    assert place["max"] == pytest.approx(worst["place_error_mm"], rel=1e-6)
+    failed = {c["name"] for c in verification["constraints"] if not c["passed"]}
+    assert failed == set(worst["violated"])
+
+
+@pytest.mark.parametrize("band, field", [
+    ({"payload_factor": [1.2, 0.8]}, "uncertainty.payload_factor"),
+    ({"friction_factor": [-0.5, 2.0]}, "uncertainty.friction_factor[0]"),
+    ({"stiffnes_factor": [0.9, 1.1]}, "uncertainty.stiffnes_factor"),
+])
+def test_bad_uncertainty_sets_are_exit_2(tmp_path, band, field):
+    raw = yaml.safe_load(TASK.read_text())
+    raw["uncertainty"] = band
+    result, path = run_cli_on_variant(yaml.safe_dump(raw), tmp_path.name, "robustness", "--out", tmp_path / "out",
+                                      "--samples", "2", "--scheduler", "serial", "--quiet")
+    assert result.returncode == 2, result.stderr
+    line = result.stderr.strip()
+    assert line.startswith(f"error: {path}: {field}: ") and "\n" not in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_unreachable_scheduler_is_exit_2_naming_it(tmp_path):
+    address = f"tcp://127.0.0.1:{free_port()}"
+    result = run_cli("robustness", TASK, "--out", tmp_path / "out", "--method", "ruckig", "--samples", "2",
+                     "--scheduler", address, "--quiet")
+    assert result.returncode == 2
+    line = result.stderr.strip()
+    assert "\n" not in line and address in line and line.startswith("error: --scheduler: scheduler: ")
+    assert not (tmp_path / "out").exists()
