@@ -1,6 +1,6 @@
 """Benchmarks, measured side by side in one run; medians of repeats and their ratios.
 
-    python bench/run.py [--only sim,timing,ocp,p2p] [--repeats 5]
+    python bench/run.py [--only sim,timing,ocp,p2p,robustness] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -178,7 +178,26 @@ def bench_point_to_point(repeats: int) -> None:
           f"IPOPT/SQP (min-effort) {_median_report(rows['ipopt', 'min-effort'], 'solve_time_s') / _median_report(rows['sqp', 'min-effort'], 'solve_time_s'):.2f}")
 
 
-BENCHES = {"timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point}
+def bench_robustness(repeats: int) -> None:
+    """Monte-Carlo wall time: serial against the local Dask cluster (one worker per core), same plants."""
+    import os
+
+    from biorob_ocp.robustness import run_samples, sample_plants
+    from biorob_ocp.planner import plan_summary
+
+    task = load_task(TASK)
+    planned = plan(task, Method.RUCKIG)
+    plans = {Method.RUCKIG: (planned.motion, plan_summary(task, planned))}
+    plants = sample_plants(task.config.uncertainty, task.robot.n, 64, seed=0)
+    run_samples(task, plans, plants[:8], "serial")   # compile (or load) the closed loop once
+    serial = median_time(lambda: run_samples(task, plans, plants, "serial"), max(1, repeats // 2))
+    local = median_time(lambda: run_samples(task, plans, plants), max(1, repeats // 2))
+    print(f"robustness: 64 plants x ruckig, {os.cpu_count()} cores: serial {serial:.1f} s, local Dask cluster "
+          f"{local:.1f} s (incl. its start); serial/Dask wall-time ratio {serial / local:.2f}")
+
+
+BENCHES = {"timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point,
+           "robustness": bench_robustness}
 
 
 def main() -> None:
