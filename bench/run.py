@@ -63,11 +63,12 @@ def bench_sim(repeats: int) -> None:
     simulated = grid.t[-1] - grid.t[0]
     step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution)
     n = robot.n
-    s0 = np.concatenate([sim.x[0], sim.x[0, :n], sim.x[0, 2 * n:3 * n], np.zeros(n)])
+    s0 = np.concatenate([sim.x[0], sim.x[0, :n], sim.x[0, 2 * n:3 * n], np.zeros(2 * n)])
     ref = sim.reference
     params = np.column_stack([ref.q, ref.dq, ref.theta, ref.dtheta, ref.feedforward,
                               ref.gains.transpose(0, 2, 1).reshape(len(ref.q), -1), sim.tau_ext, sim.payload,
-                              np.zeros((len(ref.q), 2 * n)), np.ones((len(ref.q), 2 * n + 2))])
+                              np.zeros((len(ref.q), 2 * n)), sim.payload, np.zeros(len(ref.q)),
+                              np.ones((len(ref.q), 2 * n + 2))])
     t_roll = median_time(lambda: rollout(step, s0, params), repeats)
     t_full = median_time(lambda: simulate(robot, motion, settings, scenario), repeats)
     horizon = 1000  # steps of the slow reference
@@ -182,16 +183,21 @@ def bench_robustness(repeats: int) -> None:
     """Monte-Carlo wall time: serial against the local Dask cluster (one worker per core), same plants."""
     import os
 
-    from biorob_ocp.robustness import run_samples, sample_plants
+    from biorob_ocp.robustness import SamplePool, sample_plants
     from biorob_ocp.planner import plan_summary
 
     task = load_task(TASK)
     planned = plan(task, Method.RUCKIG)
     plans = {Method.RUCKIG: (planned.motion, plan_summary(task, planned))}
     plants = sample_plants(task.config.uncertainty, task.robot.n, 64, seed=0)
-    run_samples(task, plans, plants[:8], "serial")   # compile (or load) the closed loop once
-    serial = median_time(lambda: run_samples(task, plans, plants, "serial"), max(1, repeats // 2))
-    local = median_time(lambda: run_samples(task, plans, plants), max(1, repeats // 2))
+    def run(scheduler):
+        with SamplePool(scheduler) as pool:
+            pool.run(task, plans, plants)
+
+    with SamplePool("serial") as pool:
+        pool.run(task, plans, plants[:8])   # compile (or load) the closed loop once
+    serial = median_time(lambda: run("serial"), max(1, repeats // 2))
+    local = median_time(lambda: run(None), max(1, repeats // 2))
     print(f"robustness: 64 plants x ruckig, {os.cpu_count()} cores: serial {serial:.1f} s, local Dask cluster "
           f"{local:.1f} s (incl. its start); serial/Dask wall-time ratio {serial / local:.2f}")
 

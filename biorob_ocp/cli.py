@@ -102,8 +102,11 @@ def _cmd_compare(args) -> int:
     from .comparison import compare
     from .task import load_task
 
+    from .comparison import FastestSearch
+
     task = load_task(args.config)
-    result = compare(task, Path(args.out), args.scenario, progress=not args.quiet)
+    search = FastestSearch(args.samples, args.seed, args.scheduler) if args.fastest else None
+    result = compare(task, Path(args.out), args.scenario, progress=not args.quiet, fastest=search)
     print(result.markdown)
     out = Path(args.out)
     print(f"comparison -> {out / 'comparison.md'}, {out / 'comparison.json'} and PNG plots")
@@ -160,8 +163,13 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--method", action="append", help=f"repeatable, {methods}; default: optimal")
     check.add_argument("--scenario", action="append", help="repeatable; default: the task's scenario")
     check.add_argument("--junit", help="also write JUnit XML here (one test case per constraint)")
-    batch("compare", "all methods on one task: comparison.json/.md and plots", _cmd_compare).add_argument(
-        "--scenario", help="default: the task's scenario")
+    comparing = batch("compare", "all methods on one task: comparison.json/.md and plots", _cmd_compare)
+    comparing.add_argument("--scenario", help="default: the task's scenario")
+    comparing.add_argument("--fastest", action="store_true", help="also find each method's fastest plan that "
+                           "verifies (nominal) and that meets the required pass rate (bisection on its speed knob)")
+    comparing.add_argument("--samples", type=int, default=64, help="--fastest: plants per robustness trial (default 64)")
+    comparing.add_argument("--seed", type=int, default=0, help="--fastest: seed of the plants (default 0)")
+    comparing.add_argument("--scheduler", help="--fastest: a Dask scheduler address, or 'serial' (default: local cluster)")
     robust = batch("robustness", "every method on N plants from the task's uncertainty set (Monte-Carlo on Dask); "
                    "exit 1 if one misses verification.required_pass_rate", _cmd_robustness)
     robust.add_argument("--method", action="append", help=f"repeatable, {methods}; default: all")

@@ -27,6 +27,7 @@ def comparison(runs: list[Run]) -> dict:
         methods[run.method] = {
             **{k: m[k] for k in COMPARED if k in m},
             "duration_s": run.summary["duration_s"],
+            "arrival_s": run.metrics["arrival_s"],
             "plan_time_s": run.summary["plan_time_s"],
             "constraints_passed": run.passed,
             "scenario": run.scenario,
@@ -42,7 +43,11 @@ def comparison_markdown(data: dict) -> str:
                ("residual osc. [mm]", "residual_oscillation_mm", "{:.3f}"), ("settle [s]", "settle_time_s", "{:.3f}"),
                ("peak torque [Nm]", "peak_motor_torque_nm", "{:.2f}"), ("peak voltage [V]", "peak_voltage_v", "{:.1f}"),
                ("peak current [A]", "peak_current_a", "{:.2f}"), ("energy [J]", "electrical_energy_j", "{:.1f}"),
-               ("limits hold", "constraints_passed", "{}"), ("plan time [s]", "plan_time_s", "{:.2f}")]
+               ("limits hold", "constraints_passed", "{}"), ("plan time [s]", "plan_time_s", "{:.2f}"),
+               ("arrived [s]", "arrival_s", "{:.3f}")]
+    if any("fastest_verified_s" in row for row in data["methods"].values()):
+        columns += [("fastest verified [s]", "fastest_verified_s", "{:.3f}"),
+                    ("fastest robust [s]", "fastest_robust_s", "{:.3f}")]
     lines = ["| method | " + " | ".join(c[0] for c in columns) + " |",
              "|---|" + "---:|" * len(columns)]
     for name, row in data["methods"].items():
@@ -132,7 +137,7 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
         ref = tip_positions(robot, run.sim.reference.q[: len(run.sim.t)])
         tips = tip_positions(robot, run.sim.q)
         ax_err.semilogy(run.sim.t, 1e3 * np.linalg.norm(tips - ref, axis=1) + 1e-6, label=name)
-        t0, t1 = rest_windows(task, run.summary["waypoints"], run.sim.t[-1])[target]
+        t0, t1 = rest_windows(task, run.summary, run.sim.t[-1])[target]
         window = (run.sim.t >= t0) & (run.sim.t <= t1)
         offset = 1e3 * (tips[window] - task.waypoints[target].position)
         ax_osc.plot(run.sim.t[window] - t0, np.linalg.norm(offset, axis=1), label=name)
@@ -148,8 +153,10 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
     return paths
 
 
-def write_comparison(task: Task, runs: list[Run], folder: Path) -> dict:
+def write_comparison(task: Task, runs: list[Run], folder: Path, extra: dict | None = None) -> dict:
     data = comparison(runs)
+    for method, figures in (extra or {}).items():
+        data["methods"][method].update(figures)
     write_json(folder / "comparison.json", data)
     (folder / "comparison.md").write_text(comparison_markdown(data))
     write_plots(task, runs, folder)
@@ -168,14 +175,116 @@ class Comparison:
         return comparison_markdown(self.data)
 
 
+@dataclass(frozen=True)
+class FastestSearch:
+    """``compare --fastest``: the plants that judge robustness and where they run."""
+
+    samples: int = 64
+    seed: int = 0
+    scheduler: str | None = None
+
+
 def compare(task: Task, out: Path, scenario: str | None = None, methods: list[Method] = tuple(Method),
-            progress: bool = False) -> Comparison:
+            progress: bool = False, fastest: FastestSearch | None = None) -> Comparison:
     """Plan, simulate and verify every method in one scenario (default: the task's); writes
-    ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots) all or nothing."""
+    ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots) all or nothing. With
+    ``fastest``, each method's row gains ``fastest_verified_s`` and ``fastest_robust_s``."""
     scenarios = check_scenarios(task, [scenario] if scenario else None)
     out = Path(out)
     with atomic_directory(out) as tmp:
         runs = run_methods(task, list(methods), scenarios, tmp, previous=out if out.is_dir() else None,
                            progress=progress)
-        data = write_comparison(task, runs, tmp)
+        extra = None if fastest is None else fastest_figures(task, list(methods), fastest.samples, fastest.seed,
+                                                             fastest.scheduler, progress)
+        data = write_comparison(task, runs, tmp, extra)
     return Comparison(tuple(runs), data)
+
+
+# ----------------------------------------------------------------------------- the fair comparison
+FILTER_SETTLING = 6.0   # the filtered cubic is offered dwells longer by this many times its filters' lag
+
+
+@dataclass(frozen=True)
+class SpeedKnob:
+    """A method's speed knob and the range searched: the time scale of the speed rule
+    (filtered-cubic) or of the joint limits (ruckig, toppra), or the drive margin (optimal)."""
+
+    method: Method
+    lower: float
+    upper: float
+
+    def task_at(self, task: Task, speed: float) -> Task:
+        if self.method is Method.OPTIMAL:
+            return task.variant(optimal={"drive_margin": speed})
+        if self.method is Method.FILTERED_CUBIC:
+            rule, dwell = task.config.speed_rule, task.config.dwell
+            settle = FILTER_SETTLING * sum(task.config.filtered_cubic.time_constants)   # the rest its filters need
+            return task.variant(speed_rule={"line_speed": rule.line_speed * speed, "joint_speed": rule.joint_speed
+                                            * speed, "min_time": rule.min_time / speed},
+                                dwell={"pick": dwell.pick + settle, "place": dwell.place + settle})
+        return task.variant(retiming={"speed_scale": speed})
+
+
+KNOBS = {Method.FILTERED_CUBIC: SpeedKnob(Method.FILTERED_CUBIC, 0.25, 4.0),
+         Method.RUCKIG: SpeedKnob(Method.RUCKIG, 0.25, 4.0), Method.TOPPRA: SpeedKnob(Method.TOPPRA, 0.25, 4.0),
+         Method.OPTIMAL: SpeedKnob(Method.OPTIMAL, 0.7, 1.0)}   # below ~0.65 the default task cannot be held
+
+
+def fastest(task: Task, method: Method, accept, steps: int = 7) -> float | None:
+    """The honest task time [s] (until the arm has truly arrived) of the fastest plan on the
+    method's knob that ``accept(task) -> (accepted, arrival_s)`` accepts: bisection in log speed,
+    assuming slower plans are accepted more easily; None where even the slowest is not."""
+    from .errors import InfeasibleError
+
+    knob = KNOBS[method]
+
+    def trial(speed):
+        try:
+            return accept(knob.task_at(task, speed))
+        except InfeasibleError:
+            return False, None
+
+    ok, time_s = trial(knob.upper)
+    if ok:
+        return time_s
+    ok, best = trial(knob.lower)
+    if not ok:
+        return None
+    lo, hi = np.log(knob.lower), np.log(knob.upper)
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        ok, time_s = trial(float(np.exp(mid)))
+        if ok:
+            lo, best = mid, time_s
+        else:
+            hi = mid
+    return best
+
+
+def fastest_figures(task: Task, methods: list[Method], samples: int, seed: int, scheduler: str | None,
+                    progress: bool = False) -> dict[str, dict[str, float | None]]:
+    """Per method, ``fastest_verified_s`` (the fastest plan that verifies on the nominal plant) and
+    ``fastest_robust_s`` (the fastest that meets ``required_pass_rate`` on ``samples`` plants drawn
+    with ``seed``), as honest task times."""
+    from .planner import plan, plan_summary
+    from .robustness import SamplePool, sample_plants
+    from .verification import simulate
+
+    plants = sample_plants(task.config.uncertainty, task.robot.n, samples, seed)
+    required = task.config.verification.required_pass_rate
+    out = {}
+    with SamplePool(scheduler, progress) as pool:
+        def verified(variant: Task):
+            run = simulate(variant, plan(variant, method))
+            return run.passed, run.metrics["arrival_s"]
+
+        def robust(variant: Task):
+            planned = plan(variant, method)
+            nominal = simulate(variant, planned)
+            results = pool.run(variant, {method: (planned.motion, plan_summary(variant, planned))}, plants)[method]
+            return sum(r.passed for r in results) >= required * len(results), nominal.metrics["arrival_s"]
+
+        for method in methods:
+            out[method.value] = {"fastest_verified_s": fastest(task, method, verified),
+                                 "fastest_robust_s": fastest(task, method, robust)}
+    return out

@@ -83,7 +83,8 @@ def joint_limits(task: Task, seg: Segment) -> JointLimits:
             j = int(np.argmin(values))
             raise InfeasibleError(f"{name} limit joint {j + 1}",
                                   f"it is {values[j]:g} on '{seg.name}' towards '{seg.end}': the arm cannot move")
-    return JointLimits(velocity, acceleration, jerk, robot.max_torque)
+    scale = task.config.retiming.speed_scale
+    return JointLimits(velocity * scale, acceleration * scale**2, jerk * scale**3, robot.max_torque)
 
 
 # ----------------------------------------------------------------------------- geometric paths

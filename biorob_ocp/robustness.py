@@ -86,55 +86,64 @@ def evaluate(task: Task, motion: PlannedMotion, summary: dict, plants: list[tupl
     return out
 
 
-def _dask_client(scheduler: str | None):
-    from dask.distributed import Client, LocalCluster
+class SamplePool:
+    """Where the samples run, for as long as the ``with`` block: ``scheduler`` ``None`` (an
+    embedded Dask ``LocalCluster``, one single-threaded worker process per core), a Dask scheduler
+    address, or ``"serial"`` (this process)."""
 
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=50)
-        return Client(cluster), cluster
-    try:
-        return Client(scheduler, timeout="10s"), None
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise ConfigError("--scheduler", "scheduler", f"no Dask scheduler answers at {scheduler} ({type(exc).__name__})",
-                          "start one (dask scheduler; dask worker ADDRESS) or leave --scheduler out for a "
-                          "local cluster") from None
+    def __init__(self, scheduler: str | None = None, progress: bool = False):
+        self.scheduler, self.progress = scheduler, progress
+        self.client = self.cluster = None
 
+    def __enter__(self) -> SamplePool:
+        if self.scheduler == "serial":
+            return self
+        from dask.distributed import Client, LocalCluster
 
-def run_samples(task: Task, plans: dict[Method, tuple[PlannedMotion, dict]], plants: list[ScenarioConfig],
-                scheduler: str | None = None, progress: bool = False) -> dict[Method, list[SampleResult]]:
-    """Every plan on every plant, in chunks of :data:`CHUNK` samples; ``scheduler`` ``None``
-    (a local Dask cluster), a Dask scheduler address, or ``"serial"`` (in this process)."""
-    indexed = list(enumerate(plants))
-    chunks = [indexed[i:i + CHUNK] for i in range(0, len(indexed), CHUNK)]
-    results: dict[Method, list[SampleResult]] = {m: [] for m in plans}
-    bar = tqdm(total=len(plans) * len(plants), desc="robustness", unit="sample", disable=not progress, leave=False)
-    if scheduler == "serial":
-        for method, (motion, summary) in plans.items():
-            for chunk in chunks:
-                results[method] += evaluate(task, motion, summary, chunk)
-                bar.update(len(chunk))
-    else:
-        from dask.distributed import as_completed
-
-        client, cluster = _dask_client(scheduler)
+        if self.scheduler is None:
+            self.cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                        dashboard_address=":0", silence_logs=50)
+            self.client = Client(self.cluster)
+            return self
         try:
-            shared = client.scatter(task, broadcast=True)
-            futures = {}
-            for method, (motion, summary) in plans.items():
-                for chunk in chunks:
-                    future = client.submit(evaluate, shared, motion, summary, chunk, retries=2, pure=False)
-                    futures[future] = method
-            for future in as_completed(futures):
-                part = future.result()
-                results[futures[future]] += part
-                bar.update(len(part))
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-    bar.close()
-    return {m: sorted(r, key=lambda s: s.index) for m, r in results.items()}
+            self.client = Client(self.scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError("--scheduler", "scheduler", f"no Dask scheduler answers at {self.scheduler} "
+                              f"({type(exc).__name__})", "start one (dask scheduler; dask worker ADDRESS) or leave "
+                              "--scheduler out for a local cluster") from None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+    def run(self, task: Task, plans: dict[Method, tuple[PlannedMotion, dict]], plants: list[ScenarioConfig]
+            ) -> dict[Method, list[SampleResult]]:
+        """Every plan on every plant, in chunks of :data:`CHUNK` samples (a failed chunk is retried
+        on another worker); results in sample order, whatever the order they finish in."""
+        indexed = list(enumerate(plants))
+        chunks = [indexed[i:i + CHUNK] for i in range(0, len(indexed), CHUNK)]
+        results: dict[Method, list[SampleResult]] = {m: [] for m in plans}
+        with tqdm(total=len(plans) * len(plants), desc="robustness", unit="sample", disable=not self.progress,
+                  leave=False) as bar:
+            if self.client is None:
+                for method, (motion, summary) in plans.items():
+                    for chunk in chunks:
+                        results[method] += evaluate(task, motion, summary, chunk)
+                        bar.update(len(chunk))
+            else:
+                from dask.distributed import as_completed
+
+                shared = self.client.scatter(task, broadcast=True)
+                futures = {self.client.submit(evaluate, shared, motion, summary, chunk, retries=2, pure=False): method
+                           for method, (motion, summary) in plans.items() for chunk in chunks}
+                for future in as_completed(futures):
+                    part = future.result()
+                    results[futures[future]] += part
+                    bar.update(len(part))
+        return {m: sorted(r, key=lambda sample: sample.index) for m, r in results.items()}
 
 
 def summarize(results: list[SampleResult], plants: list[ScenarioConfig]) -> dict:
@@ -222,7 +231,8 @@ def robustness(task: Task, out: Path, methods: list[Method] = tuple(Method), sam
             planned = plan(task, method)
             write_plan(task, planned, tmp)
             plans[method] = (planned.motion, plan_summary(task, planned))
-        results = run_samples(task, plans, plants, scheduler, progress)
+        with SamplePool(scheduler, progress) as pool:
+            results = pool.run(task, plans, plants)
         data = {"samples": samples, "seed": seed, "task": str(task.path),
                 "required_pass_rate": task.config.verification.required_pass_rate,
                 "uncertainty": task.config.uncertainty.model_dump(),

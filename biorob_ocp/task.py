@@ -8,7 +8,6 @@ Point to point: one joint move from ``start`` to ``goal``, rest to rest.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -100,12 +99,12 @@ class Task:
         return hashlib.sha256(content).hexdigest()[:16]
 
     def variant(self, **sections) -> Task:
-        """The same task with settings changed and validated, e.g. ``variant(optimal={"solver": "fatrop"})``
-        (a section given as a mapping updates that section; the path is not rebuilt)."""
+        """The same task with settings changed and validated, its path rebuilt on the same robot,
+        e.g. ``variant(optimal={"solver": "fatrop"})`` (a mapping updates that section)."""
         data = self.config.model_dump()
         for key, value in sections.items():
             data[key] = {**data[key], **value} if isinstance(value, dict) and isinstance(data.get(key), dict) else value
-        return dataclasses.replace(self, config=TaskConfig.model_validate(data))
+        return task_from_config(self.path, TaskConfig.model_validate(data), self.robot)
 
     def line_segments(self) -> list[Segment]:
         return [s for s in self.segments if s.kind is SegmentKind.LINE]
@@ -124,7 +123,11 @@ def load_task(path: str | Path) -> Task:
     if not robot_path.is_file():
         raise ConfigError(str(path), "robot", f"no robot config at {robot_path}",
                           "give a path relative to the task file")
-    robot = load_robot(robot_path)
+    return task_from_config(path, cfg, load_robot(robot_path))
+
+
+def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
+    """The task of a validated config on its robot: waypoints (IK) and the sampled joint path."""
     if cfg.is_point_to_point:
         start = _joint_angles(path, robot, cfg.move.start, "move.start")
         goal = _joint_angles(path, robot, cfg.move.goal, "move.goal")

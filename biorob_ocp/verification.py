@@ -42,16 +42,17 @@ def _check(name, joint, worst, limit, unit) -> ConstraintCheck:
     return ConstraintCheck(name, joint, worst, limit, limit - worst, bool(worst <= limit + 1e-9), unit)
 
 
-def rest_windows(task: Task, waypoints: list[dict], end: float) -> dict[str, tuple[float, float]]:
-    """Where the plan rests [s], from its waypoint times: at each target (its dwell, or until
-    ``end``) and, finally, from the last arrival to ``end``."""
-    arrival = {w["name"]: w["time_s"] for w in waypoints}  # the last visit of each name
+def rest_windows(task: Task, summary: dict, end: float) -> dict[str, tuple[float, float]]:
+    """Where the plan rests [s], from its summary's waypoint times: at each target (its dwell, or
+    until ``end``) and, finally, from the end of the planned motion (its reference at rest, a
+    filter's tail included) to ``end``."""
+    arrival = {w["name"]: w["time_s"] for w in summary["waypoints"]}  # the last visit of each name
     windows = {}
     for name in task.targets:
         if name in arrival:
             rest = task.rest_after(name)
             windows[name] = (arrival[name], end if rest is None else arrival[name] + rest)
-    windows["final"] = (max(arrival.values()), end)
+    windows["final"] = (max(max(arrival.values()), summary["duration_s"]), end)
     return windows
 
 
@@ -68,11 +69,11 @@ def judged_window(task: Task, name: str, rest: tuple[float, float], sim: Simulat
     return max(t0, change - task.config.verification.grasp_window_s), change
 
 
-def sag_mm(task: Task, sim: Simulation, waypoints: list[dict]) -> dict[str, float]:
+def sag_mm(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:
     """How far the tip sinks from its place at the grasp (release) while the payload changes, per
     target with a dwell [mm]: the largest distance from the tip's position at the grasp over the rest
     of the dwell."""
-    windows = rest_windows(task, waypoints, float(sim.t[-1]))
+    windows = rest_windows(task, summary, float(sim.t[-1]))
     tips = tip_positions(task.robot, sim.q)
     out = {}
     for name in task.targets:
@@ -86,15 +87,28 @@ def sag_mm(task: Task, sim: Simulation, waypoints: list[dict]) -> dict[str, floa
     return out
 
 
-def verify_simulation(task: Task, sim: Simulation, waypoints: list[dict]) -> list[ConstraintCheck]:
+def arrival_time(task: Task, sim: Simulation, summary: dict) -> float:
+    """When the arm has truly arrived at its last waypoint [s]: from then on the tip stays within
+    ``waypoint_tolerance_mm`` of it and still to ``residual_oscillation_mm`` peak-to-peak (inf if
+    never within the run). A method's honest task time: a lagging filter or a ringing arm counts."""
+    cfg = task.config.verification
+    tips = 1e3 * tip_positions(task.robot, sim.q)
+    target = 1e3 * task.waypoints[summary["waypoints"][-1]["name"]].position
+    error = np.maximum.accumulate(np.linalg.norm(tips - target, axis=1)[::-1])[::-1]
+    spread = (np.maximum.accumulate(tips[::-1], axis=0) - np.minimum.accumulate(tips[::-1], axis=0))[::-1].max(axis=1)
+    settled = np.flatnonzero((error <= cfg.waypoint_tolerance_mm) & (spread <= cfg.residual_oscillation_mm))
+    return float(sim.t[settled[0]] - sim.t[0]) if settled.size else float("inf")
+
+
+def verify_simulation(task: Task, sim: Simulation, summary: dict) -> list[ConstraintCheck]:
     """Every limit along a closed-loop run: drive (torque, current, voltage, motor speed), joint
     range, spring deflection, table clearance, waypoint accuracy, residual oscillation.
 
-    ``waypoints`` are the plan's ``{name, time_s, position}``. At pick and place the tip must be
-    within tolerance and still (peak-to-peak) over ``verification.grasp_window_s`` before the grasp
-    (the payload take-up begins) or the release: where the gripper closes or opens; the arm must
-    be still after the final arrival at home. At the goal of a joint move, within tolerance and
-    still from the arrival to the end of the run.
+    ``summary`` is the plan's (its waypoints ``{name, time_s, position}``, its duration). At pick
+    and place the tip must be within tolerance and still (peak-to-peak) over
+    ``verification.grasp_window_s`` before the grasp (the payload take-up begins) or the release:
+    where the gripper closes or opens; the arm must be still once the planned motion has ended.
+    At the goal of a joint move, within tolerance and still from the arrival to the end of the run.
     """
     robot, cfg = task.robot, task.config.verification
     n = robot.n
@@ -117,7 +131,7 @@ def verify_simulation(task: Task, sim: Simulation, waypoints: list[dict]) -> lis
     tips = tip_positions(robot, sim.q)
     if task.config.table is not None:
         out.append(_check("table clearance", None, task.config.table - tips[:, 2].min(), 0.0, "m"))
-    windows = rest_windows(task, waypoints, float(sim.t[-1]))
+    windows = rest_windows(task, summary, float(sim.t[-1]))
     for name in task.targets:
         if name not in windows:
             out.append(_check(f"waypoint accuracy ({name})", None, np.inf, cfg.waypoint_tolerance_mm, "mm"))
@@ -194,12 +208,13 @@ def verify_on_plant(task: Task, motion: PlannedMotion, summary: dict | None, pla
     metrics only)."""
     settings = task.config.simulation
     sim = closed_loop(task.robot, motion, settings, plant)
-    windows = rest_windows(task, summary["waypoints"], sim.t[-1]) if summary else None
+    windows = rest_windows(task, summary, sim.t[-1]) if summary else None
     metrics = {"method": label, "scenario": scenario,
                **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows)}
-    checks = verify_simulation(task, sim, summary["waypoints"]) if summary else []
+    checks = verify_simulation(task, sim, summary) if summary else []
     if summary:
-        metrics["sag_mm"] = sag_mm(task, sim, summary["waypoints"])
+        metrics["sag_mm"] = sag_mm(task, sim, summary)
+        metrics["arrival_s"] = arrival_time(task, sim, summary)
     return Run(label, scenario, motion, summary, sim, metrics, checks)
 
 

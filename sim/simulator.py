@@ -23,42 +23,79 @@ from .controller import ControlReference, control_reference
 from .scenarios import external_torque, plant_factors
 
 
+@lru_cache(maxsize=8)
+def _coriolis_transpose(robot: RobotModel) -> ca.Function:
+    """``(q, dq, payload) -> C(q, dq)^T dq = dM/dt dq - C(q, dq) dq`` [Nm] (the momentum observer's term)."""
+    q, dq, payload = ca.SX.sym("q", robot.n), ca.SX.sym("dq", robot.n), ca.SX.sym("payload")
+    momentum = robot.symbolic.mass_matrix(q, payload) @ dq
+    value = ca.jtimes(momentum, q, dq) - robot.symbolic.coriolis(q, dq, payload)
+    return ca.Function("coriolis_transpose", [q, dq, payload], [value])
+
+
 @lru_cache(maxsize=16)
-def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: float) -> ca.Function:
+def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: float, observer: bool = False
+                     ) -> ca.Function:
     """``(s, p) -> (s_next, y)`` for one control period of the plant ``robot`` times its factors.
 
-    s = (x (4n), measured q and theta of the previous period (2n), integral of the q error (n));
-    p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (5n), tau_ext, payload, noise (2n),
-    plant factors (2n + 2, :func:`~.scenarios.plant_factors`)); y = (applied torque, commanded torque).
+    s = (x (4n), measured q and theta of the previous period (2n), integral of the q error (n),
+    the momentum observer's integral (n));
+    p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (5n), tau_ext, plant payload, noise (2n),
+    planned payload, observer gain [1/s], plant factors (2n + 2, :func:`~.scenarios.plant_factors`));
+    y = (applied torque, commanded torque, estimated link disturbance).
+
     The drive converts the command with the nominal motor constant and saturates it (torque,
     current, voltage after the plant's back-EMF); the plant's motors deliver that times their
     constant's factor. The integral stops while the drive saturates (anti-windup). One compiled
     step serves every plant of a Monte-Carlo run.
+
+    ``observer``: a generalised-momentum disturbance observer on the link side (nominal model,
+    planned payload) estimates the torque ``tau_d`` the model misses (payload, masses, friction,
+    the springs' error), ``r' = K_o (tau_d - r)``; the springs are then asked for ``-tau_d`` more:
+    the motor set-point moves by the exact inverse spring (eq 13) and the feed-forward by the
+    spring torque, so a gravity error leaves no static error.
     """
     n = robot.n
-    s = ca.SX.sym("s", 7 * n)
-    p = ca.SX.sym("p", 5 * n + 5 * n + n + 1 + 2 * n + 2 * n + 2)
-    x, previous, integral = s[:4 * n], s[4 * n:6 * n], s[6 * n:]
+    sym = robot.symbolic
+    s = ca.SX.sym("s", 8 * n)
+    p = ca.SX.sym("p", 13 * n + 3 + 2 * n + 2)
+    x, previous, integral, momentum_integral = s[:4 * n], s[4 * n:6 * n], s[6 * n:7 * n], s[7 * n:]
     q_d, dq_d, th_d, dth_d, ff = (p[i * n:(i + 1) * n] for i in range(5))
     gains = ca.reshape(p[5 * n:10 * n], n, 5)           # row j: joint j's gains (column-major)
     tau_ext, payload, noise = p[10 * n:11 * n], p[11 * n], p[11 * n + 1:13 * n + 1]
-    factors, motor_constant = p[13 * n + 1:15 * n + 2], p[15 * n + 2]
+    planned_payload, observer_gain = p[13 * n + 1], p[13 * n + 2]
+    factors, motor_constant = p[13 * n + 3:15 * n + 4], p[15 * n + 4]
 
     measured = ca.vertcat(x[:n], x[2 * n:3 * n]) + noise
     if resolution > 0:
         measured = ca.floor(measured / resolution + 0.5) * resolution
     rates = (measured - previous) / dt
-    error = ca.horzcat(integral, q_d - measured[:n], dq_d - rates[:n], th_d - measured[n:], dth_d - rates[n:])
+    q_m, dq_m = measured[:n], rates[:n]
+    coupling = ca.DM(robot.coupling)
+    disturbance = ca.DM.zeros(n)
+    if observer:
+        momentum = sym.mass_matrix(q_m, planned_payload) @ dq_m
+        disturbance = observer_gain * (momentum - momentum_integral)
+        tau_spring = sym.spring_torque(measured[n:] - q_m - coupling @ q_m)
+        coriolis_t = _coriolis_transpose(robot)(q_m, dq_m, planned_payload)
+        momentum_rate = (tau_spring + coupling.T @ tau_spring - sym.gravity(q_m, planned_payload)
+                         - ca.DM(robot.joint_friction) * dq_m + coriolis_t + disturbance)
+        momentum_integral = momentum_integral + dt * momentum_rate
+        # the springs take -tau_d more: tau_e,d + d_tau_e, through the exact inverse spring
+        spring_d = sym.spring_torque(th_d - q_d - coupling @ q_d)
+        extra = -ca.solve(ca.DM.eye(n) + coupling.T, disturbance)
+        th_d = th_d + sym.spring_deflection(spring_d + extra) - sym.spring_deflection(spring_d)
+        ff = ff + extra
+    error = ca.horzcat(integral, q_d - q_m, dq_d - dq_m, th_d - measured[n:], dth_d - rates[n:])
     command = ff + ca.sum2(gains * error)
     lower, upper = robot.drive_limits(1.0).torque_range(motor_constant * x[3 * n:])
     delivered = ca.fmin(ca.fmax(command, lower), upper)
     saturated = ca.fabs(delivered - command) > 0
-    integral = integral + ca.if_else(saturated, 0, dt * (q_d - measured[:n]))
+    integral = integral + ca.if_else(saturated, 0, dt * (q_d - q_m))
     applied = motor_constant * delivered
 
-    ode = robot.symbolic.plant_ode
-    x = rk4(lambda state: ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
-    return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured, integral), ca.vertcat(applied, command)],
+    x = rk4(lambda state: sym.plant_ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
+    return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured, integral, momentum_integral),
+                                                    ca.vertcat(applied, command, disturbance)],
                        ["s", "p"], ["s_next", "y"])
 
 
@@ -78,6 +115,7 @@ class Simulation:
     payload: np.ndarray         # (N,) plant payload [kg]
     reference: ControlReference
     diverged: str = ""
+    disturbance: np.ndarray | None = None   # the observer's estimate of the link disturbance [Nm]
 
     @property
     def q(self):
@@ -120,17 +158,19 @@ def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, diver
     rng = np.random.default_rng(settings.seed if scenario.seed is None else scenario.seed)
     noise_std = np.hypot(settings.noise_std, scenario.encoder_noise_rad)
     noise = rng.normal(0.0, noise_std, (steps, 2 * n)) if noise_std > 0 else np.zeros((steps, 2 * n))
+    observer_gain = 2 * np.pi * settings.observer_hz
     params = np.column_stack([reference.q, reference.dq, reference.theta, reference.dtheta, reference.feedforward,
                               reference.gains.transpose(0, 2, 1).reshape(steps, -1), tau_ext, payload, noise,
-                              np.tile(factors, (steps, 1))])
+                              motion.payload, np.full(steps, observer_gain), np.tile(factors, (steps, 1))])
     x0 = rest_state(robot, motion.q[0], payload[0], factors)
-    s0 = np.concatenate([x0, x0[:n], x0[2 * n:3 * n], np.zeros(n)])
-    states, outputs = rollout(closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution), s0, params)
+    s0 = np.concatenate([x0, x0[:n], x0[2 * n:3 * n], np.zeros(2 * n)])
+    step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0)
+    states, outputs = rollout(step, s0, params)
     x = states[:, :4 * n]
     stop, why = _divergence(robot, x, divergence_margin)
     keep = slice(0, stop)
-    return Simulation(motion.t[keep], x[keep], outputs[keep, :n], outputs[keep, n:], tau_ext[keep], payload[keep],
-                      reference, why)
+    return Simulation(motion.t[keep], x[keep], outputs[keep, :n], outputs[keep, n:2 * n], tau_ext[keep],
+                      payload[keep], reference, why, outputs[keep, 2 * n:])
 
 
 CHUNK = 1000  # control steps per compiled rollout call

@@ -137,3 +137,33 @@ def test_an_unreachable_scheduler_is_exit_2_naming_it(tmp_path):
     line = result.stderr.strip()
     assert "\n" not in line and address in line and line.startswith("error: --scheduler: scheduler: ")
     assert not (tmp_path / "out").exists()
+
+
+def test_bisection_finds_the_fastest_accepted_speed(task):
+    from biorob_ocp.comparison import KNOBS, fastest
+
+    tried = []
+
+    def accept(variant):
+        speed = variant.config.retiming.speed_scale
+        tried.append(speed)
+        return speed <= 1.7, 10.0 / speed   # accepted up to 1.7x; its task time falls with speed
+
+    found = fastest(task, Method.RUCKIG, accept, steps=10)
+    knob = KNOBS[Method.RUCKIG]
+    assert found == pytest.approx(10.0 / 1.7, rel=0.01) and found >= 10.0 / 1.7
+    assert min(tried) == knob.lower and max(tried) == knob.upper
+    assert fastest(task, Method.RUCKIG, lambda variant: (False, None)) is None
+
+
+def test_compare_fastest_reports_honest_times(tmp_path, task):
+    from biorob_ocp.comparison import FastestSearch, compare
+
+    result = compare(task, tmp_path / "out", methods=[Method.RUCKIG],
+                     fastest=FastestSearch(samples=4, seed=1, scheduler="serial"))
+    row = json.loads((tmp_path / "out" / "comparison.json").read_text())["methods"]["ruckig"]
+    assert {"fastest_verified_s", "fastest_robust_s", "arrival_s"} <= set(row)
+    home = json.loads((tmp_path / "out" / "ruckig" / "summary.json").read_text())["waypoints"][-1]["time_s"]
+    assert home - 0.05 <= row["arrival_s"] < np.inf   # truly arrived: not before the plan's last waypoint
+    assert row["fastest_verified_s"] is not None and row["fastest_verified_s"] < row["arrival_s"]
+    assert "fastest verified [s]" in result.markdown

@@ -15,7 +15,7 @@ from biorob_ocp.sim.simulator import rollout
 from conftest import TASK, random_state, run_cli
 
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
-N_PARAMS = 63   # the step's parameters; the last 10 are the plant factors (1: the model itself)
+N_PARAMS = 65   # the step's parameters; the last 10 are the plant factors (1: the model itself)
 PAPER = {"setpoint": "steady-state", "feedforward": False}  # the paper's controller: eq 15, gravity compensation
 
 
@@ -41,7 +41,7 @@ def test_energy_conserved_with_controller_and_friction_off(robot, rng):
                                supply_voltage=1e9, max_current=1e9)
     step = closed_loop_step(free, 1e-3, 4, 0.0)
     x0 = random_state(free, rng)
-    s0 = np.concatenate([x0, x0[:4], x0[8:12], np.zeros(4)])
+    s0 = np.concatenate([x0, x0[:4], x0[8:12], np.zeros(8)])
     params = np.zeros((2000, N_PARAMS))  # no gains, no feed-forward, no external torque
     params[:, -10:] = 1.0
     states, outputs = rollout(step, s0, params)

@@ -44,6 +44,9 @@ class RetimingSettings(Strict):
 
     time_constants: tuple[Positive, Positive] = (0.02, 0.02)
     grid_points: Annotated[int, Field(ge=10)] = 120      # toppra grid per segment
+    speed_scale: Annotated[float, Field(gt=0, le=10)] = Field(
+        1.0, description="ruckig and toppra: joint velocity, acceleration and jerk limits times this, its square "
+                         "and its cube (a time scale of the motion; the motor torque limit stays)")
 
 
 class OptimalSettings(Strict):

@@ -89,6 +89,9 @@ class SimulationSettings(Strict):
     feedforward: bool = True
     controller: Literal["full-state", "motor-only"] = "full-state"
     lqr: LqrWeights = LqrWeights()
+    observer_hz: NonNegative = Field(0.0, description="bandwidth of the link-side disturbance observer [Hz], whose "
+                                                      "estimate the springs are asked to cancel; 0: off (the paper's "
+                                                      "controller)")
     gain_update: Positive = Field(0.05, description="gain schedule step [s]")
     encoder_resolution: NonNegative = Field(0.0, description="[rad]; 0: ideal encoders")
     noise_std: NonNegative = Field(0.0, description="position noise [rad]")
