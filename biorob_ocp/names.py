@@ -11,6 +11,7 @@ class Method(Enum):
     FILTERED_CUBIC = "filtered-cubic"   # the paper's baseline: piecewise cubic, two low-pass filters
     RUCKIG = "ruckig"                   # jerk-limited, time-optimal along the path
     TOPPRA = "toppra"                   # time-optimal along the path, motor-torque limit
+    SHAPED = "shaped"                   # ruckig with a robust (ZVD) input shaper on the first mode
     OPTIMAL = "optimal"                 # the optimal control problem on the full elastic model
 
 

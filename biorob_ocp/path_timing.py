@@ -33,6 +33,8 @@ from scipy.interpolate import CubicSpline
 
 from .errors import InfeasibleError
 from .model import RobotModel
+from .names import Method
+from .shaping import Shaper, first_mode, zvd
 from .task import Segment, SegmentKind, Task
 from .trajectory import JointTrajectory, Visit, filter_derivatives, payload_schedule, sample_count
 
@@ -132,8 +134,9 @@ def _ruckig_s_jets(length: float, v: float, a: float, j: float, dt: float) -> np
     return out
 
 
-def ruckig_segment(path: CubicSpline, limits: JointLimits, dt: float) -> np.ndarray:
-    """Jerk-limited time-optimal rest-to-rest motion along one segment: joint jets (4, N, n)."""
+def ruckig_segment(path: CubicSpline, limits: JointLimits, dt: float, shaper: Shaper | None = None) -> np.ndarray:
+    """Jerk-limited time-optimal rest-to-rest motion along one segment: joint jets (4, N, n);
+    with a ``shaper``, its path timing shaped (positive weights: the limits still hold)."""
     s = np.linspace(0, path.x[-1], 400)
     slope, bend = np.abs(path(s, 1)).max(axis=0) + 1e-12, np.abs(path(s, 2)).max(axis=0)
     # leave at least half of each joint's acceleration to the path's curvature at full speed
@@ -143,7 +146,8 @@ def ruckig_segment(path: CubicSpline, limits: JointLimits, dt: float) -> np.ndar
     a = np.min((limits.acceleration - bend * v**2) / slope)
     j = np.min(limits.jerk / slope)
     for _ in range(RETRIES):
-        jets = path_jets(path, _ruckig_s_jets(path.x[-1], v, a, j, dt))
+        s_jets = _ruckig_s_jets(path.x[-1], v, a, j, dt)
+        jets = path_jets(path, s_jets if shaper is None else shaper.apply(s_jets, dt))
         if not _exceeds(jets, limits) and np.all(np.abs(jets[3]) <= limits.jerk * (1 + 1e-6)):
             return jets
         v, a, j = v * SHRINK, a * SHRINK, j * SHRINK
@@ -211,8 +215,9 @@ def toppra_segment(path: CubicSpline, limits: JointLimits, robot: RobotModel, pa
 
 
 # ----------------------------------------------------------------------------- whole task
-def retimed(task: Task, method: str) -> JointTrajectory:
-    """The task timed by ``ruckig`` or ``toppra``, segment by segment, then smoothed."""
+def retimed(task: Task, method: Method) -> JointTrajectory:
+    """The task timed by ``ruckig``, ``toppra`` or ``shaped`` (Ruckig and a ZVD shaper tuned to the
+    first mode at the rest the segment ends in), segment by segment, then smoothed."""
     robot, dt = task.robot, task.config.sample_time
     pieces, visits, dwells = [], [task.first_visit()], []
     clock = 0
@@ -225,8 +230,11 @@ def retimed(task: Task, method: str) -> JointTrajectory:
             pieces.append(hold)
         else:
             path, limits = segment_path(seg), joint_limits(task, seg)
-            if method == "ruckig":
+            if method is Method.RUCKIG:
                 jets = ruckig_segment(path, limits, dt)
+            elif method is Method.SHAPED:
+                mode = first_mode(robot, task.waypoints[seg.end].q, seg.payload[1], task.config.simulation)
+                jets = ruckig_segment(path, limits, dt, zvd(mode))
             else:
                 jets = toppra_segment(path, limits, robot, max(seg.payload), task.config.retiming.grid_points, dt)
             jets[0, -1] = seg.samples[-1]

@@ -66,7 +66,7 @@ def _time_parameterization(task: Task, method: Method) -> JointTrajectory:
     check_static_feasibility(task)
     if method is Method.FILTERED_CUBIC:
         return filtered_cubic(task)
-    return retimed(task, method.value)
+    return retimed(task, method)
 
 
 def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None) -> Plan:

@@ -100,14 +100,20 @@ class Task:
 
     def variant(self, **sections) -> Task:
         """The same task with settings changed and validated, its path rebuilt on the same robot,
-        e.g. ``variant(optimal={"solver": "fatrop"})`` (a mapping updates that section)."""
-        data = self.config.model_dump()
-        for key, value in sections.items():
-            data[key] = {**data[key], **value} if isinstance(value, dict) and isinstance(data.get(key), dict) else value
-        return task_from_config(self.path, TaskConfig.model_validate(data), self.robot)
+        e.g. ``variant(optimal={"solver": "fatrop"})`` (mappings update, at any depth)."""
+        return task_from_config(self.path, TaskConfig.model_validate(_merged(self.config.model_dump(), sections)),
+                                self.robot)
 
     def line_segments(self) -> list[Segment]:
         return [s for s in self.segments if s.kind is SegmentKind.LINE]
+
+
+def _merged(data: dict, changes: dict) -> dict:
+    """``data`` with ``changes`` applied, mappings merged key by key at every depth."""
+    out = dict(data)
+    for key, value in changes.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
 
 
 def load_task(path: str | Path) -> Task:

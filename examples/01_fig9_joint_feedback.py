@@ -18,7 +18,7 @@ def main():
     motion = plan(task, Method.FILTERED_CUBIC).motion
     fig, (ax_q, ax_tip) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for controller in ("full-state", "motor-only"):
-        settings = task.config.simulation.model_copy(update={"controller": controller, **PAPER_CONTROLLER})
+        settings = task.variant(simulation={"controller": controller, **PAPER_CONTROLLER}).config.simulation
         sim = simulate(task.robot, motion, settings, get_scenario("nominal"))
         metrics = simulation_metrics(task.robot, sim, settings.settle_tolerance_mm)
         tip_error = 1e3 * np.linalg.norm(tip_positions(task.robot, sim.q)

@@ -15,7 +15,7 @@ from biorob_ocp.task import load_task
 def main():
     task = load_task(DEFAULT_TASK)
     motion = plan(task, Method.FILTERED_CUBIC).motion
-    settings = task.config.simulation.model_copy(update=PAPER_CONTROLLER)
+    settings = task.variant(simulation=PAPER_CONTROLLER).config.simulation
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, scenario in zip(axes, ("model-error", "disturbance")):
         nominal = simulate(task.robot, motion, settings, get_scenario("nominal"))

@@ -15,5 +15,7 @@ def output_dir() -> Path:
     out.mkdir(parents=True, exist_ok=True)
     return out
 
-# The paper's controller (Fig. 7): eq 15 set-point, gravity compensation, no torque feed-forward
-PAPER_CONTROLLER = {"setpoint": "steady-state", "feedforward": False}
+# The paper's controller (Fig. 7): eq 15 set-point, gravity compensation, no torque feed-forward,
+# no integral action, no disturbance observer
+PAPER_CONTROLLER = {"setpoint": "steady-state", "feedforward": False, "observer_hz": 0.0,
+                    "lqr": {"integral": 0.0}}

@@ -26,7 +26,7 @@ def compared(tmp_path_factory):
 def test_compare_writes_the_contract(compared):
     out, result = compared
     data = json.loads((out / "comparison.json").read_text())
-    assert list(data["methods"]) == ["filtered-cubic", "ruckig", "toppra", "optimal"]
+    assert list(data["methods"]) == ["filtered-cubic", "ruckig", "toppra", "shaped", "optimal"]
     keys = {"duration_s", "rms_joint_error_rad", "max_joint_error_rad", "max_tip_error_mm",
             "residual_oscillation_mm", "settle_time_s", "peak_motor_torque_nm", "peak_voltage_v",
             "peak_current_a", "electrical_energy_j", "constraints_passed", "plan_time_s"}
@@ -35,7 +35,7 @@ def test_compare_writes_the_contract(compared):
     for png in ("trajectories.png", "tip_path.png", "torque.png", "tracking_and_residual.png"):
         assert (out / png).stat().st_size > 10_000
     table = (out / "comparison.md").read_text()
-    assert table.count("\n| ") == 5 and "| optimal |" in table
+    assert table.count("\n| ") == 6 and "| optimal |" in table and "| shaped |" in table
     assert "| optimal |" in result.stdout  # the table is printed too
 
 

@@ -106,4 +106,4 @@ def test_an_unknown_method_lists_the_options():
     result = run_cli("plan", P2P, "--method", "fastest")
     assert result.returncode == 2
     line = result.stderr.strip()
-    assert "\n" not in line and "unknown name 'fastest'" in line and "filtered-cubic, ruckig, toppra, optimal" in line
+    assert "\n" not in line and "unknown name 'fastest'" in line and "filtered-cubic, ruckig, toppra, shaped, optimal" in line

@@ -35,17 +35,25 @@ def test_plants_are_drawn_inside_the_set_and_repeat_with_the_seed():
 
 
 def test_a_payload_error_changes_nothing_before_the_grasp(task):
-    """The pick is judged before the payload is taken up: a 10 % heavier payload cannot move it."""
+    """The pick is judged before the payload is taken up: a 10 % heavier payload cannot move it.
+    At place, the paper's controller sags under the error; the default one (integral action and
+    the disturbance observer) removes the static error before the release."""
     ruckig = plan(task, Method.RUCKIG)
-    heavier = task.variant(scenarios={"heavy": {"payload_factor": 1.1}})
-    nominal, heavy = simulate(task, ruckig), simulate(heavier, ruckig, "heavy")
-    pick = {r: next(c for c in run.checks if c.name == "waypoint accuracy (pick)") for r, run in
-            (("nominal", nominal), ("heavy", heavy))}
-    assert pick["heavy"].max == pytest.approx(pick["nominal"].max, abs=1e-9)
-    place = {r: next(c for c in run.checks if c.name == "waypoint accuracy (place)") for r, run in
-             (("nominal", nominal), ("heavy", heavy))}
-    assert place["heavy"].max > place["nominal"].max + 1.0   # [mm]: the heavier payload sags at place
-    assert heavy.metrics["sag_mm"]["pick"] > nominal.metrics["sag_mm"]["pick"]
+    heavier = {"scenarios": {"heavy": {"payload_factor": 1.1}}}
+    paper = {"observer_hz": 0.0, "lqr": {"integral": 0.0}}
+
+    def accuracy(run, name):
+        return next(c for c in run.checks if c.name == f"waypoint accuracy ({name})").max
+
+    for controller in (paper, {}):
+        nominal = simulate(task.variant(simulation=controller), ruckig)
+        heavy = simulate(task.variant(simulation=controller, **heavier), ruckig, "heavy")
+        assert accuracy(heavy, "pick") == pytest.approx(accuracy(nominal, "pick"), abs=1e-9)
+        assert heavy.metrics["sag_mm"]["pick"] > nominal.metrics["sag_mm"]["pick"]
+        if controller is paper:
+            assert accuracy(heavy, "place") > accuracy(nominal, "place") + 1.0   # [mm]: sags at place
+        else:
+            assert accuracy(heavy, "place") < 0.5 * task.config.verification.waypoint_tolerance_mm
 
 
 def free_port() -> int:

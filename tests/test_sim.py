@@ -16,7 +16,8 @@ from conftest import TASK, random_state, run_cli
 
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
 N_PARAMS = 65   # the step's parameters; the last 10 are the plant factors (1: the model itself)
-PAPER = {"setpoint": "steady-state", "feedforward": False}  # the paper's controller: eq 15, gravity compensation
+# the paper's controller: eq 15, gravity compensation, no integral, no disturbance observer
+PAPER = {"setpoint": "steady-state", "feedforward": False, "observer_hz": 0.0, "lqr": {"integral": 0.0}}
 
 
 def hold(robot, q, seconds, payload=0.0, dt=1e-3):

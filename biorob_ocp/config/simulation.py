@@ -73,7 +73,7 @@ class LqrWeights(Strict):
     """LQR weights per joint on the errors of (integral of q, q, dq, theta, dtheta) and on the
     torque; ``integral: 0`` drops the integral action (the paper's controller)."""
 
-    integral: NonNegative = 0.0
+    integral: NonNegative = 3e5
     q: Positive = 30000.0
     dq: Positive = 300.0
     theta: Positive = 100.0
@@ -89,9 +89,9 @@ class SimulationSettings(Strict):
     feedforward: bool = True
     controller: Literal["full-state", "motor-only"] = "full-state"
     lqr: LqrWeights = LqrWeights()
-    observer_hz: NonNegative = Field(0.0, description="bandwidth of the link-side disturbance observer [Hz], whose "
-                                                      "estimate the springs are asked to cancel; 0: off (the paper's "
-                                                      "controller)")
+    observer_hz: NonNegative = Field(40.0, description="bandwidth of the link-side disturbance observer [Hz], whose "
+                                                       "estimate the springs are asked to cancel; 0: off (with "
+                                                       "lqr.integral 0: the paper's controller)")
     gain_update: Positive = Field(0.05, description="gain schedule step [s]")
     encoder_resolution: NonNegative = Field(0.0, description="[rad]; 0: ideal encoders")
     noise_std: NonNegative = Field(0.0, description="position noise [rad]")
