@@ -207,7 +207,7 @@ FILTER_SETTLING = 6.0   # the filtered cubic is offered dwells longer by this ma
 @dataclass(frozen=True)
 class SpeedKnob:
     """A method's speed knob and the range searched: the time scale of the speed rule
-    (filtered-cubic) or of the joint limits (ruckig, toppra), or the drive margin (optimal)."""
+    (filtered-cubic) or of the joint limits (ruckig, toppra, shaped), or the drive margin (optimal)."""
 
     method: Method
     lower: float
@@ -227,6 +227,7 @@ class SpeedKnob:
 
 KNOBS = {Method.FILTERED_CUBIC: SpeedKnob(Method.FILTERED_CUBIC, 0.25, 4.0),
          Method.RUCKIG: SpeedKnob(Method.RUCKIG, 0.25, 4.0), Method.TOPPRA: SpeedKnob(Method.TOPPRA, 0.25, 4.0),
+         Method.SHAPED: SpeedKnob(Method.SHAPED, 0.25, 4.0),
          Method.OPTIMAL: SpeedKnob(Method.OPTIMAL, 0.7, 1.0)}   # below ~0.65 the default task cannot be held
 
 

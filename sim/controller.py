@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from biorob_ocp.config import LqrWeights
@@ -67,6 +68,13 @@ def joint_models(m, k, motor_inertia, d, d_m, motor_only: bool, integral: bool):
         inputs = [zero, *inputs]
     a = np.stack([np.stack(row, -1) for row in rows], 1)
     return a, np.stack(inputs, -1)[:, :, None]
+
+
+def feedback_torque(feedforward, gains, error):
+    """The control law (its one definition): the
+    feed-forward plus each joint's gains times its errors, ``u_j = ff_j + sum_i K_ji e_ji``;
+    gains and errors (n, m), CasADi (on the errors of (integral of q,) q, dq, theta, dtheta)."""
+    return feedforward + ca.sum2(gains * error)
 
 
 def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weights: LqrWeights,

@@ -19,7 +19,7 @@ from biorob_ocp.model import RobotModel
 from biorob_ocp.files import PlannedMotion
 from biorob_ocp.symbolic import rk4
 
-from .controller import ControlReference, control_reference
+from .controller import ControlReference, control_reference, feedback_torque
 from .scenarios import external_torque, plant_factors
 
 
@@ -86,7 +86,7 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
         th_d = th_d + sym.spring_deflection(spring_d + extra) - sym.spring_deflection(spring_d)
         ff = ff + extra
     error = ca.horzcat(integral, q_d - q_m, dq_d - dq_m, th_d - measured[n:], dth_d - rates[n:])
-    command = ff + ca.sum2(gains * error)
+    command = feedback_torque(ff, gains, error)
     lower, upper = robot.drive_limits(1.0).torque_range(motor_constant * x[3 * n:])
     delivered = ca.fmin(ca.fmax(command, lower), upper)
     saturated = ca.fabs(delivered - command) > 0

@@ -157,6 +157,7 @@ def test_bisection_finds_the_fastest_accepted_speed(task):
         tried.append(speed)
         return speed <= 1.7, 10.0 / speed   # accepted up to 1.7x; its task time falls with speed
 
+    assert set(KNOBS) == set(Method)   # every method has its speed knob
     found = fastest(task, Method.RUCKIG, accept, steps=10)
     knob = KNOBS[Method.RUCKIG]
     assert found == pytest.approx(10.0 / 1.7, rel=0.01) and found >= 10.0 / 1.7
