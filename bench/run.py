@@ -189,7 +189,7 @@ def bench_robustness(repeats: int) -> None:
     task = load_task(TASK)
     planned = plan(task, Method.RUCKIG)
     plans = {Method.RUCKIG: (planned.motion, plan_summary(task, planned))}
-    plants = sample_plants(task.config.uncertainty, task.robot.n, 64, seed=0)
+    plants = sample_plants(task.config.uncertainty, task.robot.n, 256, seed=0)
     def run(scheduler):
         with SamplePool(scheduler) as pool:
             pool.run(task, plans, plants)
@@ -198,7 +198,7 @@ def bench_robustness(repeats: int) -> None:
         pool.run(task, plans, plants[:8])   # compile (or load) the closed loop once
     serial = median_time(lambda: run("serial"), max(1, repeats // 2))
     local = median_time(lambda: run(None), max(1, repeats // 2))
-    print(f"robustness: 64 plants x ruckig, {os.cpu_count()} cores: serial {serial:.1f} s, local Dask cluster "
+    print(f"robustness: 256 plants x ruckig, {os.cpu_count()} cores: serial {serial:.1f} s, local Dask cluster "
           f"{local:.1f} s (incl. its start); serial/Dask wall-time ratio {serial / local:.2f}")
 
 
