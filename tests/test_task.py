@@ -175,3 +175,28 @@ def test_bad_task_is_one_line_exit_2_and_writes_nothing(tmp_path, edit, field, w
     assert "\n" not in line and "Traceback" not in line
     assert line.startswith(f"error: {bad}: {field}: ") and words in line
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("edit, field", [
+    (("payload_kg: 0.5", "payload_kg: .inf"), "payload_kg"),
+    (("home: [0.0, 1.2, -1.6, -1.0]", "home: [.nan, 1.2, -1.6, -1.0]"), "home[0]"),
+    (("place: {position: [0.45, 0.25, 0.05]", "place: {position: [0.45, -0.25, 0.05]"), "place.position"),
+    (("dwell: {pick: 0.6, place: 0.6}", "dwell: [0.6, 0.6]"), "dwell"),
+])
+def test_malformed_values_are_one_line_with_a_fix(tmp_path, edit, field):
+    text = TASK.read_text()
+    assert edit[0] in text
+    result, bad = run_cli_on_variant(text.replace(edit[0], edit[1], 1), tmp_path.name, "plan", "--method",
+                                     "ruckig", "--out", tmp_path / "out")
+    assert result.returncode == 2, result.stderr
+    line = result.stderr.strip()
+    assert line.startswith(f"error: {bad}: {field}: ") and "; " in line and "\n" not in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_binary_task_file_is_refused_in_one_line(tmp_path):
+    binary = tmp_path / "task.yaml"
+    binary.write_bytes(bytes(range(256)))
+    result = run_cli("plan", binary, "--out", tmp_path / "out")
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"error: {binary}: <file>: not a text file; give the YAML config file"

@@ -19,8 +19,8 @@ class FieldProblem(ValueError):
 
 
 class Strict(BaseModel):
-    """Base schema: unknown keys are errors, instances are immutable."""
+    """Base schema: unknown keys are errors, numbers are finite, instances are immutable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 

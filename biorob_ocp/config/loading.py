@@ -25,7 +25,19 @@ _FIXES = {
     "float_parsing": "use a number",
     "float_type": "use a number",
     "int_parsing": "use a whole number",
+    "int_from_float": "use a whole number",
     "too_short": "give more entries",
+    "too_long": "give fewer entries",
+    "finite_number": "use a finite number",
+    "less_than": "use a smaller value",
+    "less_than_equal": "use a smaller value",
+    "model_type": "write it as a mapping (key: value)",
+    "model_attributes_type": "write it as a mapping (key: value)",
+    "dict_type": "write it as a mapping (key: value)",
+    "list_type": "write it as a list [a, b, ...]",
+    "tuple_type": "write it as a list [a, b, ...]",
+    "enum": "use one of the values listed",
+    "literal_error": "use one of the values listed",
 }
 
 
@@ -88,6 +100,8 @@ def load_config(path: str | Path, schema: type[S]) -> S:
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
+    except UnicodeDecodeError:
+        raise ConfigError(str(path), "<file>", "not a text file", "give the YAML config file") from None
     except FileNotFoundError:
         raise ConfigError(str(path), "<file>", "no such file", "check the path") from None
     except yaml.YAMLError as exc:

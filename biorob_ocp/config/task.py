@@ -72,6 +72,13 @@ class TaskConfig(Strict):
                                f"{'it' if given else 'move: {start: [...], goal: [...]}'}")
         return self
 
+    @model_validator(mode="after")
+    def _pick_is_not_place(self):
+        if self.pick is not None and self.place is not None and self.pick.position == self.place.position:
+            raise FieldProblem("place.position", "equals pick.position: there is nothing to carry; move it away "
+                               "from the pick")
+        return self
+
     @property
     def is_point_to_point(self) -> bool:
         return self.move is not None
