@@ -53,7 +53,10 @@ def scipy_reference_rollout(robot, sim, steps: int, dt: float) -> np.ndarray:
 
 
 def bench_sim(repeats: int) -> None:
-    task = load_task(TASK)
+    """The closed loop against scipy on the same control law: the paper's (the Python reference
+    loop has no integral action or observer); the default controller's cost beside it."""
+    default = load_task(TASK)
+    task = default.variant(simulation={"observer_hz": 0.0, "lqr": {"integral": 0.0}})
     robot, settings = task.robot, task.config.simulation
     motion = plan(task, Method.FILTERED_CUBIC).motion
     scenario = get_scenario("disturbance")
@@ -71,6 +74,9 @@ def bench_sim(repeats: int) -> None:
                               np.ones((len(ref.q), 2 * n + 2))])
     t_roll = median_time(lambda: rollout(step, s0, params), repeats)
     t_full = median_time(lambda: simulate(robot, motion, settings, scenario), repeats)
+    robust_settings = default.config.simulation
+    simulate(robot, motion, robust_settings, scenario)
+    t_robust = median_time(lambda: simulate(robot, motion, robust_settings, scenario), repeats)
     horizon = 1000  # steps of the slow reference
     t_ref = median_time(lambda: scipy_reference_rollout(robot, sim, horizon, dt), 1)
     x_ref = scipy_reference_rollout(robot, sim, horizon, dt)
@@ -79,6 +85,8 @@ def bench_sim(repeats: int) -> None:
     print(f"sim: {simulated:.2f} s of motion at {settings.rate_hz:.0f} Hz, {settings.substeps} RK4 substeps")
     print(f"  compiled rollout         {t_roll * 1e3:8.1f} ms   real-time factor {simulated / t_roll:7.0f}x")
     print(f"  simulate() incl. set-up  {t_full * 1e3:8.1f} ms   real-time factor {simulated / t_full:7.0f}x")
+    print(f"  default controller (integral, observer): simulate() {t_robust * 1e3:.1f} ms, real-time factor "
+          f"{simulated / t_robust:.0f}x ({t_robust / t_full:.2f}x the paper's)")
     print(f"  scipy solve_ivp loop     {per_step_ref * 1e6:8.1f} us/step (1 s horizon), compiled "
           f"{per_step_roll * 1e6:.2f} us/step: ratio {per_step_ref / per_step_roll:.0f}x; "
           f"states agree to {agreement:.1e}")
