@@ -164,6 +164,11 @@ def test_plan_filtered_cubic_writes_the_contract(tmp_path):
     (("home: [0.0, 1.2, -1.6, -1.0]", "home: [0.0, 3.5, -1.6, -1.0]"), "home[1]", "outside the joint limits"),
     (("home: [0.0, 1.2, -1.6, -1.0]", "home: [0.0, 1.2, -1.6]"), "home", "expected 4 joint angles"),
     (("robot: robots/biorob_x4.yaml", "robot: robots/nope.yaml"), "robot", "no robot config"),
+    (("payload_kg: 0.5", "payload_kg: .inf"), "payload_kg", "; use a finite number"),
+    (("home: [0.0, 1.2, -1.6, -1.0]", "home: [.nan, 1.2, -1.6, -1.0]"), "home[0]", "; use a finite number"),
+    (("place: {position: [0.45, 0.25, 0.05]", "place: {position: [0.45, -0.25, 0.05]"), "place.position",
+     "nothing to carry; move it away"),
+    (("dwell: {pick: 0.6, place: 0.6}", "dwell: [0.6, 0.6]"), "dwell", "; write it as a mapping"),
 ])
 def test_bad_task_is_one_line_exit_2_and_writes_nothing(tmp_path, edit, field, words):
     text = TASK.read_text()
@@ -174,23 +179,6 @@ def test_bad_task_is_one_line_exit_2_and_writes_nothing(tmp_path, edit, field, w
     line = result.stderr.strip()
     assert "\n" not in line and "Traceback" not in line
     assert line.startswith(f"error: {bad}: {field}: ") and words in line
-    assert not (tmp_path / "out").exists()
-
-
-@pytest.mark.parametrize("edit, field", [
-    (("payload_kg: 0.5", "payload_kg: .inf"), "payload_kg"),
-    (("home: [0.0, 1.2, -1.6, -1.0]", "home: [.nan, 1.2, -1.6, -1.0]"), "home[0]"),
-    (("place: {position: [0.45, 0.25, 0.05]", "place: {position: [0.45, -0.25, 0.05]"), "place.position"),
-    (("dwell: {pick: 0.6, place: 0.6}", "dwell: [0.6, 0.6]"), "dwell"),
-])
-def test_malformed_values_are_one_line_with_a_fix(tmp_path, edit, field):
-    text = TASK.read_text()
-    assert edit[0] in text
-    result, bad = run_cli_on_variant(text.replace(edit[0], edit[1], 1), tmp_path.name, "plan", "--method",
-                                     "ruckig", "--out", tmp_path / "out")
-    assert result.returncode == 2, result.stderr
-    line = result.stderr.strip()
-    assert line.startswith(f"error: {bad}: {field}: ") and "; " in line and "\n" not in line
     assert not (tmp_path / "out").exists()
 
 
