@@ -17,10 +17,11 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # plan the default task with all four methods (optimal included), simulate and verify each,
-# print the comparison table, write plots to out/; then gate on the optimal plan's limits
+# print the comparison table, write plots and out/report.html; then gate on the optimal plan's limits
 plan: $(STAMP)
 	$(BIN)/biorob-ocp compare $(CONFIG) --out $(OUT)
 	$(BIN)/biorob-ocp check $(CONFIG) --out $(OUT)/check --junit $(OUT)/check/junit.xml
+	@echo "report (table, plots, 3-D animation; opens offline): $(OUT)/report.html"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

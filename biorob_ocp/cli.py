@@ -44,6 +44,29 @@ def _cmd_model(args) -> int:
     return ExitCode.OK
 
 
+def _cmd_urdf(args) -> int:
+    from .files import write_text_atomic
+    from .model import load_robot
+    from .urdf import robot_urdf
+
+    robot = load_robot(args.config)
+    if args.payload < 0:
+        raise ConfigError("--payload", "payload", f"{args.payload} kg is negative", "give a mass >= 0")
+    write_text_atomic(Path(args.out), robot_urdf(robot, args.payload))
+    print(f"{robot.name}: {robot.n} joints, payload {args.payload:g} kg -> {args.out}")
+    return ExitCode.OK
+
+
+def _cmd_animate(args) -> int:
+    from .animation import animate, figure_html
+    from .files import write_text_atomic
+
+    html = figure_html(animate(args.folder, args.task))
+    write_text_atomic(Path(args.out), html)
+    print(f"animation ({len(html) / 1e6:.1f} MB, opens offline) -> {args.out}")
+    return ExitCode.OK
+
+
 def _cmd_plan(args) -> int:
     from .planner import plan, write_plan
     from .task import load_task
@@ -110,6 +133,7 @@ def _cmd_compare(args) -> int:
     print(result.markdown)
     out = Path(args.out)
     print(f"comparison -> {out / 'comparison.md'}, {out / 'comparison.json'} and PNG plots")
+    print(f"report -> {out / 'report.html'}")
     return ExitCode.OK
 
 
@@ -123,6 +147,7 @@ def _cmd_robustness(args) -> int:
                         progress=not args.quiet)
     print(result.markdown)
     print(f"robustness: {'passed' if result.passed else 'FAILED'} -> {Path(args.out) / 'robustness.json'}")
+    print(f"report -> {Path(args.out) / 'report.html'}")
     return ExitCode.OK if result.passed else ExitCode.LIMIT_VIOLATED
 
 
@@ -137,6 +162,12 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--payload", type=float, help="payload [kg]; default: the config's default_payload")
     model.set_defaults(run=_cmd_model)
 
+    urdf = sub.add_parser("urdf", help="write a robot config as URDF (elastic model in a biorob: extension)")
+    urdf.add_argument("config", help="robot config (YAML)")
+    urdf.add_argument("--out", required=True, help="the URDF file to write")
+    urdf.add_argument("--payload", type=float, default=0.0, help="point mass in the tip link [kg] (default 0)")
+    urdf.set_defaults(run=_cmd_urdf)
+
     plan = sub.add_parser("plan", help="plan a task: DIR/<method>/trajectory.csv and summary.json")
     plan.add_argument("config", help="task config (YAML), e.g. configs/pick_place.yaml")
     plan.add_argument("--method", default=Method.OPTIMAL.value, help=f"{methods} (default: optimal)")
@@ -150,6 +181,13 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--scenario", help="nominal, disturbance, model-error, payload-error or one of the task's")
     simulate.add_argument("--out", default="out", help="output folder (default: out)")
     simulate.set_defaults(run=_cmd_simulate)
+
+    animating = sub.add_parser("animate", help="a 3-D animation of the plans (and simulations) in a folder, "
+                               "one self-contained HTML file")
+    animating.add_argument("folder", help="what plan, simulate, check or compare wrote (--out)")
+    animating.add_argument("--out", required=True, help="the HTML file to write")
+    animating.add_argument("--task", help="the task config; default: the one the plans name")
+    animating.set_defaults(run=_cmd_animate)
 
     def batch(name, help_text, run):
         command = sub.add_parser(name, help=help_text)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .files import atomic_directory, write_json
+from .report import write_report
 from .names import Method
 from .task import Task
 from .verification import Run, check_scenarios, rest_windows, run_methods
@@ -187,7 +188,7 @@ class FastestSearch:
 def compare(task: Task, out: Path, scenario: str | None = None, methods: list[Method] = tuple(Method),
             progress: bool = False, fastest: FastestSearch | None = None) -> Comparison:
     """Plan, simulate and verify every method in one scenario (default: the task's); writes
-    ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots) all or nothing. With
+    ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots, ``report.html``) all or nothing. With
     ``fastest``, each method's row gains ``fastest_verified_s`` and ``fastest_robust_s``."""
     scenarios = check_scenarios(task, [scenario] if scenario else None)
     out = Path(out)
@@ -197,6 +198,7 @@ def compare(task: Task, out: Path, scenario: str | None = None, methods: list[Me
         extra = None if fastest is None else fastest_figures(task, list(methods), fastest.samples, fastest.seed,
                                                              fastest.scheduler, progress)
         data = write_comparison(task, runs, tmp, extra)
+        write_report(tmp, task, f"Comparison of the methods: {task.path.name}", comparison_markdown(data))
     return Comparison(tuple(runs), data)
 
 

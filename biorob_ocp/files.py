@@ -114,6 +114,20 @@ def read_trajectory_csv(path: str | Path, n: int) -> PlannedMotion:
     return PlannedMotion(col["t"], **groups, payload=col.get("payload_kg", np.zeros(data.shape[0])))
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a whole file or nothing: a temporary file beside ``path`` replaces it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 @contextlib.contextmanager
 def atomic_directory(target: Path):
     """Yield a fresh temporary folder beside ``target``; on success it replaces ``target``.

@@ -2,7 +2,8 @@
 
 A damped differential IK solved as a small QP with OSQP (joint limits as constraints), refined to
 1e-6 m. Seeds: the analytic solution for yaw + planar-pitch arms such as the BioRob (joint 1 about
-the vertical, joints 2..4 parallel), otherwise the reference configuration. Along a sampled
+the vertical, joints 2..4 parallel, recognised from the joint frames), otherwise the reference
+configuration. Along a sampled
 Cartesian segment each sample is seeded by the previous one, so the solution stays on one branch.
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+from dataclasses import dataclass
 
 import numpy as np
 import osqp
@@ -29,21 +31,48 @@ class UnreachableError(InfeasibleError):
     exit_code = 2
 
 
-def _has_yaw_pitch_structure(robot: RobotModel) -> bool:
-    a, alpha, d = robot.dh[:, 0], robot.dh[:, 1], robot.dh[:, 2]
-    return (robot.n == 4 and a[0] == 0 and np.isclose(alpha[0], np.pi / 2)
-            and np.allclose(alpha[1:], 0) and np.allclose(d[1:], 0) and np.allclose(robot.dh[:, 3], 0)
-            and np.allclose(robot.gravity_vector[:2], 0))
+@dataclass(frozen=True)
+class YawPitchArm:
+    """A yaw joint about the vertical, then three parallel pitch joints in one plane (the BioRob):
+    shoulder height and the three link lengths [m]."""
+
+    shoulder_height: float
+    a2: float
+    a3: float
+    a4: float
 
 
-def analytic_solutions(robot: RobotModel, position, pitch: float) -> list[np.ndarray]:
+def _pure_shift(frame: np.ndarray, axis: int) -> float | None:
+    """The offset of a frame that is a pure translation along ``axis``, else None."""
+    offset = frame[:3, 3]
+    others = np.delete(offset, axis)
+    return float(offset[axis]) if np.allclose(frame[:3, :3], np.eye(3)) and np.allclose(others, 0) else None
+
+
+def yaw_pitch_arm(robot: RobotModel) -> YawPitchArm | None:
+    """The arm's :class:`YawPitchArm` geometry, or None if it has another structure."""
+    if robot.n != 4 or not np.allclose(robot.gravity_vector[:2], 0):
+        return None
+    first, shoulder = robot.joint_placements[0], robot.joint_placements[1]
+    if not np.allclose(first, np.eye(4)):
+        return None
+    tilt = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # Rx(pi/2): the pitch axes horizontal
+    if not (np.allclose(shoulder[:3, :3], tilt) and np.allclose(shoulder[:2, 3], 0)):
+        return None
+    lengths = [_pure_shift(frame, 0) for frame in (*robot.joint_placements[2:], robot.tip_frame)]
+    if any(length is None for length in lengths):
+        return None
+    return YawPitchArm(float(shoulder[2, 3]), *lengths)
+
+
+def analytic_solutions(arm: YawPitchArm, position, pitch: float) -> list[np.ndarray]:
     """All exact solutions of a yaw + planar 3-link arm (both elbows, reaching forward or over
     the top), joint limits not applied; empty if the point is out of reach."""
     x, y, z = position
-    a2, a3, a4 = robot.dh[1:, 0]
+    a2, a3, a4 = arm.a2, arm.a3, arm.a4
     solutions = []
     for q1, r in ((np.arctan2(y, x), np.hypot(x, y)), (np.arctan2(-y, -x), -np.hypot(x, y))):
-        wx, wz = r - a4 * np.cos(pitch), z - robot.dh[0, 2] - a4 * np.sin(pitch)
+        wx, wz = r - a4 * np.cos(pitch), z - arm.shoulder_height - a4 * np.sin(pitch)
         c3 = (wx**2 + wz**2 - a2**2 - a3**2) / (2 * a2 * a3)
         if abs(c3) > 1:
             continue
@@ -116,10 +145,11 @@ def solve_ik(robot: RobotModel, position, pitch: float, q_ref, name: str = "wayp
     ik = ik or DifferentialIK(robot)
     q_ref = np.asarray(q_ref, dtype=float)
     seeds = [q_ref]
-    if _has_yaw_pitch_structure(robot):
-        exact = analytic_solutions(robot, position, pitch)
+    arm = yaw_pitch_arm(robot)
+    if arm is not None:
+        exact = analytic_solutions(arm, position, pitch)
         if not exact:
-            raise UnreachableError(name, _reach_message(robot, position, pitch))
+            raise UnreachableError(name, _reach_message(arm, position, pitch))
         inside = [q for q in exact if _within_limits(robot, q)]
         if not inside:
             closest = min(exact, key=lambda q: np.linalg.norm(q - q_ref))
@@ -138,11 +168,11 @@ def _fmt(v) -> str:
     return "[" + ", ".join(f"{x:.3f}" for x in v) + "]"
 
 
-def _reach_message(robot: RobotModel, position, pitch: float) -> str:
-    a2, a3, a4 = robot.dh[1:, 0]
+def _reach_message(arm: YawPitchArm, position, pitch: float) -> str:
+    a2, a3, a4 = arm.a2, arm.a3, arm.a4
     x, y, z = position
     wx = np.hypot(x, y) - a4 * np.cos(pitch)
-    wz = z - robot.dh[0, 2] - a4 * np.sin(pitch)
+    wz = z - arm.shoulder_height - a4 * np.sin(pitch)
     dist = np.hypot(wx, wz)
     outside = dist - (a2 + a3) if dist > a2 + a3 else abs(a2 - a3) - dist
     return (f"position {_fmt(position)} m with pitch {pitch:.3f} rad lies {outside:.3f} m outside the "

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .chain import RigidChain, dh_chain
 from .config import RobotConfig, load_config
 from .drive import DriveLimits
 from .springs import Spring, spring_from_config
@@ -29,14 +30,6 @@ def _frozen(a) -> np.ndarray:
     return a
 
 
-def dh_transform(a: float, alpha: float, d: float, theta: float = 0.0) -> pin.SE3:
-    """Standard DH link transform ``Rz(theta) Tz(d) Tx(a) Rx(alpha)``."""
-    rz = pin.SE3(pin.utils.rotate("z", theta), np.zeros(3))
-    tz = pin.SE3(np.eye(3), np.array([0.0, 0.0, d]))
-    tx = pin.SE3(pin.utils.rotate("x", alpha), np.array([a, 0.0, 0.0]))
-    return rz * tz * tx
-
-
 @dataclass(frozen=True, eq=False)
 class RobotModel:
     """An n-joint serial revolute arm with one series-elastic actuator per joint.
@@ -45,7 +38,8 @@ class RobotModel:
     """
 
     name: str
-    dh: np.ndarray                  # (n, 4): a [m], alpha [rad], d [m], theta_offset [rad]
+    joint_placements: np.ndarray    # (n, 4, 4): joint frame at q = 0 in the previous one's; z = axis
+    tip_frame: np.ndarray           # (4, 4): the tip (payload point) in the last joint frame
     joint_names: tuple[str, ...]
     q_lower: np.ndarray             # joint limits [rad]
     q_upper: np.ndarray
@@ -106,11 +100,10 @@ class RobotModel:
         """Spring stiffness at zero deflection [Nm/rad]."""
         return _frozen([s.stiffness(0.0) for s in self.springs])
 
-    @cached_property
+    @property
     def tip_placement(self) -> pin.SE3:
-        """The tip frame (DH frame n, payload point) in the last joint frame."""
-        a, alpha, d, _ = self.dh[-1]
-        return dh_transform(a, alpha, d)
+        """The tip frame (payload point) in the last joint frame."""
+        return pin.SE3(self.tip_frame)
 
     # ------------------------------------------------------------------ Pinocchio models
     def pin_model(self, payload: float = 0.0) -> tuple[pin.Model, pin.Data]:
@@ -121,9 +114,8 @@ class RobotModel:
             model.gravity = pin.Motion(self.gravity_vector, np.zeros(3))
             parent = 0
             for i in range(self.n):
-                a, alpha, d, offset = self.dh[i - 1] if i > 0 else (0.0, 0.0, 0.0, 0.0)
-                placement = dh_transform(a, alpha, d) * dh_transform(0, 0, 0, self.dh[i, 3])
-                jid = model.addJoint(parent, pin.JointModelRZ(), placement, self.joint_names[i],
+                jid = model.addJoint(parent, pin.JointModelRZ(), pin.SE3(self.joint_placements[i]),
+                                     self.joint_names[i],
                                      max_effort=np.full(1, self.max_torque),
                                      max_velocity=np.full(1, self.max_joint_speed[i]),
                                      min_config=self.q_lower[i:i + 1], max_config=self.q_upper[i:i + 1])
@@ -304,8 +296,14 @@ def pitch_from_rotation(rot: np.ndarray, gravity: np.ndarray) -> float:
     return float(np.arctan2(x_axis @ up, x_axis @ outward / np.linalg.norm(outward)))
 
 
-def robot_from_config(cfg: RobotConfig) -> RobotModel:
-    """Turn a validated robot config into a :class:`RobotModel`."""
+def robot_from_config(cfg: RobotConfig, config_file: str | Path = "robot.yaml") -> RobotModel:
+    """Turn a validated robot config into a :class:`RobotModel`; ``cfg.urdf`` is read relative
+    to the folder of ``config_file``, which error messages name."""
+    from .urdf import urdf_chain
+
+    config_file = Path(config_file)
+    chain: RigidChain = (urdf_chain(config_file.parent / cfg.urdf, cfg, str(config_file)) if cfg.urdf
+                         else dh_chain(cfg))
     joints = cfg.joints
     n = len(joints)
     motors = [j.motor or cfg.motor for j in joints]
@@ -314,14 +312,16 @@ def robot_from_config(cfg: RobotConfig) -> RobotModel:
         coupling[c.joint - 1, c.over_joint - 1] = c.deflection_pulley_radius / c.joint_pulley_radius
     return RobotModel(
         name=cfg.name,
-        dh=_frozen([[j.dh.a, j.dh.alpha, j.dh.d, j.dh.theta_offset] for j in joints]),
+        joint_placements=_frozen(chain.placements),
+        tip_frame=_frozen(chain.tip_frame),
         joint_names=tuple(j.name for j in joints),
-        q_lower=_frozen([j.limits.lower for j in joints]),
-        q_upper=_frozen([j.limits.upper for j in joints]),
-        link_mass=_frozen([j.link.mass for j in joints]),
-        link_com=_frozen([j.link.com for j in joints]),
-        link_inertia=_frozen([j.link.inertia_matrix() for j in joints]),
-        joint_friction=_frozen([j.friction for j in joints]),
+        q_lower=_frozen(chain.lower),
+        q_upper=_frozen(chain.upper),
+        link_mass=_frozen(chain.mass),
+        link_com=_frozen(chain.com),
+        link_inertia=_frozen(chain.inertia),
+        joint_friction=_frozen([chain.friction[i] if j.friction is None else j.friction
+                                for i, j in enumerate(joints)]),
         springs=tuple(spring_from_config(j.spring) for j in joints),
         max_deflection=_frozen([j.max_deflection for j in joints]),
         gear_ratio=_frozen([j.gear.ratio for j in joints]),
@@ -343,5 +343,5 @@ def robot_from_config(cfg: RobotConfig) -> RobotModel:
 
 
 def load_robot(path: str | Path) -> RobotModel:
-    """Load and validate a robot config (YAML) into a :class:`RobotModel`."""
-    return robot_from_config(load_config(path, RobotConfig))
+    """Load and validate a robot config (YAML, DH joints or a URDF) into a :class:`RobotModel`."""
+    return robot_from_config(load_config(path, RobotConfig), path)

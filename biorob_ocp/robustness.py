@@ -23,6 +23,7 @@ from .errors import ConfigError
 from .files import PlannedMotion, atomic_directory, write_json
 from .names import Method
 from .planner import plan, plan_summary, write_plan
+from .report import write_report
 from .task import Task
 
 CHUNK = 8   # samples per Dask task
@@ -219,7 +220,7 @@ class Robustness:
 def robustness(task: Task, out: Path, methods: list[Method] = tuple(Method), samples: int = 256, seed: int = 0,
                scheduler: str | None = None, progress: bool = False) -> Robustness:
     """Plan each method (nominal), run it on ``samples`` plants drawn with ``seed``, and write
-    ``out/`` all or nothing: ``robustness.json``, ``robustness.md``, histograms, each method's plan
+    ``out/`` all or nothing: ``robustness.json``, ``robustness.md``, histograms, ``report.html``, each method's plan
     and its worst plant as a scenario file (``<method>/worst_sample.yaml``, for ``check --scenario``)."""
     if samples < 1:
         raise ConfigError("--samples", "samples", f"{samples} samples", "give at least 1")
@@ -242,4 +243,5 @@ def robustness(task: Task, out: Path, methods: list[Method] = tuple(Method), sam
         write_json(tmp / "robustness.json", data)
         (tmp / "robustness.md").write_text(robustness_markdown(data))
         write_histograms(results, tmp)
+        write_report(tmp, task, f"Robustness on {samples} plants: {task.path.name}", robustness_markdown(data))
     return Robustness(data)

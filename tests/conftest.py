@@ -38,6 +38,15 @@ def plan_optimal_variant(text: str, out):
 
 
 @pytest.fixture(scope="session")
+def compared(tmp_path_factory):
+    """``biorob-ocp compare`` on the default task: its folder and the finished process."""
+    out = tmp_path_factory.mktemp("compare") / "out"
+    result = run_cli("compare", TASK, "--out", out, "--quiet")
+    assert result.returncode == 0, result.stderr
+    return out, result
+
+
+@pytest.fixture(scope="session")
 def robot():
     return load_robot(ROBOT_CONFIG)
 

@@ -9,18 +9,8 @@ import pytest
 from conftest import run_cli as _run_cli, ROOT, TASK
 
 
-
-
 def run_quiet(*args):
     return _run_cli(*args, "--quiet")
-
-
-@pytest.fixture(scope="module")
-def compared(tmp_path_factory):
-    out = tmp_path_factory.mktemp("compare") / "out"
-    result = run_quiet("compare", TASK, "--out", out)
-    assert result.returncode == 0, result.stderr
-    return out, result
 
 
 def test_compare_writes_the_contract(compared):

@@ -1,4 +1,5 @@
-"""The robot config schema: DH joints, link inertias, springs, gears, motors, drive, couplings."""
+"""The robot config schema: DH joints (or a URDF), link inertias, springs, gears, motors, drive,
+couplings."""
 
 from __future__ import annotations
 
@@ -114,11 +115,14 @@ class Drive(Strict):
 
 
 class Joint(Strict):
+    """One series-elastic joint. With ``urdf:`` the rigid data (``dh``, ``limits``, ``link``) come
+    from the URDF joint of the same ``name``; ``friction`` [Nms/rad] defaults to its damping."""
+
     name: str
-    dh: DH
-    limits: JointRange
-    link: Link
-    friction: NonNegative = 0.0
+    dh: DH | None = None
+    limits: JointRange | None = None
+    link: Link | None = None
+    friction: NonNegative | None = None
     spring: SpringConfig
     max_deflection: Positive
     gear: Gear
@@ -134,15 +138,36 @@ class Coupling(Strict):
     joint_pulley_radius: Positive
 
 
+RIGID_FIELDS = ("dh", "limits", "link")
+
+
 class RobotConfig(Strict):
+    """A robot: DH joints listed here, or ``urdf`` (a path relative to this file) for the rigid
+    chain with ``tip_link`` its payload point (default: the chain's last link)."""
+
     name: str
     source: str = ""
+    urdf: str | None = None
+    tip_link: str | None = None
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     motor: Motor
     drive: Drive
     joints: list[Joint] = Field(min_length=1)
     couplings: list[Coupling] = []
     default_payload: NonNegative = 0.0
+
+    @model_validator(mode="after")
+    def _rigid_data_once(self):
+        for k, joint in enumerate(self.joints):
+            for name in RIGID_FIELDS:
+                given = getattr(joint, name) is not None
+                if self.urdf and given:
+                    raise FieldProblem(f"joints[{k}].{name}", f"comes from the URDF {self.urdf}; remove it here")
+                if not self.urdf and not given:
+                    raise FieldProblem(f"joints[{k}].{name}", "missing; add it (or name a urdf: file)")
+        if self.tip_link and not self.urdf:
+            raise FieldProblem("tip_link", "names a URDF link but no urdf: is given; add urdf: or remove it")
+        return self
 
     @model_validator(mode="after")
     def _couplings_exist(self):

@@ -1,0 +1,87 @@
+"""The animation and the report: self-contained HTML, drawn by a real browser (headless Chromium)
+without a JavaScript error, and the 3-D picture changes along the timeline."""
+
+import io
+import os
+import re
+import shutil
+
+import numpy as np
+import pytest
+
+from biorob_ocp.animation import UrdfArm
+from conftest import run_cli
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+# .ci/run installs Chromium and sets this: there the browser test must run, never skip
+BROWSER_REQUIRED = os.environ.get("BIOROB_OCP_BROWSER_TEST") == "required"
+
+
+def test_arm_drawn_from_the_urdf_ends_at_the_tip(robot, rng):
+    arm = UrdfArm(robot)
+    for _ in range(5):
+        q = rng.uniform(robot.q_lower, robot.q_upper)
+        points = arm.points(q)
+        np.testing.assert_allclose(points[-1], robot.tip_position(q), atol=1e-12)
+        assert points.shape == (robot.n + 2, 3)
+
+
+def test_report_is_one_offline_page(compared):
+    out, result = compared
+    page = (out / "report.html").read_text()
+    assert "report -> " in result.stdout
+    assert not re.search(r"<script[^>]+src=", page)  # no script fetched (the browser test watches requests)
+    assert page.count("<img ") == 4 and page.count('src="data:image/png;base64,') == 4
+    assert "<th>method</th>" in page and "<td>optimal</td>" in page and "<td>shaped</td>" in page
+    assert '"frames"' in page or "Plotly.addFrames" in page
+
+
+def test_animate_refuses_a_folder_without_plans(tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = run_cli("animate", tmp_path / "empty", "--out", tmp_path / "a.html")
+    assert result.returncode == 2 and not (tmp_path / "a.html").exists()
+    assert result.stderr.startswith(f"error: {tmp_path / 'empty'}: <folder>: no plan in it") and \
+        len(result.stderr.splitlines()) == 1
+
+
+def _picture(png: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+
+
+@pytest.mark.skipif(not CHROMIUM and not BROWSER_REQUIRED, reason="no chromium (.ci/run installs it)")
+def test_animation_plays_in_headless_chromium(compared, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    out, _ = compared
+    page_file = tmp_path / "animation.html"
+    result = run_cli("animate", out, "--out", page_file)
+    assert result.returncode == 0, result.stderr
+    errors = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"])  # WebGL without a GPU
+        page = browser.new_page(viewport={"width": 1100, "height": 760})
+        page.on("pageerror", lambda e: errors.append(f"pageerror: {e}"))
+        page.on("console", lambda m: errors.append(f"console: {m.text}") if m.type == "error" else None)
+        page.on("request", lambda r: errors.append(f"fetched {r.url}") if not r.url.startswith(("file:", "data:"))
+                else None)
+        page.goto(page_file.as_uri())
+        page.wait_for_selector("#animation canvas", timeout=60_000)
+        names = page.evaluate("() => document.getElementById('animation')._transitionData._frames.map(f => f.name)")
+        assert len(names) > 50
+        box = page.locator("#animation canvas").first.bounding_box()
+        scene = dict(box, height=box["height"] * 0.8)  # the 3-D scene, above the timeline's widgets
+        shots = []
+        for name in (names[0], names[len(names) // 3]):
+            page.evaluate("(n) => Plotly.animate('animation', [n], {frame: {duration: 0, redraw: true}, "
+                          "transition: {duration: 0}, mode: 'immediate'})", name)
+            page.wait_for_timeout(1000)
+            shots.append(_picture(page.screenshot(clip=scene)))
+        browser.close()
+    assert not errors, errors
+    for shot in shots:
+        assert shot.std() > 5 and np.mean(shot < 250) > 0.2, "the 3-D canvas is blank"  # axes, table, arms
+    moved = np.mean(np.abs(shots[0] - shots[1]) > 30)
+    assert moved > 0.002, f"only {moved:.4%} of the pixels changed between the two times"
