@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import plotly.graph_objects as go
+import plotly.io as pio
 from plotly.colors import qualitative
 
 from .errors import ConfigError
@@ -115,9 +116,10 @@ def _at(t: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(times, t, values[:, j]) for j in range(values.shape[1])])
 
 
-def _line(points: np.ndarray, **style) -> go.Scatter3d:
+def _line(points: np.ndarray, **style) -> dict:
+    """A scatter3d trace as plain data (frames are many: plotly's validation is skipped for them)."""
     p = np.round(points, 4)
-    return go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], **style)
+    return dict(type="scatter3d", x=p[:, 0].tolist(), y=p[:, 1].tolist(), z=p[:, 2].tolist(), **style)
 
 
 def _still_traces(task: Task, arm: UrdfArm, motions: list[MethodMotion], colors: list[str]) -> list:
@@ -153,8 +155,9 @@ def _moving_traces(arm: UrdfArm, motions: list[MethodMotion], colors: list[str],
     return traces
 
 
-def animation_figure(task: Task, motions: list[MethodMotion]) -> go.Figure:
-    """The plotly figure: still scene, one animated arm (and ghost) per method, a timeline."""
+def animation_figure(task: Task, motions: list[MethodMotion]) -> dict:
+    """The plotly figure (as a dict): still scene, one animated arm (and ghost) per method, a
+    timeline. The still part and the layout are validated by plotly, the frames are plain data."""
     arm = UrdfArm(task.robot)
     colors = [qualitative.Plotly[i % len(qualitative.Plotly)] for i in range(len(motions))]
     end = max(m.end for m in motions)
@@ -164,10 +167,10 @@ def animation_figure(task: Task, motions: list[MethodMotion]) -> go.Figure:
     still = _still_traces(task, arm, motions, colors)
     first = _moving_traces(arm, motions, colors, 0, plan_at, ghost_at)
     moving = list(range(len(still), len(still) + len(first)))
-    frames = [go.Frame(name=f"{t:.2f}", traces=moving, data=_moving_traces(arm, motions, colors, k, plan_at, ghost_at))
+    frames = [dict(name=f"{t:.2f}", traces=moving, data=_moving_traces(arm, motions, colors, k, plan_at, ghost_at))
               for k, t in enumerate(times)]
     step = dict(frame=dict(duration=1000 / FRAME_RATE, redraw=True), transition=dict(duration=0), mode="immediate")
-    fig = go.Figure(data=still + first, frames=frames)
+    fig = go.Figure(data=still + first)
     fig.update_layout(
         title=f"{task.robot.name}: {task.path.name} ({', '.join(m.method for m in motions)})",
         scene=dict(aspectmode="data", xaxis_title="x [m]", yaxis_title="y [m]", zaxis_title="z [m]",
@@ -178,12 +181,12 @@ def animation_figure(task: Task, motions: list[MethodMotion]) -> go.Figure:
                                    dict(label="pause", method="animate",
                                         args=[[None], {**step, "frame": {"duration": 0, "redraw": False}}])])],
         sliders=[dict(active=0, x=0.15, len=0.83, y=0.02, yanchor="bottom", currentvalue=dict(prefix="t = ", suffix=" s"),
-                      steps=[dict(label=f.name, method="animate", args=[[f.name], step]) for f in frames])],
+                      steps=[dict(label=f["name"], method="animate", args=[[f["name"]], step]) for f in frames])],
     )
-    return fig
+    return {**fig.to_plotly_json(), "frames": frames}
 
 
-def animate(folder: str | Path, task_file: str | Path | None = None) -> go.Figure:
+def animate(folder: str | Path, task_file: str | Path | None = None) -> dict:
     """The animation of the runs in ``folder``.
 
     Raises
@@ -204,6 +207,7 @@ def animate(folder: str | Path, task_file: str | Path | None = None) -> go.Figur
     return animation_figure(task, motions)
 
 
-def figure_html(fig: go.Figure, full_html: bool = True) -> str:
+def figure_html(figure: dict, full_html: bool = True) -> str:
     """The figure as HTML with plotly's JavaScript embedded: opens offline, no CDN."""
-    return fig.to_html(include_plotlyjs=True, full_html=full_html, auto_play=False, div_id="animation")
+    return pio.to_html(figure, validate=False, include_plotlyjs=True, full_html=full_html, auto_play=False,
+                       div_id="animation")

@@ -67,6 +67,41 @@ def _cmd_animate(args) -> int:
     return ExitCode.OK
 
 
+def _cmd_experiment(args) -> int:
+    from .experiment import design_experiment, write_experiment
+    from .model import load_robot
+
+    robot = load_robot(args.config)
+    experiment = design_experiment(robot, args.payload, args.seed)
+    target = write_experiment(experiment, Path(args.config), Path(args.out))
+    print(f"experiment: {len(experiment.poses)} poses (condition number {experiment.condition_number:.1f}), "
+          f"test payload {experiment.test_payload:g} kg, {experiment.duration:.1f} s -> {target}")
+    return ExitCode.OK
+
+
+def _cmd_identify(args) -> int:
+    import yaml
+
+    from .files import atomic_directory, write_json, write_text_atomic
+    from .identification import find_rests, fitted_config, identify, read_log, report, report_markdown
+    from .model import load_robot
+
+    prior = load_robot(args.config)
+    logs = [read_log(path, prior.n) for path in args.logs]
+    ident = identify(prior, logs)
+    out = Path(args.out)
+    write_text_atomic(out, "# identified by biorob-ocp identify\n" + yaml.safe_dump(fitted_config(Path(args.config),
+                                                                                                   ident, out)))
+    data = report(ident, [r for log in logs for r in find_rests(log)])
+    if args.report:
+        with atomic_directory(Path(args.report)) as tmp:
+            write_json(tmp / "identification.json", data)
+            (tmp / "identification.md").write_text(report_markdown(data))
+    print(report_markdown(data))
+    print(f"fitted robot -> {out}")
+    return ExitCode.OK
+
+
 def _cmd_plan(args) -> int:
     from .planner import plan, write_plan
     from .task import load_task
@@ -188,6 +223,23 @@ def build_parser() -> argparse.ArgumentParser:
     animating.add_argument("--out", required=True, help="the HTML file to write")
     animating.add_argument("--task", help="the task config; default: the one the plans name")
     animating.set_defaults(run=_cmd_animate)
+
+    experiment = sub.add_parser("experiment", help="design an identification experiment: DIR/experiment/"
+                                "trajectory.csv (rests at spread poses, a dynamic excitation), task.yaml")
+    experiment.add_argument("config", help="robot config (YAML)")
+    experiment.add_argument("--out", required=True, help="output folder")
+    experiment.add_argument("--payload", type=float, help="test payload [kg] held in the second half; "
+                            "default: the robot's default_payload")
+    experiment.add_argument("--seed", type=int, default=0, help="seed of the candidate poses (default 0)")
+    experiment.set_defaults(run=_cmd_experiment)
+
+    identifying = sub.add_parser("identify", help="fit springs, gravity, payload and friction to logs; "
+                                 "write a complete robot config")
+    identifying.add_argument("config", help="the prior robot config (YAML)")
+    identifying.add_argument("logs", nargs="+", help="logs with the columns t, q1.., theta1.., tau_m1.., payload_kg")
+    identifying.add_argument("--out", required=True, help="the fitted robot config to write (YAML)")
+    identifying.add_argument("--report", help="also write identification.json and .md into this folder")
+    identifying.set_defaults(run=_cmd_identify)
 
     def batch(name, help_text, run):
         command = sub.add_parser(name, help=help_text)

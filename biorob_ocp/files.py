@@ -78,12 +78,13 @@ class PlannedMotion:
                              at(self.payload))
 
 
-def read_trajectory_csv(path: str | Path, n: int) -> PlannedMotion:
-    """Read a trajectory CSV (payload zero when its column is absent).
+def read_columns(path: str | Path, required: list[str]) -> dict[str, np.ndarray]:
+    """The columns of a CSV with a header line, by name; ``required`` ones must be there and
+    finite, and ``t`` strictly increasing.
 
     Raises
     ------
-    ConfigError  missing columns, NaN, or time not strictly increasing.
+    ConfigError  no such file, not numeric, a missing column, NaN, time not strictly increasing.
     """
     path = Path(path)
     try:
@@ -94,24 +95,34 @@ def read_trajectory_csv(path: str | Path, n: int) -> PlannedMotion:
         raise ConfigError(str(path), "<file>", "no such file", "check the path") from None
     except ValueError as exc:
         raise ConfigError(str(path), "<rows>", f"not a numeric CSV ({exc})", "check the rows") from None
-    required = [c for c in trajectory_columns(n) if c != "payload_kg"]
     missing = [c for c in required if c not in header]
     if missing:
-        raise ConfigError(str(path), missing[0], "column missing",
-                          f"the CSV needs the columns {', '.join(required)}")
+        raise ConfigError(str(path), missing[0], "column missing", f"the CSV needs the columns {', '.join(required)}")
     if data.shape[1] != len(header):
         raise ConfigError(str(path), "<rows>", "rows and header differ in length", "check the CSV")
     col = {name: data[:, i] for i, name in enumerate(header)}
     for name in required:
         bad = ~np.isfinite(col[name])
         if bad.any():
-            raise ConfigError(str(path), name, f"not a number in row {int(np.argmax(bad)) + 2}",
-                              "give finite values")
-    if data.shape[0] < 2 or np.any(np.diff(col["t"]) <= 0):
-        raise ConfigError(str(path), "t", "time is not strictly increasing", "sort the rows by time")
+            raise ConfigError(str(path), name, f"not a number in row {int(np.argmax(bad)) + 2}", "give finite values")
+    backwards = np.diff(col["t"]) <= 0
+    if data.shape[0] < 2 or backwards.any():
+        row = int(np.argmax(backwards)) + 3 if backwards.any() else 2
+        raise ConfigError(str(path), "t", f"time is not strictly increasing (row {row})", "sort the rows by time")
+    return col
+
+
+def read_trajectory_csv(path: str | Path, n: int) -> PlannedMotion:
+    """Read a trajectory CSV (payload zero when its column is absent).
+
+    Raises
+    ------
+    ConfigError  see :func:`read_columns`.
+    """
+    col = read_columns(path, [c for c in trajectory_columns(n) if c != "payload_kg"])
     groups = {p: np.column_stack([col[f"{p}{i + 1}"] for i in range(n)])
               for p in ("q", "dq", "theta", "dtheta", "tau_m")}
-    return PlannedMotion(col["t"], **groups, payload=col.get("payload_kg", np.zeros(data.shape[0])))
+    return PlannedMotion(col["t"], **groups, payload=col.get("payload_kg", np.zeros(col["t"].size)))
 
 
 def write_text_atomic(path: Path, text: str) -> None:
@@ -122,6 +133,9 @@ def write_text_atomic(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # as a plain open() would make it
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -42,6 +42,10 @@ class CubicSpring:
         """Local stiffness d tau / d d [Nm/rad]."""
         return self.k1 + 3.0 * self.k3 * d**2
 
+    def scaled(self, factor: float) -> CubicSpring:
+        """The spring with its torque times ``factor``."""
+        return CubicSpring(self.k1 * factor, self.k3 * factor)
+
 
 @dataclass(frozen=True)
 class TableSpring:
@@ -81,6 +85,10 @@ class TableSpring:
 
     def energy(self, d):
         return _piecewise(self._forward.antiderivative(), d) - float(self._forward.antiderivative()(0.0))
+
+    def scaled(self, factor: float) -> TableSpring:
+        """The spring with its torque times ``factor``."""
+        return TableSpring(self.deflection_samples, tuple(t * factor for t in self.torque_samples))
 
 
 Spring = CubicSpring | TableSpring

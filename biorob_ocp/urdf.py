@@ -27,9 +27,6 @@ and the elastic model in the ``biorob:`` extension element that URDF parsers ign
 
 from __future__ import annotations
 
-import contextlib
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -40,6 +37,7 @@ import pinocchio as pin
 from .chain import RigidChain
 from .config import RobotConfig
 from .errors import ConfigError
+from .native import captured_stderr
 from .springs import CubicSpring
 
 if TYPE_CHECKING:
@@ -53,21 +51,6 @@ TIP_RADIUS = 0.025     # [m] gripper marker
 
 
 # ---------------------------------------------------------------------------------------- in
-@contextlib.contextmanager
-def _captured_stderr(sink: list[str]):
-    """Collect what C++ code writes to file descriptor 2 (urdfdom prints its errors there)."""
-    with tempfile.TemporaryFile(mode="w+") as tmp:
-        saved = os.dup(2)
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            tmp.seek(0)
-            sink.append(tmp.read())
-
-
 def _parse(path: Path) -> pin.Model:
     if not path.is_file():
         raise ConfigError(str(path), "<file>", "no such URDF file", "check the urdf: path (relative to the robot config)")
@@ -75,9 +58,8 @@ def _parse(path: Path) -> pin.Model:
         ET.parse(path)
     except ET.ParseError as exc:
         raise ConfigError(str(path), f"line {exc.position[0]}", "not well-formed XML", "fix the syntax") from None
-    printed: list[str] = []
     try:
-        with _captured_stderr(printed):
+        with captured_stderr() as printed:
             return pin.buildModelFromUrdf(str(path))
     except (ValueError, RuntimeError):
         reason = next((line.split("Error:", 1)[1].strip() for line in printed[0].splitlines() if "Error:" in line),

@@ -1,4 +1,4 @@
-"""``simulation.csv`` and ``metrics.json`` of a closed-loop run."""
+"""``simulation.csv``, ``log.csv`` and ``metrics.json`` of a closed-loop run."""
 
 from __future__ import annotations
 
@@ -28,9 +28,21 @@ def simulation_table(sim: Simulation) -> np.ndarray:
                             sim.reference.q[:count], sim.reference.theta[:count]])
 
 
+def log_columns(n: int) -> list[str]:
+    """``t, q1..qn, theta1..thetan, tau_m1..tau_mn, payload_kg``: what an arm's own log holds."""
+    return ["t", *(f"{prefix}{i + 1}" for prefix in ("q", "theta", "tau_m") for i in range(n)), "payload_kg"]
+
+
+def log_table(sim: Simulation) -> np.ndarray:
+    """The run as the arm would log it: encoder readings (noise and resolution of the scenario),
+    the drive's torque (current times the nominal constant) and the payload the plan assumes."""
+    return np.column_stack([sim.t, sim.measured, sim.drive_torque, sim.planned_payload])
+
+
 def write_simulation(sim: Simulation, metrics: dict, target: Path) -> Path:
-    """Write ``target/simulation.csv`` and ``target/metrics.json``, all or nothing."""
+    """Write ``target/simulation.csv``, ``log.csv`` and ``metrics.json``, all or nothing."""
     with atomic_directory(Path(target)) as tmp:
         write_csv(tmp / "simulation.csv", simulation_columns(sim.tau_m.shape[1]), simulation_table(sim))
+        write_csv(tmp / "log.csv", log_columns(sim.tau_m.shape[1]), log_table(sim))
         write_json(tmp / "metrics.json", metrics)
     return Path(target)

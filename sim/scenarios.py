@@ -3,6 +3,8 @@ does not know about."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from biorob_ocp.config import ScenarioConfig, TorquePulse, load_config
@@ -52,6 +54,21 @@ def plant_factors(robot: RobotModel, scenario: ScenarioConfig) -> np.ndarray:
     n = robot.n
     return np.concatenate([_per_joint(scenario, "link_mass_factor", n), _per_joint(scenario, "stiffness_factor", n),
                            [scenario.friction_factor, scenario.motor_constant_factor]])
+
+
+def perturbed_robot(robot: RobotModel, scenario: ScenarioConfig) -> RobotModel:
+    """The robot with the scenario's model errors built in (link masses and inertias, springs,
+    friction, motor constants): a plant of its own, e.g. the true arm beside an identified model.
+    Simulated with the nominal scenario, it moves as ``robot`` does in ``scenario``."""
+    n = robot.n
+    factors = plant_factors(robot, scenario)
+    mass, stiffness, friction, motor = factors[:n], factors[n:2 * n], factors[2 * n], factors[2 * n + 1]
+    return dataclasses.replace(
+        robot, link_mass=robot.link_mass * mass, link_inertia=robot.link_inertia * mass[:, None, None],
+        springs=tuple(s.scaled(f) for s, f in zip(robot.springs, stiffness)),
+        joint_friction=robot.joint_friction * friction, gear_friction=robot.gear_friction * friction,
+        rotor_friction=robot.rotor_friction * friction, torque_constant=robot.torque_constant * motor,
+        speed_constant=robot.speed_constant * motor)
 
 
 def external_torque(scenario: ScenarioConfig, t: np.ndarray, n: int) -> np.ndarray:

@@ -33,15 +33,17 @@ def _coriolis_transpose(robot: RobotModel) -> ca.Function:
 
 
 @lru_cache(maxsize=16)
-def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: float, observer: bool = False
-                     ) -> ca.Function:
-    """``(s, p) -> (s_next, y)`` for one control period of the plant ``robot`` times its factors.
+def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: float, observer: bool = False,
+                     plant: RobotModel | None = None) -> ca.Function:
+    """``(s, p) -> (s_next, y)`` for one control period of the controller on ``robot`` and the
+    plant ``plant`` (default: ``robot``) times its factors.
 
     s = (x (4n), measured q and theta of the previous period (2n), integral of the q error (n),
     the momentum observer's integral (n));
     p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (5n), tau_ext, plant payload, noise (2n),
     planned payload, observer gain [1/s], plant factors (2n + 2, :func:`~.scenarios.plant_factors`));
-    y = (applied torque, commanded torque, estimated link disturbance).
+    y = (applied torque, commanded torque, estimated link disturbance, the drive's torque (after
+    saturation, nominal motor constant), the encoder readings of q and theta (2n)).
 
     The drive converts the command with the nominal motor constant and saturates it (torque,
     current, voltage after the plant's back-EMF); the plant's motors deliver that times their
@@ -93,9 +95,10 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
     integral = integral + ca.if_else(saturated, 0, dt * (q_d - q_m))
     applied = motor_constant * delivered
 
-    x = rk4(lambda state: sym.plant_ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
+    plant_ode = (plant or robot).symbolic.plant_ode
+    x = rk4(lambda state: plant_ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
     return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured, integral, momentum_integral),
-                                                    ca.vertcat(applied, command, disturbance)],
+                                                    ca.vertcat(applied, command, disturbance, delivered, measured)],
                        ["s", "p"], ["s_next", "y"])
 
 
@@ -116,6 +119,9 @@ class Simulation:
     reference: ControlReference
     diverged: str = ""
     disturbance: np.ndarray | None = None   # the observer's estimate of the link disturbance [Nm]
+    measured: np.ndarray | None = None      # (N, 2n) encoder readings of q and theta [rad]
+    drive_torque: np.ndarray | None = None  # the drive's torque, as its current reads [Nm]
+    planned_payload: np.ndarray | None = None   # (N,) the payload the plan (and a log) assumes [kg]
 
     @property
     def q(self):
@@ -141,13 +147,15 @@ def extend_with_hold(motion: PlannedMotion, hold: float, dt: float) -> PlannedMo
     return on_grid
 
 
-def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, divergence_margin: float = 0.5
-             ) -> Simulation:
+def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, divergence_margin: float = 0.5,
+             plant: RobotModel | None = None) -> Simulation:
     """Run the closed loop along ``motion`` in ``scenario`` (see :mod:`sim.scenarios`).
 
-    The controller uses ``robot``; the plant is ``robot`` with the scenario's model errors. The
-    run starts at rest at the motion's first point with the plant's springs settled.
+    The controller uses ``robot``; the plant is ``plant`` (default: ``robot``, e.g. the true arm
+    beside an identified model) with the scenario's model errors. The run starts at rest at the
+    motion's first point with the plant's springs settled.
     """
+    plant = plant or robot
     dt = 1.0 / settings.rate_hz
     motion = extend_with_hold(motion, settings.hold_time, dt)
     n, steps = robot.n, motion.t.size
@@ -162,15 +170,17 @@ def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, diver
     params = np.column_stack([reference.q, reference.dq, reference.theta, reference.dtheta, reference.feedforward,
                               reference.gains.transpose(0, 2, 1).reshape(steps, -1), tau_ext, payload, noise,
                               motion.payload, np.full(steps, observer_gain), np.tile(factors, (steps, 1))])
-    x0 = rest_state(robot, motion.q[0], payload[0], factors)
+    x0 = rest_state(plant, motion.q[0], payload[0], factors)
     s0 = np.concatenate([x0, x0[:n], x0[2 * n:3 * n], np.zeros(2 * n)])
-    step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0)
+    step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0,
+                            None if plant is robot else plant)
     states, outputs = rollout(step, s0, params)
     x = states[:, :4 * n]
     stop, why = _divergence(robot, x, divergence_margin)
     keep = slice(0, stop)
     return Simulation(motion.t[keep], x[keep], outputs[keep, :n], outputs[keep, n:2 * n], tau_ext[keep],
-                      payload[keep], reference, why, outputs[keep, 2 * n:])
+                      payload[keep], reference, why, outputs[keep, 2 * n:3 * n], outputs[keep, 4 * n:6 * n],
+                      outputs[keep, 3 * n:4 * n], motion.payload[keep])
 
 
 CHUNK = 1000  # control steps per compiled rollout call

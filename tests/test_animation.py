@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from biorob_ocp.animation import UrdfArm
-from conftest import run_cli
+from conftest import ROOT, run_cli
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # .ci/run installs Chromium and sets this: there the browser test must run, never skip
@@ -85,3 +85,24 @@ def test_animation_plays_in_headless_chromium(compared, tmp_path):
         assert shot.std() > 5 and np.mean(shot < 250) > 0.2, "the 3-D canvas is blank"  # axes, table, arms
     moved = np.mean(np.abs(shots[0] - shots[1]) > 30)
     assert moved > 0.002, f"only {moved:.4%} of the pixels changed between the two times"
+
+
+def test_animate_reads_what_simulate_and_plan_wrote(tmp_path):
+    """A simulate folder gives the plan (its reference) with the closed loop as a ghost; a plan
+    folder the plan alone; a simulate folder names no task, so --task is asked for."""
+    from biorob_ocp.animation import animate
+
+    planar = ROOT / "configs" / "planar_pick_place.yaml"
+    assert run_cli("simulate", planar, "--method", "ruckig", "--out", tmp_path / "sim").returncode == 0
+    assert run_cli("plan", planar, "--method", "ruckig", "--out", tmp_path / "plan").returncode == 0
+    asked = run_cli("animate", tmp_path / "sim", "--out", tmp_path / "a.html")
+    assert asked.returncode == 2 and "pass --task CONFIG" in asked.stderr
+    simulated = animate(tmp_path / "sim", planar)
+    planned = animate(tmp_path / "plan", planar)
+    names = [trace["name"] for trace in simulated["frames"][-1]["data"]]
+    assert names == ["ruckig", "ruckig simulated"]
+    assert [trace["name"] for trace in planned["frames"][-1]["data"]] == ["ruckig"]
+    # the ghost is the closed loop: near the plan [m], not equal to it
+    gap = max(np.abs(np.subtract(*[np.array([t["x"], t["y"], t["z"]]) for t in frame["data"]])).max()
+              for frame in simulated["frames"])
+    assert 0 < gap < 0.02

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from biorob_ocp import Method, load_task, plan, simulate
+from biorob_ocp import Method, plan, simulate
 from biorob_ocp.config import UncertaintySet
 from biorob_ocp.robustness import sample_plants
 from conftest import ROOT, TASK, run_cli, run_cli_on_variant
@@ -107,6 +107,8 @@ def test_monte_carlo_on_a_dask_cluster_equals_the_serial_run(tmp_path, dask_sche
     for png in ("place_error_mm.png", "residual_oscillation_mm.png", "peak_motor_speed_rad_s.png",
                 "peak_motor_torque_nm.png"):
         assert (tmp_path / "remote" / png).stat().st_size > 5000
+    report = (tmp_path / "remote" / "report.html").read_text()
+    assert "<td>ruckig</td>" in report and report.count('<img alt=') == 4
 
     # the worst plant, as a scenario file, reproduces its figures through check
     worst = method["worst_sample"]

@@ -46,7 +46,8 @@ def test_energy_conserved_with_controller_and_friction_off(robot, rng):
     params = np.zeros((2000, N_PARAMS))  # no gains, no feed-forward, no external torque
     params[:, -10:] = 1.0
     states, outputs = rollout(step, s0, params)
-    assert np.all(outputs == 0.0)
+    assert np.all(outputs[:, :16] == 0.0)  # torques (applied, commanded, the drive's) and disturbance
+    np.testing.assert_array_equal(outputs[:, 16:], np.hstack([states[:, :4], states[:, 8:12]]))  # ideal encoders
     energy = np.array([free.energy(x) for x in states[::20, :16]])
     assert np.abs(energy - energy[0]).max() / abs(energy[0]) < 1e-6
     assert np.ptp(states[:, :4], axis=0).max() > 0.1  # it really moved

@@ -10,7 +10,7 @@ from biorob_ocp.kinematics import DifferentialIK, solve_ik
 from biorob_ocp.task import SegmentKind
 from biorob_ocp.filtered_cubic import filtered_cubic, knots_from_speed_rule, piecewise_cubic
 from biorob_ocp.trajectory import filter_derivatives
-from conftest import ROOT, TASK, run_cli, run_cli_on_variant
+from conftest import TASK, run_cli, run_cli_on_variant
 
 
 

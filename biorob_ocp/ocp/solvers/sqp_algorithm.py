@@ -20,15 +20,15 @@ accuracy that tightens with the KKT residual.
 from __future__ import annotations
 
 import logging
-import os
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 import osqp
 from scipy import sparse
+
+from ...native import captured_stderr
 
 log = logging.getLogger(__name__)
 _SOLVED = ("solved", "solved inaccurate")
@@ -86,19 +86,6 @@ def _usable(answer) -> bool:
     """OSQP solved the QP, or ran out of iterations: then its iterate is an inexact step, which
     the line search judges."""
     return answer.info.status in _SOLVED or answer.info.status == "maximum iterations reached"
-
-
-@contextmanager
-def _quiet_stderr():
-    """OSQP's C code prints to stderr when a KKT matrix is not quasi-definite, which we handle."""
-    saved = os.dup(2)
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 2)
-        try:
-            yield
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
 
 
 class _Pattern:
@@ -162,11 +149,11 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
     status, iteration, filter_ = "max_iterations", 0, []
     for iteration in range(1, s.max_iterations + 1):
         for _ in range(8):  # raise the penalty until the QP is convex for OSQP
-            with _quiet_stderr():
+            with captured_stderr():  # OSQP prints when a KKT matrix is not quasi-definite (handled)
                 qp.update(**qp_data(), **bounds(g))
             qp.update_settings(eps_abs=accuracy, eps_rel=accuracy)
             qp.warm_start(x=np.zeros(n), y=np.concatenate([lam_g, lam_x]))
-            with _quiet_stderr():
+            with captured_stderr():  # OSQP prints when a KKT matrix is not quasi-definite (handled)
                 answer = qp.solve(raise_error=False)
             if answer.info.status != "problem non convex":
                 break
@@ -203,7 +190,7 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
         ok, f_type, g_trial = acceptable(d, alpha)
         if not ok:  # second-order correction
             qp.update(**bounds(g_trial - J @ d))
-            with _quiet_stderr():
+            with captured_stderr():  # OSQP prints when a KKT matrix is not quasi-definite (handled)
                 correction = qp.solve(raise_error=False)
             if _usable(correction):
                 ok, f_type, _ = acceptable(correction.x, alpha)

@@ -1,0 +1,124 @@
+"""Identification: an experiment designed for the prior, run on a perturbed plant (stiffness and
+masses off by up to 15 %, payload 30 % heavier) with quantised, noisy encoders; the fit must find
+the truth within its standard errors, and bad logs get one line and exit 2."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from biorob_ocp import load_robot
+from biorob_ocp.identification import _first_moments, _scales, identifiable_basis
+from biorob_ocp.sim.scenarios import perturbed_robot
+from biorob_ocp.config import ScenarioConfig
+from conftest import ROBOT_CONFIG, run_cli
+
+PLANT = {"link_mass_factor": {1: 1.1, 2: 0.87, 3: 1.15, 4: 0.88},
+         "stiffness_factor": {1: 0.9, 2: 1.12, 3: 0.86, 4: 1.15}, "payload_factor": 1.3}
+
+
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory):
+    """experiment -> simulate on the perturbed plant (log.csv) -> identify, through the CLI."""
+    root = tmp_path_factory.mktemp("identification")
+    (root / "plant.yaml").write_text(yaml.safe_dump(PLANT))
+    steps = [("experiment", ROBOT_CONFIG, "--out", root),
+             ("simulate", root / "experiment" / "task.yaml", "--trajectory", root / "experiment" / "trajectory.csv",
+              "--scenario", root / "plant.yaml", "--out", root / "run"),
+             ("identify", ROBOT_CONFIG, root / "run" / "trajectory" / "plant" / "log.csv", "--out",
+              root / "fitted.yaml", "--report", root / "report")]
+    for step in steps:
+        result = run_cli(*step)
+        assert result.returncode == 0, result.stderr
+    return root, json.loads((root / "report" / "identification.json").read_text())
+
+
+def test_experiment_is_identifying_and_within_the_motor_limits(identified, robot):
+    root, _ = identified
+    design = json.loads((root / "experiment" / "experiment.json").read_text())
+    assert len(design["poses"]) == 10 and design["condition_number"] < 20
+    table = np.loadtxt(root / "experiment" / "trajectory.csv", delimiter=",", skiprows=1)
+    n = robot.n
+    tau, dtheta = table[:, 1 + 4 * n:1 + 5 * n], table[:, 1 + 3 * n:1 + 4 * n]
+    assert np.abs(tau).max() <= robot.max_torque
+    assert np.all(np.abs(robot.motor_speed(dtheta)) <= robot.max_motor_speed)
+    assert np.all(np.abs(robot.motor_voltage(tau, dtheta)) <= robot.supply_voltage)
+    assert design["duration_s"] == pytest.approx(table[-1, 0])
+
+
+def _truth(robot):
+    return perturbed_robot(robot, ScenarioConfig(**PLANT))
+
+
+def test_springs_and_payload_recovered_within_their_standard_errors(identified, robot):
+    _, data = identified
+    truth = _truth(robot)
+    for name, spring in zip(robot.joint_names, truth.springs):
+        for key, value in (("k1", spring.k1), ("k3", spring.k3)):
+            fit = data["parameters"][f"{key} {name}"]
+            assert abs(fit["value"] - value) <= 3 * fit["standard_error"], (key, name, fit, value)
+    payload = data["parameters"]["payload factor"]
+    assert abs(payload["value"] - PLANT["payload_factor"]) <= 3 * payload["standard_error"] + 1e-3
+    for name in robot.joint_names[1:]:  # the pitch springs carry gravity: within 4 % (measured: 3.2 % at most)
+        fit = data["parameters"][f"k1 {name}"]
+        truth_k1 = truth.springs[robot.joint_names.index(name)].k1
+        assert abs(fit["value"] / truth_k1 - 1) < 0.04
+
+
+def test_gravity_combinations_recovered_within_their_standard_errors(identified, robot):
+    """What gravity can show (the arm's structure decides) against the perturbed plant's values."""
+    _, data = identified
+    basis = identifiable_basis(robot, with_payload=True)
+    truth = _first_moments(_truth(robot))
+    truth[-1] = PLANT["payload_factor"]
+    expected = basis.T @ ((truth - _first_moments(robot)) / _scales(robot))
+    fit = data["gravity_combinations"]
+    np.testing.assert_array_less(np.abs(np.array(fit["value"]) - expected), 3 * np.array(fit["standard_error"]) + 1e-6)
+
+
+def test_fitted_model_predicts_the_rests_and_loads(identified, robot):
+    root, data = identified
+    tip = data["static_tip_error_mm"]
+    assert tip["prior"]["max"] > 10 and tip["fitted"]["max"] < 1.0  # measured: 27 mm and 0.74 mm
+    fitted = load_robot(root / "fitted.yaml")
+    truth = _truth(robot)
+    q = np.array([0.2, 1.0, -1.2, -0.6])
+    # the payload-free gravity of the pitch joints, the part of statics a plan needs
+    np.testing.assert_allclose(fitted.gravity(q)[1:], truth.gravity(q)[1:], rtol=0.02)
+    assert fitted.default_payload == pytest.approx(robot.default_payload * PLANT["payload_factor"], rel=1e-3)
+
+
+def _log_variant(root, tmp_path, edit):
+    lines = (root / "run" / "trajectory" / "plant" / "log.csv").read_text().splitlines()
+    path = tmp_path / "log.csv"
+    path.write_text("\n".join(edit(lines)) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("case, expected", [
+    ("missing column", "log.csv: tau_m2: column missing; the CSV needs the columns t, q1"),
+    ("time backwards", "log.csv: t: time is not strictly increasing (row 12)"),
+    ("NaN", "log.csv: q3: not a number in row 39"),
+    ("one rest", "log.csv: rests: 1 rests do not identify the gravity parameters"),
+])
+def test_bad_log_gets_one_line(identified, tmp_path, case, expected):
+    root, _ = identified
+    header_drop = lambda lines: [",".join(c for i, c in enumerate(l.split(",")) if i != 10) for l in lines]  # noqa: E731
+
+    def backwards(lines):
+        lines[11], lines[10] = lines[10], lines[11]
+        return lines
+
+    def nan(lines):
+        cells = lines[38].split(",")
+        cells[3] = "nan"
+        lines[38] = ",".join(cells)
+        return lines
+
+    edits = {"missing column": header_drop, "time backwards": backwards, "NaN": nan,
+             "one rest": lambda lines: lines[:3500]}  # the first rest (2 s) and a move
+    result = run_cli("identify", ROBOT_CONFIG, _log_variant(root, tmp_path, edits[case]), "--out", tmp_path / "f.yaml")
+    assert result.returncode == 2 and not (tmp_path / "f.yaml").exists()
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], result.stderr
