@@ -228,18 +228,29 @@ def _dynamic_samples(log: Log) -> slice:
     return slice(0, None, max(1, int(round(DYNAMIC_STEP_S / dt))))
 
 
-def fit_motor_side(robot: RobotModel, logs: list[Log]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per joint: (k1, k3, I_m, D_m) [or (table factor, I_m, D_m)] and their covariance."""
+def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per joint: (k1, k3, I_m, D_m) [or (table factor, I_m, D_m)] and their covariance. The
+    rests (averages, free of the filtered rates' lag) weigh as much as all samples together."""
     columns = [[] for _ in range(robot.n)]
     targets = [[] for _ in range(robot.n)]
+
+    def add(j, d, ddth, dth, tau, weight=1.0):
+        spring = robot.springs[j]
+        stiffness = [d, d**3] if isinstance(spring, CubicSpring) else [spring.torque(d)]
+        columns[j].append(weight * np.column_stack([*stiffness, ddth, dth]))
+        targets[j].append(weight * tau)
+
     for log in logs:
         pick = _dynamic_samples(log)
         d = _deflection(robot, log)[pick]
         dth, ddth = log.rates(log.theta, 1)[pick], log.rates(log.theta, 2)[pick]
-        for j, spring in enumerate(robot.springs):
-            stiffness = [d[:, j], d[:, j] ** 3] if isinstance(spring, CubicSpring) else [spring.torque(d[:, j])]
-            columns[j].append(np.column_stack([*stiffness, ddth[:, j], dth[:, j]]))
-            targets[j].append(log.tau_m[pick, j])
+        for j in range(robot.n):
+            add(j, d[:, j], ddth[:, j], dth[:, j], log.tau_m[pick, j])
+    samples = sum(c.shape[0] for c in columns[0])
+    d = np.array([r.theta - r.q - robot.coupling @ r.q for r in rests])
+    tau, zero = np.array([r.tau_m for r in rests]), np.zeros(len(rests))
+    for j in range(robot.n):
+        add(j, d[:, j], zero, zero, tau[:, j], np.sqrt(samples / len(rests)))
     return [_least_squares(np.vstack(c), np.concatenate(t))[:2] for c, t in zip(columns, targets)]
 
 
@@ -299,7 +310,7 @@ def identify(prior: RobotModel, logs: list[Log]) -> Identification:
     robot = _with_gravity(prior, gravity.values)
     estimates = []
     springs, gear_inertia, gear_friction = [], [], []
-    for j, (values, covariance) in enumerate(fit_motor_side(prior, logs)):
+    for j, (values, covariance) in enumerate(fit_motor_side(prior, logs, rests)):
         name, spring, se = prior.joint_names[j], prior.springs[j], np.sqrt(np.diag(covariance))
         if isinstance(spring, CubicSpring):
             springs.append(CubicSpring(max(0.0, float(values[0])), max(0.0, float(values[1]))))

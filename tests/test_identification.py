@@ -60,10 +60,10 @@ def test_springs_and_payload_recovered_within_their_standard_errors(identified, 
             assert abs(fit["value"] - value) <= 3 * fit["standard_error"], (key, name, fit, value)
     payload = data["parameters"]["payload factor"]
     assert abs(payload["value"] - PLANT["payload_factor"]) <= 3 * payload["standard_error"] + 1e-3
-    for name in robot.joint_names[1:]:  # the pitch springs carry gravity: within 4 % (measured: 3.2 % at most)
+    for name in robot.joint_names[1:]:  # the pitch springs carry gravity: within 3 % (measured: 1.9 % at most)
         fit = data["parameters"][f"k1 {name}"]
         truth_k1 = truth.springs[robot.joint_names.index(name)].k1
-        assert abs(fit["value"] / truth_k1 - 1) < 0.04
+        assert abs(fit["value"] / truth_k1 - 1) < 0.03
 
 
 def test_gravity_combinations_recovered_within_their_standard_errors(identified, robot):
@@ -80,7 +80,7 @@ def test_gravity_combinations_recovered_within_their_standard_errors(identified,
 def test_fitted_model_predicts_the_rests_and_loads(identified, robot):
     root, data = identified
     tip = data["static_tip_error_mm"]
-    assert tip["prior"]["max"] > 10 and tip["fitted"]["max"] < 1.0  # measured: 27 mm and 0.74 mm
+    assert tip["prior"]["max"] > 10 and tip["fitted"]["max"] < 1.0  # measured: 27 mm and 0.46 mm
     fitted = load_robot(root / "fitted.yaml")
     truth = _truth(robot)
     q = np.array([0.2, 1.0, -1.2, -0.6])
