@@ -14,6 +14,7 @@ from tqdm import tqdm
 
 from .config import ScenarioConfig
 from .files import PlannedMotion, atomic_directory, read_trajectory_csv, write_json
+from .model import RobotModel
 from .names import Method
 from .planner import Plan, plan, plan_summary, write_plan
 from .sim import get_scenario, simulation_metrics, write_simulation
@@ -203,11 +204,12 @@ def _simulated(task: Task, label: str, motion: PlannedMotion, summary: dict | No
 
 
 def verify_on_plant(task: Task, motion: PlannedMotion, summary: dict | None, plant: ScenarioConfig,
-                    label: str = "", scenario: str = "") -> Run:
+                    label: str = "", scenario: str = "", plant_robot: RobotModel | None = None) -> Run:
     """Simulate a motion in closed loop on ``plant`` and verify it (without a plan ``summary``:
-    metrics only)."""
+    metrics only). The controller uses ``task.robot``; the plant is ``plant_robot`` (default: the
+    same) with ``plant``'s errors, e.g. the true arm beside an identified model."""
     settings = task.config.simulation
-    sim = closed_loop(task.robot, motion, settings, plant)
+    sim = closed_loop(task.robot, motion, settings, plant, plant=plant_robot)
     windows = rest_windows(task, summary, sim.t[-1]) if summary else None
     metrics = {"method": label, "scenario": scenario,
                **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows)}
