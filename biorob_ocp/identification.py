@@ -11,10 +11,13 @@ Three least-squares fits, each linear in its parameters:
    them (a yaw link's none); the fit moves the prior by the least change (scaled by the prior's
    magnitudes) that explains the data, in the combinations the arm's structure can show
    (:func:`identifiable_basis`);
-2. **motor side** (every sample): ``tau_m = k1 d + k3 d^3 + I_m ddtheta + D_m dtheta`` per joint,
-   ``d`` the spring deflection (a table spring: a factor on its torque);
+2. **motor side** (every sample, and the rests): ``tau_m = k1 d + k3 d^3 + I_m ddtheta + D_m
+   dtheta`` per joint, ``d`` the spring deflection (a table spring: a factor on its torque), a
+   maximum a posteriori fit with the prior's values known to 20 % (a yaw spring sees small
+   deflections only: its k3 stays near the prior, with the prior's spread);
 3. **link side** (samples in motion): what the springs put on the links beyond the fitted rigid
-   dynamics, ``(I + P)^T tau_e - (M ddq + C dq + g) = D dq``, gives the joint friction D.
+   dynamics, ``(I + P)^T tau_e - (M ddq + C dq + g) = D dq``, estimates the joint friction D;
+   it is reported but not adopted (the link inertias' error swamps a friction this small).
 
 Standard errors: ``sigma^2 (A^T A)^-1`` with the residual variance ``sigma^2``.
 """
@@ -170,6 +173,7 @@ class Estimate:
     value: float
     standard_error: float
     unit: str
+    adopted: bool = True      # in the fitted robot (else the prior's value is kept there)
 
 
 @dataclass(frozen=True)
@@ -182,12 +186,19 @@ class GravityFit:
     rests: int
 
 
-def _least_squares(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Solution, covariance ``sigma^2 (A^T A)^-1`` and residual RMS of ``A x = b``."""
+def _least_squares(a: np.ndarray, b: np.ndarray, prior: np.ndarray | None = None,
+                   prior_std: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Solution, covariance and residual RMS of ``A x = b``: ``sigma^2 (A^T A)^-1`` with the
+    residual variance ``sigma^2``; with a ``prior`` (mean and standard deviation per parameter)
+    the maximum a posteriori estimate and its posterior covariance, so that what the data cannot
+    tell stays near the prior with the prior's spread."""
     x, *_ = np.linalg.lstsq(a, b, rcond=None)
     residual = b - a @ x
-    dof = max(1, a.shape[0] - a.shape[1])
-    sigma2 = float(residual @ residual) / dof
+    sigma2 = max(float(residual @ residual) / max(1, a.shape[0] - a.shape[1]), 1e-300)
+    if prior is not None:
+        weighted = np.vstack([a / np.sqrt(sigma2), np.diag(1.0 / prior_std)])
+        x, *_ = np.linalg.lstsq(weighted, np.concatenate([b / np.sqrt(sigma2), prior / prior_std]), rcond=None)
+        return x, np.linalg.inv(weighted.T @ weighted), float(np.sqrt(np.mean((b - a @ x) ** 2)))
     return x, sigma2 * np.linalg.pinv(a.T @ a), float(np.sqrt(np.mean(residual**2)))
 
 
@@ -228,9 +239,23 @@ def _dynamic_samples(log: Log) -> slice:
     return slice(0, None, max(1, int(round(DYNAMIC_STEP_S / dt))))
 
 
-def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per joint: (k1, k3, I_m, D_m) [or (table factor, I_m, D_m)] and their covariance. The
-    rests (averages, free of the filtered rates' lag) weigh as much as all samples together."""
+def _motor_prior(robot: RobotModel, j: int, spread: float) -> tuple[np.ndarray, np.ndarray]:
+    """Prior mean and standard deviation of joint j's (k1, k3 | table factor, I_m, D_m): the
+    model's values, ``spread`` times them (k3's at least ``spread`` k1 per rad^2)."""
+    spring = robot.springs[j]
+    stiffness = [spring.k1, spring.k3] if isinstance(spring, CubicSpring) else [1.0]
+    mean = np.array([*stiffness, robot.motor_inertia[j], robot.motor_damping[j]])
+    std = spread * np.abs(mean)
+    if isinstance(spring, CubicSpring):
+        std[1] = max(std[1], spread * spring.k1)
+    return mean, np.maximum(std, 1e-12)
+
+
+def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest], prior_spread: float
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per joint: (k1, k3, I_m, D_m) [or (table factor, I_m, D_m)] and their covariance, with
+    the prior's relative spread ``prior_spread``. The rests (averages, free of the filtered rates'
+    lag) weigh as much as all samples together."""
     columns = [[] for _ in range(robot.n)]
     targets = [[] for _ in range(robot.n)]
 
@@ -251,29 +276,32 @@ def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest]) -> lis
     tau, zero = np.array([r.tau_m for r in rests]), np.zeros(len(rests))
     for j in range(robot.n):
         add(j, d[:, j], zero, zero, tau[:, j], np.sqrt(samples / len(rests)))
-    return [_least_squares(np.vstack(c), np.concatenate(t))[:2] for c, t in zip(columns, targets)]
+    return [_least_squares(np.vstack(c), np.concatenate(t), *_motor_prior(robot, j, prior_spread))[:2]
+            for j, (c, t) in enumerate(zip(columns, targets))]
 
 
-def fit_joint_friction(robot: RobotModel, logs: list[Log]) -> list[tuple[float, float]]:
-    """Per joint: viscous friction D [Nms/rad] and its standard error, from samples in motion."""
-    rows, targets = [], []
-    model, data = robot.pin_model(0.0)
+def fit_joint_friction(robot: RobotModel, logs: list[Log], prior_spread: float) -> list[tuple[float, float]]:
+    """Per joint: viscous friction D [Nms/rad] and its standard error, from samples in motion,
+    the prior's D known to ``prior_spread`` (relative)."""
+    rates, targets = [], []
     for log in logs:
         pick = _dynamic_samples(log)
         q, dq, ddq = log.q[pick], log.rates(log.q, 1)[pick], log.rates(log.q, 2)[pick]
         tau_e = robot.spring_torque(_deflection(robot, log)[pick])
         for k in range(q.shape[0]):
             rigid = robot.link_torque(q[k], dq[k], ddq[k], float(log.payload[pick][k])) - robot.joint_friction * dq[k]
-            rows.append(dq[k])
+            rates.append(dq[k])
             targets.append(robot.spring_torque_on_links(tau_e[k]) - rigid)
-    dq, residual = np.array(rows), np.array(targets)
+    dq, residual = np.array(rates), np.array(targets)
     out = []
     for j in range(robot.n):
         moving = np.abs(dq[:, j]) > MOTION_RATE
         if moving.sum() < 10:
             out.append((float(robot.joint_friction[j]), float("nan")))
             continue
-        value, covariance, _ = _least_squares(dq[moving, j:j + 1], residual[moving, j])
+        prior = robot.joint_friction[j:j + 1]
+        value, covariance, _ = _least_squares(dq[moving, j:j + 1], residual[moving, j], prior,
+                                              np.maximum(prior_spread * prior, 1e-6))
         out.append((max(0.0, float(value[0])), float(np.sqrt(covariance[0, 0]))))
     return out
 
@@ -302,15 +330,19 @@ def _with_gravity(robot: RobotModel, phi: np.ndarray) -> RobotModel:
                                link_inertia=robot.link_inertia * ratio[:, None, None])
 
 
-def identify(prior: RobotModel, logs: list[Log]) -> Identification:
-    """Fit the robot to the logs (see the module docstring)."""
+PRIOR_SPREAD = 0.2       # the prior's relative standard deviation (springs, motor inertia and damping)
+
+
+def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPREAD) -> Identification:
+    """Fit the robot to the logs (see the module docstring); the motor-side parameters are
+    maximum a posteriori estimates with the prior's values known to ``prior_spread`` (relative)."""
     rests = [r for log in logs for r in find_rests(log)]
     gravity = fit_gravity(prior, rests, logs[0].source if len(logs) == 1 else "logs")
     payload_identified = any(r.payload > 0 for r in rests)
     robot = _with_gravity(prior, gravity.values)
     estimates = []
     springs, gear_inertia, gear_friction = [], [], []
-    for j, (values, covariance) in enumerate(fit_motor_side(prior, logs, rests)):
+    for j, (values, covariance) in enumerate(fit_motor_side(prior, logs, rests, prior_spread)):
         name, spring, se = prior.joint_names[j], prior.springs[j], np.sqrt(np.diag(covariance))
         if isinstance(spring, CubicSpring):
             springs.append(CubicSpring(max(0.0, float(values[0])), max(0.0, float(values[1]))))
@@ -327,9 +359,10 @@ def identify(prior: RobotModel, logs: list[Log]) -> Identification:
         gear_friction.append(max(0.0, damping - reflected * prior.rotor_friction[j]))
     robot = dataclasses.replace(robot, springs=tuple(springs), gear_inertia=np.array(gear_inertia),
                                 gear_friction=np.array(gear_friction))
-    friction = fit_joint_friction(robot, logs)
-    robot = dataclasses.replace(robot, joint_friction=np.array([f for f, _ in friction]))
-    estimates += [Estimate(f"D {name}", prior.joint_friction[j], f, se, "Nms/rad")
+    # the joint friction is reported, not adopted: at 0.02 Nms/rad it is far below what the
+    # error of the link inertias (which gravity does not show) leaves in the link-side residual
+    friction = fit_joint_friction(robot, logs, prior_spread)
+    estimates += [Estimate(f"D {name}", prior.joint_friction[j], f, se, "Nms/rad", adopted=False)
                   for j, (name, (f, se)) in enumerate(zip(prior.joint_names, friction))]
     # gravity: the parameters one at a time where the structure isolates them, else kept combined
     scale = _scales(prior)
@@ -347,6 +380,19 @@ def identify(prior: RobotModel, logs: list[Log]) -> Identification:
 
 
 # ----------------------------------------------------------------------------- what it predicts
+def payload_from_statics(robot: RobotModel, q: np.ndarray, tau_e: np.ndarray) -> float:
+    """The payload [kg] that the spring torques ``tau_e`` (N, n) [Nm] hold at rest at the joint
+    angles ``q`` (N, n) beyond the arm itself: least squares on ``(I + P)^T tau_e - g(q, 0) =
+    m (g(q, 1) - g(q, 0))``."""
+    per_kg, excess = [], []
+    for qk, tk in zip(q, tau_e):
+        empty = robot.gravity(qk, 0.0)
+        per_kg.append(robot.gravity(qk, 1.0) - empty)
+        excess.append(robot.spring_torque_on_links(tk) - empty)
+    per_kg, excess = np.concatenate(per_kg), np.concatenate(excess)
+    return float(per_kg @ excess / (per_kg @ per_kg))
+
+
 def static_pose(robot: RobotModel, theta: np.ndarray, q_guess: np.ndarray, payload: float) -> np.ndarray:
     """Where the arm rests for motor angles ``theta``: ``(I + P)^T k_e(theta - q - P q) = g(q)``."""
     def balance(q):
@@ -403,7 +449,7 @@ def report(ident: Identification, rests: list[Rest]) -> dict:
         "static_tip_error_mm": {"prior": {"max": prior_tip.max(), "median": float(np.median(prior_tip))},
                                 "fitted": {"max": fitted_tip.max(), "median": float(np.median(fitted_tip))}},
         "parameters": {e.name: {"prior": e.prior, "value": e.value, "standard_error": e.standard_error,
-                                "unit": e.unit} for e in ident.estimates},
+                                "unit": e.unit, "adopted": e.adopted} for e in ident.estimates},
     }
 
 
@@ -412,9 +458,11 @@ def report_markdown(data: dict) -> str:
     lines = [f"Identified from {data['rests']} rests. Static tip error at the logged rests (max / median): "
              f"prior {tip['prior']['max']:.2f} / {tip['prior']['median']:.2f} mm, fitted "
              f"{tip['fitted']['max']:.2f} / {tip['fitted']['median']:.2f} mm.", "",
-             "| parameter | prior | fitted | std. error | change |", "|---|---:|---:|---:|---:|"]
+             "| parameter | prior | fitted | std. error | change | in the fitted robot |",
+             "|---|---:|---:|---:|---:|---|"]
     for name, p in data["parameters"].items():
         change = (p["value"] - p["prior"]) / p["prior"] if p["prior"] else float("nan")
         se = "combined" if np.isnan(p["standard_error"]) else f"{p['standard_error']:.3g}"
-        lines.append(f"| {name} [{p['unit']}] | {p['prior']:.4g} | {p['value']:.4g} | {se} | {change:+.1%} |")
+        lines.append(f"| {name} [{p['unit']}] | {p['prior']:.4g} | {p['value']:.4g} | {se} | {change:+.1%} | "
+                     f"{'yes' if p['adopted'] else 'no (prior kept)'} |")
     return "\n".join(lines) + "\n"

@@ -88,6 +88,27 @@ def sag_mm(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:
     return out
 
 
+def payload_at_targets(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:
+    """The payload [kg] the arm holds at pick (after the grasp) and place (before the release),
+    estimated as the arm itself could: from its encoders (the springs' torques through its model's
+    springs) while it rests there (:func:`~biorob_ocp.identification.payload_from_statics`)."""
+    from .identification import payload_from_statics
+
+    n = task.robot.n
+    windows = rest_windows(task, summary, float(sim.t[-1]))
+    out = {}
+    for name in task.targets:
+        if name not in windows or task.rest_after(name) is None:
+            continue
+        t0, t1 = windows[name]
+        inside = (sim.t >= t0) & (sim.t <= t1)
+        carried = inside & (sim.planned_payload >= sim.planned_payload[inside].max() - 1e-12) & (sim.planned_payload > 0)
+        if carried.sum() >= 10:
+            q, theta = sim.measured[carried, :n], sim.measured[carried, n:]
+            out[name] = payload_from_statics(task.robot, q, task.robot.spring_torque(task.robot.deflection(q, theta)))
+    return out
+
+
 def arrival_time(task: Task, sim: Simulation, summary: dict) -> float:
     """When the arm has truly arrived at its last waypoint [s]: from then on the tip stays within
     ``waypoint_tolerance_mm`` of it and still to ``residual_oscillation_mm`` peak-to-peak (inf if
@@ -217,6 +238,7 @@ def verify_on_plant(task: Task, motion: PlannedMotion, summary: dict | None, pla
     if summary:
         metrics["sag_mm"] = sag_mm(task, sim, summary)
         metrics["arrival_s"] = arrival_time(task, sim, summary)
+        metrics["payload_estimate_kg"] = payload_at_targets(task, sim, summary)
     return Run(label, scenario, motion, summary, sim, metrics, checks)
 
 

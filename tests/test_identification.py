@@ -122,3 +122,41 @@ def test_bad_log_gets_one_line(identified, tmp_path, case, expected):
     assert result.returncode == 2 and not (tmp_path / "f.yaml").exists()
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], result.stderr
+
+
+def test_a_plan_with_the_fitted_robot_verifies_where_the_priors_fails(identified, task):
+    """The optimal plan is the one tuned to its model: planned with the prior it misses the place
+    point on the perturbed arm; planned (and controlled) with the fitted robot and its payload, it
+    verifies there. The plant is the truth in both runs, apart from either model."""
+    from biorob_ocp import Method, plan
+    from biorob_ocp.planner import plan_summary
+    from biorob_ocp.task import task_from_config
+    from biorob_ocp.verification import verify_on_plant
+
+    root, data = identified
+    plant = {k: v for k, v in PLANT.items() if k != "payload_factor"}
+    truth = perturbed_robot(task.robot, ScenarioConfig(**plant))
+    payload = data["parameters"]["payload factor"]["value"]
+    fitted = task_from_config(task.path, task.config, load_robot(root / "fitted.yaml")).variant(
+        payload_kg=task.payload * payload)
+    runs = {}
+    for name, planning, factor in (("prior", task, PLANT["payload_factor"]),
+                                   ("fitted", fitted, PLANT["payload_factor"] / payload)):
+        planned = plan(planning, Method.OPTIMAL)
+        runs[name] = verify_on_plant(planning, planned.motion, plan_summary(planning, planned),
+                                     ScenarioConfig(payload_factor=factor), plant_robot=truth)
+    place = {name: next(c for c in run.checks if c.name == "waypoint accuracy (place)") for name, run in runs.items()}
+    assert not place["prior"].passed and place["prior"].max > 4  # measured: 5.5 mm
+    assert runs["fitted"].passed, [c for c in runs["fitted"].checks if not c.passed]
+    assert place["fitted"].max < 0.5  # measured: 0.22 mm
+
+
+@pytest.mark.parametrize("scenario, carried", [("nominal", 0.5), ("payload-error", 1.0)])
+def test_payload_estimated_at_the_grasp(task, scenario, carried):
+    """From the encoders at the pick dwell the arm tells the payload it took (the plan says 0.5 kg;
+    in payload-error it is 1.0 kg): measured 0.503 and 1.049 kg."""
+    from biorob_ocp import Method, plan, simulate
+
+    estimate = simulate(task, plan(task, Method.RUCKIG), scenario).metrics["payload_estimate_kg"]
+    assert set(estimate) == {"pick", "place"}
+    assert estimate["pick"] == pytest.approx(carried, rel=0.02 if scenario == "nominal" else 0.08)
