@@ -187,14 +187,16 @@ class GravityFit:
 
 
 def _least_squares(a: np.ndarray, b: np.ndarray, prior: np.ndarray | None = None,
-                   prior_std: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+                   prior_std: np.ndarray | None = None, correlated: float = 1.0
+                   ) -> tuple[np.ndarray, np.ndarray, float]:
     """Solution, covariance and residual RMS of ``A x = b``: ``sigma^2 (A^T A)^-1`` with the
-    residual variance ``sigma^2``; with a ``prior`` (mean and standard deviation per parameter)
-    the maximum a posteriori estimate and its posterior covariance, so that what the data cannot
-    tell stays near the prior with the prior's spread."""
+    residual variance ``sigma^2`` (times ``correlated``, the rows that count as one independent
+    sample); with a ``prior`` (mean and standard deviation per parameter) the maximum a posteriori
+    estimate and its posterior covariance, so that what the data cannot tell stays near the prior
+    with the prior's spread."""
     x, *_ = np.linalg.lstsq(a, b, rcond=None)
     residual = b - a @ x
-    sigma2 = max(float(residual @ residual) / max(1, a.shape[0] - a.shape[1]), 1e-300)
+    sigma2 = correlated * max(float(residual @ residual) / max(1, a.shape[0] - a.shape[1]), 1e-300)
     if prior is not None:
         weighted = np.vstack([a / np.sqrt(sigma2), np.diag(1.0 / prior_std)])
         x, *_ = np.linalg.lstsq(weighted, np.concatenate([b / np.sqrt(sigma2), prior / prior_std]), rcond=None)
@@ -252,31 +254,37 @@ def _motor_prior(robot: RobotModel, j: int, spread: float) -> tuple[np.ndarray, 
 
 
 def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest], prior_spread: float
-                   ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per joint: (k1, k3, I_m, D_m) [or (table factor, I_m, D_m)] and their covariance, with
-    the prior's relative spread ``prior_spread``. The rests (averages, free of the filtered rates'
-    lag) weigh as much as all samples together."""
+                   ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Per joint: (k1, k3, I_m, D_m) [or (table factor, I_m, D_m)], their covariance and the
+    residual RMS [Nm], the prior known to ``prior_spread`` (relative); the covariance counts the
+    samples of one filter window as one. Every column and the torque
+    pass the filter that gives the rates (the equation is linear in them, so it still holds, and
+    the torque's chatter from the encoders' noise is filtered as the accelerations are). The rests
+    (averages, free of the filter's lag) weigh as much as all samples together."""
     columns = [[] for _ in range(robot.n)]
     targets = [[] for _ in range(robot.n)]
 
-    def add(j, d, ddth, dth, tau, weight=1.0):
+    def stiffness_columns(j, d):
         spring = robot.springs[j]
-        stiffness = [d, d**3] if isinstance(spring, CubicSpring) else [spring.torque(d)]
-        columns[j].append(weight * np.column_stack([*stiffness, ddth, dth]))
-        targets[j].append(weight * tau)
+        return [d, d**3] if isinstance(spring, CubicSpring) else [spring.torque(d)]
 
     for log in logs:
         pick = _dynamic_samples(log)
-        d = _deflection(robot, log)[pick]
+        d = _deflection(robot, log)
         dth, ddth = log.rates(log.theta, 1)[pick], log.rates(log.theta, 2)[pick]
+        torque = log.rates(log.tau_m, 0)[pick]
         for j in range(robot.n):
-            add(j, d[:, j], ddth[:, j], dth[:, j], log.tau_m[pick, j])
-    samples = sum(c.shape[0] for c in columns[0])
+            smooth = [log.rates(column[:, None], 0)[pick, 0] for column in stiffness_columns(j, d[:, j])]
+            columns[j].append(np.column_stack([*smooth, ddth[:, j], dth[:, j]]))
+            targets[j].append(torque[:, j])
+    weight = np.sqrt(sum(c.shape[0] for c in columns[0]) / len(rests))
     d = np.array([r.theta - r.q - robot.coupling @ r.q for r in rests])
     tau, zero = np.array([r.tau_m for r in rests]), np.zeros(len(rests))
     for j in range(robot.n):
-        add(j, d[:, j], zero, zero, tau[:, j], np.sqrt(samples / len(rests)))
-    return [_least_squares(np.vstack(c), np.concatenate(t), *_motor_prior(robot, j, prior_spread))[:2]
+        columns[j].append(weight * np.column_stack([*stiffness_columns(j, d[:, j]), zero, zero]))
+        targets[j].append(weight * tau[:, j])
+    correlated = max(1.0, FILTER_S / DYNAMIC_STEP_S)  # samples per filter window: not independent
+    return [_least_squares(np.vstack(c), np.concatenate(t), *_motor_prior(robot, j, prior_spread), correlated)
             for j, (c, t) in enumerate(zip(columns, targets))]
 
 
@@ -316,6 +324,7 @@ class Identification:
     estimates: tuple[Estimate, ...]
     gravity: GravityFit
     payload_identified: bool
+    motor_residual_rms: tuple[float, ...]   # [Nm] per joint, of the motor-side fit
 
     def estimate(self, name: str) -> Estimate:
         return next(e for e in self.estimates if e.name == name)
@@ -342,7 +351,8 @@ def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPR
     robot = _with_gravity(prior, gravity.values)
     estimates = []
     springs, gear_inertia, gear_friction = [], [], []
-    for j, (values, covariance) in enumerate(fit_motor_side(prior, logs, rests, prior_spread)):
+    motor_side = fit_motor_side(prior, logs, rests, prior_spread)
+    for j, (values, covariance, _) in enumerate(motor_side):
         name, spring, se = prior.joint_names[j], prior.springs[j], np.sqrt(np.diag(covariance))
         if isinstance(spring, CubicSpring):
             springs.append(CubicSpring(max(0.0, float(values[0])), max(0.0, float(values[1]))))
@@ -376,7 +386,7 @@ def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPR
                                   "" if label == "payload factor" else ("kg" if label.startswith("m ") else "kg m")))
     return Identification(prior, dataclasses.replace(robot, default_payload=prior.default_payload
                                                      * (gravity.values[-1] if payload_identified else 1.0)),
-                          tuple(estimates), gravity, payload_identified)
+                          tuple(estimates), gravity, payload_identified, tuple(rms for *_, rms in motor_side))
 
 
 # ----------------------------------------------------------------------------- what it predicts
@@ -443,7 +453,8 @@ def report(ident: Identification, rests: list[Rest]) -> dict:
     fitted_tip = static_tip_errors(ident.robot, rests, float(ident.gravity.values[-1])) * 1e3
     return {
         "rests": len(rests), "payload_identified": ident.payload_identified,
-        "gravity_residual_rms_nm": ident.gravity.residual_rms,
+        "residual_rms_nm": {"statics": ident.gravity.residual_rms,
+                            "motor_side": dict(zip(ident.prior.joint_names, ident.motor_residual_rms))},
         "gravity_combinations": {"value": ident.gravity.combinations,
                                  "standard_error": np.sqrt(np.diag(ident.gravity.covariance))},
         "static_tip_error_mm": {"prior": {"max": prior_tip.max(), "median": float(np.median(prior_tip))},
@@ -455,9 +466,12 @@ def report(ident: Identification, rests: list[Rest]) -> dict:
 
 def report_markdown(data: dict) -> str:
     tip = data["static_tip_error_mm"]
+    residual = data["residual_rms_nm"]
     lines = [f"Identified from {data['rests']} rests. Static tip error at the logged rests (max / median): "
              f"prior {tip['prior']['max']:.2f} / {tip['prior']['median']:.2f} mm, fitted "
-             f"{tip['fitted']['max']:.2f} / {tip['fitted']['median']:.2f} mm.", "",
+             f"{tip['fitted']['max']:.2f} / {tip['fitted']['median']:.2f} mm.",
+             f"Residual RMS: statics {residual['statics']:.4f} Nm; motor side "
+             + ", ".join(f"{name} {value:.4f}" for name, value in residual["motor_side"].items()) + " Nm.", "",
              "| parameter | prior | fitted | std. error | change | in the fitted robot |",
              "|---|---:|---:|---:|---:|---|"]
     for name, p in data["parameters"].items():

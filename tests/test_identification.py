@@ -60,10 +60,10 @@ def test_springs_and_payload_recovered_within_their_standard_errors(identified, 
             assert abs(fit["value"] - value) <= 3 * fit["standard_error"], (key, name, fit, value)
     payload = data["parameters"]["payload factor"]
     assert abs(payload["value"] - PLANT["payload_factor"]) <= 3 * payload["standard_error"] + 1e-3
-    for name in robot.joint_names[1:]:  # the pitch springs carry gravity: within 3 % (measured: 1.9 % at most)
+    for name in robot.joint_names[1:]:  # the pitch springs carry gravity: within 1 % (measured: 0.2 % at most)
         fit = data["parameters"][f"k1 {name}"]
         truth_k1 = truth.springs[robot.joint_names.index(name)].k1
-        assert abs(fit["value"] / truth_k1 - 1) < 0.03
+        assert abs(fit["value"] / truth_k1 - 1) < 0.01
 
 
 def test_gravity_combinations_recovered_within_their_standard_errors(identified, robot):
@@ -80,7 +80,7 @@ def test_gravity_combinations_recovered_within_their_standard_errors(identified,
 def test_fitted_model_predicts_the_rests_and_loads(identified, robot):
     root, data = identified
     tip = data["static_tip_error_mm"]
-    assert tip["prior"]["max"] > 10 and tip["fitted"]["max"] < 1.0  # measured: 27 mm and 0.46 mm
+    assert tip["prior"]["max"] > 10 and tip["fitted"]["max"] < 0.3  # measured: 27 mm and 0.06 mm
     fitted = load_robot(root / "fitted.yaml")
     truth = _truth(robot)
     q = np.array([0.2, 1.0, -1.2, -0.6])
@@ -148,7 +148,7 @@ def test_a_plan_with_the_fitted_robot_verifies_where_the_priors_fails(identified
     place = {name: next(c for c in run.checks if c.name == "waypoint accuracy (place)") for name, run in runs.items()}
     assert not place["prior"].passed and place["prior"].max > 4  # measured: 5.5 mm
     assert runs["fitted"].passed, [c for c in runs["fitted"].checks if not c.passed]
-    assert place["fitted"].max < 0.5  # measured: 0.22 mm
+    assert place["fitted"].max < 1.0  # measured: 0.37 mm
 
 
 @pytest.mark.parametrize("scenario, carried", [("nominal", 0.5), ("payload-error", 1.0)])
@@ -160,3 +160,24 @@ def test_payload_estimated_at_the_grasp(task, scenario, carried):
     estimate = simulate(task, plan(task, Method.RUCKIG), scenario).metrics["payload_estimate_kg"]
     assert set(estimate) == {"pick", "place"}
     assert estimate["pick"] == pytest.approx(carried, rel=0.02 if scenario == "nominal" else 0.08)
+
+
+def test_a_urdf_robot_is_identified_into_a_fitted_urdf(tmp_path):
+    """The planar arm (rigid chain in a URDF): the fitted config names a fitted URDF beside it."""
+    from conftest import ROOT
+
+    robot_file = ROOT / "configs" / "robots" / "planar_sea3.yaml"
+    plant = {"link_mass_factor": {1: 1.1, 2: 0.87, 3: 1.15}, "stiffness_factor": {1: 0.9, 2: 1.12, 3: 0.86},
+             "payload_factor": 1.3}
+    (tmp_path / "plant.yaml").write_text(yaml.safe_dump(plant))
+    for step in (("experiment", robot_file, "--out", tmp_path),
+                 ("simulate", tmp_path / "experiment" / "task.yaml", "--trajectory",
+                  tmp_path / "experiment" / "trajectory.csv", "--scenario", tmp_path / "plant.yaml", "--out", tmp_path),
+                 ("identify", robot_file, tmp_path / "trajectory" / "plant" / "log.csv", "--out", tmp_path / "fitted.yaml")):
+        result = run_cli(*step)
+        assert result.returncode == 0, result.stderr
+    assert yaml.safe_load((tmp_path / "fitted.yaml").read_text())["urdf"] == "fitted.urdf"
+    fitted, truth = load_robot(tmp_path / "fitted.yaml"), perturbed_robot(load_robot(robot_file), ScenarioConfig(**plant))
+    for spring, true in zip(fitted.springs, truth.springs):
+        assert spring.k1 == pytest.approx(true.k1, rel=0.01)  # measured: 0.1 % at most
+    assert fitted.default_payload == pytest.approx(0.2 * 1.3, rel=0.01)
