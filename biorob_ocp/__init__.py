@@ -12,16 +12,16 @@ The library API that the ``biorob-ocp`` command wraps::
 from importlib import import_module
 
 from .errors import BiorobError, ConfigError, ExitCode, InfeasibleError
-from .model import RobotModel, load_robot, robot_from_config
 from .names import Method, ObjectiveKind, SolverName
-from .springs import CubicSpring, TableSpring
 
 _LAZY = {"load_task": ".task", "plan": ".planner", "simulate": ".verification", "check": ".verification",
-         "compare": ".comparison"}
+         "compare": ".comparison", "RobotModel": ".model", "load_robot": ".model", "robot_from_config": ".model",
+         "CubicSpring": ".springs", "TableSpring": ".springs"}
 
 
 def __getattr__(name: str):
-    """The planning and verification API, imported on first use (the CLI starts fast)."""
+    """The model, planning and verification API, imported on first use (the CLI starts fast, and
+    a Ctrl-C while the heavy libraries load reaches the CLI's handler)."""
     if name in _LAZY:
         return getattr(import_module(_LAZY[name], __name__), name)
     raise AttributeError(f"module 'biorob_ocp' has no attribute '{name}'")

@@ -8,13 +8,13 @@ import sys
 from enum import Enum
 from pathlib import Path
 
-import numpy as np
-
 from .errors import BiorobError, ConfigError, ExitCode
 from .names import Method, options
 
 
-def _pose(text: str) -> np.ndarray:
+def _pose(text: str):
+    import numpy as np
+
     try:
         return np.array([float(v) for v in text.split(",")])
     except ValueError:
@@ -31,6 +31,8 @@ def parse_name(enum: type[Enum], value: str, option: str):
 
 
 def _cmd_model(args) -> int:
+    import numpy as np
+
     from .model import load_robot
     from .robot_summary import format_summary
 

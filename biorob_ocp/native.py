@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import tempfile
 from collections.abc import Iterator
 
@@ -14,11 +15,13 @@ def captured_stderr() -> Iterator[list[str]]:
     the yielded list holds the text once the block ends."""
     sink: list[str] = []
     with tempfile.TemporaryFile(mode="w+") as tmp:
+        sys.stderr.flush()
         saved = os.dup(2)
         os.dup2(tmp.fileno(), 2)
         try:
             yield sink
         finally:
+            sys.stderr.flush()
             os.dup2(saved, 2)
             os.close(saved)
             tmp.seek(0)

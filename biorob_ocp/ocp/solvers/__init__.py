@@ -10,13 +10,18 @@ guess in the transcription's layout and returns a :class:`~..problem.Solution`.
 
 from __future__ import annotations
 
+import signal
+import sys
+import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from ...names import ObjectiveKind, SolverName
-from ..problem import OCP, Solution
+from ...native import captured_stderr
+from ..problem import OCP, Solution, SolveStatus
 from .fatrop import solve_fatrop
 from .ipopt import solve_ipopt
 from .options import SolverOptions
@@ -46,11 +51,41 @@ SOLVERS: dict[SolverName, SolverEntry] = {
 def solve(problem: OCP, guess: np.ndarray, solver: SolverName = SolverName.IPOPT,
           options: SolverOptions = SolverOptions(), multipliers: tuple[np.ndarray, np.ndarray] | None = None
           ) -> Solution:
-    """Solve ``problem`` with ``solver`` from ``guess``; ``multipliers`` warm-start IPOPT and SQP."""
+    """Solve ``problem`` with ``solver`` from ``guess``; ``multipliers`` warm-start IPOPT and SQP.
+
+    Raises
+    ------
+    KeyboardInterrupt  the solver was stopped by a signal (Ctrl-C): never reported as a result.
+    """
     entry = SOLVERS[solver]
     if not entry.supports(problem.objective.kind):
         raise ValueError(f"{solver.value} does not solve {problem.objective.kind.value}: {entry.why_not}")
-    return entry.run(problem, guess, options, multipliers)
+    with _watching_interrupts() as interrupted, captured_stderr() as printed:
+        solution = entry.run(problem, guess, options, multipliers)
+    if interrupted or solution.status is SolveStatus.INTERRUPTED:
+        raise KeyboardInterrupt  # what the solver printed about it is dropped: one line, "interrupted"
+    sys.stderr.write("".join(printed))
+    return solution
+
+
+@contextmanager
+def _watching_interrupts():
+    """Record a Ctrl-C that reaches Python inside the solver: CasADi turns it into a solver
+    exception (IPOPT: ``NonIpopt_Exception_Thrown``) that must not read as a failed solve."""
+    seen: list[bool] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield seen
+        return
+
+    def handler(signum, frame):
+        seen.append(True)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield seen
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 __all__ = ["SOLVERS", "SolverEntry", "SolverOptions", "solve"]

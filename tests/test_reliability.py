@@ -1,0 +1,41 @@
+"""Reliability at the command line: Ctrl-C anywhere is `interrupted` and exit 130, with no output
+folder left behind; same config, same outputs (the measured times aside)."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, TASK, run_cli
+
+COMMAND = Path(sys.executable).parent / "biorob-ocp"
+MEASURED = {"plan_time_s", "solve_time_s", "build_time_s"}
+
+
+@pytest.mark.parametrize("delay", [0.2, 2.0, 6.0])  # loading, building the OCP, inside IPOPT (or later)
+def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
+    out = tmp_path / "out"
+    process = subprocess.Popen([COMMAND, "plan", ROOT / "configs" / "point_to_point.yaml", "--method", "optimal",
+                                "--out", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    if process.returncode == 0:
+        pytest.skip(f"the plan finished within {delay} s")
+    assert (process.returncode, stderr) == (130, "interrupted\n")
+    assert not (out / "optimal").exists()
+
+
+def test_same_config_same_outputs(tmp_path):
+    for run in ("a", "b"):
+        result = run_cli("plan", TASK, "--method", "optimal", "--out", tmp_path / run)
+        assert result.returncode == 0, result.stderr
+    a, b = (tmp_path / run / "optimal" for run in ("a", "b"))
+    assert (a / "trajectory.csv").read_bytes() == (b / "trajectory.csv").read_bytes()
+    first, second = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    assert {k for k in first if first[k] != second[k]} <= MEASURED
+    assert {k: v for k, v in first.items() if k not in MEASURED} == {k: v for k, v in second.items() if k not in MEASURED}
