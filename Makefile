@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CONFIG ?= configs/pick_place.yaml
 OUT ?= out
 
-.PHONY: install plan test bench clean
+.PHONY: install plan test bench campaign clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+
+# random tasks and malformed configs against the CLI, on Dask; counts per outcome (long: an hour or more)
+campaign: $(STAMP)
+	$(BIN)/python bench/campaign.py --tasks 500 --configs 200
 
 clean:
 	rm -rf $(VENV) $(OUT) build *.egg-info

@@ -11,21 +11,24 @@ import numpy as np
 @dataclass(frozen=True)
 class DriveLimits:
     """``margin`` times a robot's drive limits, shape (n,) unless said: torque [Nm] (the torque
-    and the current limit), motor rate [rad/s], supply voltage [V, scalar], and the voltage model
-    ``u = ohm tau_m + emf dtheta`` [V/Nm, V s/rad]."""
+    and the current limit), motor rate [rad/s], supply voltage [V, scalar], the voltage model
+    ``u = ohm tau_m + emf dtheta`` [V/Nm, V s/rad], and the spring deflection [rad] the drive
+    may wind up (the closed loop overshoots a plan at the full limit)."""
 
     torque: np.ndarray
     rate: np.ndarray
     voltage: float
     ohm: np.ndarray
     emf: np.ndarray
+    deflection: np.ndarray
 
     @staticmethod
     def of(robot, margin: float) -> DriveLimits:
         scale = robot.gear_ratio * robot.torque_constant          # Nm per A, joint side
         return DriveLimits(margin * np.minimum(robot.max_torque, scale * robot.max_current),
                            margin * robot.max_joint_speed, margin * robot.supply_voltage,
-                           robot.resistance / scale, robot.speed_constant * robot.gear_ratio)
+                           robot.resistance / scale, robot.speed_constant * robot.gear_ratio,
+                           margin * robot.max_deflection)
 
     def voltage_of(self, tau_m, dtheta):
         """Terminal voltage [V] at torque ``tau_m`` [Nm] and motor rate ``dtheta`` [rad/s]."""

@@ -37,6 +37,7 @@ class SolverReport:
     objective: float
     intervals: int
     reintegration_error_rad: float
+    drive_margin: float     # the share of the limits the plan was made within (tightened until it verified)
 
     def summary(self) -> dict:
         return dict(self.__dict__)
@@ -69,20 +70,51 @@ def _time_parameterization(task: Task, method: Method) -> JointTrajectory:
     return retimed(task, method)
 
 
-def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None) -> Plan:
+MARGIN_STEPS = (1.0, 0.95, 0.9)   # an optimal plan's drive margin times these, until it verifies
+
+
+def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None, verified: bool = True) -> Plan:
     """Plan ``task`` with ``method``: a joint trajectory, then motor set-points by eqs 13-14; or,
     for ``optimal``, the task's OCP (``problems/``) on the elastic model, seeded by the configured
     time parameterization or by ``warm_start`` (a previous optimal plan of the same task structure).
 
+    An optimal plan is handed over only if it passes ``check`` on the nominal model (``verified``):
+    it is simulated in closed loop and, where a limit is broken, planned again within a tighter
+    share of the limits (``MARGIN_STEPS`` on ``optimal.drive_margin``).
+
     Raises
     ------
     ConfigError  a solver that does not solve the configured objective.
-    InfeasibleError  the path cannot be held or timed within the limits, or the OCP has no solution.
+    InfeasibleError  the path cannot be held or timed within the limits, the OCP has no solution, or
+                     no margin gives a plan that verifies (the violated check is named).
     """
     start = time.perf_counter()
     if method is not Method.OPTIMAL:
         traj = _time_parameterization(task, method)
         return Plan(method, Status.SUCCESS, traj, motor_reference(task.robot, traj), time.perf_counter() - start)
+    if not verified:
+        return _optimal(task, warm_start, start)
+    from .config import ScenarioConfig
+    from .errors import InfeasibleError
+    from .verification import verify_on_plant
+
+    margin = task.config.optimal.drive_margin
+    for factor in MARGIN_STEPS:
+        attempt = task if factor == 1.0 else task.variant(optimal={"drive_margin": margin * factor})
+        planned = _optimal(attempt, warm_start, start)
+        run = verify_on_plant(task, planned.motion, plan_summary(task, planned), ScenarioConfig())
+        if run.passed:
+            return planned
+        warm_start = planned
+    worst = next(c for c in run.checks if not c.passed)
+    joint = "" if worst.joint is None else f" joint {worst.joint}"
+    raise InfeasibleError(f"{worst.name}{joint}", f"the optimal plan breaks it in closed loop on the nominal "
+                          f"model ({worst.max:.4g} > {worst.limit:.4g} {worst.unit}) at drive margins "
+                          f"{', '.join(f'{margin * f:.3g}' for f in MARGIN_STEPS)}; lower optimal.drive_margin, "
+                          "or plan with another method")
+
+
+def _optimal(task: Task, warm_start: Plan | None, start: float) -> Plan:
     from .ocp.moves import check_solver, solve_problem
     from .problems import problem_for
 
@@ -93,8 +125,10 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
     solved = solve_problem(problem_for(task), guess.trajectory, guess.motor,
                            warm_start.solution if warm_start is not None else None)
     report = SolverReport(cfg.solver.value, cfg.objective.value, solved.iterations, solved.solve_time_s,
-                          solved.build_time_s, solved.objective, solved.intervals, solved.reintegration_error_rad)
-    return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start, report, solved)
+                          solved.build_time_s, solved.objective, solved.intervals, solved.reintegration_error_rad,
+                          cfg.drive_margin)
+    return Plan(Method.OPTIMAL, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start,
+                report, solved)
 
 
 def reference_peaks(task: Task, p: Plan) -> dict:

@@ -18,7 +18,7 @@ from .config import TaskConfig, load_config
 from .errors import ConfigError, InfeasibleError
 from .kinematics import DifferentialIK, UnreachableError, ik_along_line, solve_ik
 from .model import RobotModel, load_robot
-from .trajectory import Visit
+from .trajectory import MAX_SAMPLES, Visit
 
 
 class TaskKind(Enum):
@@ -132,8 +132,49 @@ def load_task(path: str | Path) -> Task:
     return task_from_config(path, cfg, load_robot(robot_path))
 
 
+def check_run_size(path: Path, cfg: TaskConfig, motion_time: float = 0.0) -> None:
+    """Refuse, before starting, a run too long for memory and patience: its plan samples and its
+    simulation steps over ``MAX_SAMPLES``, blaming the setting that makes it so."""
+    parts = {"simulation.hold_time": cfg.simulation.hold_time,
+             "filtered_cubic.time_constants": 12 * sum(cfg.filtered_cubic.time_constants),
+             "speed_rule": motion_time}
+    if not cfg.is_point_to_point:
+        parts["dwell"] = cfg.dwell.pick + cfg.dwell.place
+    duration = sum(parts.values())
+    step_fields = {"sample_time": cfg.sample_time,
+                   "simulation.rate_hz": 1.0 / (cfg.simulation.rate_hz * cfg.simulation.substeps)}
+    for field, step in step_fields.items():
+        samples = duration / step
+        if samples > MAX_SAMPLES:
+            longest = max(parts, key=parts.get)
+            blame, fix = ((longest, f"shorten it (the run lasts {duration:.4g} s)") if duration > 600
+                          else (field, f"a coarser step (now {step:.3g} s)"))
+            raise ConfigError(str(path), blame, f"the run would need {samples:.3g} samples, over the "
+                              f"{MAX_SAMPLES:.0e} that fit in memory and minutes", fix)
+
+
+def check_simulator_step(path: Path, cfg: TaskConfig, robot: RobotModel, q: np.ndarray) -> None:
+    """The simulator's RK4 step must resolve each spring's fastest oscillation (the rotor and the
+    link on the spring, ``omega = sqrt(k (1/I_m + 1/M_jj))``): ``omega h <= 1``."""
+    step = 1.0 / (cfg.simulation.rate_hz * cfg.simulation.substeps)
+    omega = np.sqrt(robot.stiffness_at_rest * (1 / robot.motor_inertia + 1 / np.diag(robot.mass_matrix(q))))
+    j = int(np.argmax(omega))
+    if omega[j] * step > 1.0:
+        raise ConfigError(str(path), "simulation.substeps", f"joint {j + 1}'s spring rings at "
+                          f"{omega[j] / (2 * np.pi):.4g} Hz, too fast for the simulator's {step:.3g} s step",
+                          f"take at least {int(np.ceil(omega[j] / cfg.simulation.rate_hz))} substeps, or check "
+                          "the robot's stiffness")
+
+
 def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
-    """The task of a validated config on its robot: waypoints (IK) and the sampled joint path."""
+    """The task of a validated config on its robot: waypoints (IK) and the sampled joint path.
+
+    Raises
+    ------
+    ConfigError  see :func:`load_task`; also a run too long (:func:`check_run_size`) or a spring
+                 too stiff for the simulator's step (:func:`check_simulator_step`).
+    """
+    check_run_size(path, cfg)
     if cfg.is_point_to_point:
         start = _joint_angles(path, robot, cfg.move.start, "move.start")
         goal = _joint_angles(path, robot, cfg.move.goal, "move.goal")
@@ -147,9 +188,13 @@ def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
         try:
             waypoints, segments = _build_path(cfg, robot)
         except UnreachableError as exc:
-            raise ConfigError(str(path), exc.constraint, exc.detail) from None
+            problem, _, fix = exc.detail.rpartition("; ") if "; " in exc.detail else (exc.detail, "", "")
+            raise ConfigError(str(path), exc.constraint, problem,
+                              fix or "move it inside the workspace and the joint limits") from None
         fix = "raise approach_height or home"
     _check_clearance(path, cfg, robot, segments, fix)
+    check_run_size(path, cfg, sum(segment.duration for segment in segments))
+    check_simulator_step(path, cfg, robot, segments[0].samples[0])
     return Task(path, cfg, robot, waypoints, tuple(segments))
 
 

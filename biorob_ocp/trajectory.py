@@ -12,10 +12,25 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+from .errors import InfeasibleError
+
+
+MAX_SAMPLES = 5_000_000     # samples of a plan, steps of its simulation: beyond, gigabytes and minutes
+
 
 def sample_count(duration: float, dt: float) -> int:
-    """Samples of step ``dt`` [s] that cover ``duration`` [s] (rounded up, float noise aside)."""
-    return int(np.ceil(duration / dt - 1e-9))
+    """Samples of step ``dt`` [s] that cover ``duration`` [s] (rounded up, float noise aside).
+
+    Raises
+    ------
+    InfeasibleError  more than ``MAX_SAMPLES``: a motion this long does not fit in memory (a drive
+                     too weak for its load, say), refused before anything is allocated.
+    """
+    count = duration / dt
+    if not count <= MAX_SAMPLES:
+        raise InfeasibleError("duration", f"{duration:.4g} s at {dt:.3g} s steps would be {count:.3g} samples, over "
+                              f"the {MAX_SAMPLES:.0e} that fit in memory; check the robot's inertias and drive limits")
+    return int(np.ceil(count - 1e-9))
 
 
 @dataclass(frozen=True)

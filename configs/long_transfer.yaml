@@ -8,3 +8,7 @@ place: {position: [-0.12, 0.50, 0.08], pitch: -1.5707963267948966}
 approach_height: 0.12
 dwell: {pick: 0.6, place: 0.6}
 speed_rule: {line_speed: 0.15, joint_speed: 1.2, min_time: 0.4}
+# The disturbance observer alone removes the static error here: with the default integral action
+# (lqr.integral 3e5) the optimal plan's final rest creeps past 1 mm while the integral settles
+# (measured: 1.17 mm long_transfer, 1.23 mm point_to_point), and the planner refuses the plan.
+simulation: {lqr: {integral: 0.0}}

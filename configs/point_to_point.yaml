@@ -4,3 +4,7 @@ payload_kg: 0.5                                           # carried all along [k
 move: {start: [-0.6, 0.9, -1.4, -1.0], goal: [0.6, 0.7, -1.2, -1.0]}   # joint angles [rad]
 table_height: 0.0        # the tip stays optimal.table_clearance above it
 optimal: {intervals_per_phase: 200, substeps: 1, objective: min-time, drive_margin: 1.0}
+# The disturbance observer alone removes the static error here: with the default integral action
+# (lqr.integral 3e5) the optimal plan's final rest creeps past 1 mm while the integral settles
+# (measured: 1.17 mm long_transfer, 1.23 mm point_to_point), and the planner refuses the plan.
+simulation: {lqr: {integral: 0.0}}

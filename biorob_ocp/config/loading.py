@@ -24,7 +24,11 @@ _FIXES = {
     "greater_than_equal": "use a value that is not negative",
     "float_parsing": "use a number",
     "float_type": "use a number",
+    "string_type": "write it as text",
+    "bool_type": "use true or false",
+    "bool_parsing": "use true or false",
     "int_parsing": "use a whole number",
+    "int_parsing_size": "use a whole number of sensible size",
     "int_from_float": "use a whole number",
     "too_short": "give more entries",
     "too_long": "give fewer entries",
@@ -86,7 +90,13 @@ def _config_error(path: Path, schema: type[BaseModel], err: ValidationError) -> 
     if isinstance(cause, FieldProblem):
         field = f"{field}.{cause.field}" if loc else cause.field
     message = first["msg"].removeprefix("Value error, ")
-    return ConfigError(str(path), field, message, _FIXES.get(first["type"], ""))
+    bound = {"greater_than": "above", "greater_than_equal": "at least", "less_than": "below",
+             "less_than_equal": "at most"}.get(first["type"])
+    limit = next(iter(first.get("ctx", {}).values()), None) if bound else None
+    fix = f"use a value {bound} {limit}" if limit is not None else _FIXES.get(first["type"], "")
+    if "; " in message:  # a validator's "what is wrong; how to fix it"
+        message, _, fix = message.rpartition("; ")
+    return ConfigError(str(path), field, message, fix or "see configs/ for a valid example")
 
 
 def load_config(path: str | Path, schema: type[S]) -> S:

@@ -62,8 +62,8 @@ class OptimalSettings(Strict):
     pitch_tolerance: Positive = Field(0.05, description="gripper pitch within [rad] of the target on approach")
     table_clearance: NonNegative = Field(0.02, description="tip height above the table off the approach [m]")
     drive_margin: Annotated[float, Field(gt=0, le=1)] = Field(
-        0.9, description="plan within this share of the torque, current, voltage and speed limits: room for "
-                         "the feedback, and for the motor speed between the shooting nodes")
+        0.9, description="plan within this share of the torque, current, voltage, speed and spring-deflection "
+                         "limits: room for the feedback, and for the motor speed between the shooting nodes")
     reintegration_tolerance: Positive = Field(
         0.01, description="largest joint-angle gap [rad] of a shooting node to its fine re-integration")
     solver: SolverName = Field(
@@ -82,5 +82,7 @@ class OptimalSettings(Strict):
 
 
 class PathSettings(Strict):
-    line_spacing: Positive = Field(0.005, description="sample spacing on straight segments [m]")
-    joint_spacing: Positive = Field(0.03, description="sample spacing on joint moves [rad]")
+    line_spacing: Annotated[float, Field(ge=1e-4, le=0.1)] = Field(0.005, description="sample spacing on "
+                                                                   "straight segments [m]")
+    joint_spacing: Annotated[float, Field(ge=1e-4, le=0.5)] = Field(0.03, description="sample spacing on "
+                                                                    "joint moves [rad]")

@@ -44,8 +44,12 @@ class Link(Strict):
 
     @model_validator(mode="after")
     def _physical(self):
-        if np.linalg.eigvalsh(self.inertia_matrix()).min() < 0:
+        principal = np.linalg.eigvalsh(self.inertia_matrix())
+        if principal.min() < 0:
             raise ValueError("inertia is not positive semi-definite; check the products of inertia")
+        if 2 * principal.max() > principal.sum() * (1 + 1e-9):
+            raise ValueError(f"no body has these principal moments {np.round(principal, 6).tolist()} (each must be "
+                             "at most the sum of the other two); check the inertia")
         return self
 
     def inertia_matrix(self) -> np.ndarray:
@@ -175,7 +179,8 @@ class RobotConfig(Strict):
         for k, c in enumerate(self.couplings):
             if c.joint > n or c.over_joint > n or c.over_joint >= c.joint:
                 raise FieldProblem(f"couplings[{k}]", f"joint {c.joint} over joint {c.over_joint} is not "
-                                   f"a pair of joints 1..{n} with over_joint < joint")
+                                   f"a pair of joints 1..{n} with over_joint < joint; name two joints of the arm, "
+                                   "the deflection pulley's first")
         return self
 
 

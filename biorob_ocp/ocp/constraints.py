@@ -78,7 +78,7 @@ def drive_constraints(tr: Transcription, drive: DriveLimits) -> list[PathConstra
             path_constraint("voltage (interval end)", n, voltage, -drive.voltage, drive.voltage, range(1, N + 1),
                             TorqueAt.END),
             path_constraint("spring deflection", n, lambda x, u: x[2 * n:3 * n] - coupled @ x[:n],
-                            -robot.max_deflection, robot.max_deflection, range(N + 1))]
+                            -drive.deflection, drive.deflection, range(N + 1))]
 
 
 def stacked(tr: Transcription, blocks: list[PathConstraint]) -> list[tuple[str, ca.MX, np.ndarray, np.ndarray]]:
