@@ -28,6 +28,7 @@ _FIXES = {
     "bool_type": "use true or false",
     "bool_parsing": "use true or false",
     "int_parsing": "use a whole number",
+    "int_type": "use a whole number",
     "int_parsing_size": "use a whole number of sensible size",
     "int_from_float": "use a whole number",
     "too_short": "give more entries",

@@ -10,12 +10,15 @@ from pydantic import Field, model_validator
 
 from .base import FieldProblem, NonNegative, Positive, Strict
 
+Length = Annotated[float, Field(ge=-10, le=10, description="[m]: an arm within 10 m of its base")]
+
+
 class DH(Strict):
     """Standard Denavit-Hartenberg parameters of one link [m, rad]."""
 
-    a: float
+    a: Length
     alpha: float
-    d: float
+    d: Length
     theta_offset: float = 0.0
 
 
@@ -38,8 +41,8 @@ class Link(Strict):
     ``inertia`` is ``[Ixx, Iyy, Izz]`` or ``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``.
     """
 
-    mass: Positive
-    com: tuple[float, float, float]
+    mass: Annotated[float, Field(gt=0, le=1000)]
+    com: tuple[Length, Length, Length]
     inertia: tuple[float, float, float] | tuple[float, float, float, float, float, float]
 
     @model_validator(mode="after")

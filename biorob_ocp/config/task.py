@@ -6,6 +6,7 @@ from __future__ import annotations
 from pydantic import Field, model_validator
 
 from .base import FieldProblem, NonNegative, Positive, Strict
+from .robot import Length
 from .planning import (FilteredCubicSettings, JointLimitSettings, OptimalSettings, PathSettings, RetimingSettings,
                        SpeedRule)
 from .simulation import ScenarioConfig, SimulationSettings, UncertaintySet, VerificationSettings
@@ -14,7 +15,7 @@ from .simulation import ScenarioConfig, SimulationSettings, UncertaintySet, Veri
 class Pose(Strict):
     """Gripper tip position [m] (base frame) and pitch [rad] (x-axis above the horizontal)."""
 
-    position: tuple[float, float, float]
+    position: tuple[Length, Length, Length]
     pitch: float = Field(default=-1.5707963267948966, description="-pi/2: pointing straight down")
 
 
