@@ -127,8 +127,8 @@ def bench_ocp(repeats: int) -> None:
 
     task = load_task(TASK)
     cfg = task.config.optimal
-    print(f"ocp: default pick-and-place, IPOPT (MUMPS), one core; solve = the solver's run, build = derivatives "
-          f"and solver set-up")
+    print("ocp: default pick-and-place, IPOPT (MUMPS), one core; solve = the solver's run, build = derivatives "
+          "and solver set-up")
     results = [plan(task, Method.OPTIMAL) for _ in range(repeats)]
     first = results[0]
     print(f"  cold: solve {_median_report(results, 'solve_time_s'):.2f} s, build {_median_report(results, 'build_time_s'):.2f} s, "
