@@ -85,14 +85,15 @@ def read_motions(folder: Path, n: int) -> list[MethodMotion]:
     for method in Method:
         sub = folder / method.value
         plan_file, ghost = sub / "trajectory.csv", _ghost(sub)
+        simulated = _simulation_columns(ghost, n) if ghost is not None else None
         if plan_file.is_file():
             planned = read_trajectory_csv(plan_file, n)
             t, q = planned.t, planned.q
-        elif ghost is not None:
-            t, _, q = _simulation_columns(ghost, n)
+        elif simulated is not None:
+            t, _, q = simulated  # the simulation's reference is the plan
         else:
             continue
-        ghost_t, ghost_q = _simulation_columns(ghost, n)[:2] if ghost is not None else (None, None)
+        ghost_t, ghost_q = simulated[:2] if simulated is not None else (None, None)
         motions.append(MethodMotion(method.value, t, q, ghost_t, ghost_q))
     return motions
 

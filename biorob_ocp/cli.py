@@ -85,7 +85,7 @@ def _cmd_identify(args) -> int:
     import yaml
 
     from .files import atomic_directory, write_json, write_text_atomic
-    from .identification import find_rests, fitted_config, identify, read_log, report, report_markdown
+    from .identification import fitted_config, identify, read_log, report, report_markdown
     from .model import load_robot
 
     prior = load_robot(args.config)
@@ -94,7 +94,7 @@ def _cmd_identify(args) -> int:
     out = Path(args.out)
     write_text_atomic(out, "# identified by biorob-ocp identify\n" + yaml.safe_dump(fitted_config(Path(args.config),
                                                                                                    ident, out)))
-    data = report(ident, [r for log in logs for r in find_rests(log)])
+    data = report(ident)
     if args.report:
         with atomic_directory(Path(args.report)) as tmp:
             write_json(tmp / "identification.json", data)

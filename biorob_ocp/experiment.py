@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import yaml
 
 from .config import ScenarioConfig, SimulationSettings
@@ -60,15 +61,13 @@ class Experiment:
 
 def _holdable(robot: RobotModel, q: np.ndarray, payload: float) -> bool:
     model, data = robot.pin_model()
-    import pinocchio as pin
-
     pin.forwardKinematics(model, data, q)
     up = -robot.gravity_vector / np.linalg.norm(robot.gravity_vector)
     heights = [data.oMi[j].translation @ up for j in range(3, model.njoints)] + [robot.tip_position(q) @ up]
     torque = robot.static_torque(q, payload)
     limits = robot.drive_limits(MARGIN)
     return (min(heights) > CLEARANCE and np.all(np.abs(torque) < limits.torque)
-            and np.all(np.abs(robot.spring_deflection(torque)) < MARGIN * robot.max_deflection))
+            and np.all(np.abs(robot.spring_deflection(torque)) < limits.deflection))
 
 
 def _candidates(robot: RobotModel, payload: float, rng) -> np.ndarray:
@@ -159,7 +158,7 @@ def _within_drive(robot: RobotModel, path: np.ndarray, payload: float) -> bool:
     low, high = limits.torque_range(reference.dtheta)
     return bool(np.all((reference.tau_m >= low) & (reference.tau_m <= high))
                 and np.all(np.abs(reference.dtheta) <= limits.rate)
-                and np.all(np.abs(robot.spring_deflection(reference.tau_e)) <= MARGIN * robot.max_deflection))
+                and np.all(np.abs(robot.spring_deflection(reference.tau_e)) <= limits.deflection))
 
 
 def _trajectory(path: np.ndarray, payload) -> JointTrajectory:
@@ -195,10 +194,10 @@ def design_experiment(robot: RobotModel, test_payload: float | None = None, seed
     ------
     ConfigError  the payload is not positive (it is what tells the payload from the last link).
     """
-    if (robot.default_payload if test_payload is None else test_payload) <= 0:
+    payload = robot.default_payload if test_payload is None else float(test_payload)
+    if payload <= 0:
         raise ConfigError("--payload", "payload", "the test payload must be positive",
                           "give the mass [kg] the gripper holds in the second half (e.g. --payload 0.5)")
-    payload = robot.default_payload if test_payload is None else float(test_payload)
     poses, condition = spread_poses(robot, payload, seed=seed)
     rng = np.random.default_rng(seed + 1)
     pieces = [_rest(poses[0], HOLD_S)]

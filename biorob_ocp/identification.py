@@ -232,10 +232,6 @@ def fit_gravity(robot: RobotModel, rests: list[Rest], source: str) -> GravityFit
     return GravityFit(prior + scale * (basis @ combination), basis, combination, covariance, rms, len(rests))
 
 
-def _deflection(robot: RobotModel, log: Log) -> np.ndarray:
-    return log.theta - log.q - log.q @ robot.coupling.T
-
-
 def _dynamic_samples(log: Log) -> slice:
     dt = float(log.t[1] - log.t[0])
     return slice(0, None, max(1, int(round(DYNAMIC_STEP_S / dt))))
@@ -270,7 +266,7 @@ def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest], prior_
 
     for log in logs:
         pick = _dynamic_samples(log)
-        d = _deflection(robot, log)
+        d = robot.deflection(log.q, log.theta)
         dth, ddth = log.rates(log.theta, 1)[pick], log.rates(log.theta, 2)[pick]
         torque = log.rates(log.tau_m, 0)[pick]
         for j in range(robot.n):
@@ -278,7 +274,7 @@ def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest], prior_
             columns[j].append(np.column_stack([*smooth, ddth[:, j], dth[:, j]]))
             targets[j].append(torque[:, j])
     weight = np.sqrt(sum(c.shape[0] for c in columns[0]) / len(rests))
-    d = np.array([r.theta - r.q - robot.coupling @ r.q for r in rests])
+    d = robot.deflection(np.array([r.q for r in rests]), np.array([r.theta for r in rests]))
     tau, zero = np.array([r.tau_m for r in rests]), np.zeros(len(rests))
     for j in range(robot.n):
         columns[j].append(weight * np.column_stack([*stiffness_columns(j, d[:, j]), zero, zero]))
@@ -295,9 +291,10 @@ def fit_joint_friction(robot: RobotModel, logs: list[Log], prior_spread: float) 
     for log in logs:
         pick = _dynamic_samples(log)
         q, dq, ddq = log.q[pick], log.rates(log.q, 1)[pick], log.rates(log.q, 2)[pick]
-        tau_e = robot.spring_torque(_deflection(robot, log)[pick])
+        tau_e = robot.spring_torque(robot.deflection(q, log.theta[pick]))
+        payload = log.payload[pick]
         for k in range(q.shape[0]):
-            rigid = robot.link_torque(q[k], dq[k], ddq[k], float(log.payload[pick][k])) - robot.joint_friction * dq[k]
+            rigid = robot.link_torque(q[k], dq[k], ddq[k], float(payload[k])) - robot.joint_friction * dq[k]
             rates.append(dq[k])
             targets.append(robot.spring_torque_on_links(tau_e[k]) - rigid)
     dq, residual = np.array(rates), np.array(targets)
@@ -325,9 +322,7 @@ class Identification:
     gravity: GravityFit
     payload_identified: bool
     motor_residual_rms: tuple[float, ...]   # [Nm] per joint, of the motor-side fit
-
-    def estimate(self, name: str) -> Estimate:
-        return next(e for e in self.estimates if e.name == name)
+    rests: tuple[Rest, ...]                 # found in the logs
 
 
 def _with_gravity(robot: RobotModel, phi: np.ndarray) -> RobotModel:
@@ -375,18 +370,19 @@ def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPR
     estimates += [Estimate(f"D {name}", prior.joint_friction[j], f, se, "Nms/rad", adopted=False)
                   for j, (name, (f, se)) in enumerate(zip(prior.joint_names, friction))]
     # gravity: the parameters one at a time where the structure isolates them, else kept combined
-    scale = _scales(prior)
+    scale, first_moments = _scales(prior), _first_moments(prior)
     covariance = (gravity.basis * scale[:, None]) @ gravity.covariance @ (gravity.basis * scale[:, None]).T
-    alone = np.linalg.norm(gravity.basis.T @ np.eye(len(scale)), axis=0) > 1 - 1e-9
+    alone = np.linalg.norm(gravity.basis, axis=1) > 1 - 1e-9  # the parameter's own axis lies in the basis
     for i, label in enumerate(parameter_names(prior)):
         if label == "payload factor" and not payload_identified:
             continue
         se = float(np.sqrt(covariance[i, i])) if alone[i] else float("nan")
-        estimates.append(Estimate(label, _first_moments(prior)[i], float(gravity.values[i]), se,
+        estimates.append(Estimate(label, first_moments[i], float(gravity.values[i]), se,
                                   "" if label == "payload factor" else ("kg" if label.startswith("m ") else "kg m")))
     return Identification(prior, dataclasses.replace(robot, default_payload=prior.default_payload
                                                      * (gravity.values[-1] if payload_identified else 1.0)),
-                          tuple(estimates), gravity, payload_identified, tuple(rms for *_, rms in motor_side))
+                          tuple(estimates), gravity, payload_identified, tuple(rms for *_, rms in motor_side),
+                          tuple(rests))
 
 
 # ----------------------------------------------------------------------------- what it predicts
@@ -446,13 +442,13 @@ def fitted_config(prior_file: Path, ident: Identification, out: Path) -> dict:
     return raw
 
 
-def report(ident: Identification, rests: list[Rest]) -> dict:
+def report(ident: Identification) -> dict:
     """``identification.json``: every estimate, the gravity fit, and the static tip errors of the
     prior and the fitted model at the logged rests."""
-    prior_tip = static_tip_errors(ident.prior, rests) * 1e3
-    fitted_tip = static_tip_errors(ident.robot, rests, float(ident.gravity.values[-1])) * 1e3
+    prior_tip = static_tip_errors(ident.prior, ident.rests) * 1e3
+    fitted_tip = static_tip_errors(ident.robot, ident.rests, float(ident.gravity.values[-1])) * 1e3
     return {
-        "rests": len(rests), "payload_identified": ident.payload_identified,
+        "rests": len(ident.rests), "payload_identified": ident.payload_identified,
         "residual_rms_nm": {"statics": ident.gravity.residual_rms,
                             "motor_side": dict(zip(ident.prior.joint_names, ident.motor_residual_rms))},
         "gravity_combinations": {"value": ident.gravity.combinations,

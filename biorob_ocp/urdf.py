@@ -133,16 +133,14 @@ def urdf_chain(path: Path, cfg: RobotConfig, config_file: str) -> RigidChain:
                  joints do not form one serial chain.
     """
     model = _parse(path)
-    for i in range(1, model.njoints):
-        _axis(model, i, path)
-        if model.parents[i] != i - 1:
-            raise ConfigError(str(path), f"joint {model.names[i]}", f"branches off the chain at "
-                              f"{model.names[model.parents[i]]}", "give one serial chain from the base to the tip")
-    _matched_names(model, cfg, path, config_file)
     turn = [pin.SE3.Identity()]  # rotations taking each joint's z onto its axis
     for i in range(1, model.njoints):
         rotation = pin.Quaternion.FromTwoVectors(_Z, _axis(model, i, path)).matrix()
         turn.append(pin.SE3(rotation, np.zeros(3)))
+        if model.parents[i] != i - 1:
+            raise ConfigError(str(path), f"joint {model.names[i]}", f"branches off the chain at "
+                              f"{model.names[model.parents[i]]}", "give one serial chain from the base to the tip")
+    _matched_names(model, cfg, path, config_file)
     placements, com, inertia = [], [], []
     for i in range(1, model.njoints):
         placements.append((turn[i - 1].inverse() * model.jointPlacements[i] * turn[i]).homogeneous)
