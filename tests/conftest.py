@@ -20,6 +20,13 @@ def run_cli(*args):
                           capture_output=True, text=True, cwd=ROOT)
 
 
+def one_error_line(result) -> str:
+    """The refusal of a finished ``biorob-ocp`` process: exit 2 and exactly one ``error:`` line."""
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    return lines[0]
+
+
 def run_cli_on_variant(text: str, tag: str, *args):
     """``biorob-ocp COMMAND <variant> ARGS...`` on a task file with ``text``, written beside the
     shipped tasks (so its relative robot path holds) and removed afterwards; ``args[0]`` is the

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from biorob_ocp.animation import UrdfArm
-from conftest import ROOT, run_cli
+from conftest import ROOT, one_error_line, run_cli
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # .ci/run installs Chromium and sets this: there the browser test must run, never skip
@@ -38,10 +38,9 @@ def test_report_is_one_offline_page(compared):
 
 def test_animate_refuses_a_folder_without_plans(tmp_path):
     (tmp_path / "empty").mkdir()
-    result = run_cli("animate", tmp_path / "empty", "--out", tmp_path / "a.html")
-    assert result.returncode == 2 and not (tmp_path / "a.html").exists()
-    assert result.stderr.startswith(f"error: {tmp_path / 'empty'}: <folder>: no plan in it") and \
-        len(result.stderr.splitlines()) == 1
+    line = one_error_line(run_cli("animate", tmp_path / "empty", "--out", tmp_path / "a.html"))
+    assert line.startswith(f"error: {tmp_path / 'empty'}: <folder>: no plan in it")
+    assert not (tmp_path / "a.html").exists()
 
 
 def _picture(png: bytes) -> np.ndarray:

@@ -12,7 +12,7 @@ from biorob_ocp import load_robot
 from biorob_ocp.identification import _first_moments, _scales, identifiable_basis
 from biorob_ocp.sim.scenarios import perturbed_robot
 from biorob_ocp.config import ScenarioConfig
-from conftest import ROBOT_CONFIG, run_cli
+from conftest import ROBOT_CONFIG, one_error_line, run_cli
 
 PLANT = {"link_mass_factor": {1: 1.1, 2: 0.87, 3: 1.15, 4: 0.88},
          "stiffness_factor": {1: 0.9, 2: 1.12, 3: 0.86, 4: 1.15}, "payload_factor": 1.3}
@@ -119,9 +119,7 @@ def test_bad_log_gets_one_line(identified, tmp_path, case, expected):
     edits = {"missing column": header_drop, "time backwards": backwards, "NaN": nan,
              "one rest": lambda lines: lines[:3500]}  # the first rest (2 s) and a move
     result = run_cli("identify", ROBOT_CONFIG, _log_variant(root, tmp_path, edits[case]), "--out", tmp_path / "f.yaml")
-    assert result.returncode == 2 and not (tmp_path / "f.yaml").exists()
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], result.stderr
+    assert expected in one_error_line(result) and not (tmp_path / "f.yaml").exists()
 
 
 def test_a_plan_with_the_fitted_robot_verifies_where_the_priors_fails(identified, task):

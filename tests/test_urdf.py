@@ -10,7 +10,7 @@ import yaml
 
 from biorob_ocp import load_robot
 from biorob_ocp.urdf import NAMESPACE, robot_urdf
-from conftest import ROBOT_CONFIG, ROOT, random_state, run_cli
+from conftest import ROBOT_CONFIG, ROOT, one_error_line, random_state, run_cli
 
 PLANAR = ROOT / "configs" / "robots" / "planar_sea3.yaml"
 PLANAR_URDF = PLANAR.with_suffix(".urdf")
@@ -143,8 +143,5 @@ def test_bad_urdf_gets_one_line(tmp_path, case, expected):
         "DH beside URDF": dict(edit_joints=lambda j: [{**j[0], "dh": {"a": 0.1, "alpha": 0, "d": 0}}, *j[1:]]),
     }
     path = _planar_variant(tmp_path, **edits[case])
-    result = run_cli("model", path)
-    assert result.returncode == 2
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], result.stderr
-    assert "; " in lines[0]  # says how to fix it
+    line = one_error_line(run_cli("model", path))
+    assert expected in line and "; " in line  # says what is wrong and how to fix it
