@@ -158,7 +158,8 @@ def bench_ocp(repeats: int) -> None:
     windows = ocp.moves.phase_windows(schedule, guess.trajectory, sum(task.config.retiming.time_constants),
                                       task.config.sample_time)[:2]
     built = ocp.build_ocp(problem, schedule[0], [b - a for a, b in windows])
-    start = ocp.guess_from_trajectory(built.transcription, guess.trajectory, guess.motor, windows)
+    start = built.transcription.pack(ocp.guess_from_trajectory(built.transcription, guess.trajectory, guess.motor,
+                                                               windows))
     timings = {}
     for compiled in (True, False):
         options = ocp.SolverOptions(cfg.max_iterations, cfg.tolerance, compiled_derivatives=compiled)

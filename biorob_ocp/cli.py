@@ -9,7 +9,7 @@ from enum import Enum
 from pathlib import Path
 
 from .errors import BiorobError, ConfigError, ExitCode
-from .names import Method, options
+from .names import DEFAULT_METHODS, Method, options
 
 
 def _pose(text: str):
@@ -178,7 +178,7 @@ def _cmd_robustness(args) -> int:
     from .robustness import robustness
     from .task import load_task
 
-    methods = [parse_name(Method, m, "--method") for m in (args.method or [m.value for m in Method])]
+    methods = [parse_name(Method, m, "--method") for m in (args.method or [m.value for m in DEFAULT_METHODS])]
     task = load_task(args.config)
     result = robustness(task, Path(args.out), methods, args.samples, args.seed, args.scheduler,
                         progress=not args.quiet)
@@ -264,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     comparing.add_argument("--scheduler", help="--fastest: a Dask scheduler address, or 'serial' (default: local cluster)")
     robust = batch("robustness", "every method on N plants from the task's uncertainty set (Monte-Carlo on Dask); "
                    "exit 1 if one misses verification.required_pass_rate", _cmd_robustness)
-    robust.add_argument("--method", action="append", help=f"repeatable, {methods}; default: all")
+    robust.add_argument("--method", action="append", help=f"repeatable, {methods}; default: all but robust")
     robust.add_argument("--samples", type=int, default=256, help="plants drawn from the set (default: 256)")
     robust.add_argument("--seed", type=int, default=0, help="seed of the plants (default: 0)")
     robust.add_argument("--scheduler", help="a Dask scheduler address, e.g. tcp://10.0.0.5:8786; default: a local "

@@ -9,7 +9,7 @@ import numpy as np
 
 from .files import atomic_directory, write_json
 from .report import write_report
-from .names import Method
+from .names import DEFAULT_METHODS, Method
 from .task import Task
 from .verification import Run, check_scenarios, rest_windows, run_methods
 
@@ -185,7 +185,7 @@ class FastestSearch:
     scheduler: str | None = None
 
 
-def compare(task: Task, out: Path, scenario: str | None = None, methods: list[Method] = tuple(Method),
+def compare(task: Task, out: Path, scenario: str | None = None, methods: list[Method] = DEFAULT_METHODS,
             progress: bool = False, fastest: FastestSearch | None = None) -> Comparison:
     """Plan, simulate and verify every method in one scenario (default: the task's); writes
     ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots, ``report.html``) all or nothing. With

@@ -13,6 +13,11 @@ class Method(Enum):
     TOPPRA = "toppra"                   # time-optimal along the path, motor-torque limit
     SHAPED = "shaped"                   # ruckig with a robust (ZVD) input shaper on the first mode
     OPTIMAL = "optimal"                 # the optimal control problem on the full elastic model
+    ROBUST = "robust"                   # the same, one plan for K model plants under the controller
+
+
+# what compare and robustness run unless told: robust is opt-in (its multi-model OCP takes minutes)
+DEFAULT_METHODS = (Method.FILTERED_CUBIC, Method.RUCKIG, Method.TOPPRA, Method.SHAPED, Method.OPTIMAL)
 
 
 class ObjectiveKind(Enum):

@@ -76,7 +76,8 @@ MARGIN_STEPS = (1.0, 0.95, 0.9)   # an optimal plan's drive margin times these, 
 def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None, verified: bool = True) -> Plan:
     """Plan ``task`` with ``method``: a joint trajectory, then motor set-points by eqs 13-14; or,
     for ``optimal``, the task's OCP (``problems/``) on the elastic model, seeded by the configured
-    time parameterization or by ``warm_start`` (a previous optimal plan of the same task structure).
+    time parameterization or by ``warm_start`` (a previous optimal plan of the same task structure);
+    for ``robust``, the multi-model OCP on ``optimal.robust.models`` plants.
 
     An optimal plan is handed over only if it passes ``check`` on the nominal model (``verified``):
     it is simulated in closed loop and, where a limit is broken, planned again within a tighter
@@ -89,7 +90,7 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
                      no margin gives a plan that verifies (the violated check is named).
     """
     start = time.perf_counter()
-    if method is not Method.OPTIMAL:
+    if method not in (Method.OPTIMAL, Method.ROBUST):
         traj = _time_parameterization(task, method)
         return Plan(method, Status.SUCCESS, traj, motor_reference(task.robot, traj), time.perf_counter() - start)
     if not verified:
@@ -116,13 +117,14 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
 
 def _optimal(task: Task, warm_start: Plan | None, start: float) -> Plan:
     from .ocp.moves import check_solver, solve_problem
-    from .problems import problem_for
+    from .problems import MultiModel, problem_for
 
     cfg = task.config.optimal
-    check_solver(task)
+    check_solver(task, robust=method is Method.ROBUST)
     check_static_feasibility(task, cfg.drive_margin)
+    problem = problem_for(task) if method is Method.OPTIMAL else MultiModel.of(problem_for(task))
     guess = plan(task, cfg.initial_guess)
-    solved = solve_problem(problem_for(task), guess.trajectory, guess.motor,
+    solved = solve_problem(problem, guess.trajectory, guess.motor,
                            warm_start.solution if warm_start is not None else None)
     report = SolverReport(cfg.solver.value, cfg.objective.value, solved.iterations, solved.solve_time_s,
                           solved.build_time_s, solved.objective, solved.intervals, solved.reintegration_error_rad,

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from .config import ScenarioConfig, UncertaintySet
 from .errors import ConfigError
 from .files import PlannedMotion, atomic_directory, write_json
-from .names import Method
+from .names import DEFAULT_METHODS, Method
 from .planner import plan, plan_summary, write_plan
 from .report import write_report
 from .task import Task
@@ -217,7 +217,7 @@ class Robustness:
         return robustness_markdown(self.data)
 
 
-def robustness(task: Task, out: Path, methods: list[Method] = tuple(Method), samples: int = 256, seed: int = 0,
+def robustness(task: Task, out: Path, methods: list[Method] = DEFAULT_METHODS, samples: int = 256, seed: int = 0,
                scheduler: str | None = None, progress: bool = False) -> Robustness:
     """Plan each method (nominal), run it on ``samples`` plants drawn with ``seed``, and write
     ``out/`` all or nothing: ``robustness.json``, ``robustness.md``, histograms, ``report.html``, each method's plan

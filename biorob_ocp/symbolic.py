@@ -139,7 +139,8 @@ class SymbolicModel:
     - ``plant_ode(x, tau_m, tau_ext, payload, factors) -> xdot``  the same ODE of a plant whose link
       masses, spring stiffnesses and frictions are the model's times ``factors`` =
       (link mass (n), stiffness (n), friction (1)), as ``sim.scenarios.plant_factors`` orders them;
-      ``plant_gravity(q, payload, mass_factors) -> g`` its gravity torque
+      ``plant_gravity(q, payload, mass_factors) -> g`` its gravity torque,
+      ``plant_rnea(q, dq, ddq, payload, mass_factors) -> tau`` its inverse dynamics (no friction)
     """
 
     rnea: ca.Function
@@ -154,6 +155,7 @@ class SymbolicModel:
     ode: ca.Function
     plant_ode: ca.Function
     plant_gravity: ca.Function
+    plant_rnea: ca.Function
 
     @staticmethod
     def build(robot) -> SymbolicModel:
@@ -206,6 +208,9 @@ class SymbolicModel:
         ode = ca.Function("ode", [x, tau_m, tau_ext, payload], [elastic_ode()],
                           ["x", "tau_m", "tau_ext", "payload"], ["xdot"])
         mass_factors = ca.SX.sym("mass_factors", n)
+        plant_rnea = ca.Function("plant_rnea", [q, dq, ddq, payload, mass_factors],
+                                 [rnea(model, q, dq, ddq, payload, tip_offset, True, mass_factors)],
+                                 ["q", "dq", "ddq", "payload", "mass_factors"], ["tau"])
         plant_gravity = ca.Function("plant_gravity", [q, payload, mass_factors],
                                     [rnea(model, q, zero, zero, payload, tip_offset, True, mass_factors)],
                                     ["q", "payload", "mass_factors"], ["g"])
@@ -231,6 +236,7 @@ class SymbolicModel:
             ode=ode,
             plant_ode=plant_ode,
             plant_gravity=plant_gravity,
+            plant_rnea=plant_rnea,
         )
 
 

@@ -7,6 +7,7 @@ objective (:class:`biorob_ocp.ocp.Problem`); :func:`biorob_ocp.ocp.solve_problem
 from biorob_ocp.task import Task, TaskKind
 
 from .base import RestToRestProblem
+from .multi_model import MultiModel
 from .pick_place import PickPlace
 from .point_to_point import PointToPoint
 
@@ -19,4 +20,4 @@ def problem_for(task: Task) -> RestToRestProblem:
     return PROBLEMS[task.kind](task)
 
 
-__all__ = ["PROBLEMS", "PickPlace", "PointToPoint", "RestToRestProblem", "problem_for"]
+__all__ = ["PROBLEMS", "MultiModel", "PickPlace", "PointToPoint", "RestToRestProblem", "problem_for"]

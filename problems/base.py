@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from biorob_ocp.ocp import Hold, Move, Objective, PathConstraint, Transcription, path_constraint
+from biorob_ocp.ocp import OCP, Hold, Move, Objective, PathConstraint, Transcription, Values, path_constraint
 from biorob_ocp.task import SegmentKind, Task
 
 
@@ -21,6 +21,7 @@ class RestToRestProblem:
     """Moves between the full rests of the task's path (its dwells, its ends)."""
 
     task: Task
+    models = 0      # model plants beside the nominal one (multi-model problems)
 
     def schedule(self) -> tuple[Move | Hold, ...]:
         robot, out, current = self.task.robot, [], []
@@ -47,6 +48,12 @@ class RestToRestProblem:
 
     def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]:
         raise NotImplementedError
+
+    def complete(self, ocp: OCP, move: Move) -> None:
+        """Add what the blocks above do not say (a multi-model problem: its model plants)."""
+
+    def model_guess(self, tr: Transcription, nominal: Values) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        return ()
 
     def above_table(self, name: str, nodes) -> PathConstraint:
         """The tip ``optimal.table_clearance`` above the table at ``nodes``."""

@@ -71,7 +71,7 @@ def joint_models(m, k, motor_inertia, d, d_m, motor_only: bool, integral: bool):
 
 
 def feedback_torque(feedforward, gains, error):
-    """The control law (its one definition): the
+    """The control law (one definition for the simulator and the multi-model OCP): the
     feed-forward plus each joint's gains times its errors, ``u_j = ff_j + sum_i K_ji e_ji``;
     gains and errors (n, m), CasADi (on the errors of (integral of q,) q, dq, theta, dtheta)."""
     return feedforward + ca.sum2(gains * error)

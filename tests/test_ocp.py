@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from biorob_ocp import ocp
-from biorob_ocp.ocp.solvers.full_space import derivative_functions
+from biorob_ocp.ocp.solvers.full_space import derivative_functions, nominal_dynamics
 from biorob_ocp.planner import Method, plan, reference_peaks
 from biorob_ocp.problems import problem_for
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
@@ -24,7 +24,8 @@ def optimal(task):
 
 
 def test_compiled_stage_derivatives_match_casadi_ad(task):
-    """Oracle: the compiled, scattered Jacobian and Hessian equal CasADi's own AD of the NLP."""
+    """Oracle: the compiled, scattered values, Jacobian and Hessian equal CasADi's own AD of the
+    NLP written in MX (the lifted stage mapped over the transcription)."""
     small = task.variant(optimal={"intervals_per_phase": 4})
     problem = problem_for(small)
     move = [m for m in problem.schedule() if isinstance(m, ocp.Move)][1]
@@ -32,14 +33,16 @@ def test_compiled_stage_derivatives_match_casadi_ad(task):
     tr = built.transcription
     w, objective = tr.variables(), built.objective.total(tr)
     g_rest = ca.vertcat(*[g for _, g, _, _ in ocp.constraints.stacked(tr, built.constraints)])
-    g, jac_g, hess_lag = derivative_functions(tr, w, objective, g_rest)
+    g, jac_g, hess_lag = derivative_functions(w, objective, g_rest, [nominal_dynamics(tr)])
+    g_ad = ca.vertcat(tr.dynamics(), g_rest)
     rng = np.random.default_rng(3)
     x = rng.normal(size=w.shape[0]) * 0.3
     x[:3] = [0.4, 0.8, 0.4]
     lam_g = rng.normal(size=g.shape[0])
-    _, jac = jac_g(x, [])
-    np.testing.assert_allclose(np.array(jac), np.array(ca.Function("j", [w], [ca.jacobian(g, w)])(x)), atol=1e-9)
-    auto = ca.Function("h", [w], [ca.triu(ca.hessian(0.7 * objective + ca.dot(lam_g, g), w)[0])])(x)
+    value, jac = jac_g(x, [])
+    np.testing.assert_allclose(np.array(value), np.array(ca.Function("g", [w], [g_ad])(x)), atol=1e-9)
+    np.testing.assert_allclose(np.array(jac), np.array(ca.Function("j", [w], [ca.jacobian(g_ad, w)])(x)), atol=1e-9)
+    auto = ca.Function("h", [w], [ca.triu(ca.hessian(0.7 * objective + ca.dot(lam_g, g_ad), w)[0])])(x)
     np.testing.assert_allclose(np.array(hess_lag(x, [], 0.7, lam_g)), np.array(auto), rtol=1e-9, atol=1e-8)
 
 

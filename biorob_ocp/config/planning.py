@@ -49,6 +49,16 @@ class RetimingSettings(Strict):
                          "and its cube (a time scale of the motion; the motor torque limit stays)")
 
 
+class RobustSettings(Strict):
+    """The multi-model OCP (``--method robust``): one plan for K plants."""
+
+    models: Annotated[int, Field(ge=1, le=9)] = Field(3, description="plants in the OCP, the nominal one included")
+    seed: int = Field(1, description="seed of the plants drawn beyond the set's two corners (judge the plan on "
+                                     "plants of another seed)")
+    rest_tolerance: Positive = Field(1e-3, description="each model plant ends its moves this close to its rest "
+                                                       "[rad], and ten times this [rad/s] in its rates")
+
+
 class OptimalSettings(Strict):
     """The optimal control problem of a task (``problems/``, built on ``biorob_ocp.ocp``)."""
 
@@ -71,6 +81,7 @@ class OptimalSettings(Strict):
                                       "sqp: SQP with OSQP as its QP solver, min-effort objective only")
     max_iterations: Annotated[int, Field(ge=1)] = 1000
     tolerance: Positive = 1e-6
+    robust: RobustSettings = RobustSettings()
     initial_guess: Method = Field(Method.RUCKIG, description="ruckig or toppra")
 
     @field_validator("initial_guess")

@@ -81,8 +81,11 @@ def drive_constraints(tr: Transcription, drive: DriveLimits) -> list[PathConstra
                             -drive.deflection, drive.deflection, range(N + 1))]
 
 
-def stacked(tr: Transcription, blocks: list[PathConstraint]) -> list[tuple[str, ca.MX, np.ndarray, np.ndarray]]:
-    """The blocks on the full-space variables: ``(name, g, lower, upper)``, g stacked node by node."""
+def stacked(tr: Transcription, blocks: list[PathConstraint], states: ca.MX | None = None, label: str = ""
+            ) -> list[tuple[str, ca.MX, np.ndarray, np.ndarray]]:
+    """The blocks on the full-space variables: ``(name, g, lower, upper)``, g stacked node by node;
+    on ``states`` (a model plant's, named ``label``) instead of the nominal ``X`` if given."""
+    states = tr.X if states is None else states
     out = []
     zero = ca.DM.zeros(tr.robot.n, 1)
     for block in blocks:
@@ -93,8 +96,8 @@ def stacked(tr: Transcription, blocks: list[PathConstraint]) -> list[tuple[str, 
             torque = tr.U[:, (nodes - 1).tolist()]
         else:
             torque = ca.repmat(zero, 1, nodes.size)
-        g = ca.vec(block.g.map(nodes.size)(tr.X[:, nodes.tolist()], torque))
-        out.append((block.name, g, np.tile(block.lower, nodes.size), np.tile(block.upper, nodes.size)))
+        g = ca.vec(block.g.map(nodes.size)(states[:, nodes.tolist()], torque))
+        out.append((label + block.name, g, np.tile(block.lower, nodes.size), np.tile(block.upper, nodes.size)))
     return out
 
 
@@ -117,8 +120,13 @@ class Bounds:
         x_lo[:, -1] = x_hi[:, -1] = x_end
         u = np.tile(drive.torque[:, None], (1, N))
         a = np.full((tr.accelerations_per_interval, N), np.inf)
-        return Bounds(Values(np.array([p.duration_bounds[0] for p in tr.phases]), x_lo, -u, -a),
-                      Values(np.array([p.duration_bounds[1] for p in tr.phases]), x_hi, u, a))
+        # model plants: joint range and motor rate; their rests are the problem's to fix
+        m_lo, m_hi = x_lo.copy(), x_hi.copy()
+        m_lo[:, [0, -1]], m_hi[:, [0, -1]] = x_lo[:, [1]], x_hi[:, [1]]
+        return Bounds(Values(np.array([p.duration_bounds[0] for p in tr.phases]), x_lo, -u, -a,
+                             tuple((m_lo.copy(), -a) for _ in range(tr.models))),
+                      Values(np.array([p.duration_bounds[1] for p in tr.phases]), x_hi, u, a,
+                             tuple((m_hi.copy(), a) for _ in range(tr.models))))
 
     def flat(self, tr: Transcription) -> tuple[np.ndarray, np.ndarray]:
         return tr.pack(self.lower), tr.pack(self.upper)

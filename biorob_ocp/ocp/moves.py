@@ -52,15 +52,22 @@ class Hold:
 
 class Problem(Protocol):
     """What a problem provides (``problems/``): its task, the schedule of moves and holds, the
-    task's own path constraints on a move's transcription, and each move's objective."""
+    task's own path constraints on a move's transcription, and each move's objective; a
+    multi-model problem also its number of model plants, their constraints (``complete``) and
+    their initial guess."""
 
     task: Task
+    models: int
 
     def schedule(self) -> tuple[Move | Hold, ...]: ...
 
     def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]: ...
 
     def objective(self, move: Move) -> Objective: ...
+
+    def complete(self, ocp: OCP, move: Move) -> None: ...
+
+    def model_guess(self, tr: Transcription, nominal: Values) -> tuple[tuple[np.ndarray, np.ndarray], ...]: ...
 
 
 @dataclass(frozen=True)
@@ -87,7 +94,7 @@ class OptimalControlFailure(InfeasibleError):
 
 
 # ----------------------------------------------------------------------------- building
-def transcription(task: Task, move: Move, guess_durations: list[float]) -> Transcription:
+def transcription(task: Task, move: Move, guess_durations: list[float], models: int = 0) -> Transcription:
     """The move's transcription; phase durations free around the guess [s] (fixed for min-effort)."""
     cfg = task.config.optimal
     fixed = cfg.objective is ObjectiveKind.MIN_EFFORT
@@ -96,17 +103,19 @@ def transcription(task: Task, move: Move, guess_durations: list[float]) -> Trans
         length = guess * cfg.effort_duration_factor
         bounds = (length, length) if fixed else (0.05, 10.0 * guess + 1.0)
         phases.append(Phase(seg.name, cfg.intervals_per_phase, move.payload, bounds))
-    return Transcription(task.robot, tuple(phases), cfg.substeps)
+    return Transcription(task.robot, tuple(phases), cfg.substeps, models)
 
 
 def build_ocp(problem: Problem, move: Move, guess_durations: list[float]) -> OCP:
     """One move's OCP: drive limits (with the planning margin), the problem's path constraints,
     the default box bounds between the move's rests, the problem's objective."""
     task = problem.task
-    tr = transcription(task, move, guess_durations)
+    tr = transcription(task, move, guess_durations, problem.models)
     drive = task.robot.drive_limits(task.config.optimal.drive_margin)
-    return OCP(tr, drive_constraints(tr, drive) + problem.path_constraints(move, tr),
-               Bounds.default(tr, drive, move.x_start, move.x_end), problem.objective(move))
+    ocp = OCP(tr, drive_constraints(tr, drive) + problem.path_constraints(move, tr),
+              Bounds.default(tr, drive, move.x_start, move.x_end), problem.objective(move))
+    problem.complete(ocp, move)
+    return ocp
 
 
 # ----------------------------------------------------------------------------- initial guess
@@ -115,8 +124,8 @@ def _interp(t_new, t, values):
 
 
 def guess_from_trajectory(tr: Transcription, trajectory: JointTrajectory, motor: MotorReference,
-                          windows: list[tuple[float, float]]) -> np.ndarray:
-    """A guess in the transcription's layout: a planned motion (joint trajectory and its motor
+                          windows: list[tuple[float, float]]) -> Values:
+    """A guess of the nominal variables: a planned motion (joint trajectory and its motor
     reference) sampled on the node grid, each phase over its time window [s]."""
     S = tr.substeps
     t, x = trajectory.t, np.column_stack([trajectory.q, trajectory.dq, motor.theta, motor.dtheta])
@@ -132,7 +141,7 @@ def guess_from_trajectory(tr: Transcription, trajectory: JointTrajectory, motor:
     values = Values(
         np.array([t1 - t0 for t0, t1 in windows]), _interp(node_t, t, x).T, _interp(node_t[:-1], t, motor.tau_m).T,
         A.reshape(A.shape[0], -1).T)
-    return tr.pack(values)
+    return values
 
 
 def phase_windows(schedule: tuple[Move | Hold, ...], trajectory: JointTrajectory, lag: float, dt: float
@@ -262,7 +271,9 @@ def solve_problem(problem: Problem, guess: JointTrajectory, guess_motor: MotorRe
             previous = warm_start.solutions[len(solutions)]
             start, multipliers = tr.pack(previous.values), previous.multipliers
         else:
-            start, multipliers = guess_from_trajectory(tr, guess, guess_motor, move_windows), None
+            nominal = guess_from_trajectory(tr, guess, guess_motor, move_windows)
+            start = tr.pack(dataclasses.replace(nominal, models=problem.model_guess(tr, nominal)))
+            multipliers = None
         sol, error = guarded(tr, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
         solutions.append(sol)
         if sol.status is not SolveStatus.OPTIMAL:
@@ -285,13 +296,17 @@ def solve_problem(problem: Problem, guess: JointTrajectory, guess_motor: MotorRe
                        sum(s.objective for s in solutions), sum(s.values.U.shape[1] for s in solutions), accuracy)
 
 
-def check_solver(task: Task) -> None:
-    """The task's solver must solve the task's objective (a config error otherwise)."""
+def check_solver(task: Task, robust: bool = False) -> None:
+    """The task's solver must solve the task's objective (and, for a multi-model problem, take
+    its coupled constraints): a config error otherwise."""
     from ..errors import ConfigError
     from ..names import options
 
     cfg = task.config.optimal
     entry = SOLVERS[cfg.solver]
+    if robust and not entry.full_space:
+        raise ConfigError(str(task.path), "optimal.solver", f"{cfg.solver.value} takes stage-wise constraints only, "
+                          "not the model plants of a robust plan", "use solver: ipopt")
     if not entry.supports(cfg.objective):
         supported = ", ".join(k.value for k in entry.objectives)
         raise ConfigError(str(task.path), "optimal.solver", f"{cfg.solver.value} solves the {supported} objective "

@@ -2,8 +2,9 @@
 decision vector that every solver, guess and warm start uses.
 
 ``X`` (4n, N+1) node states, ``U`` (n, N) torques held over each interval, ``A`` link
-accelerations at the RK stages (4 n substeps, N), ``T`` the phase durations (P,). The decision
-vector is ``w = (T, vec X, vec U, vec A)`` (column-major): :meth:`Transcription.pack` and
+accelerations at the RK stages (4 n substeps, N), ``T`` the phase durations (P,); a multi-model
+problem adds each model plant's node states ``XM[k]`` (4n, N+1) and link accelerations ``AM[k]``.
+The decision vector is ``w = (T, vec X, vec U, vec A, vec XM[0], vec AM[0], ...)`` (column-major): :meth:`Transcription.pack` and
 :meth:`Transcription.unpack` are the only places that know it.
 """
 
@@ -30,12 +31,14 @@ class Phase:
 
 @dataclass(frozen=True)
 class Values:
-    """Values of the decision variables: ``T`` (P,) [s], ``X`` (4n, N+1), ``U`` (n, N) [Nm], ``A``."""
+    """Values of the decision variables: ``T`` (P,) [s], ``X`` (4n, N+1), ``U`` (n, N) [Nm], ``A``,
+    and each model plant's ``(states, accelerations)`` in ``models``."""
 
     T: np.ndarray
     X: np.ndarray
     U: np.ndarray
     A: np.ndarray
+    models: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
 
 
 @dataclass
@@ -45,10 +48,13 @@ class Transcription:
     robot: RobotModel
     phases: tuple[Phase, ...]
     substeps: int
+    models: int = 0
     X: ca.MX = field(init=False)
     U: ca.MX = field(init=False)
     A: ca.MX = field(init=False)
     T: ca.MX = field(init=False)
+    XM: tuple[ca.MX, ...] = field(init=False)
+    AM: tuple[ca.MX, ...] = field(init=False)
 
     def __post_init__(self):
         n, N = self.robot.n, self.intervals
@@ -56,6 +62,8 @@ class Transcription:
         self.U = ca.MX.sym("U", n, N)
         self.A = ca.MX.sym("A", self.accelerations_per_interval, N)
         self.T = ca.MX.sym("T", len(self.phases))
+        self.XM = tuple(ca.MX.sym(f"XM{k}", 4 * n, N + 1) for k in range(self.models))
+        self.AM = tuple(ca.MX.sym(f"AM{k}", self.accelerations_per_interval, N) for k in range(self.models))
 
     @property
     def intervals(self) -> int:
@@ -90,18 +98,21 @@ class Transcription:
 
     # ------------------------------------------------------------------ the layout
     def variables(self) -> ca.MX:
-        return ca.vertcat(self.T, ca.vec(self.X), ca.vec(self.U), ca.vec(self.A))
+        models = [ca.vec(m) for pair in zip(self.XM, self.AM) for m in pair]
+        return ca.vertcat(self.T, ca.vec(self.X), ca.vec(self.U), ca.vec(self.A), *models)
 
     def pack(self, values: Values) -> np.ndarray:
-        return np.concatenate([np.asarray(values.T, dtype=float).ravel(), *(np.asarray(m, dtype=float).ravel(order="F")
-                                                                           for m in (values.X, values.U, values.A))])
+        blocks = (values.X, values.U, values.A, *[m for pair in values.models for m in pair])
+        return np.concatenate([np.asarray(values.T, dtype=float).ravel(),
+                               *(np.asarray(m, dtype=float).ravel(order="F") for m in blocks)])
 
     def unpack(self, w: np.ndarray) -> Values:
-        n, N, P = self.robot.n, self.intervals, len(self.phases)
-        cut = np.cumsum([P, 4 * n * (N + 1), n * N])
+        n, N, P, na = self.robot.n, self.intervals, len(self.phases), self.accelerations_per_interval
+        cut = np.cumsum([P, 4 * n * (N + 1), n * N, na * N] + [4 * n * (N + 1), na * N] * self.models)
+        models = tuple((w[cut[3 + 2 * k]:cut[4 + 2 * k]].reshape(4 * n, N + 1, order="F"),
+                        w[cut[4 + 2 * k]:cut[5 + 2 * k]].reshape(na, N, order="F")) for k in range(self.models))
         return Values(w[:P], w[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
-                      w[cut[1]:cut[2]].reshape(n, N, order="F"),
-                      w[cut[2]:].reshape(self.accelerations_per_interval, N, order="F"))
+                      w[cut[1]:cut[2]].reshape(n, N, order="F"), w[cut[2]:cut[3]].reshape(na, N, order="F"), models)
 
     def stage_indices(self) -> tuple[np.ndarray, np.ndarray]:
         """Where each interval's ``z = (x_k, u_k, a_k, h_k)`` sits in the decision vector, and the

@@ -34,6 +34,7 @@ class SolverEntry:
     run: Callable[..., Solution]
     objectives: frozenset[ObjectiveKind]
     why_not: str = ""       # why the other objectives are not offered
+    full_space: bool = True  # takes coupled constraints (multi-model problems)
 
     def supports(self, kind: ObjectiveKind) -> bool:
         return kind in self.objectives
@@ -42,7 +43,7 @@ class SolverEntry:
 ALL = frozenset(ObjectiveKind)
 SOLVERS: dict[SolverName, SolverEntry] = {
     SolverName.IPOPT: SolverEntry(SolverName.IPOPT, solve_ipopt, ALL),
-    SolverName.FATROP: SolverEntry(SolverName.FATROP, solve_fatrop, ALL),
+    SolverName.FATROP: SolverEntry(SolverName.FATROP, solve_fatrop, ALL, full_space=False),
     SolverName.SQP: SolverEntry(SolverName.SQP, solve_sqp, frozenset({ObjectiveKind.MIN_EFFORT}),
                                 "with free durations the QPs of the indefinite Lagrangian are hard for OSQP"),
 }
@@ -60,6 +61,8 @@ def solve(problem: OCP, guess: np.ndarray, solver: SolverName = SolverName.IPOPT
     entry = SOLVERS[solver]
     if not entry.supports(problem.objective.kind):
         raise ValueError(f"{solver.value} does not solve {problem.objective.kind.value}: {entry.why_not}")
+    if problem.coupled and not entry.full_space:
+        raise ValueError(f"{solver.value} takes stage-wise constraints only; use ipopt")
     with _watching_interrupts() as interrupted, captured_stderr() as printed:
         solution = entry.run(problem, guess, options, multipliers)
     if interrupted or solution.status is SolveStatus.INTERRUPTED:

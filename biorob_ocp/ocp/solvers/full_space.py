@@ -13,7 +13,7 @@ import numpy as np
 
 from ..constraints import stacked
 from ..dynamics import stage_derivatives
-from ..problem import OCP, Solution, SolveStatus
+from ..problem import OCP, Solution, SolveStatus, StageGroup
 from ..transcription import Transcription
 
 DYNAMICS = "dynamics (continuity and link residual)"
@@ -39,14 +39,14 @@ class FullSpaceNLP:
     def of(problem: OCP) -> FullSpaceNLP:
         tr = problem.transcription
         w, f = tr.variables(), problem.objective.total(tr)
-        rest = stacked(tr, problem.constraints)
+        rest = stacked(tr, problem.constraints) + list(problem.coupled)
         g_rest = ca.vertcat(*[g for _, g, _, _ in rest])
-        g, jac_g, hess_lag = derivative_functions(tr, w, f, g_rest)
-        rows = g.shape[0] - g_rest.shape[0]
-        lbg = np.concatenate([np.zeros(rows), *[lo for _, _, lo, _ in rest]])
-        ubg = np.concatenate([np.zeros(rows), *[hi for _, _, _, hi in rest]])
+        groups = [nominal_dynamics(tr), *problem.groups]
+        g, jac_g, hess_lag = derivative_functions(w, f, g_rest, groups)
+        lbg = np.concatenate([*[grp.lower for grp in groups], *[lo for _, _, lo, _ in rest]])
+        ubg = np.concatenate([*[grp.upper for grp in groups], *[hi for _, _, _, hi in rest]])
         lbx, ubx = problem.bounds.flat(tr)
-        blocks = ((DYNAMICS, rows), *[(name, g_.shape[0]) for name, g_, _, _ in rest])
+        blocks = (*[(grp.name, grp.lower.size) for grp in groups], *[(name, g_.shape[0]) for name, g_, _, _ in rest])
         return FullSpaceNLP(w, f, g, jac_g, hess_lag, lbx, ubx, lbg, ubg, blocks)
 
     def worst(self, g: np.ndarray) -> tuple[str, float]:
@@ -78,50 +78,85 @@ def _scatter(shape, rows, cols, weights, sources: np.ndarray, count: int):
     return sparsity, gather
 
 
-def derivative_functions(tr: Transcription, w: ca.MX, f: ca.MX, g_rest: ca.MX) -> tuple[ca.MX, ca.Function, ca.Function]:
-    """``g`` and the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f, lam_g) -> triu(H)``
-    for the NLP whose constraints are ``(dynamics, g_rest)``.
-
-    The dynamics rows (the bulk of the problem) take their derivatives from the compiled
-    :class:`~..dynamics.StageDerivatives`, scattered into the NLP by constant sparse maps (chain
-    rule through ``z_k = (x_k, u_k, a_k, T_p / N_p)``); the remaining constraints and the
-    objective are differentiated by CasADi.
-    """
+def nominal_dynamics(tr: Transcription) -> StageGroup:
+    """The nominal dynamics rows: per interval ``(x_next - x_k+1, residual) = 0`` of the lifted stage."""
     d = stage_derivatives(tr.robot, tr.substeps)
-    N, nw, nx = tr.intervals, w.shape[0], 4 * tr.robot.n
     index, scale = tr.stage_indices()
-    next_state = tr.unpack(np.arange(nw)).X[:, 1:].T        # (N, nx): where x_k+1 sits in w
-    Z = ca.vertcat(tr.X[:, :-1], tr.U, tr.A, tr.interval_lengths())
-    payload = ca.DM(tr.payloads()).T
-    g_dyn = tr.dynamics()
-    rows_dyn = N * d.size_c
+    next_state = tr.unpack(np.arange(tr.variables().shape[0])).X[:, 1:].T.astype(int)
+    rows = tr.intervals * d.size_c
+    return StageGroup(DYNAMICS, d, index, scale, next_state, tr.payloads()[:, None], np.zeros(rows), np.zeros(rows))
 
-    # Jacobian: stage entries, then -1 for x_k+1 in the continuity rows
-    jr, jc = (np.array(v) for v in d.jacobian_sparsity.get_triplet())
-    k = np.repeat(np.arange(N), len(jr))
-    rows = np.concatenate([k * d.size_c + np.tile(jr, N), (np.arange(N)[:, None] * d.size_c + np.arange(nx)).ravel()])
-    cols = np.concatenate([index[k, np.tile(jc, N)], next_state.ravel().astype(int)])
-    weights = np.concatenate([scale[k, np.tile(jc, N)], -np.ones(N * nx)])
-    stage_count = N * len(jr)
-    sources = np.concatenate([np.arange(stage_count), np.full(N * nx, stage_count)])
-    sparsity, gather = _scatter((rows_dyn, nw), rows, cols, weights, sources, stage_count + 1)
-    stage_jac = d.jacobian.map(N)(Z, payload)
-    J_dyn = ca.MX(sparsity, ca.mtimes(gather, ca.vertcat(stage_jac.nz[:], 1)))
-    p, lam_f, lam_g = ca.MX.sym("p", 0), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", rows_dyn + g_rest.shape[0])
-    g = ca.vertcat(g_dyn, g_rest)
-    J = ca.vertcat(J_dyn, ca.jacobian(g_rest, w))
+
+def _group_rows(w: ca.MX, group: StageGroup):
+    """Each interval's z and p, and the group's rows ``c(z, p) - w[next]`` (MX, compiled values)."""
+    d, N = group.derivatives, group.index.shape[0]
+    Z = _gather(w, group.index, group.scale)
+    P = ca.DM(group.params.T)
+    values = d.value.map(N)(Z, P)
+    if group.next is not None:
+        m = group.next.shape[1]
+        shift = ca.vertcat(_gather(w, group.next, np.ones(group.next.shape)), ca.DM.zeros(d.size_c - m, N))
+        values = values - shift
+    return Z, P, ca.vec(values)
+
+
+def _gather(w: ca.MX, index: np.ndarray, scale: np.ndarray) -> ca.MX:
+    """The matrix (size of z, N) of ``scale * w[index]``, as one constant sparse map of w."""
+    N, nz = index.shape
+    selection = ca.DM.triplet(np.arange(N * nz).tolist(), index.ravel().astype(int).tolist(), scale.ravel().tolist(),
+                              N * nz, w.shape[0])
+    return ca.reshape(ca.mtimes(selection, w), nz, N)
+
+
+def derivative_functions(w: ca.MX, f: ca.MX, g_rest: ca.MX, groups: list[StageGroup]
+                         ) -> tuple[ca.MX, ca.Function, ca.Function]:
+    """``g`` and the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f, lam_g) -> triu(H)``
+    for the NLP whose constraints are ``(groups' rows, g_rest)``.
+
+    The groups' rows (the dynamics: the bulk of the problem) take their values and derivatives
+    from compiled :class:`~..dynamics.StageDerivatives`, scattered into the NLP by constant sparse
+    maps (chain rule through each interval's ``z``); the remaining constraints and the objective
+    are differentiated by CasADi.
+    """
+    nw = w.shape[0]
+    rows_all = sum(grp.index.shape[0] * grp.derivatives.size_c for grp in groups)
+    p, lam_f, lam_g = ca.MX.sym("p", 0), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", rows_all + g_rest.shape[0])
+    g_parts, J_parts, H, offset = [], [], 0, 0
+    for group in groups:
+        d, index, scale = group.derivatives, group.index, group.scale
+        N = index.shape[0]
+        Z, P, values = _group_rows(w, group)
+        rows_group = N * d.size_c
+        # Jacobian: stage entries, then -1 for the continuity targets
+        jr, jc = (np.array(v) for v in d.jacobian_sparsity.get_triplet())
+        k = np.repeat(np.arange(N), len(jr))
+        rows, cols = k * d.size_c + np.tile(jr, N), index[k, np.tile(jc, N)]
+        weights = scale[k, np.tile(jc, N)]
+        stage_count = N * len(jr)
+        sources = np.arange(stage_count)
+        if group.next is not None:
+            m = group.next.shape[1]
+            rows = np.concatenate([rows, (np.arange(N)[:, None] * d.size_c + np.arange(m)).ravel()])
+            cols = np.concatenate([cols, group.next.ravel()])
+            weights = np.concatenate([weights, -np.ones(N * m)])
+            sources = np.concatenate([sources, np.full(N * m, stage_count)])
+        sparsity, gather = _scatter((rows_group, nw), rows, cols, weights, sources, stage_count + 1)
+        J_parts.append(ca.MX(sparsity, ca.mtimes(gather, ca.vertcat(d.jacobian.map(N)(Z, P).nz[:], 1))))
+        g_parts.append(values)
+        # Hessian of the Lagrangian: stage blocks (upper triangle in w)
+        hr, hc = (np.array(v) for v in d.hessian_sparsity.get_triplet())
+        k = np.repeat(np.arange(N), len(hr))
+        a, b = index[k, np.tile(hr, N)], index[k, np.tile(hc, N)]
+        h_weights = scale[k, np.tile(hr, N)] * scale[k, np.tile(hc, N)]
+        h_sparsity, h_gather = _scatter((nw, nw), np.minimum(a, b), np.maximum(a, b), h_weights,
+                                        np.arange(N * len(hr)), N * len(hr))
+        stage_hess = d.hessian.map(N)(Z, P, ca.reshape(lam_g[offset:offset + rows_group], d.size_c, N))
+        H = H + ca.MX(h_sparsity, ca.mtimes(h_gather, stage_hess.nz[:]))
+        offset += rows_group
+    g = ca.vertcat(*g_parts, g_rest)
+    J = ca.vertcat(*J_parts, ca.jacobian(g_rest, w))
     jac_g = ca.Function("nlp_jac_g", [w, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
-
-    # Hessian of the Lagrangian: stage blocks (upper triangle in w), plus the rest by AD
-    hr, hc = (np.array(v) for v in d.hessian_sparsity.get_triplet())
-    k = np.repeat(np.arange(N), len(hr))
-    a, b = index[k, np.tile(hr, N)], index[k, np.tile(hc, N)]
-    weights = scale[k, np.tile(hr, N)] * scale[k, np.tile(hc, N)]
-    h_sparsity, h_gather = _scatter((nw, nw), np.minimum(a, b), np.maximum(a, b), weights,
-                                    np.arange(N * len(hr)), N * len(hr))
-    stage_hess = d.hessian.map(N)(Z, payload, ca.reshape(lam_g[:rows_dyn], d.size_c, N))
-    H_dyn = ca.MX(h_sparsity, ca.mtimes(h_gather, stage_hess.nz[:]))
-    rest = lam_f * f + ca.dot(lam_g[rows_dyn:], g_rest)
-    H = H_dyn + ca.triu(ca.hessian(rest, w)[0])
+    rest = lam_f * f + ca.dot(lam_g[rows_all:], g_rest)
+    H = H + ca.triu(ca.hessian(rest, w)[0])
     hess_lag = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
     return g, jac_g, hess_lag
