@@ -94,7 +94,7 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
         traj = _time_parameterization(task, method)
         return Plan(method, Status.SUCCESS, traj, motor_reference(task.robot, traj), time.perf_counter() - start)
     if not verified:
-        return _optimal(task, warm_start, start)
+        return _optimal(task, method, warm_start, start)
     from .config import ScenarioConfig
     from .errors import InfeasibleError
     from .verification import verify_on_plant
@@ -102,7 +102,7 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
     margin = task.config.optimal.drive_margin
     for factor in MARGIN_STEPS:
         attempt = task if factor == 1.0 else task.variant(optimal={"drive_margin": margin * factor})
-        planned = _optimal(attempt, warm_start, start)
+        planned = _optimal(attempt, method, warm_start, start)
         run = verify_on_plant(task, planned.motion, plan_summary(task, planned), ScenarioConfig())
         if run.passed:
             return planned
@@ -115,7 +115,7 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
                           "or plan with another method")
 
 
-def _optimal(task: Task, warm_start: Plan | None, start: float) -> Plan:
+def _optimal(task: Task, method: Method, warm_start: Plan | None, start: float) -> Plan:
     from .ocp.moves import check_solver, solve_problem
     from .problems import MultiModel, problem_for
 
@@ -129,7 +129,7 @@ def _optimal(task: Task, warm_start: Plan | None, start: float) -> Plan:
     report = SolverReport(cfg.solver.value, cfg.objective.value, solved.iterations, solved.solve_time_s,
                           solved.build_time_s, solved.objective, solved.intervals, solved.reintegration_error_rad,
                           cfg.drive_margin)
-    return Plan(Method.OPTIMAL, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start,
+    return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start,
                 report, solved)
 
 

@@ -49,10 +49,15 @@ class RestToRestProblem:
     def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]:
         raise NotImplementedError
 
+    def model_substeps(self, guess_durations: list[float]) -> int:
+        """Integration steps per interval of the model plants (multi-model problems)."""
+        return 1
+
     def complete(self, ocp: OCP, move: Move) -> None:
         """Add what the blocks above do not say (a multi-model problem: its model plants)."""
 
-    def model_guess(self, tr: Transcription, nominal: Values) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    def model_guess(self, tr: Transcription, move: Move, nominal: Values
+                    ) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
         return ()
 
     def above_table(self, name: str, nodes) -> PathConstraint:

@@ -19,11 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from biorob_ocp.config import ScenarioConfig, UncertaintySet
-from biorob_ocp.errors import ConfigError
+from biorob_ocp.errors import ConfigError, InfeasibleError
 from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
-from biorob_ocp.ocp.dynamics import closed_loop_derivatives
+from biorob_ocp.ocp.dynamics import MODEL_STEP_S, closed_loop_derivatives, closed_loop_step
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.sim.controller import gain_schedule
 from biorob_ocp.sim.scenarios import plant_factors
@@ -66,7 +66,37 @@ class MultiModel(RestToRestProblem):
                                                       "stiffness_factor", "motor_constant_factor"))):
             raise ConfigError(str(task.path), "uncertainty", "the set holds the nominal plant only, so a robust plan "
                               "is the optimal one", "give the ranges the plant may lie in (see README)")
-        return MultiModel(task, base, tuple(model_plants(band, task.robot.n, cfg.models - 1, cfg.seed)))
+        problem = MultiModel(task, base, tuple(model_plants(band, task.robot.n, cfg.models - 1, cfg.seed)))
+        problem.check_rests()
+        return problem
+
+    def check_rests(self) -> None:
+        """Every model plant must hold still at every rest of the schedule: its static motor torque
+        within the drive margin (its motor constant counted) and its springs within their range.
+
+        Raises
+        ------
+        InfeasibleError  naming the model, the limit, the joint and the rest.
+        """
+        robot, n = self.task.robot, self.task.robot.n
+        share = self.task.config.optimal.drive_margin
+        for move in (m for m in self.schedule() if isinstance(m, Move)):
+            for end, x in ((move.segments[0].start, move.x_start), (move.segments[-1].end, move.x_end)):
+                for k, plant in enumerate(self.plants):
+                    rest = self._rest(x[:n], move.payload, plant)
+                    factors = plant_factors(robot, plant)
+                    torque = np.abs(robot.spring_torque(robot.deflection(rest[:n], rest[2 * n:3 * n]))
+                                    * factors[n:2 * n]) / factors[2 * n + 1]
+                    deflection = np.abs(robot.deflection(rest[:n], rest[2 * n:3 * n]))
+                    for name, value, limit, unit in (("motor torque", torque, share * robot.max_torque, "Nm"),
+                                                     ("spring deflection", deflection, robot.max_deflection, "rad")):
+                        j = int(np.argmax(value - limit))
+                        if value[j] > np.broadcast_to(limit, (n,))[j]:
+                            raise InfeasibleError(
+                                f"model {k + 1}: {name} joint {j + 1} ({robot.joint_names[j]})",
+                                f"holding still at '{end}' with {move.payload * plant.payload_factor:.2f} kg "
+                                f"needs {value[j]:.3g} {unit}, above {np.broadcast_to(limit, (n,))[j]:.3g} {unit}; "
+                                "narrow the uncertainty set or lighten the payload")
 
     @property
     def models(self) -> int:
@@ -85,54 +115,84 @@ class MultiModel(RestToRestProblem):
         robot = self.task.robot
         return rest_state(robot, q, payload * plant.payload_factor, plant_factors(robot, plant))
 
-    def model_guess(self, tr: Transcription, nominal: Values) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-        """Each plant where the nominal guess is, its springs at its own equilibrium."""
-        robot, n = self.task.robot, self.task.robot.n
-        payloads = np.append(tr.payloads(), tr.payloads()[-1])
+    def model_substeps(self, guess_durations: list[float]) -> int:
+        """RK4 steps per interval for the model plants: at most ``MODEL_STEP_S`` each at 1.5x the
+        guessed durations [s] (the controller's poles are faster than the arm's; the solution's
+        moves are shorter than the guess's)."""
+        longest = max(guess_durations) / self.task.config.optimal.intervals_per_phase
+        return int(np.ceil(1.5 * longest / MODEL_STEP_S))
+
+    def model_guess(self, tr: Transcription, move: Move, nominal: Values
+                    ) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """Each model plant simulated under the controller along the nominal guess (its reference
+        and feed-forward), from its own rest: a guess that meets the model dynamics exactly."""
+        n, N, S = self.task.robot.n, tr.intervals, tr.model_substeps
+        step = closed_loop_step(self.task.robot)
+        lengths = tr.interval_lengths(nominal.T)
         out = []
         for plant in self.plants:
-            shift = np.array([self._rest(q, m, plant) - robot.rest_state(q, m) for q, m in
-                              zip(nominal.X[:n].T, payloads)]).T
-            out.append((nominal.X + shift, nominal.A))
+            params = self._params(tr, move, plant)
+            X, A = np.zeros((4 * n, N * S + 1)), np.zeros((4 * n, N * S))
+            X[:, 0] = self._rest(move.x_start[:n], move.payload, plant)
+            for r in range(N * S):
+                k = r // S
+                x_next, a = step(nominal.X[:, k], nominal.X[:, k + 1], X[:, r], nominal.U[:, k], lengths[k], params[r])
+                X[:, r + 1], A[:, r] = x_next.full().ravel(), a.full().ravel()
+            out.append((X, A))
         return tuple(out)
+
+    def _params(self, tr: Transcription, move: Move, plant: ScenarioConfig) -> np.ndarray:
+        """The model steps' parameters (N S_m, p): payload, plant payload, plant factors, gains,
+        where each step starts in its interval and its length (fractions)."""
+        robot, N, S = self.task.robot, tr.intervals, tr.model_substeps
+        gains = self._gains(tr, move).transpose(0, 2, 1).reshape(N, -1)
+        per_interval = np.column_stack([tr.payloads(), plant.payload_factor * tr.payloads(),
+                                        np.tile(plant_factors(robot, plant), (N, 1)), gains])
+        return np.column_stack([np.repeat(per_interval, S, axis=0), np.tile(np.arange(S) / S, N),
+                                np.full(N * S, 1.0 / S)])
+
+    def _gains(self, tr: Transcription, move: Move) -> np.ndarray:
+        """The controller's gains on (q, dq, theta, dtheta) at the nodes of the straight joint path
+        between the move's rests, (N, n, 4)."""
+        robot, n, N, settings = self.task.robot, self.task.robot.n, tr.intervals, self.task.config.simulation
+        q_start, q_end = move.x_start[:n], move.x_end[:n]
+        q_path = q_start + np.linspace(0.0, 1.0, N + 1)[:, None] * (q_end - q_start)
+        return gain_schedule(robot, q_path, np.full(N + 1, move.payload), settings.lqr,
+                             settings.controller == "motor-only", 1)[:-1, :, 1:]
 
     def complete(self, ocp: OCP, move: Move) -> None:
         """The model plants: their dynamics under the controller, limits, task constraints, rests."""
         task, tr = self.task, ocp.transcription
-        robot, n, N = task.robot, task.robot.n, tr.intervals
-        settings, cfg = task.config.simulation, task.config.optimal
+        robot, n, N, S = task.robot, task.robot.n, tr.intervals, tr.model_substeps
+        cfg = task.config.optimal
         drive = robot.drive_limits(cfg.drive_margin)
-        q_start, q_end = move.x_start[:n], move.x_end[:n]
-        # the controller's gains along the straight joint path between the rests (at the nodes)
-        q_path = q_start + np.linspace(0.0, 1.0, N + 1)[:, None] * (q_end - q_start)
-        gains = gain_schedule(robot, q_path, np.full(N + 1, move.payload), settings.lqr,
-                              settings.controller == "motor-only", 1)[:-1, :, 1:]
-        dynamics, drive_rows = closed_loop_derivatives(robot, tr.substeps)
+        dynamics, drive_rows = closed_loop_derivatives(robot)
         at = tr.unpack(np.arange(tr.variables().shape[0]))
-        owner = tr.phase_of_interval()
+        interval = np.repeat(np.arange(N), S)
+        owner = tr.phase_of_interval()[interval]
         counts = np.array([p.intervals for p in tr.phases], dtype=float)
+        nodes = np.arange(0, N * S + 1, S)
         task_blocks = [b for b in ocp.constraints if not b.is_equality and not b.name.startswith("voltage")]
         limits = np.tile(np.concatenate([drive.torque, np.full(n, drive.voltage)]), N)
         tolerance = cfg.robust.rest_tolerance * np.array([1.0] * n + [10.0] * n + [1.0] * n + [10.0] * n)
         for k, plant in enumerate(self.plants):
             label = f"model {k + 1}: "
             XM, AM = (m.astype(int) for m in at.models[k])
-            params = np.column_stack([tr.payloads(), plant.payload_factor * tr.payloads(),
-                                      np.tile(plant_factors(robot, plant), (N, 1)),
-                                      gains.transpose(0, 2, 1).reshape(N, -1)])
-            start = np.hstack([at.X[:, :-1].T, XM[:, :-1].T, at.U.T]).astype(int)
-            index = np.hstack([at.X[:, :-1].T, at.A.T, XM[:, :-1].T, AM.T, at.U.T, at.T[owner][:, None]]).astype(int)
+            params = self._params(tr, move, plant)
+            index = np.hstack([at.X[:, interval].T, at.X[:, interval + 1].T, XM[:, :-1].T, AM.T, at.U[:, interval].T,
+                               at.T[owner][:, None]]).astype(int)
             scale = np.ones(index.shape)
             scale[:, -1] = 1.0 / counts[owner]
-            rows = N * dynamics.size_c
+            rows = N * S * dynamics.size_c
             ocp.groups.append(StageGroup(label + "dynamics under the controller", dynamics, index, scale,
                                          XM[:, 1:].T, params, np.zeros(rows), np.zeros(rows)))
-            for end, z in (("start", start), ("end", np.hstack([at.X[:, 1:].T, XM[:, 1:].T, at.U.T]).astype(int))):
+            for end, node, ref in (("start", nodes[:-1], at.X[:, :-1]), ("end", nodes[1:], at.X[:, 1:])):
+                z = np.hstack([ref.T, XM[:, node].T, at.U.T]).astype(int)
                 ocp.groups.append(StageGroup(label + f"motor torque and voltage (interval {end})", drive_rows, z,
-                                             np.ones(z.shape), None, params, -limits, limits))
-            ocp.coupled += stacked(tr, task_blocks, tr.XM[k], label)
-            for node, q in ((0, q_start), (-1, q_end)):   # at rest at both ends: its own equilibrium
-                rest = self._rest(q, move.payload, plant)
+                                             np.ones(z.shape), None, params[::S], -limits, limits))
+            ocp.coupled += stacked(tr, task_blocks, tr.XM[k][:, nodes.tolist()], label)
+            for node, q in ((0, move.x_start[:n]), (-1, move.x_end[:n])):   # at rest at both ends: its own
+                rest = self._rest(q, move.payload, plant)                    # equilibrium
                 band = 0.0 if node == 0 else tolerance
                 ocp.bounds.lower.models[k][0][:, node] = rest - band
                 ocp.bounds.upper.models[k][0][:, node] = rest + band

@@ -121,12 +121,13 @@ class Bounds:
         u = np.tile(drive.torque[:, None], (1, N))
         a = np.full((tr.accelerations_per_interval, N), np.inf)
         # model plants: joint range and motor rate; their rests are the problem's to fix
-        m_lo, m_hi = x_lo.copy(), x_hi.copy()
-        m_lo[:, [0, -1]], m_hi[:, [0, -1]] = x_lo[:, [1]], x_hi[:, [1]]
+        steps = N * tr.model_substeps
+        m_lo, m_hi = (np.tile(b[:, [1]], (1, steps + 1)) for b in (x_lo, x_hi))
+        m_a = np.full((4 * n, steps), np.inf)
         return Bounds(Values(np.array([p.duration_bounds[0] for p in tr.phases]), x_lo, -u, -a,
-                             tuple((m_lo.copy(), -a) for _ in range(tr.models))),
+                             tuple((m_lo.copy(), -m_a) for _ in range(tr.models))),
                       Values(np.array([p.duration_bounds[1] for p in tr.phases]), x_hi, u, a,
-                             tuple((m_hi.copy(), a) for _ in range(tr.models))))
+                             tuple((m_hi.copy(), m_a) for _ in range(tr.models))))
 
     def flat(self, tr: Transcription) -> tuple[np.ndarray, np.ndarray]:
         return tr.pack(self.lower), tr.pack(self.upper)

@@ -105,93 +105,128 @@ def rk4_integrator(robot: RobotModel, substeps: int) -> ca.Function:
     return ca.Function("rk4", [x, u, h, payload], [state], ["x", "u", "h", "payload"], ["x_next"])
 
 
-@lru_cache(maxsize=8)
-def closed_loop_model(robot: RobotModel, substeps: int) -> tuple[ca.Function, ca.Function]:
-    """A perturbed plant under the controller beside the nominal reference, lifted like
-    :func:`lifted_rk4_stage`: ``(x_ref, a_ref, x, a, u, h, p) -> (x_next, residual)`` for one
-    interval, and ``(x_ref, x, u, p) -> applied`` the plant's motor torque [Nm].
+MODEL_STEP_S = 0.01   # a model plant's RK4 step [s]: |lambda| h <= 1.4 for the controller's fastest pole (~135 rad/s)
 
-    The reference ``x_ref`` is the nominal model driven by the feed-forward ``u`` with its link
-    accelerations ``a_ref`` at the RK stages (their residual is the nominal stage's); the plant
-    ``x`` (``p = (payload, plant payload, factors (2n + 2), vec gains (n x 4))``, factors as
-    :func:`biorob_ocp.sim.scenarios.plant_factors`) gets ``u`` plus the control law on its error
-    to the reference (:func:`biorob_ocp.sim.controller.feedback_torque`), its link accelerations
-    ``a`` tied to its own inverse dynamics by ``residual = 0``. The controller's integral action
-    and disturbance observer remove static error in closed loop; their steady state stands in for
-    them here: the plant's static spring torque and motor angle at the reference pose.
+
+def hermite_reference(x0, x1, h, tau, n: int):
+    """The nominal reference at ``tau`` [s] into an interval of length h between its nodes x0, x1
+    (q, dq, theta, dtheta): positions by the cubic Hermite on the nodes' positions and rates, rates
+    by its derivative."""
+    s = tau / h
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    d00, d10, d01, d11 = (6 * s**2 - 6 * s) / h, 3 * s**2 - 4 * s + 1, (-6 * s**2 + 6 * s) / h, 3 * s**2 - 2 * s
+    parts = []
+    for pos, rate in ((slice(0, n), slice(n, 2 * n)), (slice(2 * n, 3 * n), slice(3 * n, 4 * n))):
+        parts.append((h00 * x0[pos] + h10 * h * x0[rate] + h01 * x1[pos] + h11 * h * x1[rate],
+                      d00 * x0[pos] + d10 * x0[rate] + d01 * x1[pos] + d11 * x1[rate]))
+    (q, dq), (theta, dtheta) = parts
+    return ca.vertcat(q, dq, theta, dtheta)
+
+
+def model_parameter_count(n: int) -> int:
+    """Size of a model plant step's parameters: payload, plant payload, factors (2n + 2), gains
+    (n x 4), where the step starts in its interval and its length (fractions of the interval)."""
+    return 2 + 2 * n + 2 + 4 * n + 2
+
+
+@lru_cache(maxsize=8)
+def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
+    """A model plant under the controller, following the nominal reference: one RK4 step lifted
+    like :func:`lifted_rk4_stage`, ``(x_ref0, x_ref1, x, a, u, h, p) -> (x_next, residual)``, and
+    ``(x_ref, x, u, p) -> applied`` the plant's motor torque [Nm].
+
+    The step covers ``[s0, s0 + ds] h`` of an interval of length h (``p`` ends with s0, ds), whose
+    nominal nodes are x_ref0, x_ref1; the reference inside is :func:`hermite_reference`, the
+    feed-forward ``u`` the nominal's. The plant (``p = (payload, plant payload, factors (2n + 2),
+    vec gains (n x 4), s0, ds)``, factors as :func:`biorob_ocp.sim.scenarios.plant_factors`) gets
+    ``u`` plus the control law on its error to the reference
+    (:func:`biorob_ocp.sim.controller.feedback_torque`); its link accelerations ``a`` at the RK
+    stages are tied to its own inverse dynamics by ``residual = 0``. The controller's integral
+    action and disturbance observer remove static error in closed loop; their steady state stands
+    in for them here: the plant's static spring torque and motor angle at the reference pose.
     """
     from ..sim.controller import feedback_torque
 
     n, sym = robot.n, robot.symbolic
-    na = 4 * n * substeps
-    x_ref, a_ref, x, a = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("a_ref", na), ca.SX.sym("x", 4 * n), ca.SX.sym("a", na)
-    u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", 2 + 2 * n + 2 + 4 * n)
-    payload, plant_payload, factors, gains = p[0], p[1], p[2:2 * n + 4], ca.reshape(p[2 * n + 4:], n, 4)
+    x_ref0, x_ref1, x, a = (ca.SX.sym(name, 4 * n) for name in ("x_ref0", "x_ref1", "x", "a"))
+    u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", model_parameter_count(n))
+    payload, plant_payload, factors, gains = p[0], p[1], p[2:2 * n + 4], ca.reshape(p[2 * n + 4:6 * n + 4], n, 4)
+    s0, ds = p[6 * n + 4], p[6 * n + 5]
     mass, stiffness, friction, motor_constant = factors[:n], factors[n:2 * n], factors[2 * n], factors[2 * n + 1]
     coupling = ca.DM(robot.coupling)
     coupled_t = ca.DM.eye(n) + coupling.T
     joint_friction, motor_inertia, motor_damping = (ca.DM(v) for v in (robot.joint_friction, robot.motor_inertia,
                                                                        robot.motor_damping))
 
-    def plant_torque(reference, state):
-        q_ref = reference[:n]
+    def static_terms(q_ref):
+        """The plant's static motor-angle shift and torque correction at the reference pose."""
         static_nominal = ca.solve(coupled_t, sym.plant_gravity(q_ref, payload, ca.DM.ones(n)))
         static_plant = ca.solve(coupled_t, sym.plant_gravity(q_ref, plant_payload, mass))
         shift = sym.spring_deflection(static_plant / stiffness) - sym.spring_deflection(static_nominal)
+        return shift, static_plant - motor_constant * static_nominal
+
+    def applied_torque(reference, state, statics):
+        shift, correction = statics
         target = reference + ca.vertcat(ca.DM.zeros(2 * n), shift, ca.DM.zeros(n))
         error = ca.horzcat(*[target[i * n:(i + 1) * n] - state[i * n:(i + 1) * n] for i in range(4)])
-        return motor_constant * feedback_torque(u, gains, error) + static_plant - motor_constant * static_nominal
+        return motor_constant * feedback_torque(u, gains, error) + correction
 
+    statics = static_terms(x_ref0[:n])   # at the interval's start: it changes little over one step
     residuals = []
 
-    def reference_rate(state, accel):
-        tau_e = sym.spring_torque(state[2 * n:3 * n] - state[:n] - coupling @ state[:n])
-        return ca.vertcat(state[n:2 * n], accel, state[3 * n:], (u - motor_damping * state[3 * n:] - tau_e) / motor_inertia)
-
-    def plant_rate(reference, state, accel):
+    def rate(fraction, state, accel):
         q, dq, th, dth = state[:n], state[n:2 * n], state[2 * n:3 * n], state[3 * n:]
         tau_e = stiffness * sym.spring_torque(th - q - coupling @ q)
         residuals.append(sym.plant_rnea(q, dq, accel, plant_payload, mass) + friction * joint_friction * dq
                          - tau_e - coupling.T @ tau_e)
-        applied = plant_torque(reference, state)
+        applied = applied_torque(hermite_reference(x_ref0, x_ref1, h, (s0 + fraction * ds) * h, n), state, statics)
         return ca.vertcat(dq, accel, dth, (applied - friction * motor_damping * dth - tau_e) / motor_inertia)
 
-    step = h / substeps
-    ref, plant = x_ref, x
-    for s in range(substeps):
-        stages = [slice((4 * s + i) * n, (4 * s + i + 1) * n) for i in range(4)]
-        r1, p1 = reference_rate(ref, a_ref[stages[0]]), plant_rate(ref, plant, a[stages[0]])
-        r_mid, p_mid = ref + 0.5 * step * r1, plant + 0.5 * step * p1
-        r2, p2 = reference_rate(r_mid, a_ref[stages[1]]), plant_rate(r_mid, p_mid, a[stages[1]])
-        r_mid, p_mid = ref + 0.5 * step * r2, plant + 0.5 * step * p2
-        r3, p3 = reference_rate(r_mid, a_ref[stages[2]]), plant_rate(r_mid, p_mid, a[stages[2]])
-        r_end, p_end = ref + step * r3, plant + step * p3
-        r4, p4 = reference_rate(r_end, a_ref[stages[3]]), plant_rate(r_end, p_end, a[stages[3]])
-        ref = ref + step / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
-        plant = plant + step / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
-    interval = ca.Function("closed_loop_model", [x_ref, a_ref, x, a, u, h, p], [plant, ca.vertcat(*residuals)],
-                           ["x_ref", "a_ref", "x", "a", "u", "h", "p"], ["x_next", "residual"])
-    torque = ca.Function("closed_loop_torque", [x_ref, x, u, p], [plant_torque(x_ref, x)],
-                         ["x_ref", "x", "u", "p"], ["applied"])
+    step = ds * h
+    k1 = rate(0.0, x, a[:n])
+    k2 = rate(0.5, x + step / 2 * k1, a[n:2 * n])
+    k3 = rate(0.5, x + step / 2 * k2, a[2 * n:3 * n])
+    k4 = rate(1.0, x + step * k3, a[3 * n:])
+    x_next = x + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    interval = ca.Function("closed_loop_model", [x_ref0, x_ref1, x, a, u, h, p], [x_next, ca.vertcat(*residuals)],
+                           ["x_ref0", "x_ref1", "x", "a", "u", "h", "p"], ["x_next", "residual"])
+    torque = ca.Function("closed_loop_torque", [x_ref0, x, u, p],
+                         [applied_torque(x_ref0, x, static_terms(x_ref0[:n]))], ["x_ref", "x", "u", "p"], ["applied"])
     return interval, torque
 
 
 @lru_cache(maxsize=8)
-def closed_loop_derivatives(robot: RobotModel, substeps: int) -> tuple[StageDerivatives, StageDerivatives]:
-    """The model plant's interval and its drive rows, compiled: ``z = (x_ref, a_ref, x, a, u, h)``
+def closed_loop_derivatives(robot: RobotModel) -> tuple[StageDerivatives, StageDerivatives]:
+    """The model plant's step and its drive rows, compiled: ``z = (x_ref0, x_ref1, x, a, u, h)``
     -> ``(x_next, residual)``, and ``z = (x_ref, x, u)`` -> ``(applied torque, voltage)``; both with
     the parameters ``p`` of :func:`closed_loop_model`."""
-    n, na = robot.n, 4 * robot.n * substeps
-    interval, torque = closed_loop_model(robot, substeps)
-    sizes = [4 * n, na, 4 * n, na, n, 1]
-    z, p = ca.SX.sym("z", sum(sizes)), ca.SX.sym("p", interval.size1_in(6))
-    parts = ca.vertsplit(z, np.cumsum([0, *sizes]).tolist())
-    x_ref, _, x, _, u, _ = parts
-    applied = torque(x_ref, x, u, p)
+    n = robot.n
+    interval, torque = closed_loop_model(robot)
+    z, p = ca.SX.sym("z", 16 * n + n + 1), ca.SX.sym("p", model_parameter_count(n))
+    parts = ca.vertsplit(z, np.cumsum([0, 4 * n, 4 * n, 4 * n, 4 * n, n, 1]).tolist())
+    drive_z = ca.SX.sym("z", 9 * n)
+    xr, xd, ud = ca.vertsplit(drive_z, [0, 4 * n, 8 * n, 9 * n])
+    applied = torque(xr, xd, ud, p)
     c = p[2 * n + 3]
-    volts = robot.drive_limits(1.0).voltage_of(applied / c, c * x[3 * n:])
-    zd = ca.vertcat(x_ref, x, u)
-    drive_z = ca.SX.sym("z", zd.shape[0])
-    drive_c = ca.substitute(ca.vertcat(applied, volts), zd, drive_z)
-    return (derivatives_of("model_stage", z, p, ca.vertcat(*interval(*parts, p))),
-            derivatives_of("model_drive", drive_z, p, drive_c))
+    volts = robot.drive_limits(1.0).voltage_of(applied / c, c * xd[3 * n:])
+    return (derivatives_of("model_step", z, p, ca.vertcat(*interval(*parts, p))),
+            derivatives_of("model_drive", drive_z, p, ca.vertcat(applied, volts)))
+
+
+@lru_cache(maxsize=8)
+def closed_loop_step(robot: RobotModel) -> ca.Function:
+    """:func:`closed_loop_model`'s step simulated forward: ``(x_ref0, x_ref1, x, u, h, p) ->
+    (x_next, a)``, the accelerations solved from their residual by Newton's method."""
+    interval, _ = closed_loop_model(robot)
+    n = robot.n
+    a = ca.SX.sym("a", 4 * n)
+    x_ref0, x_ref1, x = (ca.SX.sym(name, 4 * n) for name in ("x_ref0", "x_ref1", "x"))
+    u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", model_parameter_count(n))
+    rest = ca.vertcat(x_ref0, x_ref1, x, u, h, p)
+    x_next, residual = interval(x_ref0, x_ref1, x, a, u, h, p)
+    solve = ca.rootfinder("closed_loop_accelerations", "newton", ca.Function("r", [a, rest], [residual]),
+                          {"abstol": 1e-9, "max_iter": 30})
+    a_solved = solve(ca.DM.zeros(4 * n), rest)
+    return ca.Function("closed_loop_step", [x_ref0, x_ref1, x, u, h, p],
+                       [ca.Function("x", [a, rest], [x_next])(a_solved, rest), a_solved],
+                       ["x_ref0", "x_ref1", "x", "u", "h", "p"], ["x_next", "a"])

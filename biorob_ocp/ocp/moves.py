@@ -53,8 +53,8 @@ class Hold:
 class Problem(Protocol):
     """What a problem provides (``problems/``): its task, the schedule of moves and holds, the
     task's own path constraints on a move's transcription, and each move's objective; a
-    multi-model problem also its number of model plants, their constraints (``complete``) and
-    their initial guess."""
+    multi-model problem also its number of model plants, their steps per interval, their constraints
+    (``complete``) and their initial guess."""
 
     task: Task
     models: int
@@ -65,9 +65,12 @@ class Problem(Protocol):
 
     def objective(self, move: Move) -> Objective: ...
 
+    def model_substeps(self, guess_durations: list[float]) -> int: ...
+
     def complete(self, ocp: OCP, move: Move) -> None: ...
 
-    def model_guess(self, tr: Transcription, nominal: Values) -> tuple[tuple[np.ndarray, np.ndarray], ...]: ...
+    def model_guess(self, tr: Transcription, move: Move, nominal: Values
+                    ) -> tuple[tuple[np.ndarray, np.ndarray], ...]: ...
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,8 @@ class OptimalControlFailure(InfeasibleError):
 
 
 # ----------------------------------------------------------------------------- building
-def transcription(task: Task, move: Move, guess_durations: list[float], models: int = 0) -> Transcription:
+def transcription(task: Task, move: Move, guess_durations: list[float], models: int = 0,
+                  model_substeps: int = 1) -> Transcription:
     """The move's transcription; phase durations free around the guess [s] (fixed for min-effort)."""
     cfg = task.config.optimal
     fixed = cfg.objective is ObjectiveKind.MIN_EFFORT
@@ -103,14 +107,14 @@ def transcription(task: Task, move: Move, guess_durations: list[float], models: 
         length = guess * cfg.effort_duration_factor
         bounds = (length, length) if fixed else (0.05, 10.0 * guess + 1.0)
         phases.append(Phase(seg.name, cfg.intervals_per_phase, move.payload, bounds))
-    return Transcription(task.robot, tuple(phases), cfg.substeps, models)
+    return Transcription(task.robot, tuple(phases), cfg.substeps, models, model_substeps)
 
 
 def build_ocp(problem: Problem, move: Move, guess_durations: list[float]) -> OCP:
     """One move's OCP: drive limits (with the planning margin), the problem's path constraints,
     the default box bounds between the move's rests, the problem's objective."""
     task = problem.task
-    tr = transcription(task, move, guess_durations, problem.models)
+    tr = transcription(task, move, guess_durations, problem.models, problem.model_substeps(guess_durations))
     drive = task.robot.drive_limits(task.config.optimal.drive_margin)
     ocp = OCP(tr, drive_constraints(tr, drive) + problem.path_constraints(move, tr),
               Bounds.default(tr, drive, move.x_start, move.x_end), problem.objective(move))
@@ -272,7 +276,7 @@ def solve_problem(problem: Problem, guess: JointTrajectory, guess_motor: MotorRe
             start, multipliers = tr.pack(previous.values), previous.multipliers
         else:
             nominal = guess_from_trajectory(tr, guess, guess_motor, move_windows)
-            start = tr.pack(dataclasses.replace(nominal, models=problem.model_guess(tr, nominal)))
+            start = tr.pack(dataclasses.replace(nominal, models=problem.model_guess(tr, item, nominal)))
             multipliers = None
         sol, error = guarded(tr, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
         solutions.append(sol)

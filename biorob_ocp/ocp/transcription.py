@@ -3,8 +3,10 @@ decision vector that every solver, guess and warm start uses.
 
 ``X`` (4n, N+1) node states, ``U`` (n, N) torques held over each interval, ``A`` link
 accelerations at the RK stages (4 n substeps, N), ``T`` the phase durations (P,); a multi-model
-problem adds each model plant's node states ``XM[k]`` (4n, N+1) and link accelerations ``AM[k]``.
-The decision vector is ``w = (T, vec X, vec U, vec A, vec XM[0], vec AM[0], ...)`` (column-major): :meth:`Transcription.pack` and
+problem adds each model plant's states ``XM[k]`` (4n, N S_m + 1) at ``model_substeps`` S_m steps
+per interval and its link accelerations ``AM[k]`` (4n, N S_m) at their RK stages. The decision
+vector is ``w = (T, vec X, vec U, vec A, vec XM[0], vec AM[0], ...)`` (column-major):
+:meth:`Transcription.pack` and
 :meth:`Transcription.unpack` are the only places that know it.
 """
 
@@ -49,6 +51,7 @@ class Transcription:
     phases: tuple[Phase, ...]
     substeps: int
     models: int = 0
+    model_substeps: int = 1
     X: ca.MX = field(init=False)
     U: ca.MX = field(init=False)
     A: ca.MX = field(init=False)
@@ -62,8 +65,9 @@ class Transcription:
         self.U = ca.MX.sym("U", n, N)
         self.A = ca.MX.sym("A", self.accelerations_per_interval, N)
         self.T = ca.MX.sym("T", len(self.phases))
-        self.XM = tuple(ca.MX.sym(f"XM{k}", 4 * n, N + 1) for k in range(self.models))
-        self.AM = tuple(ca.MX.sym(f"AM{k}", self.accelerations_per_interval, N) for k in range(self.models))
+        M = N * self.model_substeps
+        self.XM = tuple(ca.MX.sym(f"XM{k}", 4 * n, M + 1) for k in range(self.models))
+        self.AM = tuple(ca.MX.sym(f"AM{k}", 4 * n, M) for k in range(self.models))
 
     @property
     def intervals(self) -> int:
@@ -108,17 +112,17 @@ class Transcription:
 
     def unpack(self, w: np.ndarray) -> Values:
         n, N, P, na = self.robot.n, self.intervals, len(self.phases), self.accelerations_per_interval
-        cut = np.cumsum([P, 4 * n * (N + 1), n * N, na * N] + [4 * n * (N + 1), na * N] * self.models)
-        models = tuple((w[cut[3 + 2 * k]:cut[4 + 2 * k]].reshape(4 * n, N + 1, order="F"),
-                        w[cut[4 + 2 * k]:cut[5 + 2 * k]].reshape(na, N, order="F")) for k in range(self.models))
+        M = N * self.model_substeps
+        cut = np.cumsum([P, 4 * n * (N + 1), n * N, na * N] + [4 * n * (M + 1), 4 * n * M] * self.models)
+        models = tuple((w[cut[3 + 2 * k]:cut[4 + 2 * k]].reshape(4 * n, M + 1, order="F"),
+                        w[cut[4 + 2 * k]:cut[5 + 2 * k]].reshape(4 * n, M, order="F")) for k in range(self.models))
         return Values(w[:P], w[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
                       w[cut[1]:cut[2]].reshape(n, N, order="F"), w[cut[2]:cut[3]].reshape(na, N, order="F"), models)
 
     def stage_indices(self) -> tuple[np.ndarray, np.ndarray]:
         """Where each interval's ``z = (x_k, u_k, a_k, h_k)`` sits in the decision vector, and the
         scale ``dz/dw`` (1, or ``1/N_p`` for ``h_k = T_p / N_p``); both shape (N, size of z)."""
-        w = np.arange(self.variables().shape[0])
-        at = self.unpack(w)
+        at = self.unpack(np.arange(self.variables().shape[0]))
         owner = self.phase_of_interval()
         index = np.hstack([at.X[:, :-1].T, at.U.T, at.A.T, at.T[owner][:, None]]).astype(int)
         counts = np.array([p.intervals for p in self.phases], dtype=float)

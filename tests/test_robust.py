@@ -1,0 +1,113 @@
+"""The multi-model OCP (``--method robust``): its model plants under the controller, its rests,
+its refusals, and a robust plan judged on plants it never saw."""
+
+import numpy as np
+import pytest
+import yaml
+
+from biorob_ocp import ocp
+from biorob_ocp.config import ScenarioConfig
+from biorob_ocp.ocp.dynamics import closed_loop_step
+from biorob_ocp.planner import Method, plan, plan_summary
+from biorob_ocp.problems import MultiModel, problem_for
+from biorob_ocp.robustness import sample_plants
+from biorob_ocp.task import load_task
+from biorob_ocp.verification import verify_on_plant
+from conftest import ROOT, one_error_line, run_cli_on_variant
+
+P2P = ROOT / "configs" / "point_to_point.yaml"
+HEAVY_SOFT = ScenarioConfig(payload_factor=1.2, link_mass_factor={1: 1.1, 2: 0.9, 3: 1.1, 4: 1.0},
+                            stiffness_factor={1: 0.9, 2: 0.9, 3: 1.1, 4: 0.9}, friction_factor=2.0,
+                            motor_constant_factor=0.95)
+
+
+@pytest.fixture(scope="module")
+def small_p2p():
+    """The point-to-point move on 40 intervals (a robust solve of seconds, not minutes)."""
+    return load_task(P2P).variant(optimal={"intervals_per_phase": 40})
+
+
+def p2p_variant(extra: dict) -> str:
+    """The point-to-point task's YAML with ``extra`` merged in at the top level."""
+    raw = yaml.safe_load(P2P.read_text())
+    for key, value in extra.items():
+        raw[key] = {**raw.get(key, {}), **value} if isinstance(value, dict) else value
+    return yaml.safe_dump(raw)
+
+
+def first_move(problem):
+    return next(item for item in problem.schedule() if isinstance(item, ocp.Move))
+
+
+def test_a_model_plant_equal_to_the_nominal_one_follows_the_nominal_plan(small_p2p):
+    """Oracle: with no model error the plant under the controller has nothing to correct: it moves
+    as the nominal OCP solution does (same dynamics, its own finer RK4 steps, the Hermite
+    reference), apart from the nominal nodes' own discretisation error (their gap to a fine
+    re-integration, measured by the planner)."""
+    nominal = plan(small_p2p, Method.OPTIMAL, verified=False)
+    values = nominal.solution.solutions[0].values
+    problem = MultiModel(small_p2p, problem_for(small_p2p), (ScenarioConfig(),))
+    move = first_move(problem)
+    tr = ocp.build_ocp(problem, move, list(values.T)).transcription
+    (states, _), = problem.model_guess(tr, move, values)
+    nodes = states[:, ::tr.model_substeps]
+    n = small_p2p.robot.n
+    assert tr.model_substeps >= 1 and nodes.shape == values.X.shape
+    bound = 2.0 * nominal.report.reintegration_error_rad
+    assert 0 < bound < 1e-3
+    assert np.abs(nodes[:n] - values.X[:n]).max() < bound                  # joint angles [rad]
+    # the motor side's faster mode carries more of the 10 ms intervals' discretisation error
+    assert np.abs(nodes[2 * n:3 * n] - values.X[2 * n:3 * n]).max() < 5 * bound
+
+
+def test_a_model_plant_at_its_own_rest_stays_there(small_p2p):
+    """Static equilibrium: a heavier, softer plant held at its own rest (springs deflected by its own
+    gravity, the integral action's steady state) under the nominal holding torque does not move."""
+    problem = MultiModel(small_p2p, problem_for(small_p2p), (HEAVY_SOFT,))
+    move = first_move(problem)
+    tr = ocp.build_ocp(problem, move, [0.5]).transcription
+    robot, n = small_p2p.robot, small_p2p.robot.n
+    reference, u = move.x_start, robot.static_torque(move.x_start[:n], move.payload)
+    rest = problem._rest(move.x_start[:n], move.payload, HEAVY_SOFT)
+    assert np.abs(rest[2 * n:3 * n] - reference[2 * n:3 * n]).max() > 1e-3   # the plant's springs sag further
+    step, params, x = closed_loop_step(robot), problem._params(tr, move, HEAVY_SOFT), rest
+    for r in range(3 * tr.model_substeps):
+        x = step(reference, reference, x, u, 0.5 / tr.intervals, params[r])[0].full().ravel()
+    np.testing.assert_allclose(x, rest, atol=1e-9)
+
+
+def test_robust_plan_lands_on_plants_it_never_saw(small_p2p):
+    """The robust plan (3 models: the nominal one and the set's two corners) against the optimal
+    one, both judged in closed loop on 16 plants of another seed than the planner's: the robust plan
+    passes more of them, for a longer move (the price of robustness)."""
+    task = small_p2p.variant(optimal={"robust": {"models": 3, "seed": 1}, "drive_margin": 0.9})
+    optimal, robust = plan(task, Method.OPTIMAL), plan(task, Method.ROBUST)
+    plants = sample_plants(task.config.uncertainty, task.robot.n, 16, 7)
+    passed = {p.method: sum(verify_on_plant(task, p.motion, plan_summary(task, p), plant).passed for plant in plants)
+              for p in (optimal, robust)}
+    assert robust.method is Method.ROBUST and robust.report.objective > optimal.report.objective
+    assert passed[Method.ROBUST] >= passed[Method.OPTIMAL] + 4, passed
+
+
+@pytest.mark.parametrize("extra, field", [
+    ({"optimal": {"robust": {"models": 0}}}, "optimal.robust.models"),
+    ({"optimal": {"robust": {"models": 12}}}, "optimal.robust.models"),
+    ({"uncertainty": {"payload_factor": 1.0, "link_mass_factor": 1.0, "friction_factor": 1.0,
+                      "stiffness_factor": 1.0, "motor_constant_factor": 1.0}}, "uncertainty"),
+])
+def test_bad_robust_settings_are_refused_in_one_line(tmp_path, extra, field):
+    result, path = run_cli_on_variant(p2p_variant(extra), tmp_path.name, "plan", "--method", "robust", "--out",
+                                      tmp_path / "out")
+    assert one_error_line(result).startswith(f"error: {path}: {field}: ")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_model_that_cannot_hold_still_is_infeasible_by_name(tmp_path):
+    """Exit 3 before any solve, naming the model, the limit and the rest."""
+    result, _ = run_cli_on_variant(p2p_variant({"uncertainty": {"stiffness_factor": [0.2, 1.0]}}), tmp_path.name,
+                                   "plan", "--method", "robust", "--out", tmp_path / "out")
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 3 and len(lines) == 1, result.stderr
+    assert lines[0].startswith("error: infeasible: model 1: spring deflection joint")
+    assert "holding still at 'start'" in lines[0]
+    assert not (tmp_path / "out").exists()
