@@ -16,10 +16,12 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# plan the default task with all four methods (optimal included), simulate and verify each,
-# print the comparison table, write plots and out/report.html; then gate on the optimal plan's limits
+# plan the default task with every method (optimal and the multi-model robust OCP included: that one
+# takes minutes), simulate and verify each, print the comparison table, write plots and
+# out/report.html; then gate on the optimal plan's limits
+METHODS := filtered-cubic ruckig toppra shaped optimal robust
 plan: $(STAMP)
-	$(BIN)/biorob-ocp compare $(CONFIG) --out $(OUT)
+	$(BIN)/biorob-ocp compare $(CONFIG) --out $(OUT) $(foreach m,$(METHODS),--method $(m))
 	$(BIN)/biorob-ocp check $(CONFIG) --out $(OUT)/check --junit $(OUT)/check/junit.xml
 	@echo "report (table, plots, 3-D animation; opens offline): $(OUT)/report.html"
 

@@ -1,6 +1,6 @@
 """Benchmarks, measured side by side in one run; medians of repeats and their ratios.
 
-    python bench/run.py [--only sim,timing,ocp,p2p,robustness] [--repeats 5]
+    python bench/run.py [--only sim,timing,ocp,p2p,robustness,robust] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -211,8 +211,27 @@ def bench_robustness(repeats: int) -> None:
           f"{local:.1f} s (incl. its start); serial/Dask wall-time ratio {serial / local:.2f}")
 
 
+def bench_robust(repeats: int) -> None:
+    """The multi-model OCP against the nominal one on the point-to-point move at 40 intervals
+    (the robust plans issue's K = 3 and K = 5), the OCP alone (no closed-loop verification)."""
+    task = load_task(ROOT / "configs" / "point_to_point.yaml").variant(
+        optimal={"intervals_per_phase": 40, "drive_margin": 0.9})
+    print("robust OCP: configs/point_to_point.yaml at 40 intervals, drive margin 0.9; medians")
+    nominal = [plan(task, Method.OPTIMAL, verified=False) for _ in range(repeats)]
+    base = _median_report(nominal, "solve_time_s")
+    print(f"  nominal     solve {base:6.2f} s, {nominal[0].report.iterations:4d} it, motion "
+          f"{nominal[0].report.objective:.4f} s")
+    for models in (3, 5):
+        runs = [plan(task.variant(optimal={"robust": {"models": models}}), Method.ROBUST, verified=False)
+                for _ in range(max(1, repeats // 5))]
+        solve = _median_report(runs, "solve_time_s")
+        print(f"  K = {models}       solve {solve:6.2f} s, {runs[0].report.iterations:4d} it, motion "
+              f"{runs[0].report.objective:.4f} s; solve-time ratio to nominal {solve / base:.0f}, motion "
+              f"{runs[0].report.objective / nominal[0].report.objective:.2f}x")
+
+
 BENCHES = {"timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point,
-           "robustness": bench_robustness}
+           "robustness": bench_robustness, "robust": bench_robust}
 
 
 def main() -> None:

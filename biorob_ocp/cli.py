@@ -144,7 +144,7 @@ def _cmd_check(args) -> int:
     from .task import load_task
     from .verification import check
 
-    methods = [parse_name(Method, m, "--method") for m in (args.method or [Method.OPTIMAL.value])]
+    methods = _methods(args, [Method.OPTIMAL])
     task = load_task(args.config)
     result = check(task, Path(args.out), methods, args.scenario, args.junit and Path(args.junit),
                    progress=not args.quiet)
@@ -158,15 +158,21 @@ def _cmd_check(args) -> int:
     return ExitCode.OK if result.passed else ExitCode.LIMIT_VIOLATED
 
 
+def _methods(args, default) -> list[Method]:
+    """The repeatable ``--method`` (names checked), or ``default``."""
+    return [parse_name(Method, m, "--method") for m in args.method] if args.method else list(default)
+
+
 def _cmd_compare(args) -> int:
     from .comparison import compare
     from .task import load_task
 
     from .comparison import FastestSearch
 
+    methods = _methods(args, DEFAULT_METHODS)
     task = load_task(args.config)
     search = FastestSearch(args.samples, args.seed, args.scheduler) if args.fastest else None
-    result = compare(task, Path(args.out), args.scenario, progress=not args.quiet, fastest=search)
+    result = compare(task, Path(args.out), args.scenario, methods, progress=not args.quiet, fastest=search)
     print(result.markdown)
     out = Path(args.out)
     print(f"comparison -> {out / 'comparison.md'}, {out / 'comparison.json'} and PNG plots")
@@ -178,7 +184,7 @@ def _cmd_robustness(args) -> int:
     from .robustness import robustness
     from .task import load_task
 
-    methods = [parse_name(Method, m, "--method") for m in (args.method or [m.value for m in DEFAULT_METHODS])]
+    methods = _methods(args, DEFAULT_METHODS)
     task = load_task(args.config)
     result = robustness(task, Path(args.out), methods, args.samples, args.seed, args.scheduler,
                         progress=not args.quiet)
@@ -257,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--junit", help="also write JUnit XML here (one test case per constraint)")
     comparing = batch("compare", "all methods on one task: comparison.json/.md and plots", _cmd_compare)
     comparing.add_argument("--scenario", help="default: the task's scenario")
+    comparing.add_argument("--method", action="append", help=f"repeatable, {methods}; default: all but robust")
     comparing.add_argument("--fastest", action="store_true", help="also find each method's fastest plan that "
                            "verifies (nominal) and that meets the required pass rate (bisection on its speed knob)")
     comparing.add_argument("--samples", type=int, default=64, help="--fastest: plants per robustness trial (default 64)")

@@ -209,14 +209,15 @@ FILTER_SETTLING = 6.0   # the filtered cubic is offered dwells longer by this ma
 @dataclass(frozen=True)
 class SpeedKnob:
     """A method's speed knob and the range searched: the time scale of the speed rule
-    (filtered-cubic) or of the joint limits (ruckig, toppra, shaped), or the drive margin (optimal)."""
+    (filtered-cubic) or of the joint limits (ruckig, toppra, shaped), or the drive margin (optimal,
+    robust)."""
 
     method: Method
     lower: float
     upper: float
 
     def task_at(self, task: Task, speed: float) -> Task:
-        if self.method is Method.OPTIMAL:
+        if self.method in (Method.OPTIMAL, Method.ROBUST):
             return task.variant(optimal={"drive_margin": speed})
         if self.method is Method.FILTERED_CUBIC:
             rule, dwell = task.config.speed_rule, task.config.dwell
@@ -230,7 +231,8 @@ class SpeedKnob:
 KNOBS = {Method.FILTERED_CUBIC: SpeedKnob(Method.FILTERED_CUBIC, 0.25, 4.0),
          Method.RUCKIG: SpeedKnob(Method.RUCKIG, 0.25, 4.0), Method.TOPPRA: SpeedKnob(Method.TOPPRA, 0.25, 4.0),
          Method.SHAPED: SpeedKnob(Method.SHAPED, 0.25, 4.0),
-         Method.OPTIMAL: SpeedKnob(Method.OPTIMAL, 0.7, 1.0)}   # below ~0.65 the default task cannot be held
+         Method.OPTIMAL: SpeedKnob(Method.OPTIMAL, 0.7, 1.0),   # below ~0.65 the default task cannot be held
+         Method.ROBUST: SpeedKnob(Method.ROBUST, 0.7, 1.0)}
 
 
 def fastest(task: Task, method: Method, accept, steps: int = 7) -> float | None:

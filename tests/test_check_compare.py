@@ -29,6 +29,15 @@ def test_compare_writes_the_contract(compared):
     assert "| optimal |" in result.stdout  # the table is printed too
 
 
+def test_compare_runs_the_methods_asked(tmp_path):
+    """``--method`` picks the methods (in the order given); the table and JSON hold those only."""
+    result = run_quiet("compare", TASK, "--out", tmp_path / "out", "--method", "shaped", "--method", "ruckig")
+    assert result.returncode == 0, result.stderr
+    data = json.loads((tmp_path / "out" / "comparison.json").read_text())
+    assert list(data["methods"]) == ["shaped", "ruckig"]
+    assert "| ruckig |" in result.stdout and "| optimal |" not in result.stdout
+
+
 def test_optimal_is_verified_and_arrives_first(compared):
     out, _ = compared
     methods = json.loads((out / "comparison.json").read_text())["methods"]

@@ -111,3 +111,23 @@ def test_a_model_that_cannot_hold_still_is_infeasible_by_name(tmp_path):
     assert lines[0].startswith("error: infeasible: model 1: spring deflection joint")
     assert "holding still at 'start'" in lines[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_the_default_controller_removes_a_gravity_model_error_within_the_dwell():
+    """A 20 % heavier payload and 10 % heavier links: the default controller (integral action and
+    disturbance observer) lands the filtered-cubic plan within the waypoint tolerance at the grasp
+    and the release (judged at the end of the first quarter of each dwell); the paper's controller
+    (proportional only) leaves a static error far outside it."""
+    from biorob_ocp.config import ScenarioConfig as Plant
+
+    heavy = Plant(payload_factor=1.2, link_mass_factor={j: 1.1 for j in range(1, 5)})
+    task = load_task(ROOT / "configs" / "pick_place.yaml")
+    paper = task.variant(simulation={"observer_hz": 0.0, "lqr": {"integral": 0.0}})
+    planned = plan(task, Method.FILTERED_CUBIC)
+    errors = {}
+    for label, variant in (("default", task), ("paper", paper)):
+        run = verify_on_plant(variant, planned.motion, plan_summary(variant, planned), heavy)
+        errors[label] = {c.name: c.max for c in run.checks if c.name.startswith("waypoint accuracy")}
+    tolerance = task.config.verification.waypoint_tolerance_mm
+    assert max(errors["default"].values()) < tolerance, errors
+    assert min(errors["paper"].values()) > 3 * tolerance, errors
