@@ -2,8 +2,8 @@
 plants, the nominal one and K-1 model plants from the task's uncertainty set.
 
 Each model plant follows the reference under the controller (the simulator's control law and
-gains, :func:`biorob_ocp.ocp.dynamics.closed_loop_model`), integrated beside the nominal one in
-every shooting interval. On every plant: the motor torque, voltage and speed limits (its own
+gains, :func:`biorob_ocp.ocp.dynamics.closed_loop_model`), integrated inside every shooting
+interval with its own RK4 steps (``model_substeps``, at most ``MODEL_STEP_S`` each). On every plant: the motor torque, voltage and speed limits (its own
 applied torque), the spring deflection, the task's corridors and table clearance (the waypoints'
 equalities stay the nominal's), and at the end of each move (grasp, release, home) at rest near
 its own static equilibrium at the waypoint (within ``optimal.robust.rest_tolerance`` [rad], ten
@@ -32,11 +32,12 @@ from biorob_ocp.sim.simulator import rest_state
 from .base import RestToRestProblem
 
 
+FACTORS = ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_factor", "motor_constant_factor")
+
+
 def model_plants(uncertainty: UncertaintySet, n: int, count: int, seed: int) -> list[ScenarioConfig]:
     """``count`` plants: the set's two binding corners, then draws."""
-    lo, hi = ({name: uncertainty.range(name)[i] for name in ("payload_factor", "link_mass_factor", "friction_factor",
-                                                             "stiffness_factor", "motor_constant_factor")}
-              for i in (0, 1))
+    lo, hi = ({name: uncertainty.range(name)[i] for name in FACTORS} for i in (0, 1))
 
     def corner(heavy: bool) -> ScenarioConfig:
         big, small = (hi, lo) if heavy else (lo, hi)
@@ -61,9 +62,7 @@ class MultiModel(RestToRestProblem):
     def of(base: RestToRestProblem) -> MultiModel:
         task = base.task
         cfg, band = task.config.optimal.robust, task.config.uncertainty
-        if all(lo == hi == (0.0 if name == "encoder_noise_rad" else 1.0) for name, (lo, hi) in
-               ((name, band.range(name)) for name in ("payload_factor", "link_mass_factor", "friction_factor",
-                                                      "stiffness_factor", "motor_constant_factor"))):
+        if all(band.range(name) == (1.0, 1.0) for name in FACTORS):
             raise ConfigError(str(task.path), "uncertainty", "the set holds the nominal plant only, so a robust plan "
                               "is the optimal one", "give the ranges the plant may lie in (see README)")
         problem = MultiModel(task, base, tuple(model_plants(band, task.robot.n, cfg.models - 1, cfg.seed)))
