@@ -25,23 +25,36 @@ def compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
 
 
-def compiled(function: ca.Function, flags: tuple[str, ...] = ("-O2",)) -> ca.Function:
-    """``function`` as a compiled external Function (built once, then loaded from the cache)."""
+def compiled(function: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
+    """``function`` as a compiled external Function (built once, then loaded from the cache).
+    ``-O1``: on the OCP's stage Hessian it builds in 0.7x the time of ``-O2`` and runs as fast."""
+    return compiled_together([function], flags)[0]
+
+
+def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-O1",)) -> list[ca.Function]:
+    """:func:`compiled` for several Functions, the missing libraries built by concurrent compiler
+    processes (one per Function: the first build's wall time is the slowest one's)."""
     cc = compiler()
     if cc is None:
-        return function
-    key = hashlib.sha256((function.serialize() + " ".join(flags)).encode()).hexdigest()[:20]
-    name = function.name()
-    library = cache_dir() / f"{name}_{key}.so"
-    if not library.exists():
-        library.parent.mkdir(parents=True, exist_ok=True)
+        return list(functions)
+    libraries = [cache_dir() / f"{f.name()}_{hashlib.sha256((f.serialize() + ' '.join(flags)).encode()).hexdigest()[:20]}.so"
+                 for f in functions]
+    missing = [(f, lib) for f, lib in zip(functions, libraries) if not lib.exists()]
+    if missing:
+        cache_dir().mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory() as tmp:
-            source = Path(tmp) / f"{name}.c"
-            generator = ca.CodeGenerator(source.name, {"with_header": False})
-            generator.add(function)
-            generator.generate(tmp + os.sep)
-            built = Path(tmp) / library.name
-            subprocess.run([cc, *flags, "-shared", "-fPIC", str(source), "-o", str(built), "-lm"],
-                           check=True, capture_output=True)
-            os.replace(built, library)  # atomic: a concurrent run sees a whole library or none
-    return ca.external(name, str(library))
+            jobs = []
+            for function, library in missing:
+                source = Path(tmp) / f"{function.name()}.c"
+                generator = ca.CodeGenerator(source.name, {"with_header": False})
+                generator.add(function)
+                generator.generate(tmp + os.sep)
+                built = Path(tmp) / library.name
+                jobs.append((subprocess.Popen([cc, *flags, "-shared", "-fPIC", str(source), "-o", str(built), "-lm"],
+                                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE), built, library))
+            for process, built, library in jobs:
+                _, errors = process.communicate()
+                if process.returncode:
+                    raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
+                os.replace(built, library)  # atomic: a concurrent run sees a whole library or none
+    return [ca.external(f.name(), str(lib)) for f, lib in zip(functions, libraries)]

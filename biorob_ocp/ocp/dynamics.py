@@ -14,7 +14,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..compile import compiled
+from ..compile import compiled_together
 from ..model import RobotModel
 from ..symbolic import rk4
 
@@ -78,10 +78,10 @@ def derivatives_of(name: str, z: ca.SX, p: ca.SX, c: ca.SX) -> StageDerivatives:
     jac = ca.jacobian(c, z)
     hess = ca.triu(ca.hessian(ca.dot(lam, c), z)[0])
     # the value stays a CasADi Function: the NLP's constraint Function must be differentiable
-    return StageDerivatives(ca.Function(f"{name}_value", [z, p], [c]),
-                            compiled(ca.Function(f"{name}_jacobian", [z, p], [jac])),
-                            compiled(ca.Function(f"{name}_hessian", [z, p, lam], [hess])),
-                            jac.sparsity(), hess.sparsity(), c.shape[0])
+    jacobian, hessian = compiled_together([ca.Function(f"{name}_jacobian", [z, p], [jac]),
+                                           ca.Function(f"{name}_hessian", [z, p, lam], [hess])])
+    return StageDerivatives(ca.Function(f"{name}_value", [z, p], [c]), jacobian, hessian, jac.sparsity(),
+                            hess.sparsity(), c.shape[0])
 
 
 @lru_cache(maxsize=8)
