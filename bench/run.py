@@ -219,15 +219,15 @@ def bench_robust(repeats: int) -> None:
     print("robust OCP: configs/point_to_point.yaml at 40 intervals, drive margin 0.9; medians")
     nominal = [plan(task, Method.OPTIMAL, verified=False) for _ in range(repeats)]
     base = _median_report(nominal, "solve_time_s")
-    print(f"  nominal     solve {base:6.2f} s, {nominal[0].report.iterations:4d} it, motion "
-          f"{nominal[0].report.objective:.4f} s")
+    print(f"  nominal     solve {base:6.2f} s, {nominal[0].report.iterations:4d} it, duration "
+          f"{nominal[0].trajectory.duration:.4f} s")
     for models in (3, 5):
         runs = [plan(task.variant(optimal={"robust": {"models": models}}), Method.ROBUST, verified=False)
                 for _ in range(max(1, repeats // 5))]
         solve = _median_report(runs, "solve_time_s")
-        print(f"  K = {models}       solve {solve:6.2f} s, {runs[0].report.iterations:4d} it, motion "
-              f"{runs[0].report.objective:.4f} s; solve-time ratio to nominal {solve / base:.0f}, motion "
-              f"{runs[0].report.objective / nominal[0].report.objective:.2f}x")
+        print(f"  K = {models}       solve {solve:6.2f} s, {runs[0].report.iterations:4d} it, duration "
+              f"{runs[0].trajectory.duration:.4f} s; solve-time ratio to nominal {solve / base:.0f}, duration "
+              f"{runs[0].trajectory.duration / nominal[0].trajectory.duration:.2f}x")
 
 
 BENCHES = {"timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point,
