@@ -34,7 +34,11 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
     settings = {"ipopt.max_iter": options.max_iterations, "ipopt.tol": options.tolerance, "ipopt.print_level": 0,
                 "ipopt.sb": "yes", "print_time": False,
                 # MUMPS scaling costs more than it helps on these KKT systems (measured 3x)
-                "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
+                "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
+                # the fill-reducing ordering, measured: QAMD (6) solves the 200-interval move 2.5x
+                # faster than MUMPS's own choice (7), and the 70-interval moves as fast; with model
+                # plants (robust) QAMD is 6x slower per iteration and MUMPS's choice the fastest
+                "ipopt.mumps_pivot_order": 7 if problem.groups else 6}
     if options.compiled_derivatives:
         settings.update({"jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag})
     if multipliers is not None:
