@@ -16,10 +16,11 @@ COMMAND = Path(sys.executable).parent / "biorob-ocp"
 MEASURED = {"plan_time_s", "solve_time_s", "build_time_s"}
 
 
-@pytest.mark.parametrize("delay", [0.2, 2.0, 6.0])  # loading, building the OCP, inside IPOPT (or later)
+@pytest.mark.parametrize("delay", [0.2, 2.0, 6.0])  # loading, building the OCP (compiling), inside IPOPT
 def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
+    """The robust plan of the point-to-point move (minutes: the optimal one now ends within 2 s)."""
     out = tmp_path / "out"
-    process = subprocess.Popen([COMMAND, "plan", ROOT / "configs" / "point_to_point.yaml", "--method", "optimal",
+    process = subprocess.Popen([COMMAND, "plan", ROOT / "configs" / "point_to_point.yaml", "--method", "robust",
                                 "--out", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(delay)
     process.send_signal(signal.SIGINT)
@@ -27,7 +28,7 @@ def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
     if process.returncode == 0:
         pytest.skip(f"the plan finished within {delay} s")
     assert (process.returncode, stderr) == (130, "interrupted\n")
-    assert not (out / "optimal").exists()
+    assert not (out / "robust").exists()
 
 
 def test_same_config_same_outputs(tmp_path):
