@@ -25,6 +25,12 @@ def compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
 
 
+def _library(function: ca.Function, flags: tuple[str, ...]) -> Path:
+    """The cached library of ``function`` built with ``flags``: keyed by a hash of both."""
+    key = hashlib.sha256((function.serialize() + " ".join(flags)).encode()).hexdigest()[:20]
+    return cache_dir() / f"{function.name()}_{key}.so"
+
+
 def compiled(function: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     """``function`` as a compiled external Function (built once, then loaded from the cache).
     ``-O1``: on the OCP's stage Hessian it builds in 0.7x the time of ``-O2`` and runs as fast."""
@@ -37,8 +43,7 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
     cc = compiler()
     if cc is None:
         return list(functions)
-    libraries = [cache_dir() / f"{f.name()}_{hashlib.sha256((f.serialize() + ' '.join(flags)).encode()).hexdigest()[:20]}.so"
-                 for f in functions]
+    libraries = [_library(f, flags) for f in functions]
     missing = [(f, lib) for f, lib in zip(functions, libraries) if not lib.exists()]
     if missing:
         cache_dir().mkdir(parents=True, exist_ok=True)

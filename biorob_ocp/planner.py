@@ -109,7 +109,7 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
         warm_start = planned
     worst = next(c for c in run.checks if not c.passed)
     joint = "" if worst.joint is None else f" joint {worst.joint}"
-    raise InfeasibleError(f"{worst.name}{joint}", f"the optimal plan breaks it in closed loop on the nominal "
+    raise InfeasibleError(f"{worst.name}{joint}", f"the {method.value} plan breaks it in closed loop on the nominal "
                           f"model ({worst.max:.4g} > {worst.limit:.4g} {worst.unit}) at drive margins "
                           f"{', '.join(f'{margin * f:.3g}' for f in MARGIN_STEPS)}; lower optimal.drive_margin, "
                           "or plan with another method")

@@ -3,8 +3,8 @@ plants, the nominal one and K-1 model plants from the task's uncertainty set.
 
 Each model plant follows the reference under the controller (the simulator's control law and
 gains, :func:`biorob_ocp.ocp.dynamics.closed_loop_model`), integrated inside every shooting
-interval with its own RK4 steps (``model_substeps``, at most ``MODEL_STEP_S`` each). On every plant: the motor torque, voltage and speed limits (its own
-applied torque), the spring deflection, the task's corridors and table clearance (the waypoints'
+interval with its own RK4 steps (``model_substeps``, at most ``MODEL_STEP_S`` each). On every
+plant: the motor torque, voltage and speed limits (its own applied torque), the spring deflection, the task's corridors and table clearance (the waypoints'
 equalities stay the nominal's), and at the end of each move (grasp, release, home) at rest near
 its own static equilibrium at the waypoint (within ``optimal.robust.rest_tolerance`` [rad], ten
 times that [rad/s] on the rates). Minimum time. The plants: the set's two corners where
@@ -84,17 +84,17 @@ class MultiModel(RestToRestProblem):
                 for k, plant in enumerate(self.plants):
                     rest = self._rest(x[:n], move.payload, plant)
                     factors = plant_factors(robot, plant)
-                    torque = np.abs(robot.spring_torque(robot.deflection(rest[:n], rest[2 * n:3 * n]))
-                                    * factors[n:2 * n]) / factors[2 * n + 1]
-                    deflection = np.abs(robot.deflection(rest[:n], rest[2 * n:3 * n]))
-                    for name, value, limit, unit in (("motor torque", torque, share * robot.max_torque, "Nm"),
-                                                     ("spring deflection", deflection, robot.max_deflection, "rad")):
+                    deflection = robot.deflection(rest[:n], rest[2 * n:3 * n])
+                    torque = robot.spring_torque(deflection) * factors[n:2 * n] / factors[2 * n + 1]
+                    for name, value, limit, unit in (
+                            ("motor torque", np.abs(torque), np.full(n, share * robot.max_torque), "Nm"),
+                            ("spring deflection", np.abs(deflection), np.asarray(robot.max_deflection), "rad")):
                         j = int(np.argmax(value - limit))
-                        if value[j] > np.broadcast_to(limit, (n,))[j]:
+                        if value[j] > limit[j]:
                             raise InfeasibleError(
                                 f"model {k + 1}: {name} joint {j + 1} ({robot.joint_names[j]})",
                                 f"holding still at '{end}' with {move.payload * plant.payload_factor:.2f} kg "
-                                f"needs {value[j]:.3g} {unit}, above {np.broadcast_to(limit, (n,))[j]:.3g} {unit}; "
+                                f"needs {value[j]:.3g} {unit}, above {limit[j]:.3g} {unit}; "
                                 "narrow the uncertainty set or lighten the payload")
 
     @property
@@ -128,9 +128,10 @@ class MultiModel(RestToRestProblem):
         n, N, S = self.task.robot.n, tr.intervals, tr.model_substeps
         step = closed_loop_step(self.task.robot)
         lengths = tr.interval_lengths(nominal.T)
+        gains = self._gains(tr, move)
         out = []
         for plant in self.plants:
-            params = self._params(tr, move, plant)
+            params = self._params(tr, plant, gains)
             X, A = np.zeros((4 * n, N * S + 1)), np.zeros((4 * n, N * S))
             X[:, 0] = self._rest(move.x_start[:n], move.payload, plant)
             for r in range(N * S):
@@ -140,13 +141,14 @@ class MultiModel(RestToRestProblem):
             out.append((X, A))
         return tuple(out)
 
-    def _params(self, tr: Transcription, move: Move, plant: ScenarioConfig) -> np.ndarray:
-        """The model steps' parameters (N S_m, p): payload, plant payload, plant factors, gains,
-        where each step starts in its interval and its length (fractions)."""
+    def _params(self, tr: Transcription, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
+        """The model steps' parameters (N S_m, p): payload, plant payload, plant factors, the
+        move's ``gains`` (:meth:`_gains`), where each step starts in its interval and its length
+        (fractions)."""
         robot, N, S = self.task.robot, tr.intervals, tr.model_substeps
-        gains = self._gains(tr, move).transpose(0, 2, 1).reshape(N, -1)
         per_interval = np.column_stack([tr.payloads(), plant.payload_factor * tr.payloads(),
-                                        np.tile(plant_factors(robot, plant), (N, 1)), gains])
+                                        np.tile(plant_factors(robot, plant), (N, 1)),
+                                        gains.transpose(0, 2, 1).reshape(N, -1)])
         return np.column_stack([np.repeat(per_interval, S, axis=0), np.tile(np.arange(S) / S, N),
                                 np.full(N * S, 1.0 / S)])
 
@@ -174,10 +176,11 @@ class MultiModel(RestToRestProblem):
         task_blocks = [b for b in ocp.constraints if not b.is_equality and not b.name.startswith("voltage")]
         limits = np.tile(np.concatenate([drive.torque, np.full(n, drive.voltage)]), N)
         tolerance = cfg.robust.rest_tolerance * np.array([1.0] * n + [10.0] * n + [1.0] * n + [10.0] * n)
+        gains = self._gains(tr, move)
         for k, plant in enumerate(self.plants):
             label = f"model {k + 1}: "
             XM, AM = (m.astype(int) for m in at.models[k])
-            params = self._params(tr, move, plant)
+            params = self._params(tr, plant, gains)
             index = np.hstack([at.X[:, interval].T, at.X[:, interval + 1].T, XM[:, :-1].T, AM.T, at.U[:, interval].T,
                                at.T[owner][:, None]]).astype(int)
             scale = np.ones(index.shape)

@@ -70,7 +70,7 @@ def test_a_model_plant_at_its_own_rest_stays_there(small_p2p):
     reference, u = move.x_start, robot.static_torque(move.x_start[:n], move.payload)
     rest = problem._rest(move.x_start[:n], move.payload, HEAVY_SOFT)
     assert np.abs(rest[2 * n:3 * n] - reference[2 * n:3 * n]).max() > 1e-3   # the plant's springs sag further
-    step, params, x = closed_loop_step(robot), problem._params(tr, move, HEAVY_SOFT), rest
+    step, params, x = closed_loop_step(robot), problem._params(tr, HEAVY_SOFT, problem._gains(tr, move)), rest
     for r in range(3 * tr.model_substeps):
         x = step(reference, reference, x, u, 0.5 / tr.intervals, params[r])[0].full().ravel()
     np.testing.assert_allclose(x, rest, atol=1e-9)
