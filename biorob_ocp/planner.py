@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from enum import Enum
@@ -122,15 +123,41 @@ def _optimal(task: Task, method: Method, warm_start: Plan | None, start: float) 
     cfg = task.config.optimal
     check_solver(task, robust=method is Method.ROBUST)
     check_static_feasibility(task, cfg.drive_margin)
-    problem = problem_for(task) if method is Method.OPTIMAL else MultiModel.of(problem_for(task))
+    previous = warm_start.solution if warm_start is not None else None
     guess = plan(task, cfg.initial_guess)
-    solved = solve_problem(problem, guess.trajectory, guess.motor,
-                           warm_start.solution if warm_start is not None else None)
+    if method is Method.OPTIMAL:
+        solved = solve_problem(problem_for(task), guess.trajectory, guess.motor, previous)
+    else:
+        solved = _robust(MultiModel.of(problem_for(task)), guess, previous)
     report = SolverReport(cfg.solver.value, cfg.objective.value, solved.iterations, solved.solve_time_s,
                           solved.build_time_s, solved.objective, solved.intervals, solved.reintegration_error_rad,
                           cfg.drive_margin)
     return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start,
                 report, solved)
+
+
+GAIN_PATH_TOLERANCE = 0.01   # [rad]: the models' gain schedule has converged when no node moves more
+GAIN_ROUNDS = 3              # at most this many solves
+
+
+def _robust(problem, guess: Plan, previous):
+    """The multi-model OCP solved with the models' gains scheduled along the plan's own path, as
+    the simulator schedules them: solved again along the last solution's path (warm started) until
+    no node moves more than ``GAIN_PATH_TOLERANCE``, at most ``GAIN_ROUNDS`` solves."""
+    from .ocp.moves import solve_problem
+
+    if previous is not None:
+        problem = problem.along(previous)
+    iterations = solve_time = build_time = 0.0
+    for _ in range(GAIN_ROUNDS):
+        solved = solve_problem(problem, guess.trajectory, guess.motor, previous)
+        iterations, solve_time, build_time = (iterations + solved.iterations, solve_time + solved.solve_time_s,
+                                              build_time + solved.build_time_s)
+        converged = problem.path_change(solved) < GAIN_PATH_TOLERANCE
+        problem, previous = problem.along(solved), solved
+        if converged:
+            break
+    return dataclasses.replace(solved, iterations=int(iterations), solve_time_s=solve_time, build_time_s=build_time)
 
 
 def reference_peaks(task: Task, p: Plan) -> dict:

@@ -1,19 +1,22 @@
 """The multi-model OCP (``--method robust``): one feed-forward and one reference shared by K
 plants, the nominal one and K-1 model plants from the task's uncertainty set.
 
-Each model plant follows the reference under the controller (the simulator's control law and
-gains, :func:`biorob_ocp.ocp.dynamics.closed_loop_model`), integrated inside every shooting
+Each model plant follows the reference under the controller (the simulator's control law, gains,
+integral action and disturbance observer, :func:`biorob_ocp.ocp.dynamics.closed_loop_rates`),
+integrated inside every shooting
 interval with its own RK4 steps (``model_substeps``, at most ``MODEL_STEP_S`` each). On every
 plant: the motor torque, voltage and speed limits (its own applied torque), the spring deflection, the task's corridors and table clearance (the waypoints'
 equalities stay the nominal's), and at the end of each move (grasp, release, home) at rest near
-its own static equilibrium at the waypoint (within ``optimal.robust.rest_tolerance`` [rad], ten
-times that [rad/s] on the rates). Minimum time. The plants: the set's two corners where
+its own equilibrium under the controller at the waypoint (within ``optimal.robust.rest_tolerance``
+[rad], ten times that [rad/s] on the rates, and the integral and observer within what moves a
+spring by as much). Minimum time. The plants: the set's two corners where
 the error binds (heaviest payload and links with the softest springs and most friction, and the
 opposite), then draws with ``optimal.robust.seed``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +26,8 @@ from biorob_ocp.errors import ConfigError, InfeasibleError
 from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
-from biorob_ocp.ocp.dynamics import MODEL_STEP_S, closed_loop_derivatives, closed_loop_step
+from biorob_ocp.ocp.dynamics import (MODEL_STATE, MODEL_STEP_S, closed_loop_derivatives, closed_loop_model_step,
+                                     closed_loop_rest)
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.sim.controller import gain_schedule
 from biorob_ocp.sim.scenarios import plant_factors
@@ -53,10 +57,16 @@ def model_plants(uncertainty: UncertaintySet, n: int, count: int, seed: int) -> 
 
 @dataclass(frozen=True)
 class MultiModel(RestToRestProblem):
-    """``base``'s problem (its schedule, constraints and objective) made to hold on ``plants``."""
+    """``base``'s problem (its schedule, constraints and objective) made to hold on ``plants``.
+
+    The controller's gains in the models are scheduled along ``paths`` (each move's nominal joint
+    angles at its nodes, (n, N + 1), as the simulator schedules them along the reference), or, where
+    none is given, along the straight joint path between the move's rests.
+    """
 
     base: RestToRestProblem = None
     plants: tuple[ScenarioConfig, ...] = ()
+    paths: tuple[np.ndarray, ...] = ()
 
     @staticmethod
     def of(base: RestToRestProblem) -> MultiModel:
@@ -68,6 +78,19 @@ class MultiModel(RestToRestProblem):
         problem = MultiModel(task, base, tuple(model_plants(band, task.robot.n, cfg.models - 1, cfg.seed)))
         problem.check_rests()
         return problem
+
+    def along(self, solved) -> MultiModel:
+        """This problem with the gains scheduled along the nominal paths of ``solved`` (an
+        :class:`~biorob_ocp.ocp.moves.OptimalPlan` of its schedule)."""
+        return dataclasses.replace(self, paths=tuple(s.values.X[:self.task.robot.n] for s in solved.solutions))
+
+    def path_change(self, solved) -> float:
+        """The largest change [rad] of a node's joint angle from ``paths`` to ``solved``'s (inf
+        with no paths)."""
+        if not self.paths:
+            return np.inf
+        n = self.task.robot.n
+        return max(float(np.abs(s.values.X[:n] - path).max()) for s, path in zip(solved.solutions, self.paths))
 
     def check_rests(self) -> None:
         """Every model plant must hold still at every rest of the schedule: its static motor torque
@@ -82,7 +105,7 @@ class MultiModel(RestToRestProblem):
         for move in (m for m in self.schedule() if isinstance(m, Move)):
             for end, x in ((move.segments[0].start, move.x_start), (move.segments[-1].end, move.x_end)):
                 for k, plant in enumerate(self.plants):
-                    rest = self._rest(x[:n], move.payload, plant)
+                    rest = self._static_rest(x[:n], move.payload, plant)
                     factors = plant_factors(robot, plant)
                     deflection = robot.deflection(rest[:n], rest[2 * n:3 * n])
                     torque = robot.spring_torque(deflection) * factors[n:2 * n] / factors[2 * n + 1]
@@ -110,9 +133,20 @@ class MultiModel(RestToRestProblem):
     def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]:
         return self.base.path_constraints(move, tr)
 
-    def _rest(self, q: np.ndarray, payload: float, plant: ScenarioConfig) -> np.ndarray:
+    def _static_rest(self, q: np.ndarray, payload: float, plant: ScenarioConfig) -> np.ndarray:
+        """The plant at rest at q with its springs carrying its gravity (4n)."""
         robot = self.task.robot
         return rest_state(robot, q, payload * plant.payload_factor, plant_factors(robot, plant))
+
+    def _rest(self, q: np.ndarray, payload: float, plant: ScenarioConfig) -> np.ndarray:
+        """The plant held at the reference's rest at q by the controller, its integral and
+        observer included (6n, :func:`~biorob_ocp.ocp.dynamics.closed_loop_rest`)."""
+        robot, n = self.task.robot, self.task.robot.n
+        params = np.append(self._plant_parameters(np.array([payload]), plant, self._gains(q[None, :], payload))[0],
+                           [0.0, 1.0])
+        guess = np.concatenate([self._static_rest(q, payload, plant), np.zeros((MODEL_STATE - 4) * n)])
+        rest = closed_loop_rest(robot)(robot.rest_state(q, payload), robot.static_torque(q, payload), params, guess)
+        return rest.full().ravel()
 
     def model_substeps(self, guess_durations: list[float]) -> int:
         """RK4 steps per interval for the model plants: at most ``MODEL_STEP_S`` each at 1.5x the
@@ -126,13 +160,13 @@ class MultiModel(RestToRestProblem):
         """Each model plant simulated under the controller along the nominal guess (its reference
         and feed-forward), from its own rest: a guess that meets the model dynamics exactly."""
         n, N, S = self.task.robot.n, tr.intervals, tr.model_substeps
-        step = closed_loop_step(self.task.robot)
+        step = closed_loop_model_step(self.task.robot)
         lengths = tr.interval_lengths(nominal.T)
-        gains = self._gains(tr, move)
+        gains = self._move_gains(tr, move)
         out = []
         for plant in self.plants:
             params = self._params(tr, plant, gains)
-            X, A = np.zeros((4 * n, N * S + 1)), np.zeros((4 * n, N * S))
+            X, A = np.zeros((MODEL_STATE * n, N * S + 1)), np.zeros((4 * n, N * S))
             X[:, 0] = self._rest(move.x_start[:n], move.payload, plant)
             for r in range(N * S):
                 k = r // S
@@ -141,25 +175,53 @@ class MultiModel(RestToRestProblem):
             out.append((X, A))
         return tuple(out)
 
+    def _plant_parameters(self, payloads: np.ndarray, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
+        """A model plant's parameters but the step's place, one row per payload [kg] and gains
+        (m, n, 5): payload, plant payload, plant factors, gains, observer gain [1/s]."""
+        robot, m = self.task.robot, payloads.size
+        observer = 2 * np.pi * self.task.config.simulation.observer_hz
+        return np.column_stack([payloads, plant.payload_factor * payloads, np.tile(plant_factors(robot, plant), (m, 1)),
+                                gains.transpose(0, 2, 1).reshape(m, -1), np.full(m, observer)])
+
     def _params(self, tr: Transcription, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
-        """The model steps' parameters (N S_m, p): payload, plant payload, plant factors, the
-        move's ``gains`` (:meth:`_gains`), where each step starts in its interval and its length
+        """The model steps' parameters (N S_m, p): :meth:`_plant_parameters` with the move's
+        ``gains`` (:meth:`_move_gains`), where each step starts in its interval and its length
         (fractions)."""
-        robot, N, S = self.task.robot, tr.intervals, tr.model_substeps
-        per_interval = np.column_stack([tr.payloads(), plant.payload_factor * tr.payloads(),
-                                        np.tile(plant_factors(robot, plant), (N, 1)),
-                                        gains.transpose(0, 2, 1).reshape(N, -1)])
+        N, S = tr.intervals, tr.model_substeps
+        per_interval = self._plant_parameters(tr.payloads(), plant, gains)
         return np.column_stack([np.repeat(per_interval, S, axis=0), np.tile(np.arange(S) / S, N),
                                 np.full(N * S, 1.0 / S)])
 
-    def _gains(self, tr: Transcription, move: Move) -> np.ndarray:
-        """The controller's gains on (q, dq, theta, dtheta) at the nodes of the straight joint path
-        between the move's rests, (N, n, 4)."""
-        robot, n, N, settings = self.task.robot, self.task.robot.n, tr.intervals, self.task.config.simulation
-        q_start, q_end = move.x_start[:n], move.x_end[:n]
-        q_path = q_start + np.linspace(0.0, 1.0, N + 1)[:, None] * (q_end - q_start)
-        return gain_schedule(robot, q_path, np.full(N + 1, move.payload), settings.lqr,
-                             settings.controller == "motor-only", 1)[:-1, :, 1:]
+    def _gains(self, q_path: np.ndarray, payload: float) -> np.ndarray:
+        """The controller's gains at the joint angles ``q_path`` (m, n): (m, n, 5)."""
+        settings = self.task.config.simulation
+        return gain_schedule(self.task.robot, q_path, np.full(len(q_path), payload), settings.lqr,
+                             settings.controller == "motor-only", 1)
+
+    def _move_gains(self, tr: Transcription, move: Move) -> np.ndarray:
+        """The controller's gains at the move's nodes along its path in ``paths``, or along the
+        straight joint path between its rests (N, n, 5)."""
+        n = self.task.robot.n
+        moves = [m for m in self.schedule() if isinstance(m, Move)]
+        index = next(i for i, m in enumerate(moves) if m.segments[0] is move.segments[0])
+        if self.paths:
+            q_path = self.paths[index].T
+        else:
+            q_start, q_end = move.x_start[:n], move.x_end[:n]
+            q_path = q_start + np.linspace(0.0, 1.0, tr.intervals + 1)[:, None] * (q_end - q_start)
+        return self._gains(q_path, move.payload)[:-1]
+
+    def _rest_band(self, q: np.ndarray, payload: float) -> np.ndarray:
+        """How far from its rest a model plant may end a move (6n): ``rest_tolerance`` [rad] on the
+        angles, ten times that [rad/s] on the rates, and on the integral and the observer what
+        moves a spring by ``rest_tolerance`` (free with no integral gain)."""
+        n, tolerance = self.task.robot.n, self.task.config.optimal.robust.rest_tolerance
+        spring = tolerance * np.asarray(self.task.robot.stiffness_at_rest)   # [Nm]
+        integral_gain = np.abs(self._gains(q[None, :], payload)[0, :, 0])
+        with np.errstate(divide="ignore"):
+            integral = np.where(integral_gain > 0, spring / integral_gain, np.inf)
+        return np.concatenate([np.full(n, tolerance), np.full(n, 10 * tolerance), np.full(n, tolerance),
+                               np.full(n, 10 * tolerance), integral, spring])
 
     def complete(self, ocp: OCP, move: Move) -> None:
         """The model plants: their dynamics under the controller, limits, task constraints, rests."""
@@ -175,8 +237,7 @@ class MultiModel(RestToRestProblem):
         nodes = np.arange(0, N * S + 1, S)
         task_blocks = [b for b in ocp.constraints if not b.is_equality and not b.name.startswith("voltage")]
         limits = np.tile(np.concatenate([drive.torque, np.full(n, drive.voltage)]), N)
-        tolerance = cfg.robust.rest_tolerance * np.array([1.0] * n + [10.0] * n + [1.0] * n + [10.0] * n)
-        gains = self._gains(tr, move)
+        gains = self._move_gains(tr, move)
         for k, plant in enumerate(self.plants):
             label = f"model {k + 1}: "
             XM, AM = (m.astype(int) for m in at.models[k])
@@ -192,9 +253,9 @@ class MultiModel(RestToRestProblem):
                 z = np.hstack([ref.T, XM[:, node].T, at.U.T]).astype(int)
                 ocp.groups.append(StageGroup(label + f"motor torque and voltage (interval {end})", drive_rows, z,
                                              np.ones(z.shape), None, params[::S], -limits, limits))
-            ocp.coupled += stacked(tr, task_blocks, tr.XM[k][:, nodes.tolist()], label)
-            for node, q in ((0, move.x_start[:n]), (-1, move.x_end[:n])):   # at rest at both ends: its own
-                rest = self._rest(q, move.payload, plant)                    # equilibrium
-                band = 0.0 if node == 0 else tolerance
+            ocp.coupled += stacked(tr, task_blocks, tr.XM[k][:4 * n, nodes.tolist()], label)
+            for node, q in ((0, move.x_start[:n]), (-1, move.x_end[:n])):   # at rest at both ends: held
+                rest = self._rest(q, move.payload, plant)                    # by the controller
+                band = 0.0 if node == 0 else self._rest_band(q, move.payload)
                 ocp.bounds.lower.models[k][0][:, node] = rest - band
                 ocp.bounds.upper.models[k][0][:, node] = rest + band

@@ -7,7 +7,7 @@ import yaml
 
 from biorob_ocp import ocp
 from biorob_ocp.config import ScenarioConfig
-from biorob_ocp.ocp.dynamics import closed_loop_step
+from biorob_ocp.ocp.dynamics import closed_loop_model_step
 from biorob_ocp.planner import Method, plan, plan_summary
 from biorob_ocp.problems import MultiModel, problem_for
 from biorob_ocp.robustness import sample_plants
@@ -50,9 +50,10 @@ def test_a_model_plant_equal_to_the_nominal_one_follows_the_nominal_plan(small_p
     move = first_move(problem)
     tr = ocp.build_ocp(problem, move, list(values.T)).transcription
     (states, _), = problem.model_guess(tr, move, values)
-    nodes = states[:, ::tr.model_substeps]
     n = small_p2p.robot.n
+    nodes = states[:4 * n, ::tr.model_substeps]
     assert tr.model_substeps >= 1 and nodes.shape == values.X.shape
+    assert np.abs(states[5 * n:]).max() < 1e-6      # the observer sees no disturbance [Nm]
     bound = 2.0 * nominal.report.reintegration_error_rad
     assert 0 < bound < 1e-3
     assert np.abs(nodes[:n] - values.X[:n]).max() < bound                  # joint angles [rad]
@@ -60,20 +61,30 @@ def test_a_model_plant_equal_to_the_nominal_one_follows_the_nominal_plan(small_p
     assert np.abs(nodes[2 * n:3 * n] - values.X[2 * n:3 * n]).max() < 5 * bound
 
 
-def test_a_model_plant_at_its_own_rest_stays_there(small_p2p):
-    """Static equilibrium: a heavier, softer plant held at its own rest (springs deflected by its own
-    gravity, the integral action's steady state) under the nominal holding torque does not move."""
-    problem = MultiModel(small_p2p, problem_for(small_p2p), (HEAVY_SOFT,))
+@pytest.mark.parametrize("integral", [3e5, 0.0])
+def test_a_model_plant_at_its_own_rest_stays_there(small_p2p, integral):
+    """Static equilibrium: a heavier, softer plant held at its own rest under the controller (springs
+    deflected by its own gravity, the observer's estimate its gravity error, the integral its motors'
+    error) under the nominal holding torque does not move; with the integral action it holds the
+    link exactly on the reference, without it (the observer alone) a little off."""
+    task = small_p2p.variant(simulation={"lqr": {"integral": integral}})
+    problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
     move = first_move(problem)
     tr = ocp.build_ocp(problem, move, [0.5]).transcription
-    robot, n = small_p2p.robot, small_p2p.robot.n
+    robot, n = task.robot, task.robot.n
     reference, u = move.x_start, robot.static_torque(move.x_start[:n], move.payload)
     rest = problem._rest(move.x_start[:n], move.payload, HEAVY_SOFT)
     assert np.abs(rest[2 * n:3 * n] - reference[2 * n:3 * n]).max() > 1e-3   # the plant's springs sag further
-    step, params, x = closed_loop_step(robot), problem._params(tr, HEAVY_SOFT, problem._gains(tr, move)), rest
+    static_error = np.abs(rest[:n] - reference[:n]).max()
+    assert static_error < 1e-9 if integral else 1e-4 < static_error < 1e-2, static_error
+    assert np.abs(rest[5 * n:]).max() > 1e-2                                   # the observer carries it [Nm]
+    step, x = closed_loop_model_step(robot), rest
+    held_gains = np.repeat(problem._gains(reference[None, :n], move.payload), tr.intervals, axis=0)
+    params = problem._params(tr, HEAVY_SOFT, held_gains)
     for r in range(3 * tr.model_substeps):
         x = step(reference, reference, x, u, 0.5 / tr.intervals, params[r])[0].full().ravel()
-    np.testing.assert_allclose(x, rest, atol=1e-9)
+    still = np.r_[0:4 * n, 4 * n:5 * n if integral else 4 * n, 5 * n:6 * n]   # with no gain the integral drifts
+    np.testing.assert_allclose(x[still], rest[still], atol=1e-9)
 
 
 def test_robust_plan_lands_on_plants_it_never_saw(small_p2p):

@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from ..drive import DriveLimits
+from .dynamics import MODEL_STATE
 from .transcription import Transcription, Values
 
 
@@ -122,7 +123,9 @@ class Bounds:
         a = np.full((tr.accelerations_per_interval, N), np.inf)
         # model plants: joint range and motor rate; their rests are the problem's to fix
         steps = N * tr.model_substeps
-        m_lo, m_hi = (np.tile(b[:, [1]], (1, steps + 1)) for b in (x_lo, x_hi))
+        controller = np.full((MODEL_STATE - 4) * n, np.inf)   # its integral and observer: free
+        m_lo, m_hi = (np.tile(np.concatenate([b[:, 1], sign * controller])[:, None], (1, steps + 1))
+                      for b, sign in ((x_lo, -1), (x_hi, 1)))
         m_a = np.full((4 * n, steps), np.inf)
         return Bounds(Values(np.array([p.duration_bounds[0] for p in tr.phases]), x_lo, -u, -a,
                              tuple((m_lo.copy(), -m_a) for _ in range(tr.models))),

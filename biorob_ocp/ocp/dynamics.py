@@ -105,7 +105,7 @@ def rk4_integrator(robot: RobotModel, substeps: int) -> ca.Function:
     return ca.Function("rk4", [x, u, h, payload], [state], ["x", "u", "h", "payload"], ["x_next"])
 
 
-MODEL_STEP_S = 0.01   # a model plant's RK4 step [s]: |lambda| h <= 1.4 for the controller's fastest pole (~135 rad/s)
+MODEL_STEP_S = float(__import__("os").environ.get("MSTEP", "0.01"))   # a model plant's RK4 step [s]: |lambda| h <= 1.4 for the controller's fastest pole (~135 rad/s)
 
 
 def hermite_reference(x0, x1, h, tau, n: int):
@@ -123,64 +123,86 @@ def hermite_reference(x0, x1, h, tau, n: int):
     return ca.vertcat(q, dq, theta, dtheta)
 
 
+MODEL_STATE = 6   # a model plant's states per joint: q, dq, theta, dtheta, the integral of the q error, the
+                  # disturbance observer's estimate [Nm]
+
+
 def model_parameter_count(n: int) -> int:
     """Size of a model plant step's parameters: payload, plant payload, factors (2n + 2), gains
-    (n x 4), where the step starts in its interval and its length (fractions of the interval)."""
-    return 2 + 2 * n + 2 + 4 * n + 2
+    (n x 5), the observer's gain [1/s], where the step starts in its interval and its length
+    (fractions of the interval)."""
+    return 2 + 2 * n + 2 + 5 * n + 1 + 2
 
 
 @lru_cache(maxsize=8)
-def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
-    """A model plant under the controller, following the nominal reference: one RK4 step lifted
-    like :func:`lifted_rk4_stage`, ``(x_ref0, x_ref1, x, a, u, h, p) -> (x_next, residual)``, and
-    ``(x_ref, x, u, p) -> applied`` the plant's motor torque [Nm].
+def closed_loop_rates(robot: RobotModel) -> ca.Function:
+    """A model plant under the simulator's controller in continuous time: ``(x_ref, x, a, u, p) ->
+    (xdot, residual, applied)``.
 
-    The step covers ``[s0, s0 + ds] h`` of an interval of length h (``p`` ends with s0, ds), whose
-    nominal nodes are x_ref0, x_ref1; the reference inside is :func:`hermite_reference`, the
-    feed-forward ``u`` the nominal's. The plant (``p = (payload, plant payload, factors (2n + 2),
-    vec gains (n x 4), s0, ds)``, factors as :func:`biorob_ocp.sim.scenarios.plant_factors`) gets
-    ``u`` plus the control law on its error to the reference
-    (:func:`biorob_ocp.sim.controller.feedback_torque`); its link accelerations ``a`` at the RK
-    stages are tied to its own inverse dynamics by ``residual = 0``. The controller's integral
-    action and disturbance observer remove static error in closed loop; their steady state stands
-    in for them here: the plant's static spring torque and motor angle at the reference pose.
+    ``x`` (6n): q, dq, theta, dtheta, the integral of the q error, and the disturbance observer's
+    estimate r; ``x_ref`` (4n) the nominal reference, ``u`` its feed-forward [Nm], ``a`` the
+    plant's link accelerations, tied to its own inverse dynamics by ``residual = 0``. ``p`` as
+    :func:`model_parameter_count` (payload, plant payload, factors as
+    :func:`biorob_ocp.sim.scenarios.plant_factors`, vec gains (n x 5), observer gain K_o, ...).
+
+    The control law is :func:`biorob_ocp.sim.controller.feedback_torque`, the observer the
+    simulator's (:func:`biorob_ocp.sim.simulator.closed_loop_step`) without its sampling:
+    ``r' = K_o (tau_d - r)``, ``tau_d = RNEA(q, dq, a) + D dq - (I + P)^T tau_e`` on the nominal
+    model and the nominal springs at the plant's deflection, and the springs asked for ``-r``
+    more (motor set-point by the inverse spring, feed-forward by the torque). ``applied`` is the
+    plant's motor torque [Nm]. Not modelled: the drive's saturation and the integral's anti-windup
+    (the plan keeps a margin to them), the encoders' sampling.
     """
     from ..sim.controller import feedback_torque
 
     n, sym = robot.n, robot.symbolic
-    x_ref0, x_ref1, x, a = (ca.SX.sym(name, 4 * n) for name in ("x_ref0", "x_ref1", "x", "a"))
-    u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", model_parameter_count(n))
-    payload, plant_payload, factors, gains = p[0], p[1], p[2:2 * n + 4], ca.reshape(p[2 * n + 4:6 * n + 4], n, 4)
-    s0, ds = p[6 * n + 4], p[6 * n + 5]
+    x_ref, x, a, u = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("a", n), ca.SX.sym("u", n)
+    p = ca.SX.sym("p", model_parameter_count(n))
+    payload, plant_payload, factors, gains = p[0], p[1], p[2:2 * n + 4], ca.reshape(p[2 * n + 4:7 * n + 4], n, 5)
+    observer_gain = p[7 * n + 4]
     mass, stiffness, friction, motor_constant = factors[:n], factors[n:2 * n], factors[2 * n], factors[2 * n + 1]
+    q, dq, th, dth, integral, estimate = (x[i * n:(i + 1) * n] for i in range(MODEL_STATE))
+    q_d, dq_d, th_d, dth_d = (x_ref[i * n:(i + 1) * n] for i in range(4))
     coupling = ca.DM(robot.coupling)
     coupled_t = ca.DM.eye(n) + coupling.T
     joint_friction, motor_inertia, motor_damping = (ca.DM(v) for v in (robot.joint_friction, robot.motor_inertia,
                                                                        robot.motor_damping))
+    extra = -ca.solve(coupled_t, estimate)
+    spring_d = sym.spring_torque(th_d - q_d - coupling @ q_d)
+    th_d = th_d + sym.spring_deflection(spring_d + extra) - sym.spring_deflection(spring_d)
+    error = ca.horzcat(integral, q_d - q, dq_d - dq, th_d - th, dth_d - dth)
+    applied = motor_constant * feedback_torque(u + extra, gains, error)
+    nominal_spring = sym.spring_torque(th - q - coupling @ q)
+    tau_e = stiffness * nominal_spring
+    residual = sym.plant_rnea(q, dq, a, plant_payload, mass) + friction * joint_friction * dq - coupled_t @ tau_e
+    disturbance = sym.rnea(q, dq, a, payload) + joint_friction * dq - coupled_t @ nominal_spring
+    xdot = ca.vertcat(dq, a, dth, (applied - friction * motor_damping * dth - tau_e) / motor_inertia, q_d - q,
+                      observer_gain * (disturbance - estimate))
+    return ca.Function("closed_loop_rates", [x_ref, x, a, u, p], [xdot, residual, applied],
+                       ["x_ref", "x", "a", "u", "p"], ["xdot", "residual", "applied"])
 
-    def static_terms(q_ref):
-        """The plant's static motor-angle shift and torque correction at the reference pose."""
-        static_nominal = ca.solve(coupled_t, sym.plant_gravity(q_ref, payload, ca.DM.ones(n)))
-        static_plant = ca.solve(coupled_t, sym.plant_gravity(q_ref, plant_payload, mass))
-        shift = sym.spring_deflection(static_plant / stiffness) - sym.spring_deflection(static_nominal)
-        return shift, static_plant - motor_constant * static_nominal
 
-    def applied_torque(reference, state, statics):
-        shift, correction = statics
-        target = reference + ca.vertcat(ca.DM.zeros(2 * n), shift, ca.DM.zeros(n))
-        error = ca.horzcat(*[target[i * n:(i + 1) * n] - state[i * n:(i + 1) * n] for i in range(4)])
-        return motor_constant * feedback_torque(u, gains, error) + correction
+@lru_cache(maxsize=8)
+def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
+    """A model plant under the controller, following the nominal reference: one RK4 step of
+    :func:`closed_loop_rates`, lifted like :func:`lifted_rk4_stage`, ``(x_ref0, x_ref1, x, a, u, h,
+    p) -> (x_next, residual)``, and ``(x_ref, x, u, p) -> applied`` the plant's motor torque [Nm].
 
-    statics = static_terms(x_ref0[:n])   # at the interval's start: it changes little over one step
+    The step covers ``[s0, s0 + ds] h`` of an interval of length h (``p`` ends with s0, ds), whose
+    nominal nodes are x_ref0, x_ref1; the reference inside is :func:`hermite_reference`, the
+    feed-forward ``u`` the nominal's.
+    """
+    n, rates = robot.n, closed_loop_rates(robot)
+    x_ref0, x_ref1, a = (ca.SX.sym(name, 4 * n) for name in ("x_ref0", "x_ref1", "a"))
+    x, u, h, p = ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", model_parameter_count(n))
+    s0, ds = p[-2], p[-1]
     residuals = []
 
     def rate(fraction, state, accel):
-        q, dq, th, dth = state[:n], state[n:2 * n], state[2 * n:3 * n], state[3 * n:]
-        tau_e = stiffness * sym.spring_torque(th - q - coupling @ q)
-        residuals.append(sym.plant_rnea(q, dq, accel, plant_payload, mass) + friction * joint_friction * dq
-                         - tau_e - coupling.T @ tau_e)
-        applied = applied_torque(hermite_reference(x_ref0, x_ref1, h, (s0 + fraction * ds) * h, n), state, statics)
-        return ca.vertcat(dq, accel, dth, (applied - friction * motor_damping * dth - tau_e) / motor_inertia)
+        xdot, residual, _ = rates(hermite_reference(x_ref0, x_ref1, h, (s0 + fraction * ds) * h, n), state, accel,
+                                  u, p)
+        residuals.append(residual)
+        return xdot
 
     step = ds * h
     k1 = rate(0.0, x, a[:n])
@@ -190,8 +212,8 @@ def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
     x_next = x + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     interval = ca.Function("closed_loop_model", [x_ref0, x_ref1, x, a, u, h, p], [x_next, ca.vertcat(*residuals)],
                            ["x_ref0", "x_ref1", "x", "a", "u", "h", "p"], ["x_next", "residual"])
-    torque = ca.Function("closed_loop_torque", [x_ref0, x, u, p],
-                         [applied_torque(x_ref0, x, static_terms(x_ref0[:n]))], ["x_ref", "x", "u", "p"], ["applied"])
+    torque = ca.Function("closed_loop_torque", [x_ref0, x, u, p], [rates(x_ref0, x, ca.DM.zeros(n), u, p)[2]],
+                         ["x_ref", "x", "u", "p"], ["applied"])
     return interval, torque
 
 
@@ -200,33 +222,61 @@ def closed_loop_derivatives(robot: RobotModel) -> tuple[StageDerivatives, StageD
     """The model plant's step and its drive rows, compiled: ``z = (x_ref0, x_ref1, x, a, u, h)``
     -> ``(x_next, residual)``, and ``z = (x_ref, x, u)`` -> ``(applied torque, voltage)``; both with
     the parameters ``p`` of :func:`closed_loop_model`."""
-    n = robot.n
+    n, m = robot.n, MODEL_STATE * robot.n
     interval, torque = closed_loop_model(robot)
-    z, p = ca.SX.sym("z", 16 * n + n + 1), ca.SX.sym("p", model_parameter_count(n))
-    parts = ca.vertsplit(z, np.cumsum([0, 4 * n, 4 * n, 4 * n, 4 * n, n, 1]).tolist())
-    drive_z = ca.SX.sym("z", 9 * n)
-    xr, xd, ud = ca.vertsplit(drive_z, [0, 4 * n, 8 * n, 9 * n])
+    z, p = ca.SX.sym("z", 12 * n + m + n + 1), ca.SX.sym("p", model_parameter_count(n))
+    parts = ca.vertsplit(z, np.cumsum([0, 4 * n, 4 * n, m, 4 * n, n, 1]).tolist())
+    drive_z = ca.SX.sym("z", 4 * n + m + n)
+    xr, xd, ud = ca.vertsplit(drive_z, [0, 4 * n, 4 * n + m, 4 * n + m + n])
     applied = torque(xr, xd, ud, p)
     c = p[2 * n + 3]
-    volts = robot.drive_limits(1.0).voltage_of(applied / c, c * xd[3 * n:])
+    volts = robot.drive_limits(1.0).voltage_of(applied / c, c * xd[3 * n:4 * n])
     return (derivatives_of("model_step", z, p, ca.vertcat(*interval(*parts, p))),
             derivatives_of("model_drive", drive_z, p, ca.vertcat(applied, volts)))
 
 
 @lru_cache(maxsize=8)
-def closed_loop_step(robot: RobotModel) -> ca.Function:
+def closed_loop_model_step(robot: RobotModel) -> ca.Function:
     """:func:`closed_loop_model`'s step simulated forward: ``(x_ref0, x_ref1, x, u, h, p) ->
     (x_next, a)``, the accelerations solved from their residual by Newton's method."""
     interval, _ = closed_loop_model(robot)
     n = robot.n
     a = ca.SX.sym("a", 4 * n)
-    x_ref0, x_ref1, x = (ca.SX.sym(name, 4 * n) for name in ("x_ref0", "x_ref1", "x"))
+    x_ref0, x_ref1, x = ca.SX.sym("x_ref0", 4 * n), ca.SX.sym("x_ref1", 4 * n), ca.SX.sym("x", MODEL_STATE * n)
     u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", model_parameter_count(n))
     rest = ca.vertcat(x_ref0, x_ref1, x, u, h, p)
     x_next, residual = interval(x_ref0, x_ref1, x, a, u, h, p)
     solve = ca.rootfinder("closed_loop_accelerations", "newton", ca.Function("r", [a, rest], [residual]),
                           {"abstol": 1e-9, "max_iter": 30})
     a_solved = solve(ca.DM.zeros(4 * n), rest)
-    return ca.Function("closed_loop_step", [x_ref0, x_ref1, x, u, h, p],
+    return ca.Function("closed_loop_model_step", [x_ref0, x_ref1, x, u, h, p],
                        [ca.Function("x", [a, rest], [x_next])(a_solved, rest), a_solved],
                        ["x_ref0", "x_ref1", "x", "u", "h", "p"], ["x_next", "a"])
+
+
+@lru_cache(maxsize=8)
+def closed_loop_rest(robot: RobotModel) -> ca.Function:
+    """A model plant held still under the controller: ``(x_ref, u, p, guess) -> x`` (6n), the
+    equilibrium of :func:`closed_loop_rates` with the reference at rest, found by Newton's method
+    from ``guess`` (6n, its rates ignored).
+
+    Its springs carry its gravity, its motors deliver their spring torque, the observer's estimate
+    is the disturbance it sees, and the integral has stopped (the link on its reference), or, with
+    no integral gain, is zero.
+    """
+    n, rates = robot.n, closed_loop_rates(robot)
+    z = ca.SX.sym("z", 4 * n)   # q, theta, integral, estimate
+    x_ref, u, p = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("u", n), ca.SX.sym("p", model_parameter_count(n))
+    zero = ca.DM.zeros(n)
+    x = ca.vertcat(z[:n], zero, z[n:2 * n], zero, z[2 * n:])
+    xdot, residual, _ = rates(x_ref, x, zero, u, p)
+    integral_gain = ca.reshape(p[2 * n + 4:7 * n + 4], n, 5)[:, 0]
+    balance = ca.vertcat(residual, xdot[3 * n:4 * n], ca.if_else(integral_gain != 0, xdot[4 * n:5 * n], z[2 * n:3 * n]),
+                         ca.if_else(p[7 * n + 4] != 0, xdot[5 * n:], z[3 * n:]))
+    solve = ca.rootfinder("closed_loop_rest", "newton", ca.Function("b", [z, ca.vertcat(x_ref, u, p)], [balance]),
+                          {"abstol": 1e-11, "max_iter": 50})
+    guess = ca.SX.sym("guess", MODEL_STATE * n)
+    held = solve(ca.vertcat(guess[:n], guess[2 * n:3 * n], guess[4 * n:]), ca.vertcat(x_ref, u, p))
+    return ca.Function("closed_loop_rest", [x_ref, u, p, guess],
+                       [ca.vertcat(held[:n], zero, held[n:2 * n], zero, held[2 * n:])], ["x_ref", "u", "p", "guess"],
+                       ["x"])
