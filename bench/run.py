@@ -1,6 +1,6 @@
 """Benchmarks, measured side by side in one run; medians of repeats and their ratios.
 
-    python bench/run.py [--only sim,timing,ocp,p2p,robustness,robust] [--repeats 5]
+    python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -230,7 +230,63 @@ def bench_robust(repeats: int) -> None:
               f"{runs[0].trajectory.duration / nominal[0].trajectory.duration:.2f}x")
 
 
-BENCHES = {"timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point,
+FIRST_BUILD = """
+import sys
+from biorob_ocp.planner import Method, plan
+from biorob_ocp.task import load_task
+print(plan(load_task(sys.argv[1]), Method.OPTIMAL, verified=False).report.build_time_s)
+"""
+
+
+def _first_build_s() -> float:
+    """``plan --method optimal`` on the default task in a fresh process with an empty cache: its
+    build time [s] (the C compile of the derivatives, and the solver's set-up)."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as cache:
+        out = subprocess.run([sys.executable, "-c", FIRST_BUILD, str(TASK)], capture_output=True, text=True,
+                             check=True, env={**os.environ, "BIOROB_OCP_CACHE": cache})
+    return float(out.stdout.split()[-1])
+
+
+def bench_goals(repeats: int) -> None:
+    """The solver-speed issue's table: each figure measured here, beside the issue's "today" (its
+    baseline on the reference machine) and its goal; medians of ``repeats``."""
+    default = load_task(TASK)
+    p2p = load_task(ROOT / "configs" / "point_to_point.yaml")
+    first = plan(default, Method.OPTIMAL, verified=False)
+    moved = _moved_place(default)
+    motion = plan(default, Method.FILTERED_CUBIC).motion
+    settings = default.config.simulation
+    simulated = motion.t[-1] - motion.t[0] + settings.hold_time
+    simulate(default.robot, motion, settings, get_scenario("nominal"))   # compile (or load) the closed loop
+    robust = p2p.variant(optimal={"intervals_per_phase": 40, "drive_margin": 0.9, "robust": {"models": 3}})
+    figures = [
+        ("point-to-point, 200 intervals, cold solve [s]", 2.5, 0.3,
+         lambda: plan(p2p, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
+        ("default pick-and-place, cold solve [s]", 1.1, 0.4,
+         lambda: plan(default, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
+        ("warm re-plan, place moved 3 cm (plan time) [s]", 0.38, 0.1,
+         lambda: plan(moved, Method.OPTIMAL, warm_start=first, verified=False).plan_time_s, repeats),
+        ("first build with an empty cache [s]", 16.0, 3.0, _first_build_s, 1),
+        ("closed-loop simulation, default controller [x real time]", 600.0, 1500.0,
+         lambda: simulated / median_time(lambda: simulate(default.robot, motion, settings, get_scenario("nominal")),
+                                         1), repeats),
+        ("robust OCP, 3 models (point-to-point, 40 intervals) [s]", float("nan"), 3.0,
+         lambda: plan(robust, Method.ROBUST, verified=False).report.solve_time_s, 1),
+    ]
+    print("goals (the solver-speed issue): measured on this machine, medians")
+    print(f"  {'figure':<58} {'issue today':>11} {'measured':>10} {'goal':>8}  met")
+    for name, today, goal, measure, count in figures:
+        value = float(np.median([measure() for _ in range(count)]))
+        met = value >= goal if "real time" in name else value <= goal
+        print(f"  {name:<58} {today:>11.3g} {value:>10.3g} {goal:>8.3g}  {'yes' if met else 'no'}")
+
+
+BENCHES = {"goals": bench_goals, "timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point,
            "robustness": bench_robustness, "robust": bench_robust}
 
 

@@ -137,6 +137,27 @@ def rest_state(robot: RobotModel, q: np.ndarray, payload: float, factors: np.nda
     return np.concatenate([q, np.zeros(n), robot.motor_angles_from_spring_torque(q, tau_e), np.zeros(n)])
 
 
+def held_start(robot: RobotModel, plant: RobotModel, reference: ControlReference, planned_payload: float,
+               payload: float, factors: np.ndarray, observer_gain: float) -> np.ndarray:
+    """The simulator's state (:func:`closed_loop_step`) at the reference's first point, held there
+    by the controller as before a move: the plant at rest with its springs carrying its gravity,
+    the controller's integral and observer settled (their equilibrium,
+    :func:`biorob_ocp.ocp.dynamics.closed_loop_rest`) under the nominal holding torque."""
+    from biorob_ocp.ocp.dynamics import MODEL_STATE, closed_loop_rest
+
+    n, q = robot.n, reference.q[0]
+    zero = np.zeros(n)
+    x_ref = np.concatenate([q, zero, reference.theta[0], zero])
+    params = np.concatenate([[planned_payload, payload], factors, reference.gains[0].ravel(order="F"),
+                             [observer_gain, 0.0, 1.0]])
+    guess = np.concatenate([rest_state(plant, q, payload, factors), np.zeros((MODEL_STATE - 4) * n)])
+    held = closed_loop_rest(robot, None if plant is robot else plant)(
+        x_ref, robot.static_torque(q, planned_payload), params, guess).full().ravel()
+    x, integral, estimate = held[:4 * n], held[4 * n:5 * n], held[5 * n:]
+    momentum_integral = -estimate / observer_gain if observer_gain > 0 else zero   # the observer's r = -K_o I at rest
+    return np.concatenate([x, x[:n], x[2 * n:3 * n], integral, momentum_integral])
+
+
 def extend_with_hold(motion: PlannedMotion, hold: float, dt: float) -> PlannedMotion:
     """The motion on the control grid, followed by ``hold`` seconds at rest at its last point."""
     t = np.arange(int(np.ceil((motion.t[-1] - motion.t[0] + hold) / dt)) + 1) * dt + motion.t[0]
@@ -153,7 +174,7 @@ def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, diver
 
     The controller uses ``robot``; the plant is ``plant`` (default: ``robot``, e.g. the true arm
     beside an identified model) with the scenario's model errors. The run starts at rest at the
-    motion's first point with the plant's springs settled.
+    motion's first point, held there by the controller (:func:`held_start`).
     """
     plant = plant or robot
     dt = 1.0 / settings.rate_hz
@@ -170,8 +191,7 @@ def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, diver
     params = np.column_stack([reference.q, reference.dq, reference.theta, reference.dtheta, reference.feedforward,
                               reference.gains.transpose(0, 2, 1).reshape(steps, -1), tau_ext, payload, noise,
                               motion.payload, np.full(steps, observer_gain), np.tile(factors, (steps, 1))])
-    x0 = rest_state(plant, motion.q[0], payload[0], factors)
-    s0 = np.concatenate([x0, x0[:n], x0[2 * n:3 * n], np.zeros(2 * n)])
+    s0 = held_start(robot, plant, reference, motion.payload[0], payload[0], factors, observer_gain)
     step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0,
                             None if plant is robot else plant)
     states, outputs = rollout(step, s0, params)

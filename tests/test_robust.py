@@ -61,6 +61,40 @@ def test_a_model_plant_equal_to_the_nominal_one_follows_the_nominal_plan(small_p
     assert np.abs(nodes[2 * n:3 * n] - values.X[2 * n:3 * n]).max() < 5 * bound
 
 
+def test_a_model_plant_predicts_the_simulator(small_p2p):
+    """Agreement with an independent computation: a plant's error (20 % payload) moves the closed
+    loop away from the nominal one; the model plant (its gains scheduled along the plan's path)
+    predicts that deviation as the simulator, run at 10 kHz so that its controller's sampling
+    vanishes, finds it: within 5 % on the joint angles (measured 1.6 %). Both start held at rest by
+    the controller. The nominal runs agree too."""
+    from biorob_ocp.sim.simulator import simulate
+
+    task = small_p2p.variant(optimal={"drive_margin": 0.7},
+                             simulation={"lqr": {"integral": 3e5}, "rate_hz": 10000.0, "hold_time": 0.05})
+    nominal = plan(task, Method.OPTIMAL, verified=False)
+    values, n = nominal.solution.solutions[0].values, task.robot.n
+
+    def runs(plant):
+        problem = MultiModel(task, problem_for(task), (plant,), (values.X[:n],))
+        move = first_move(problem)
+        tr = ocp.build_ocp(problem, move, list(values.T)).transcription
+        (states, _), = problem.model_guess(tr, move, values)
+        steps = np.repeat(tr.interval_lengths(values.T), tr.model_substeps) / tr.model_substeps
+        t_model = np.concatenate([[0.0], np.cumsum(steps)])
+        sim = simulate(task.robot, nominal.motion, task.config.simulation, plant)
+        assert np.abs(sim.tau_cmd - sim.drive_torque).max() == 0            # no saturation: the model has none
+        t = sim.t - sim.t[0]
+        inside = t <= t_model[-1]
+        return np.array([np.interp(t[inside], t_model, states[i]) for i in range(n)]).T, sim.x[inside, :n]
+
+    model_0, sim_0 = runs(ScenarioConfig())
+    model, sim = runs(ScenarioConfig(payload_factor=1.2))
+    assert np.abs(model_0 - sim_0).max() < 2e-3       # [rad]: the model's own RK4 steps of <= 10 ms
+    effect = np.abs(sim - sim_0).max()
+    assert effect > 3e-3                                                   # [rad]: the error shows
+    assert np.abs((model - model_0) - (sim - sim_0)).max() < 0.05 * effect
+
+
 @pytest.mark.parametrize("integral", [3e5, 0.0])
 def test_a_model_plant_at_its_own_rest_stays_there(small_p2p, integral):
     """Static equilibrium: a heavier, softer plant held at its own rest under the controller (springs

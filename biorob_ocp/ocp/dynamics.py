@@ -105,7 +105,7 @@ def rk4_integrator(robot: RobotModel, substeps: int) -> ca.Function:
     return ca.Function("rk4", [x, u, h, payload], [state], ["x", "u", "h", "payload"], ["x_next"])
 
 
-MODEL_STEP_S = float(__import__("os").environ.get("MSTEP", "0.01"))   # a model plant's RK4 step [s]: |lambda| h <= 1.4 for the controller's fastest pole (~135 rad/s)
+MODEL_STEP_S = 0.01   # a model plant's RK4 step [s]: |lambda| h <= 1.4 for the controller's fastest pole (~135 rad/s)
 
 
 def hermite_reference(x0, x1, h, tau, n: int):
@@ -135,9 +135,10 @@ def model_parameter_count(n: int) -> int:
 
 
 @lru_cache(maxsize=8)
-def closed_loop_rates(robot: RobotModel) -> ca.Function:
+def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.Function:
     """A model plant under the simulator's controller in continuous time: ``(x_ref, x, a, u, p) ->
-    (xdot, residual, applied)``.
+    (xdot, residual, applied)``. The controller uses ``robot``, the plant is ``plant`` (default:
+    ``robot``) times its factors.
 
     ``x`` (6n): q, dq, theta, dtheta, the integral of the q error, and the disturbance observer's
     estimate r; ``x_ref`` (4n) the nominal reference, ``u`` its feed-forward [Nm], ``a`` the
@@ -155,7 +156,7 @@ def closed_loop_rates(robot: RobotModel) -> ca.Function:
     """
     from ..sim.controller import feedback_torque
 
-    n, sym = robot.n, robot.symbolic
+    n, sym, plant = robot.n, robot.symbolic, plant or robot
     x_ref, x, a, u = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("a", n), ca.SX.sym("u", n)
     p = ca.SX.sym("p", model_parameter_count(n))
     payload, plant_payload, factors, gains = p[0], p[1], p[2:2 * n + 4], ca.reshape(p[2 * n + 4:7 * n + 4], n, 5)
@@ -165,17 +166,18 @@ def closed_loop_rates(robot: RobotModel) -> ca.Function:
     q_d, dq_d, th_d, dth_d = (x_ref[i * n:(i + 1) * n] for i in range(4))
     coupling = ca.DM(robot.coupling)
     coupled_t = ca.DM.eye(n) + coupling.T
-    joint_friction, motor_inertia, motor_damping = (ca.DM(v) for v in (robot.joint_friction, robot.motor_inertia,
-                                                                       robot.motor_damping))
+    joint_friction, motor_inertia, motor_damping = (ca.DM(v) for v in (plant.joint_friction, plant.motor_inertia,
+                                                                       plant.motor_damping))
     extra = -ca.solve(coupled_t, estimate)
     spring_d = sym.spring_torque(th_d - q_d - coupling @ q_d)
     th_d = th_d + sym.spring_deflection(spring_d + extra) - sym.spring_deflection(spring_d)
     error = ca.horzcat(integral, q_d - q, dq_d - dq, th_d - th, dth_d - dth)
     applied = motor_constant * feedback_torque(u + extra, gains, error)
     nominal_spring = sym.spring_torque(th - q - coupling @ q)
-    tau_e = stiffness * nominal_spring
-    residual = sym.plant_rnea(q, dq, a, plant_payload, mass) + friction * joint_friction * dq - coupled_t @ tau_e
-    disturbance = sym.rnea(q, dq, a, payload) + joint_friction * dq - coupled_t @ nominal_spring
+    tau_e = stiffness * plant.symbolic.spring_torque(th - q - coupling @ q)
+    residual = (plant.symbolic.plant_rnea(q, dq, a, plant_payload, mass) + friction * joint_friction * dq
+                - coupled_t @ tau_e)
+    disturbance = sym.rnea(q, dq, a, payload) + ca.DM(robot.joint_friction) * dq - coupled_t @ nominal_spring
     xdot = ca.vertcat(dq, a, dth, (applied - friction * motor_damping * dth - tau_e) / motor_inertia, q_d - q,
                       observer_gain * (disturbance - estimate))
     return ca.Function("closed_loop_rates", [x_ref, x, a, u, p], [xdot, residual, applied],
@@ -255,16 +257,16 @@ def closed_loop_model_step(robot: RobotModel) -> ca.Function:
 
 
 @lru_cache(maxsize=8)
-def closed_loop_rest(robot: RobotModel) -> ca.Function:
+def closed_loop_rest(robot: RobotModel, plant: RobotModel | None = None) -> ca.Function:
     """A model plant held still under the controller: ``(x_ref, u, p, guess) -> x`` (6n), the
     equilibrium of :func:`closed_loop_rates` with the reference at rest, found by Newton's method
     from ``guess`` (6n, its rates ignored).
 
     Its springs carry its gravity, its motors deliver their spring torque, the observer's estimate
     is the disturbance it sees, and the integral has stopped (the link on its reference), or, with
-    no integral gain, is zero.
+    no integral gain, is zero. ``plant`` as :func:`closed_loop_rates`.
     """
-    n, rates = robot.n, closed_loop_rates(robot)
+    n, rates = robot.n, closed_loop_rates(robot, plant)
     z = ca.SX.sym("z", 4 * n)   # q, theta, integral, estimate
     x_ref, u, p = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("u", n), ca.SX.sym("p", model_parameter_count(n))
     zero = ca.DM.zeros(n)
