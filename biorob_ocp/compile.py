@@ -12,9 +12,24 @@ import os
 import shutil
 import subprocess
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
+
+
+_listeners: list[Callable[[str], None]] = []
+
+
+@contextmanager
+def announcing(listener: Callable[[str], None]):
+    """Inside the block, ``listener`` (e.g. a progress bar's label) is told what is being compiled."""
+    _listeners.append(listener)
+    try:
+        yield
+    finally:
+        _listeners.remove(listener)
 
 
 def cache_dir() -> Path:
@@ -46,6 +61,8 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
     libraries = [_library(f, flags) for f in functions]
     missing = [(f, lib) for f, lib in zip(functions, libraries) if not lib.exists()]
     if missing:
+        for listener in _listeners:
+            listener(f"compiling {', '.join(f.name() for f, _ in missing)} (first run; cached after)")
         cache_dir().mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory() as tmp:
             jobs = []

@@ -13,7 +13,7 @@ import numpy as np
 from .files import PlannedMotion, atomic_directory, trajectory_columns, write_csv, write_json
 from .filtered_cubic import filtered_cubic
 from .inverse import MotorReference, motor_reference
-from .names import Method
+from .names import Method, ObjectiveKind
 from .path_timing import retimed
 from .task import Task, check_static_feasibility
 from .trajectory import JointTrajectory
@@ -124,11 +124,13 @@ def _optimal(task: Task, method: Method, warm_start: Plan | None, start: float) 
     check_solver(task, robust=method is Method.ROBUST)
     check_static_feasibility(task, cfg.drive_margin)
     previous = warm_start.solution if warm_start is not None else None
-    guess = plan(task, cfg.initial_guess)
+    # a warm start of a min-time plan needs no guess (the min-effort durations come from one)
+    guess = None if previous is not None and cfg.objective is ObjectiveKind.MIN_TIME else plan(task, cfg.initial_guess)
+    guess_trajectory, guess_motor = (None, None) if guess is None else (guess.trajectory, guess.motor)
     if method is Method.OPTIMAL:
-        solved = solve_problem(problem_for(task), guess.trajectory, guess.motor, previous)
+        solved = solve_problem(problem_for(task), guess_trajectory, guess_motor, previous)
     else:
-        solved = _robust(MultiModel.of(problem_for(task)), guess, previous)
+        solved = _robust(MultiModel.of(problem_for(task)), guess_trajectory, guess_motor, previous)
     report = SolverReport(cfg.solver.value, cfg.objective.value, solved.iterations, solved.solve_time_s,
                           solved.build_time_s, solved.objective, solved.intervals, solved.reintegration_error_rad,
                           cfg.drive_margin)
@@ -140,7 +142,7 @@ GAIN_PATH_TOLERANCE = 0.01   # [rad]: the models' gain schedule has converged wh
 GAIN_ROUNDS = 3              # at most this many solves
 
 
-def _robust(problem, guess: Plan, previous):
+def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference | None, previous):
     """The multi-model OCP solved with the models' gains scheduled along the plan's own path, as
     the simulator schedules them: solved again along the last solution's path (warm started) until
     no node moves more than ``GAIN_PATH_TOLERANCE``, at most ``GAIN_ROUNDS`` solves."""
@@ -150,7 +152,7 @@ def _robust(problem, guess: Plan, previous):
         problem = problem.along(previous)
     iterations = solve_time = build_time = 0.0
     for _ in range(GAIN_ROUNDS):
-        solved = solve_problem(problem, guess.trajectory, guess.motor, previous)
+        solved = solve_problem(problem, guess, guess_motor, previous)
         iterations, solve_time, build_time = (iterations + solved.iterations, solve_time + solved.solve_time_s,
                                               build_time + solved.build_time_s)
         converged = problem.path_change(solved) < GAIN_PATH_TOLERANCE

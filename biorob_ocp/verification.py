@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .compile import announcing
 from .config import ScenarioConfig
 from .files import PlannedMotion, atomic_directory, read_trajectory_csv, write_json
 from .model import RobotModel
@@ -268,7 +269,8 @@ def run_methods(task: Task, methods: list[Method], scenarios: list[str], out: Pa
             for name in ("trajectory.csv", "summary.json"):
                 shutil.copyfile(previous / method.value / name, target / name)
         else:
-            result = plan(task, method)
+            with announcing(lambda step: bar.set_postfix_str(f"plan {method.value}: {step}")):
+                result = plan(task, method)
             write_plan(task, result, out)
             motion, summary = result.motion, plan_summary(task, result)
         bar.update()

@@ -127,10 +127,11 @@ def test_warm_start_from_a_moved_place_point(task, optimal, tmp_path):
         moved_task = load_task(moved)
     finally:
         moved.unlink()
-    warm = plan(moved_task, Method.OPTIMAL, warm_start=optimal)
-    cold_iterations = optimal.report.iterations
+    warm = plan(moved_task, Method.OPTIMAL, warm_start=optimal)   # built on the warm start's durations: no guess
+    cold = plan(moved_task, Method.OPTIMAL)
     assert warm.status.value == "optimal"
-    assert warm.report.iterations < 0.5 * cold_iterations
+    assert warm.report.iterations < 0.5 * cold.report.iterations
+    assert abs(warm.trajectory.duration - cold.trajectory.duration) < 1e-4     # the same optimum [s]
     place = next(v for v in warm.trajectory.visits if v.name == "place")
     np.testing.assert_allclose(place.position, [0.45, 0.28, 0.05])
 

@@ -86,6 +86,7 @@ class OptimalPlan:
     objective: float
     intervals: int
     reintegration_error_rad: float  # largest joint-angle gap of a node to its fine re-integration
+    guess_durations: tuple[tuple[float, ...], ...] = ()   # per move, the phase durations its transcription was built on [s]
 
 
 class OptimalControlFailure(InfeasibleError):
@@ -242,13 +243,14 @@ def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTraje
 
 
 # ----------------------------------------------------------------------------- solving
-def solve_problem(problem: Problem, guess: JointTrajectory, guess_motor: MotorReference,
+def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: MotorReference | None,
                   warm_start: OptimalPlan | None = None) -> OptimalPlan:
     """Solve every move of ``problem`` with the task's solver and sample the result on a
     <= sample_time grid.
 
     ``guess`` (with its motor reference) seeds each move; ``warm_start``, a previous plan of the
-    same schedule (e.g. a moved place point), seeds it with its primal-dual point instead.
+    same schedule (e.g. a moved place point), seeds it with its primal-dual point instead, and
+    without a ``guess`` its transcriptions are built on the warm start's durations.
 
     Raises
     ------
@@ -259,7 +261,11 @@ def solve_problem(problem: Problem, guess: JointTrajectory, guess_motor: MotorRe
     options = SolverOptions(cfg.max_iterations, cfg.tolerance)
     schedule = problem.schedule()
     moves = [item for item in schedule if isinstance(item, Move)]
-    windows = iter(phase_windows(schedule, guess, sum(task.config.retiming.time_constants), dt))
+    if guess is None:
+        durations = iter(warm_start.guess_durations)
+    else:
+        windows = iter(phase_windows(schedule, guess, sum(task.config.retiming.time_constants), dt))
+    built_on = []
     solutions, pieces, visits = [], [], [task.first_visit()]
     clock, accuracy, carried = 0.0, 0.0, moves[0].payload
     for item in schedule:
@@ -268,8 +274,13 @@ def solve_problem(problem: Problem, guess: JointTrajectory, guess_motor: MotorRe
             pieces.append((t, x, u, payload))
             clock += t.size * dt
             continue
-        move_windows = [next(windows) for _ in item.segments]
-        ocp = build_ocp(problem, item, [t1 - t0 for t0, t1 in move_windows])
+        if guess is None:
+            move_durations = list(next(durations))
+        else:
+            move_windows = [next(windows) for _ in item.segments]
+            move_durations = [t1 - t0 for t0, t1 in move_windows]
+        built_on.append(tuple(move_durations))
+        ocp = build_ocp(problem, item, move_durations)
         tr = ocp.transcription
         if warm_start is not None:
             previous = warm_start.solutions[len(solutions)]
@@ -297,7 +308,8 @@ def solve_problem(problem: Problem, guess: JointTrajectory, guess_motor: MotorRe
     trajectory, motor = _trajectory(robot, t, x, u, payload, tuple(visits))
     return OptimalPlan(tuple(solutions), trajectory, motor, sum(s.iterations for s in solutions),
                        sum(s.solve_time_s for s in solutions), sum(s.build_time_s for s in solutions),
-                       sum(s.objective for s in solutions), sum(s.values.U.shape[1] for s in solutions), accuracy)
+                       sum(s.objective for s in solutions), sum(s.values.U.shape[1] for s in solutions), accuracy,
+                       tuple(built_on))
 
 
 def check_solver(task: Task, robust: bool = False) -> None:
