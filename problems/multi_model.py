@@ -84,13 +84,19 @@ class MultiModel(RestToRestProblem):
         :class:`~biorob_ocp.ocp.moves.OptimalPlan` of its schedule)."""
         return dataclasses.replace(self, paths=tuple(s.values.X[:self.task.robot.n] for s in solved.solutions))
 
-    def path_change(self, solved) -> float:
-        """The largest change [rad] of a node's joint angle from ``paths`` to ``solved``'s (inf
-        with no paths)."""
-        if not self.paths:
-            return np.inf
-        n = self.task.robot.n
-        return max(float(np.abs(s.values.X[:n] - path).max()) for s, path in zip(solved.solutions, self.paths))
+    def gain_change(self, solved) -> float:
+        """How far the models' gains are from the simulator's along ``solved``'s paths: the largest
+        change of a gain, relative to the largest of its kind on its joint over the move."""
+        moves = [m for m in self.schedule() if isinstance(m, Move)]
+        rescheduled = self.along(solved)
+        change = 0.0
+        for move, solution in zip(moves, solved.solutions):
+            intervals = solution.values.U.shape[1]
+            used, actual = (problem._node_gains(move, intervals) for problem in (self, rescheduled))
+            scale = np.abs(actual).max(axis=0)    # (n, 5): a joint's gain of one kind over the move
+            used_kinds = scale > 0                # (no integral gain: that kind is not used)
+            change = max(change, float((np.abs(actual - used).max(axis=0)[used_kinds] / scale[used_kinds]).max()))
+        return change
 
     def check_rests(self) -> None:
         """Every model plant must hold still at every rest of the schedule: its static motor torque
@@ -199,8 +205,12 @@ class MultiModel(RestToRestProblem):
                              settings.controller == "motor-only", 1)
 
     def _move_gains(self, tr: Transcription, move: Move) -> np.ndarray:
+        """The controller's gains over each of the move's intervals: at its first node (N, n, 5)."""
+        return self._node_gains(move, tr.intervals)[:-1]
+
+    def _node_gains(self, move: Move, intervals: int) -> np.ndarray:
         """The controller's gains at the move's nodes along its path in ``paths``, or along the
-        straight joint path between its rests (N, n, 5)."""
+        straight joint path between its rests (N + 1, n, 5)."""
         n = self.task.robot.n
         moves = [m for m in self.schedule() if isinstance(m, Move)]
         index = next(i for i, m in enumerate(moves) if m.segments[0] is move.segments[0])
@@ -208,8 +218,8 @@ class MultiModel(RestToRestProblem):
             q_path = self.paths[index].T
         else:
             q_start, q_end = move.x_start[:n], move.x_end[:n]
-            q_path = q_start + np.linspace(0.0, 1.0, tr.intervals + 1)[:, None] * (q_end - q_start)
-        return self._gains(q_path, move.payload)[:-1]
+            q_path = q_start + np.linspace(0.0, 1.0, intervals + 1)[:, None] * (q_end - q_start)
+        return self._gains(q_path, move.payload)
 
     def _rest_band(self, q: np.ndarray, payload: float) -> np.ndarray:
         """How far from its rest a model plant may end a move (6n): ``rest_tolerance`` [rad] on the
