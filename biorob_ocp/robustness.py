@@ -66,12 +66,14 @@ class SampleResult:
 def evaluate(task: Task, motion: PlannedMotion, summary: dict, plants: list[tuple[int, ScenarioConfig]]
              ) -> list[SampleResult]:
     """Simulate and verify one plan on the given ``(index, plant)`` pairs (a Dask task)."""
+    from .sim.simulator import tracking
     from .verification import verify_on_plant
 
     out = []
     last = task.targets[-1]
+    prepared = tracking(task.robot, motion, task.config.simulation)   # the controller's set-up, once
     for index, plant in plants:
-        run = verify_on_plant(task, motion, summary, plant)
+        run = verify_on_plant(task, motion, summary, plant, prepared=prepared)
         worst: dict[str, tuple[float, float, bool]] = {}
         for c in run.checks:
             held = worst.get(c.name)

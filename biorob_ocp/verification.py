@@ -20,7 +20,7 @@ from .names import Method
 from .planner import Plan, plan, plan_summary, write_plan
 from .sim import get_scenario, simulation_metrics, write_simulation
 from .sim.metrics import tip_positions
-from .sim.simulator import Simulation
+from .sim.simulator import Simulation, Tracking
 from .sim.simulator import simulate as closed_loop
 from .task import Task
 from .trajectory import RAMP_START
@@ -226,12 +226,14 @@ def _simulated(task: Task, label: str, motion: PlannedMotion, summary: dict | No
 
 
 def verify_on_plant(task: Task, motion: PlannedMotion, summary: dict | None, plant: ScenarioConfig,
-                    label: str = "", scenario: str = "", plant_robot: RobotModel | None = None) -> Run:
+                    label: str = "", scenario: str = "", plant_robot: RobotModel | None = None,
+                    prepared: Tracking | None = None) -> Run:
     """Simulate a motion in closed loop on ``plant`` and verify it (without a plan ``summary``:
     metrics only). The controller uses ``task.robot``; the plant is ``plant_robot`` (default: the
-    same) with ``plant``'s errors, e.g. the true arm beside an identified model."""
+    same) with ``plant``'s errors, e.g. the true arm beside an identified model. ``prepared``: the
+    motion's :func:`~biorob_ocp.sim.simulator.tracking`, if already set up."""
     settings = task.config.simulation
-    sim = closed_loop(task.robot, motion, settings, plant, plant=plant_robot)
+    sim = closed_loop(task.robot, prepared or motion, settings, plant, plant=plant_robot)
     windows = rest_windows(task, summary, sim.t[-1]) if summary else None
     metrics = {"method": label, "scenario": scenario,
                **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows)}

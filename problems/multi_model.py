@@ -3,15 +3,16 @@ plants, the nominal one and K-1 model plants from the task's uncertainty set.
 
 Each model plant follows the reference under the controller (the simulator's control law, gains,
 integral action and disturbance observer, :func:`biorob_ocp.ocp.dynamics.closed_loop_rates`),
-integrated inside every shooting
-interval with its own RK4 steps (``model_substeps``, at most ``MODEL_STEP_S`` each). On every
-plant: the motor torque, voltage and speed limits (its own applied torque), the spring deflection, the task's corridors and table clearance (the waypoints'
-equalities stay the nominal's), and at the end of each move (grasp, release, home) at rest near
-its own equilibrium under the controller at the waypoint (within ``optimal.robust.rest_tolerance``
-[rad], ten times that [rad/s] on the rates, and the integral and observer within what moves a
-spring by as much). Minimum time. The plants: the set's two corners where
-the error binds (heaviest payload and links with the softest springs and most friction, and the
-opposite), then draws with ``optimal.robust.seed``.
+integrated inside every shooting interval with its own RK4 steps (``model_substeps``, at most
+``MODEL_STEP_S`` each); its gains are scheduled along ``paths`` (the planner iterates them to the
+plan's own path, as the simulator schedules them). On every plant: the motor torque, voltage and
+speed limits (its own applied torque), the spring deflection, the task's corridors and table
+clearance (the waypoints' equalities stay the nominal's); each move starts with every plant held
+at rest by the controller and ends (grasp, release, home) near that rest at its end (within
+``optimal.robust.rest_tolerance`` [rad], ten times that [rad/s] on the rates, and the integral and
+observer within what moves a spring by as much). Minimum time. The plants: the set's two corners
+where the error binds (heaviest payload and links with the softest springs and most friction, and
+the opposite), then draws with ``optimal.robust.seed``.
 """
 
 from __future__ import annotations

@@ -168,9 +168,26 @@ def extend_with_hold(motion: PlannedMotion, hold: float, dt: float) -> PlannedMo
     return on_grid
 
 
-def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, divergence_margin: float = 0.5,
+@dataclass(frozen=True)
+class Tracking:
+    """What the controller tracks, whatever the plant: the motion on the control grid with the
+    hold after it, and its set-points, feed-forward and gain schedule."""
+
+    motion: PlannedMotion
+    reference: ControlReference
+
+
+def tracking(robot: RobotModel, motion: PlannedMotion, settings) -> Tracking:
+    """The controller's set-up for ``motion`` (eq 15 map, gain schedule): done once per plan, then
+    shared by every plant it is simulated on."""
+    on_grid = extend_with_hold(motion, settings.hold_time, 1.0 / settings.rate_hz)
+    return Tracking(on_grid, control_reference(robot, on_grid, settings))
+
+
+def simulate(robot: RobotModel, motion: PlannedMotion | Tracking, settings, scenario, divergence_margin: float = 0.5,
              plant: RobotModel | None = None) -> Simulation:
-    """Run the closed loop along ``motion`` in ``scenario`` (see :mod:`sim.scenarios`).
+    """Run the closed loop along ``motion`` (or its :func:`tracking`, set up once for many runs)
+    in ``scenario`` (see :mod:`sim.scenarios`).
 
     The controller uses ``robot``; the plant is ``plant`` (default: ``robot``, e.g. the true arm
     beside an identified model) with the scenario's model errors. The run starts at rest at the
@@ -178,9 +195,9 @@ def simulate(robot: RobotModel, motion: PlannedMotion, settings, scenario, diver
     """
     plant = plant or robot
     dt = 1.0 / settings.rate_hz
-    motion = extend_with_hold(motion, settings.hold_time, dt)
+    prepared = motion if isinstance(motion, Tracking) else tracking(robot, motion, settings)
+    motion, reference = prepared.motion, prepared.reference
     n, steps = robot.n, motion.t.size
-    reference = control_reference(robot, motion, settings)
     factors = plant_factors(robot, scenario)
     payload = motion.payload * scenario.payload_factor
     tau_ext = external_torque(scenario, motion.t - motion.t[0], n)
