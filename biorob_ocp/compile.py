@@ -3,6 +3,11 @@
 The cache key is a hash of the serialized Function, so a changed model or setting compiles anew.
 Cache folder: ``$BIOROB_OCP_CACHE``, else ``~/.cache/biorob-ocp``. Without a C compiler the
 Function is returned as it is (CasADi's virtual machine: slower, same results).
+
+A first build need not wait for the optimizer: :func:`compiled_together` with ``quick`` flags
+builds those (fast to compile, slower to run) for this run and leaves the optimized build to a
+background compiler, whose library later runs load. IEEE arithmetic is the same at every level
+(no fast-math, no FMA contraction on the default target): the same results either way.
 """
 
 from __future__ import annotations
@@ -52,13 +57,24 @@ def compiled(function: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Fun
     return compiled_together([function], flags)[0]
 
 
-def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-O1",)) -> list[ca.Function]:
+def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-O1",),
+                      quick: tuple[str, ...] | None = None) -> list[ca.Function]:
     """:func:`compiled` for several Functions, the missing libraries built by concurrent compiler
-    processes (one per Function: the first build's wall time is the slowest one's)."""
+    processes (one per Function: the first build's wall time is the slowest one's).
+
+    ``quick``: where the ``flags`` library is missing, build with ``quick`` now (unless that one
+    is cached) and with ``flags`` in the background, detached, for the runs after this one.
+    """
     cc = compiler()
     if cc is None:
         return list(functions)
     libraries = [_library(f, flags) for f in functions]
+    if quick is not None and not all(lib.exists() for lib in libraries):
+        for function, library in zip(functions, libraries):
+            if not library.exists():
+                _build_in_background(cc, function, flags, library)
+        libraries = [lib if lib.exists() else _library(f, quick) for f, lib in zip(functions, libraries)]
+        flags = quick
     missing = [(f, lib) for f, lib in zip(functions, libraries) if not lib.exists()]
     if missing:
         for listener in _listeners:
@@ -67,10 +83,7 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
         with tempfile.TemporaryDirectory() as tmp:
             jobs = []
             for function, library in missing:
-                source = Path(tmp) / f"{function.name()}.c"
-                generator = ca.CodeGenerator(source.name, {"with_header": False})
-                generator.add(function)
-                generator.generate(tmp + os.sep)
+                source = _source(function, Path(tmp))
                 built = Path(tmp) / library.name
                 jobs.append((subprocess.Popen([cc, *flags, "-shared", "-fPIC", str(source), "-o", str(built), "-lm"],
                                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE), built, library))
@@ -80,3 +93,38 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
                     raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
                 os.replace(built, library)  # atomic: a concurrent run sees a whole library or none
     return [ca.external(f.name(), str(lib)) for f, lib in zip(functions, libraries)]
+
+
+def _source(function: ca.Function, folder: Path) -> Path:
+    """``function``'s C source written into ``folder``."""
+    source = folder / f"{function.name()}.c"
+    generator = ca.CodeGenerator(source.name, {"with_header": False})
+    generator.add(function)
+    generator.generate(str(folder) + os.sep)
+    return source
+
+
+BUILDING_S = 600.0   # a background build marked longer ago than this is taken as dead
+
+
+def _build_in_background(cc: str, function: ca.Function, flags: tuple[str, ...], library: Path) -> None:
+    """Compile ``function`` with ``flags`` into ``library`` by a detached shell (it outlives this
+    process); one build per library at a time (a marker folder while it runs)."""
+    import shlex
+    import time
+
+    building = library.with_suffix(".building")
+    if building.exists() and time.time() - building.stat().st_mtime < BUILDING_S:
+        return
+    shutil.rmtree(building, ignore_errors=True)
+    try:
+        building.mkdir(parents=True)
+    except FileExistsError:   # another run has just started it
+        return
+    source = _source(function, building)
+    built = building / library.name
+    command = " ".join(shlex.quote(part) for part in (cc, *flags, "-shared", "-fPIC", str(source), "-o", str(built),
+                                                      "-lm"))
+    script = f"({command} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; rm -rf {shlex.quote(str(building))}) " \
+             ">/dev/null 2>&1 &"
+    subprocess.run(["sh", "-c", script], check=True)

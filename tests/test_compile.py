@@ -23,3 +23,31 @@ def test_a_function_compiles_once_says_so_and_evaluates_as_casadi(tmp_path, monk
     point = np.array([0.3, -1.2, 2.0])
     for g in (first, again):
         np.testing.assert_allclose(np.array(g(point)).ravel(), np.array(f(point)).ravel(), rtol=1e-14)
+
+
+def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path, monkeypatch):
+    """The first call builds at -O0 and returns it at once; -O1 appears in the cache by itself and
+    the calls after load it; both give bit-identical results."""
+    import time
+
+    monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
+    if cache.compiler() is None:
+        return
+    x = ca.SX.sym("x", 4)
+    f = ca.Function("quick_probe", [x], [ca.exp(-x) * ca.cos(3 * x) / (1 + ca.sumsqr(x)), ca.mtimes(x.T, x) ** 1.5])
+    quick, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
+    optimized = cache._library(f, ("-O1",))
+    assert cache._library(f, ("-O0",)).exists()
+    deadline = time.time() + 120
+    while not optimized.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    assert optimized.exists(), "the background build did not finish"
+    assert not list(tmp_path.glob("*.building"))                 # it cleaned up after itself
+    heard = []
+    with cache.announcing(heard.append):
+        loaded, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
+    assert heard == []                                            # nothing compiled: -O1 loaded
+    rng = np.random.default_rng(0)
+    for point in rng.normal(size=(20, 4)):
+        for a, b in zip(quick.call([point]), loaded.call([point])):
+            assert np.array_equal(np.array(a), np.array(b))       # bit for bit

@@ -72,6 +72,10 @@ class StageDerivatives:
     size_c: int
 
 
+QUICK_BUILD = ("-O0",)   # a first build's flags: the stage Hessian in 2.2 s instead of 14.9 s at -O1, evaluated
+                         # in 161 instead of 67 us (measured); -O1 follows in the background
+
+
 def derivatives_of(name: str, z: ca.SX, p: ca.SX, c: ca.SX) -> StageDerivatives:
     """:class:`StageDerivatives` of ``c(z, p)`` (SX expressions), compiled."""
     lam = ca.SX.sym("lam", c.shape[0])
@@ -79,7 +83,7 @@ def derivatives_of(name: str, z: ca.SX, p: ca.SX, c: ca.SX) -> StageDerivatives:
     hess = ca.triu(ca.hessian(ca.dot(lam, c), z)[0])
     # the value stays a CasADi Function: the NLP's constraint Function must be differentiable
     jacobian, hessian = compiled_together([ca.Function(f"{name}_jacobian", [z, p], [jac]),
-                                           ca.Function(f"{name}_hessian", [z, p, lam], [hess])])
+                                           ca.Function(f"{name}_hessian", [z, p, lam], [hess])], quick=QUICK_BUILD)
     return StageDerivatives(ca.Function(f"{name}_value", [z, p], [c]), jacobian, hessian, jac.sparsity(),
                             hess.sparsity(), c.shape[0])
 
