@@ -276,7 +276,7 @@ def bench_goals(repeats: int) -> None:
         ("warm re-plan, place moved 3 cm (plan time) [s]", 0.38, 0.1,
          lambda: plan(moved, Method.OPTIMAL, warm_start=first, verified=False).plan_time_s, repeats),
         ("first build with an empty cache [s]", 16.0, 3.0, _first_build_s, 1),
-        ("closed-loop simulation, default controller, set-up shared [x real time]", 600.0, 1500.0,
+        ("closed loop, default controller, set-up shared [x real time]", 600.0, 1500.0,
          lambda: simulated / median_time(lambda: simulate(default.robot, prepared, settings, get_scenario("nominal")),
                                          1), repeats),
         ("robust OCP, 3 models (point-to-point, 40 intervals) [s]", float("nan"), 3.0,
