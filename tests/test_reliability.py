@@ -20,8 +20,11 @@ MEASURED = {"plan_time_s", "solve_time_s", "build_time_s"}
 def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
     """The robust plan of the point-to-point move (minutes: the optimal one now ends within 2 s)."""
     out = tmp_path / "out"
+    # Ctrl-C's default action in the child whoever started the tests (a background job of a
+    # non-interactive shell, e.g. under nohup, inherits SIGINT ignored, and Python keeps it so)
     process = subprocess.Popen([COMMAND, "plan", ROOT / "configs" / "point_to_point.yaml", "--method", "robust",
-                                "--out", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                "--out", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(delay)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=120)
