@@ -28,11 +28,11 @@ from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, 
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
 from biorob_ocp.ocp.dynamics import (MODEL_STATE, MODEL_STEP_S, closed_loop_derivatives, closed_loop_model_step,
-                                     closed_loop_rest)
+                                     model_parameters)
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.sim.controller import gain_schedule
 from biorob_ocp.sim.scenarios import plant_factors
-from biorob_ocp.sim.simulator import rest_state
+from biorob_ocp.sim.simulator import held_rest, rest_state
 
 from .base import RestToRestProblem
 
@@ -147,13 +147,11 @@ class MultiModel(RestToRestProblem):
 
     def _rest(self, q: np.ndarray, payload: float, plant: ScenarioConfig) -> np.ndarray:
         """The plant held at the reference's rest at q by the controller, its integral and
-        observer included (6n, :func:`~biorob_ocp.ocp.dynamics.closed_loop_rest`)."""
-        robot, n = self.task.robot, self.task.robot.n
-        params = np.append(self._plant_parameters(np.array([payload]), plant, self._gains(q[None, :], payload))[0],
-                           [0.0, 1.0])
-        guess = np.concatenate([self._static_rest(q, payload, plant), np.zeros((MODEL_STATE - 4) * n)])
-        rest = closed_loop_rest(robot)(robot.rest_state(q, payload), robot.static_torque(q, payload), params, guess)
-        return rest.full().ravel()
+        observer included (6n, :func:`~biorob_ocp.sim.simulator.held_rest`)."""
+        robot = self.task.robot
+        return held_rest(robot, robot, q, robot.equilibrium_motor_angles(q, payload), payload,
+                         payload * plant.payload_factor, plant_factors(robot, plant),
+                         self._gains(q[None, :], payload)[0], self._observer_gain)
 
     def model_substeps(self, guess_durations: list[float]) -> int:
         """RK4 steps per interval for the model plants: at most ``MODEL_STEP_S`` each at 1.5x the
@@ -182,22 +180,17 @@ class MultiModel(RestToRestProblem):
             out.append((X, A))
         return tuple(out)
 
-    def _plant_parameters(self, payloads: np.ndarray, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
-        """A model plant's parameters but the step's place, one row per payload [kg] and gains
-        (m, n, 5): payload, plant payload, plant factors, gains, observer gain [1/s]."""
-        robot, m = self.task.robot, payloads.size
-        observer = 2 * np.pi * self.task.config.simulation.observer_hz
-        return np.column_stack([payloads, plant.payload_factor * payloads, np.tile(plant_factors(robot, plant), (m, 1)),
-                                gains.transpose(0, 2, 1).reshape(m, -1), np.full(m, observer)])
+    @property
+    def _observer_gain(self) -> float:
+        return 2 * np.pi * self.task.config.simulation.observer_hz
 
     def _params(self, tr: Transcription, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
-        """The model steps' parameters (N S_m, p): :meth:`_plant_parameters` with the move's
-        ``gains`` (:meth:`_move_gains`), where each step starts in its interval and its length
-        (fractions)."""
+        """The model steps' parameters (N S_m, p, :func:`~biorob_ocp.ocp.dynamics.model_parameters`)
+        with the move's ``gains`` (:meth:`_move_gains`), each step's place in its interval."""
         N, S = tr.intervals, tr.model_substeps
-        per_interval = self._plant_parameters(tr.payloads(), plant, gains)
-        return np.column_stack([np.repeat(per_interval, S, axis=0), np.tile(np.arange(S) / S, N),
-                                np.full(N * S, 1.0 / S)])
+        payloads = np.repeat(tr.payloads(), S)
+        return model_parameters(payloads, plant.payload_factor * payloads, plant_factors(self.task.robot, plant),
+                                np.repeat(gains, S, axis=0), self._observer_gain, np.tile(np.arange(S) / S, N), 1.0 / S)
 
     def _gains(self, q_path: np.ndarray, payload: float) -> np.ndarray:
         """The controller's gains at the joint angles ``q_path`` (m, n): (m, n, 5)."""

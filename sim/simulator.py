@@ -137,24 +137,30 @@ def rest_state(robot: RobotModel, q: np.ndarray, payload: float, factors: np.nda
     return np.concatenate([q, np.zeros(n), robot.motor_angles_from_spring_torque(q, tau_e), np.zeros(n)])
 
 
+def held_rest(robot: RobotModel, plant: RobotModel, q: np.ndarray, theta: np.ndarray, planned_payload: float,
+              payload: float, factors: np.ndarray, gains: np.ndarray, observer_gain: float) -> np.ndarray:
+    """The plant held at rest at q by the controller (reference at rest at (q, theta), the nominal
+    holding torque as feed-forward, ``gains`` (n, 5)): its state, integral and observer estimate
+    (6n, :func:`biorob_ocp.ocp.dynamics.closed_loop_rest`), from its static rest."""
+    from biorob_ocp.ocp.dynamics import MODEL_STATE, closed_loop_rest, model_parameters
+
+    zero = np.zeros(robot.n)
+    params = model_parameters(planned_payload, payload, factors, gains[None], observer_gain)[0]
+    guess = np.concatenate([rest_state(plant, q, payload, factors), np.zeros((MODEL_STATE - 4) * robot.n)])
+    held = closed_loop_rest(robot, None if plant is robot else plant)(
+        np.concatenate([q, zero, theta, zero]), robot.static_torque(q, planned_payload), params, guess)
+    return held.full().ravel()
+
+
 def held_start(robot: RobotModel, plant: RobotModel, reference: ControlReference, planned_payload: float,
                payload: float, factors: np.ndarray, observer_gain: float) -> np.ndarray:
     """The simulator's state (:func:`closed_loop_step`) at the reference's first point, held there
-    by the controller as before a move: the plant at rest with its springs carrying its gravity,
-    the controller's integral and observer settled (their equilibrium,
-    :func:`biorob_ocp.ocp.dynamics.closed_loop_rest`) under the nominal holding torque."""
-    from biorob_ocp.ocp.dynamics import MODEL_STATE, closed_loop_rest
-
-    n, q = robot.n, reference.q[0]
-    zero = np.zeros(n)
-    x_ref = np.concatenate([q, zero, reference.theta[0], zero])
-    params = np.concatenate([[planned_payload, payload], factors, reference.gains[0].ravel(order="F"),
-                             [observer_gain, 0.0, 1.0]])
-    guess = np.concatenate([rest_state(plant, q, payload, factors), np.zeros((MODEL_STATE - 4) * n)])
-    held = closed_loop_rest(robot, None if plant is robot else plant)(
-        x_ref, robot.static_torque(q, planned_payload), params, guess).full().ravel()
+    by the controller as before a move (:func:`held_rest`)."""
+    n = robot.n
+    held = held_rest(robot, plant, reference.q[0], reference.theta[0], planned_payload, payload, factors,
+                     reference.gains[0], observer_gain)
     x, integral, estimate = held[:4 * n], held[4 * n:5 * n], held[5 * n:]
-    momentum_integral = -estimate / observer_gain if observer_gain > 0 else zero   # the observer's r = -K_o I at rest
+    momentum_integral = -estimate / observer_gain if observer_gain > 0 else np.zeros(n)   # r = -K_o I at rest
     return np.concatenate([x, x[:n], x[2 * n:3 * n], integral, momentum_integral])
 
 

@@ -138,6 +138,17 @@ def model_parameter_count(n: int) -> int:
     return 2 + 2 * n + 2 + 5 * n + 1 + 2
 
 
+def model_parameters(payload, plant_payload, factors: np.ndarray, gains: np.ndarray, observer_gain: float,
+                     s0=0.0, ds=1.0) -> np.ndarray:
+    """The parameters of :func:`model_parameter_count`'s layout, one row per step (m, p): payloads
+    [kg] (m,), plant factors (2n + 2,), gains (m, n, 5), observer gain [1/s], the step's place."""
+    payload = np.atleast_1d(np.asarray(payload, dtype=float))
+    m = payload.size
+    return np.column_stack([payload, np.broadcast_to(plant_payload, (m,)), np.tile(factors, (m, 1)),
+                            np.asarray(gains).transpose(0, 2, 1).reshape(m, -1), np.full(m, observer_gain),
+                            np.broadcast_to(s0, (m,)), np.broadcast_to(ds, (m,))])
+
+
 @lru_cache(maxsize=8)
 def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.Function:
     """A model plant under the simulator's controller in continuous time: ``(x_ref, x, a, u, p) ->
