@@ -127,4 +127,6 @@ def _build_in_background(cc: str, function: ca.Function, flags: tuple[str, ...],
                                                       "-lm"))
     script = f"({command} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; rm -rf {shlex.quote(str(building))}) " \
              ">/dev/null 2>&1 &"
-    subprocess.run(["sh", "-c", script], check=True)
+    # no file descriptor of this process's (a caller waiting on its pipes would wait for the compile)
+    subprocess.run(["sh", "-c", script], check=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL, start_new_session=True)
