@@ -9,7 +9,13 @@ The library API that the ``biorob-ocp`` command wraps::
     table = biorob_ocp.compare(task, "out/compare")                # writes comparison.json/.md, plots
 """
 
+import os
 from importlib import import_module
+
+# One BLAS thread (measured on 2 cores: the robust OCP's IPOPT run took 42 s with OpenBLAS's default
+# threads, most of it spinning in the kernel, and 33 s with one; the nominal ones the same within
+# noise): set before CasADi loads its solver plugins; the same arithmetic on every run.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .errors import BiorobError, ConfigError, ExitCode, InfeasibleError
 from .names import Method, ObjectiveKind, SolverName

@@ -3,13 +3,17 @@
 
 from __future__ import annotations
 
-import argparse
-import sys
-from enum import Enum
-from pathlib import Path
+from . import interrupts
 
-from .errors import BiorobError, ConfigError, ExitCode
-from .names import DEFAULT_METHODS, Method, options
+interrupts.exit_on_ctrl_c()  # while the command loads; main() takes over
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+from enum import Enum  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from .errors import BiorobError, ConfigError, ExitCode  # noqa: E402
+from .names import DEFAULT_METHODS, Method, options  # noqa: E402
 
 
 def _pose(text: str):
@@ -280,15 +284,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.run(args))
-    except BiorobError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return int(exc.exit_code)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return int(ExitCode.INTERRUPTED)
+    with interrupts.watched():
+        try:
+            args = build_parser().parse_args(argv)
+            return int(args.run(args))
+        except KeyboardInterrupt:
+            pass
+        except Exception as exc:   # after a Ctrl-C, whatever CasADi made of it (e.g. a RuntimeError)
+            if not interrupts.interrupted():
+                if isinstance(exc, BiorobError):
+                    print(f"error: {exc}", file=sys.stderr)
+                    return int(exc.exit_code)
+                raise
+    print("interrupted", file=sys.stderr)
+    return int(ExitCode.INTERRUPTED)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import interrupts
 from .errors import ConfigError
 
 
@@ -146,13 +147,15 @@ def write_text_atomic(path: Path, text: str) -> None:
 def atomic_directory(target: Path):
     """Yield a fresh temporary folder beside ``target``; on success it replaces ``target``.
 
-    On an exception the temporary folder is removed and ``target`` is left as it was.
+    On an exception, or after a Ctrl-C that was swallowed on the way (:mod:`.interrupts`), the
+    temporary folder is removed and ``target`` is left as it was.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
         yield tmp
+        interrupts.check()
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

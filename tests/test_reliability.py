@@ -2,6 +2,7 @@
 folder left behind; same config, same outputs (the measured times aside)."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -10,13 +11,15 @@ from pathlib import Path
 
 import pytest
 
+from biorob_ocp import interrupts
+from biorob_ocp.files import atomic_directory
 from conftest import ROOT, TASK, run_cli
 
 COMMAND = Path(sys.executable).parent / "biorob-ocp"
 MEASURED = {"plan_time_s", "solve_time_s", "build_time_s"}
 
 
-@pytest.mark.parametrize("delay", [0.2, 2.0, 6.0])  # loading, building the OCP (compiling), inside IPOPT
+@pytest.mark.parametrize("delay", [0.5, 2.0, 6.0])  # loading the libraries, building the OCP, inside IPOPT
 def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
     """The robust plan of the point-to-point move (minutes: the optimal one now ends within 2 s)."""
     out = tmp_path / "out"
@@ -32,6 +35,24 @@ def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
         pytest.skip(f"the plan finished within {delay} s")
     assert (process.returncode, stderr) == (130, "interrupted\n")
     assert not (out / "robust").exists()
+
+
+def test_a_swallowed_ctrl_c_commits_nothing(tmp_path):
+    """A Ctrl-C whose exception was lost on the way (CasADi makes a RuntimeError of it, a finalizer
+    drops it) is still recorded, and no output is committed after it."""
+    target = tmp_path / "out"
+    with interrupts.watched():
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass                      # swallowed
+        assert interrupts.interrupted()
+        with pytest.raises(KeyboardInterrupt):
+            with atomic_directory(target) as tmp:
+                (tmp / "trajectory.csv").write_text("t\n")
+    assert not interrupts.interrupted()   # outside the block
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_same_config_same_outputs(tmp_path):

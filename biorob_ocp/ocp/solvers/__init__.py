@@ -10,15 +10,13 @@ guess in the transcription's layout and returns a :class:`~..problem.Solution`.
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from ... import interrupts
 from ...names import ObjectiveKind, SolverName
 from ...native import captured_stderr
 from ..problem import OCP, Solution, SolveStatus
@@ -63,32 +61,14 @@ def solve(problem: OCP, guess: np.ndarray, solver: SolverName = SolverName.IPOPT
         raise ValueError(f"{solver.value} does not solve {problem.objective.kind.value}: {entry.why_not}")
     if problem.coupled and not entry.full_space:
         raise ValueError(f"{solver.value} takes stage-wise constraints only; use ipopt")
-    with _watching_interrupts() as interrupted, captured_stderr() as printed:
+    # CasADi turns a Ctrl-C inside the solver into a solver error (IPOPT: NonIpopt_Exception_Thrown)
+    # that must not read as a failed solve
+    with interrupts.watched(), captured_stderr() as printed:
         solution = entry.run(problem, guess, options, multipliers)
-    if interrupted or solution.status is SolveStatus.INTERRUPTED:
-        raise KeyboardInterrupt  # what the solver printed about it is dropped: one line, "interrupted"
+        if interrupts.interrupted() or solution.status is SolveStatus.INTERRUPTED:
+            raise KeyboardInterrupt  # what the solver printed about it is dropped: one line, "interrupted"
     sys.stderr.write("".join(printed))
     return solution
-
-
-@contextmanager
-def _watching_interrupts():
-    """Record a Ctrl-C that reaches Python inside the solver: CasADi turns it into a solver
-    exception (IPOPT: ``NonIpopt_Exception_Thrown``) that must not read as a failed solve."""
-    seen: list[bool] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield seen
-        return
-
-    def handler(signum, frame):
-        seen.append(True)
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield seen
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 __all__ = ["SOLVERS", "SolverEntry", "SolverOptions", "solve"]
