@@ -290,11 +290,12 @@ def main(argv: list[str] | None = None) -> int:
             return int(args.run(args))
         except KeyboardInterrupt:
             pass
-        except Exception as exc:   # after a Ctrl-C, whatever CasADi made of it (e.g. a RuntimeError)
+        except BiorobError as exc:
             if not interrupts.interrupted():
-                if isinstance(exc, BiorobError):
-                    print(f"error: {exc}", file=sys.stderr)
-                    return int(exc.exit_code)
+                print(f"error: {exc}", file=sys.stderr)
+                return int(exc.exit_code)
+        except Exception:   # after a Ctrl-C: whatever CasADi made of it (e.g. a RuntimeError)
+            if not interrupts.interrupted():
                 raise
     print("interrupted", file=sys.stderr)
     return int(ExitCode.INTERRUPTED)

@@ -85,14 +85,19 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
             for function, library in missing:
                 source = _source(function, Path(tmp))
                 built = Path(tmp) / library.name
-                jobs.append((subprocess.Popen([cc, *flags, "-shared", "-fPIC", str(source), "-o", str(built), "-lm"],
-                                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE), built, library))
+                jobs.append((subprocess.Popen(_compile_command(cc, flags, source, built), stdout=subprocess.DEVNULL,
+                                              stderr=subprocess.PIPE), built, library))
             for process, built, library in jobs:
                 _, errors = process.communicate()
                 if process.returncode:
                     raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
                 os.replace(built, library)  # atomic: a concurrent run sees a whole library or none
     return [ca.external(f.name(), str(lib)) for f, lib in zip(functions, libraries)]
+
+
+def _compile_command(cc: str, flags: tuple[str, ...], source: Path, library: Path) -> list[str]:
+    """The compiler's command line that builds ``source`` into the shared ``library``."""
+    return [cc, *flags, "-shared", "-fPIC", str(source), "-o", str(library), "-lm"]
 
 
 def _source(function: ca.Function, folder: Path) -> Path:
@@ -123,8 +128,7 @@ def _build_in_background(cc: str, function: ca.Function, flags: tuple[str, ...],
         return
     source = _source(function, building)
     built = building / library.name
-    command = " ".join(shlex.quote(part) for part in (cc, *flags, "-shared", "-fPIC", str(source), "-o", str(built),
-                                                      "-lm"))
+    command = " ".join(shlex.quote(part) for part in _compile_command(cc, flags, source, built))
     script = f"({command} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; rm -rf {shlex.quote(str(building))}) " \
              ">/dev/null 2>&1 &"
     # no file descriptor of this process's (a caller waiting on its pipes would wait for the compile)

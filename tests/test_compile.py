@@ -3,6 +3,7 @@ either way, and the compile step named while it runs."""
 
 import casadi as ca
 import numpy as np
+import pytest
 
 from biorob_ocp import compile as cache
 
@@ -32,7 +33,7 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path
 
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
     if cache.compiler() is None:
-        return
+        pytest.skip("no C compiler: nothing is built")
     x = ca.SX.sym("x", 4)
     f = ca.Function("quick_probe", [x], [ca.exp(-x) * ca.cos(3 * x) / (1 + ca.sumsqr(x)), ca.mtimes(x.T, x) ** 1.5])
     quick, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
