@@ -140,22 +140,31 @@ def _optimal(task: Task, method: Method, warm_start: Plan | None, start: float) 
 
 GAIN_TOLERANCE = 0.03   # the models' gain schedule has converged when no gain is off by more (relative)
 GAIN_ROUNDS = 4         # at most this many robust solves
+ROBUST_STRETCH = 1.5    # the robust plan's first guess: the nominal optimum this many times slower
+                        # (robust plans measured 1.37x and 1.60x the nominal)
 
 
 def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference | None, previous):
     """The multi-model OCP with the models' gains scheduled along the plan's own path, as the
-    simulator schedules them. The first schedule follows the warm start's path, else the straight
-    joint path (measured on the point-to-point move: gains off by up to 110 % there, as along the
-    nominal optimal plan's path); the OCP is then solved again along its last solution's path (warm
-    started) until no gain is off by more than ``GAIN_TOLERANCE`` (measured: 110, 23, 7, 2 % in
-    four solves), at most ``GAIN_ROUNDS`` solves."""
-    from .ocp.moves import solve_problem
+    simulator schedules them. Without a warm start the nominal OCP is solved first, from ``guess``:
+    its optimum slowed down ``ROBUST_STRETCH`` times seeds the robust solve, the gains first
+    scheduled along its path (measured on the point-to-point move: 187 iterations in all, against
+    242 from the Ruckig guess and the straight joint path). The OCP is then solved again along its
+    last solution's path (warm started) until no gain is off by more than ``GAIN_TOLERANCE``
+    (measured: 112, 23, 7, 2 % in four solves), at most ``GAIN_ROUNDS`` solves; the nominal solve
+    counts in the iterations and times."""
+    from .ocp.moves import solve_problem, stretched
 
-    rounds = []
+    rounds, lag = [], None
     if previous is not None:
         problem = problem.along(previous)
+    else:
+        nominal = solve_problem(problem.base, guess, guess_motor)
+        rounds.append(nominal)
+        guess, guess_motor = stretched(nominal, problem.schedule(), ROBUST_STRETCH, problem.task.robot)
+        problem, lag = problem.along(nominal), 0.0
     for _ in range(GAIN_ROUNDS):
-        solved = solve_problem(problem, guess, guess_motor, previous)
+        solved = solve_problem(problem, guess, guess_motor, previous, lag)
         rounds.append(solved)
         converged = problem.gain_change(solved) < GAIN_TOLERANCE
         problem, previous = problem.along(solved), solved

@@ -137,6 +137,29 @@ def test_warm_start_from_a_moved_place_point(task, optimal, tmp_path):
 
 
 
+def test_a_stretched_plan_keeps_its_path_holds_and_rests(task, optimal):
+    """The robust solve's first guess: the moves 1.5x slower along the same path, the grasp and
+    release holds as long as before, and the motor reference of eqs 13-14 at the static equilibrium
+    of eq 15 (an independent computation) wherever the arm is still."""
+    schedule = problem_for(task).schedule()
+    traj, motor = ocp.moves.stretched(optimal.solution, schedule, 1.5, task.robot)
+    original, dt = optimal.trajectory, optimal.trajectory.dt
+    moving = sum(float(sum(s.T)) for s in optimal.solution.solutions)
+    held = sum(round(i.segment.duration / dt) * dt for i in schedule if isinstance(i, ocp.Hold))
+    assert traj.duration == pytest.approx(held + 1.5 * moving, abs=dt)
+    def at(trajectory, time):
+        return np.array([np.interp(time, trajectory.t, q) for q in trajectory.q.T])
+
+    for new, old in zip(traj.visits, original.visits):                   # the same waypoints, in order
+        np.testing.assert_allclose(at(traj, new.time), at(original, old.time), atol=1e-4)
+    assert np.abs(traj.dq).max() == pytest.approx(np.abs(original.dq).max() / 1.5, rel=1e-2)
+    still = np.all(np.abs(traj.dq) < 1e-9, axis=1) & np.all(np.abs(traj.ddq) < 1e-9, axis=1)
+    assert still.sum() > 0.8 * held / dt                           # the holds, and the rests around them
+    for k in np.flatnonzero(still)[::25]:
+        np.testing.assert_allclose(motor.theta[k], task.robot.equilibrium_motor_angles(traj.q[k], traj.payload[0, k]),
+                                   atol=1e-9)
+
+
 def test_plan_optimal_cli_summary(tmp_path):
     result = run_cli("plan", TASK, "--method", "optimal", "--out", tmp_path)
     assert result.returncode == 0, result.stderr

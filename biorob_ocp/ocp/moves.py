@@ -167,6 +167,28 @@ def phase_windows(schedule: tuple[Move | Hold, ...], trajectory: JointTrajectory
     return windows
 
 
+def stretched(plan: OptimalPlan, schedule: tuple[Move | Hold, ...], factor: float, robot: RobotModel
+              ) -> tuple[JointTrajectory, MotorReference]:
+    """``plan`` with every move slowed down ``factor`` times along the same path (holds kept), and
+    its motor reference by eqs 13-14: a guess for a problem whose optimum is slower (robust)."""
+    t, dt = plan.trajectory.t, plan.trajectory.dt
+    source, target = [0.0], [0.0]                 # knots of the piecewise-linear time map [s]
+    solutions = iter(plan.solutions)
+    for item in schedule:
+        length = sample_count(item.segment.duration, dt) * dt if isinstance(item, Hold) else float(sum(next(solutions).T))
+        source.append(source[-1] + length)
+        target.append(target[-1] + (length if isinstance(item, Hold) else factor * length))
+    t_new = np.arange(sample_count(target[-1], dt) + 1) * dt
+    at = np.interp(t_new, target, source)
+    resampled = np.stack([_interp(at, t, plan.trajectory.derivatives[k]) / factor**k for k in range(3)])
+    d3q = np.gradient(resampled[2], dt, axis=0)   # rates scale by 1 / factor in a move; a hold is still
+    jets = np.concatenate([resampled, [d3q, np.gradient(d3q, dt, axis=0)]])
+    payload = np.array([np.interp(at, t, row) for row in plan.trajectory.payload])
+    visits = tuple(dataclasses.replace(v, time=float(np.interp(v.time, source, target))) for v in plan.trajectory.visits)
+    trajectory = JointTrajectory(t_new, jets, payload, visits)
+    return trajectory, motor_reference(robot, trajectory)
+
+
 # ----------------------------------------------------------------------------- accuracy
 def reintegration_error(tr: Transcription, sol: Solution, substeps: int = 20) -> np.ndarray:
     """Per interval, the largest joint-angle gap [rad] between the next node and the interval
@@ -244,11 +266,12 @@ def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTraje
 
 # ----------------------------------------------------------------------------- solving
 def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: MotorReference | None,
-                  warm_start: OptimalPlan | None = None) -> OptimalPlan:
+                  warm_start: OptimalPlan | None = None, guess_lag: float | None = None) -> OptimalPlan:
     """Solve every move of ``problem`` with the task's solver and sample the result on a
     <= sample_time grid.
 
-    ``guess`` (with its motor reference) seeds each move; ``warm_start``, a previous plan of the
+    ``guess`` (with its motor reference) seeds each move, its segments ending ``guess_lag`` [s]
+    before its visits (default: the retiming filters' lag); ``warm_start``, a previous plan of the
     same schedule (e.g. a moved place point), seeds it with its primal-dual point instead, and
     without a ``guess`` its transcriptions are built on the warm start's durations.
 
@@ -264,7 +287,8 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     if guess is None:
         durations = iter(warm_start.guess_durations)
     else:
-        windows = iter(phase_windows(schedule, guess, sum(task.config.retiming.time_constants), dt))
+        lag = sum(task.config.retiming.time_constants) if guess_lag is None else guess_lag
+        windows = iter(phase_windows(schedule, guess, lag, dt))
     built_on = []
     solutions, pieces, visits = [], [], [task.first_visit()]
     clock, accuracy, carried = 0.0, 0.0, moves[0].payload
