@@ -63,18 +63,16 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
     processes (one per Function: the first build's wall time is the slowest one's).
 
     ``quick``: where the ``flags`` library is missing, build with ``quick`` now (unless that one
-    is cached) and with ``flags`` in the background, detached, for the runs after this one.
+    is cached) and, once that is built, with ``flags`` in the background (detached, at low
+    priority) for the runs after this one.
     """
     cc = compiler()
     if cc is None:
         return list(functions)
-    libraries = [_library(f, flags) for f in functions]
+    wanted = libraries = [_library(f, flags) for f in functions]
     if quick is not None and not all(lib.exists() for lib in libraries):
-        for function, library in zip(functions, libraries):
-            if not library.exists():
-                _build_in_background(cc, function, flags, library)
         libraries = [lib if lib.exists() else _library(f, quick) for f, lib in zip(functions, libraries)]
-        flags = quick
+        later, flags = flags, quick
     missing = [(f, lib) for f, lib in zip(functions, libraries) if not lib.exists()]
     if missing:
         for listener in _listeners:
@@ -92,6 +90,10 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
                 if process.returncode:
                     raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
                 os.replace(built, library)  # atomic: a concurrent run sees a whole library or none
+    if libraries is not wanted:   # after the quick build, not beside it: on 2 cores it took a core from it
+        for function, library in zip(functions, wanted):
+            if not library.exists():
+                _build_in_background(cc, function, later, library)
     return [ca.external(f.name(), str(lib)) for f, lib in zip(functions, libraries)]
 
 
@@ -128,7 +130,8 @@ def _build_in_background(cc: str, function: ca.Function, flags: tuple[str, ...],
         return
     source = _source(function, building)
     built = building / library.name
-    command = " ".join(shlex.quote(part) for part in _compile_command(cc, flags, source, built))
+    polite = ["nice", "-n", "19"] if shutil.which("nice") else []   # never slower for the run that started it
+    command = " ".join(shlex.quote(part) for part in polite + _compile_command(cc, flags, source, built))
     script = f"({command} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; rm -rf {shlex.quote(str(building))}) " \
              ">/dev/null 2>&1 &"
     # no file descriptor of this process's (a caller waiting on its pipes would wait for the compile)
