@@ -28,6 +28,13 @@ class ObjectiveKind(Enum):
     MIX = "mix"
 
 
+class ModelSelection(Enum):
+    """How a robust plan's model plants beyond the set's two corners are chosen."""
+
+    SENSITIVE = "sensitive"   # pairs along the directions the nominal plan's final rest is most sensitive to
+    RANDOM = "random"         # draws from the set
+
+
 class SolverName(Enum):
     """The NLP solvers of the OCP core (``biorob_ocp.ocp.solvers``)."""
 

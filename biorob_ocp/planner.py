@@ -60,8 +60,12 @@ class Plan:
     @property
     def motion(self) -> PlannedMotion:
         """The plan as the trajectory CSV holds it."""
-        traj, motor = self.trajectory, self.motor
-        return PlannedMotion(traj.t, traj.q, traj.dq, motor.theta, motor.dtheta, motor.tau_m, traj.payload[0])
+        return planned_motion(self.trajectory, self.motor)
+
+
+def planned_motion(traj: JointTrajectory, motor: MotorReference) -> PlannedMotion:
+    """A trajectory and its motor reference as the trajectory CSV holds them."""
+    return PlannedMotion(traj.t, traj.q, traj.dq, motor.theta, motor.dtheta, motor.tau_m, traj.payload[0])
 
 
 def _time_parameterization(task: Task, method: Method) -> JointTrajectory:
@@ -147,22 +151,26 @@ ROBUST_STRETCH = 1.5    # the robust plan's first guess: the nominal optimum thi
 def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference | None, previous):
     """The multi-model OCP with the models' gains scheduled along the plan's own path, as the
     simulator schedules them. Without a warm start the nominal OCP is solved first, from ``guess``:
-    its optimum slowed down ``ROBUST_STRETCH`` times seeds the robust solve, the gains first
-    scheduled along its path (measured on the point-to-point move: 187 iterations in all, against
-    242 from the Ruckig guess and the straight joint path). The OCP is then solved again along its
-    last solution's path (warm started) until no gain is off by more than ``GAIN_TOLERANCE``
-    (measured: 112, 23, 7, 2 % in four solves), at most ``GAIN_ROUNDS`` solves; the nominal solve
-    counts in the iterations and times."""
+    its optimum slowed down ``ROBUST_STRETCH`` times seeds the robust solve (on the point-to-point
+    move the first robust round took 86-131 iterations over stretch factors 1.3-1.7, against 134
+    from the Ruckig guess); the seed plan (the nominal optimum, or the warm start) places the
+    models beyond the set's corners (``selection: sensitive``) and schedules their first gains. The
+    OCP is then solved again along its last solution's path (warm started) until no gain is off by
+    more than ``GAIN_TOLERANCE`` (measured: 112, 23, 7, 2 % in four solves), at most ``GAIN_ROUNDS``
+    solves; the nominal solve counts in the iterations and times."""
     from .ocp.moves import solve_problem, stretched
 
     rounds, lag = [], None
     if previous is not None:
-        problem = problem.along(previous)
+        seed = previous
     else:
-        nominal = solve_problem(problem.base, guess, guess_motor)
-        rounds.append(nominal)
-        guess, guess_motor = stretched(nominal, problem.schedule(), ROBUST_STRETCH, problem.task.robot)
-        problem, lag = problem.along(nominal), 0.0
+        seed = solve_problem(problem.base, guess, guess_motor)
+        rounds.append(seed)
+        guess, guess_motor = stretched(seed, problem.schedule(), ROBUST_STRETCH, problem.task.robot)
+        lag = 0.0
+    if problem.needs_seed_plan:
+        problem = type(problem).of(problem.base, planned_motion(seed.trajectory, seed.motor))
+    problem = problem.along(seed)
     for _ in range(GAIN_ROUNDS):
         solved = solve_problem(problem, guess, guess_motor, previous, lag)
         rounds.append(solved)

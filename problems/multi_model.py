@@ -24,6 +24,8 @@ import numpy as np
 
 from biorob_ocp.config import ScenarioConfig, UncertaintySet
 from biorob_ocp.errors import ConfigError, InfeasibleError
+from biorob_ocp.files import PlannedMotion
+from biorob_ocp.names import ModelSelection
 from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
@@ -32,16 +34,60 @@ from biorob_ocp.ocp.dynamics import (MODEL_STATE, MODEL_STEP_S, closed_loop_deri
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.sim.controller import gain_schedule
 from biorob_ocp.sim.scenarios import plant_factors
-from biorob_ocp.sim.simulator import held_rest, rest_state
+from biorob_ocp.sim.metrics import tip_positions
+from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
 
 from .base import RestToRestProblem
 
 
 FACTORS = ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_factor", "motor_constant_factor")
+REACH = 2 / np.sqrt(3)   # a sensitive model's offset along its unit direction (see plant_at): two standard
+                         # deviations of a uniform draw's projection on it
+STEP = 0.5               # the offset of the central differences that find the directions
 
 
-def model_plants(uncertainty: UncertaintySet, n: int, count: int, seed: int) -> list[ScenarioConfig]:
-    """``count`` plants: the set's two binding corners, then draws."""
+def offset_factors(n: int) -> tuple[str, ...]:
+    """The factor of each entry of an offset (3 + 2n): payload, friction, motor constant, the link
+    masses, the springs."""
+    return ("payload_factor", "friction_factor", "motor_constant_factor") + ("link_mass_factor",) * n \
+        + ("stiffness_factor",) * n
+
+
+def plant_at(uncertainty: UncertaintySet, n: int, offset: np.ndarray) -> ScenarioConfig:
+    """The plant ``offset`` of the way from the nominal one (each factor 1, or the nearest in the
+    set) to the set's bounds: -1 and 1 are a factor's lower and upper bound (clipped there)."""
+    factors = []
+    for name, d in zip(offset_factors(n), np.clip(offset, -1.0, 1.0)):
+        lo, hi = uncertainty.range(name)
+        nominal = min(max(1.0, lo), hi)
+        factors.append(float(nominal + d * ((hi - nominal) if d > 0 else (nominal - lo))))
+    return ScenarioConfig(payload_factor=factors[0], friction_factor=factors[1], motor_constant_factor=factors[2],
+                          link_mass_factor={j + 1: factors[3 + j] for j in range(n)},
+                          stiffness_factor={j + 1: factors[3 + n + j] for j in range(n)})
+
+
+def sensitive_directions(task, motion: PlannedMotion, count: int) -> np.ndarray:
+    """The ``count`` directions (unit rows over :func:`plant_at`'s offsets) in which plants of the
+    task's set move the tip most while ``motion`` rests at its end under the controller: the leading
+    right singular vectors of the tip's path there (relative to where it settles), by central
+    differences (``STEP``) on the closed-loop simulation."""
+    robot, settings, band = task.robot, task.config.simulation, task.config.uncertainty
+    prepared = tracking(robot, motion, settings)
+
+    def settling(offset: np.ndarray) -> np.ndarray:
+        sim = simulate(robot, prepared, settings, plant_at(band, robot.n, offset))
+        tip = tip_positions(robot, sim.q[sim.t >= motion.t[-1]])
+        return (tip - tip[-1]).ravel()
+
+    axes = np.eye(len(offset_factors(robot.n)))
+    sensitivity = np.column_stack([settling(STEP * e) - settling(-STEP * e) for e in axes]) / (2 * STEP)
+    return np.linalg.svd(sensitivity, full_matrices=False)[2][:count]
+
+
+def model_plants(uncertainty: UncertaintySet, n: int, count: int, seed: int, directions: np.ndarray = ()
+                 ) -> list[ScenarioConfig]:
+    """``count`` plants: the set's two binding corners, then pairs at ``REACH`` either way along
+    ``directions`` (unit offsets, :func:`plant_at`), then draws."""
     lo, hi = ({name: uncertainty.range(name)[i] for name in FACTORS} for i in (0, 1))
 
     def corner(heavy: bool) -> ScenarioConfig:
@@ -52,8 +98,9 @@ def model_plants(uncertainty: UncertaintySet, n: int, count: int, seed: int) -> 
                               stiffness_factor={j + 1: small["stiffness_factor"] for j in range(n)},
                               motor_constant_factor=small["motor_constant_factor"])
 
-    corners = [corner(True), corner(False)]
-    return (corners + sample_plants(uncertainty, n, max(0, count - 2), seed))[:count]
+    along = [plant_at(uncertainty, n, side * REACH * d) for d in directions for side in (1, -1)]
+    chosen = [corner(True), corner(False), *along]
+    return (chosen + sample_plants(uncertainty, n, max(0, count - len(chosen)), seed))[:count]
 
 
 @dataclass(frozen=True)
@@ -70,15 +117,29 @@ class MultiModel(RestToRestProblem):
     paths: tuple[np.ndarray, ...] = ()
 
     @staticmethod
-    def of(base: RestToRestProblem) -> MultiModel:
+    def of(base: RestToRestProblem, seed_plan: PlannedMotion | None = None) -> MultiModel:
+        """``base`` on the task's ``optimal.robust.models`` plants; with ``selection: sensitive``
+        those beyond the corners lie along the directions ``seed_plan`` (the nominal optimum) is
+        most sensitive to (:func:`sensitive_directions`); without it, those are left out."""
         task = base.task
-        cfg, band = task.config.optimal.robust, task.config.uncertainty
+        cfg, band, n = task.config.optimal.robust, task.config.uncertainty, task.robot.n
         if all(band.range(name) == (1.0, 1.0) for name in FACTORS):
             raise ConfigError(str(task.path), "uncertainty", "the set holds the nominal plant only, so a robust plan "
                               "is the optimal one", "give the ranges the plant may lie in (see README)")
-        problem = MultiModel(task, base, tuple(model_plants(band, task.robot.n, cfg.models - 1, cfg.seed)))
+        count, directions = cfg.models - 1, ()
+        if cfg.selection is ModelSelection.SENSITIVE and count > 2:
+            if seed_plan is None:
+                count = 2     # the corners: the others once the seed plan is known
+            else:
+                directions = sensitive_directions(task, seed_plan, (count - 1) // 2)
+        problem = MultiModel(task, base, tuple(model_plants(band, n, count, cfg.seed, directions)))
         problem.check_rests()
         return problem
+
+    @property
+    def needs_seed_plan(self) -> bool:
+        """Whether the task's models are not all here yet (they need :meth:`of`'s ``seed_plan``)."""
+        return self.models < self.task.config.optimal.robust.models - 1
 
     def along(self, solved) -> MultiModel:
         """This problem with the gains scheduled along the nominal paths of ``solved`` (an

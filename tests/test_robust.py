@@ -10,6 +10,7 @@ from biorob_ocp.config import ScenarioConfig
 from biorob_ocp.ocp.dynamics import closed_loop_model_step
 from biorob_ocp.planner import Method, plan, plan_summary
 from biorob_ocp.problems import MultiModel, problem_for
+from biorob_ocp.problems.multi_model import REACH, plant_at, sensitive_directions
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.task import load_task
 from biorob_ocp.verification import verify_on_plant
@@ -132,6 +133,38 @@ def test_robust_plan_lands_on_plants_it_never_saw(small_p2p):
               for p in (optimal, robust)}
     assert robust.method is Method.ROBUST and robust.report.objective > optimal.report.objective
     assert passed[Method.ROBUST] >= passed[Method.OPTIMAL] + 4, passed
+
+
+def test_plant_offsets_span_the_set_from_the_nominal_plant(small_p2p):
+    """-1 and 1 are each factor's bounds, 0 the nominal plant, beyond is clipped to the set."""
+    band, n = small_p2p.config.uncertainty, small_p2p.robot.n
+    for offset, pick in ((-1.0, 0), (1.0, 1), (-7.0, 0), (7.0, 1)):
+        plant = plant_at(band, n, np.full(3 + 2 * n, offset))
+        assert plant.payload_factor == band.range("payload_factor")[pick]
+        assert plant.friction_factor == band.range("friction_factor")[pick]
+        assert set(plant.stiffness_factor.values()) == {band.range("stiffness_factor")[pick]}
+    nominal = plant_at(band, n, np.zeros(3 + 2 * n))
+    assert nominal.payload_factor == nominal.friction_factor == nominal.motor_constant_factor == 1.0
+
+
+def test_the_most_sensitive_direction_rings_most_at_the_final_rest(small_p2p):
+    """The direction found by central differences is the simulator's worst: a plant along it (on
+    the worse side: the response is not symmetric) leaves the tip moving more at the final rest than
+    plants as far along any factor alone or along random directions, either way (the nominal
+    optimum of the point-to-point move)."""
+    task = small_p2p
+    nominal = plan(task, Method.OPTIMAL, verified=False)
+    direction = sensitive_directions(task, nominal.motion, 1)[0]
+    band, n = task.config.uncertainty, task.robot.n
+
+    def ringing(offset):
+        run = verify_on_plant(task, nominal.motion, plan_summary(task, nominal), plant_at(band, n, offset))
+        return run.metrics["residual_oscillation_mm"]
+
+    worst = max(ringing(side * REACH * direction) for side in (1, -1))
+    others = [REACH * e for e in np.eye(3 + 2 * n)]
+    others += [REACH * d / np.linalg.norm(d) for d in np.random.default_rng(0).normal(size=(6, 3 + 2 * n))]
+    assert worst > max(max(ringing(o), ringing(-o)) for o in others)
 
 
 @pytest.mark.parametrize("extra, field", [

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from pydantic import Field, field_validator
 
-from ..names import Method, ObjectiveKind, SolverName
+from ..names import Method, ModelSelection, ObjectiveKind, SolverName
 from .base import NonNegative, Positive, Strict
 
 
@@ -53,8 +53,11 @@ class RobustSettings(Strict):
     """The multi-model OCP (``--method robust``): one plan for K plants."""
 
     models: Annotated[int, Field(ge=1, le=9)] = Field(3, description="plants in the OCP, the nominal one included")
-    seed: int = Field(1, description="seed of the plants drawn beyond the set's two corners (judge the plan on "
-                                     "plants of another seed)")
+    selection: ModelSelection = Field(ModelSelection.SENSITIVE, description="the plants beyond the set's two "
+                                      "corners: sensitive (pairs along the directions in which plants of the set move "
+                                      "the nominal plan's tip most at its final rest) or random (draws of seed)")
+    seed: int = Field(1, description="seed of the plants drawn (selection: random; judge the plan on plants of "
+                                     "another seed)")
     rest_tolerance: Positive = Field(1e-3, description="each model plant ends its moves this close to its rest "
                                                        "[rad], and ten times this [rad/s] in its rates")
 
