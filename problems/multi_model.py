@@ -36,6 +36,7 @@ from biorob_ocp.sim.controller import gain_schedule
 from biorob_ocp.sim.scenarios import plant_factors
 from biorob_ocp.sim.metrics import tip_positions
 from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
+from biorob_ocp.task import Task
 
 from .base import RestToRestProblem
 
@@ -66,7 +67,7 @@ def plant_at(uncertainty: UncertaintySet, n: int, offset: np.ndarray) -> Scenari
                           stiffness_factor={j + 1: factors[3 + n + j] for j in range(n)})
 
 
-def sensitive_directions(task, motion: PlannedMotion, count: int) -> np.ndarray:
+def sensitive_directions(task: Task, motion: PlannedMotion, count: int) -> np.ndarray:
     """The ``count`` directions (unit rows over :func:`plant_at`'s offsets) in which plants of the
     task's set move the tip most while ``motion`` rests at its end under the controller: the leading
     right singular vectors of the tip's path there (relative to where it settles), by central
