@@ -53,7 +53,7 @@ class RobustSettings(Strict):
     """The multi-model OCP (``--method robust``): one plan for K plants."""
 
     models: Annotated[int, Field(ge=1, le=9)] = Field(3, description="plants in the OCP, the nominal one included")
-    selection: ModelSelection = Field(ModelSelection.SENSITIVE, description="the plants beyond the set's two "
+    selection: ModelSelection = Field(ModelSelection.RANDOM, description="the plants beyond the set's two "
                                       "corners: sensitive (pairs along the directions in which plants of the set move "
                                       "the nominal plan's tip most at its final rest) or random (draws of seed)")
     seed: int = Field(1, description="seed of the plants drawn (selection: random; judge the plan on plants of "
