@@ -63,6 +63,13 @@ class PlannedMotion:
     tau_m: np.ndarray
     payload: np.ndarray
 
+    @staticmethod
+    def of(trajectory, motor) -> PlannedMotion:
+        """A :class:`~biorob_ocp.trajectory.JointTrajectory` and its
+        :class:`~biorob_ocp.trajectory.MotorReference`, as the trajectory CSV holds them."""
+        return PlannedMotion(trajectory.t, trajectory.q, trajectory.dq, motor.theta, motor.dtheta, motor.tau_m,
+                             trajectory.payload[0])
+
     def table(self) -> np.ndarray:
         """Rows in the column order of :func:`trajectory_columns`."""
         return np.column_stack([self.t, self.q, self.dq, self.theta, self.dtheta, self.tau_m, self.payload])

@@ -60,12 +60,7 @@ class Plan:
     @property
     def motion(self) -> PlannedMotion:
         """The plan as the trajectory CSV holds it."""
-        return planned_motion(self.trajectory, self.motor)
-
-
-def planned_motion(traj: JointTrajectory, motor: MotorReference) -> PlannedMotion:
-    """A trajectory and its motor reference as the trajectory CSV holds them."""
-    return PlannedMotion(traj.t, traj.q, traj.dq, motor.theta, motor.dtheta, motor.tau_m, traj.payload[0])
+        return PlannedMotion.of(self.trajectory, self.motor)
 
 
 def _time_parameterization(task: Task, method: Method) -> JointTrajectory:
@@ -160,22 +155,23 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     solves; the nominal solve counts in the iterations and times."""
     from .ocp.moves import solve_problem, stretched
 
-    rounds, lag = [], None
+    rounds, lag, first_guess = [], None, None
     if previous is not None:
         seed = previous
     else:
         seed = solve_problem(problem.base, guess, guess_motor)
         rounds.append(seed)
         guess, guess_motor = stretched(seed, problem.schedule(), ROBUST_STRETCH, problem.task.robot)
-        lag = 0.0
+        lag, first_guess = 0.0, (guess, guess_motor)
     if problem.needs_seed_plan:
-        problem = type(problem).of(problem.base, planned_motion(seed.trajectory, seed.motor))
-    problem = problem.along(seed)
+        problem = type(problem).of(problem.base, PlannedMotion.of(seed.trajectory, seed.motor))
+    problem = problem.along(seed, first_guess)
     for _ in range(GAIN_ROUNDS):
         solved = solve_problem(problem, guess, guess_motor, previous, lag)
         rounds.append(solved)
-        converged = problem.gain_change(solved) < GAIN_TOLERANCE
-        problem, previous = problem.along(solved), solved
+        rescheduled = problem.along(solved)
+        converged = max(problem.gain_change(solved), problem.back_off_change(rescheduled)) < GAIN_TOLERANCE
+        problem, previous = rescheduled, solved
         if converged:
             break
     return dataclasses.replace(solved, iterations=sum(r.iterations for r in rounds),

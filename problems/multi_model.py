@@ -23,10 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from biorob_ocp.config import ScenarioConfig, UncertaintySet
+from biorob_ocp.drive import DriveLimits
 from biorob_ocp.errors import ConfigError, InfeasibleError
 from biorob_ocp.files import PlannedMotion
 from biorob_ocp.names import ModelSelection
 from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
+from biorob_ocp.ocp.moves import phase_windows
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
 from biorob_ocp.ocp.dynamics import (MODEL_STATE, MODEL_STEP_S, closed_loop_derivatives, closed_loop_model_step,
@@ -85,6 +87,77 @@ def sensitive_directions(task: Task, motion: PlannedMotion, count: int) -> np.nd
     return np.linalg.svd(sensitivity, full_matrices=False)[2][:count]
 
 
+def spread(task: Task, motion: PlannedMotion, quantity) -> tuple[np.ndarray, np.ndarray]:
+    """One standard deviation of ``quantity(simulation) -> (M, n)`` over the plants of the task's
+    set along ``motion`` under the controller, to first order: central differences between each
+    factor's bounds (2 x (3 + 2n) runs), a uniform draw's variance (1/3 of the squared half
+    difference) summed over the factors. Returns the simulation's times [s] and the spread (M, n)."""
+    robot, settings, band = task.robot, task.config.simulation, task.config.uncertainty
+    prepared = tracking(robot, motion, settings)
+    runs = {}
+
+    def at(offset: np.ndarray) -> np.ndarray:
+        sim = simulate(robot, prepared, settings, plant_at(band, robot.n, offset))
+        runs.setdefault("t", sim.t)
+        return quantity(sim)
+
+    half = [(at(e) - at(-e)) / 2 for e in np.eye(len(offset_factors(robot.n)))]
+    return runs["t"], np.sqrt(np.sum(np.square(half), axis=0) / 3)
+
+
+@dataclass(frozen=True)
+class DriveBackOff:
+    """How far the nominal plan keeps its motor rate and torque inside their limits so that the
+    plants of the uncertainty set stay within them under the controller: ``sigmas`` standard
+    deviations of their spread along a plan (:func:`spread`). Over the plan's times ``t`` [s]:
+    ``rate`` [rad/s, joint side] and ``torque`` [Nm], (M, n); ``windows``: each moving segment's
+    (start, end) in the plan [s], in the schedule's order."""
+
+    t: np.ndarray
+    rate: np.ndarray
+    torque: np.ndarray
+    windows: tuple[tuple[float, float], ...]
+
+    @staticmethod
+    def along(task: Task, schedule, motion: PlannedMotion, trajectory, sigmas: float) -> DriveBackOff:
+        """Along ``motion`` (whose :class:`~biorob_ocp.trajectory.JointTrajectory` is ``trajectory``)."""
+        n = task.robot.n
+
+        def drive(sim):
+            return np.column_stack([sim.x[:, 3 * n:4 * n], sim.tau_m])
+
+        t, sigma = spread(task, motion, drive)
+        windows = tuple(phase_windows(schedule, trajectory, 0.0, task.config.sample_time))
+        return DriveBackOff(t, sigmas * sigma[:, :n], sigmas * sigma[:, n:], windows)
+
+    def on(self, tr: Transcription, first_segment: int) -> tuple[np.ndarray, np.ndarray]:
+        """The back-off at the nodes (rate, (n, N + 1)) and over the intervals (torque, (n, N)) of a
+        move's transcription whose phases are the plan's segments from ``first_segment`` on, each
+        phase's intervals spread evenly over its segment: the largest over each interval's samples
+        (and the one either side)."""
+        edges = np.concatenate([[self.windows[first_segment][0]]] + [
+            np.linspace(*self.windows[first_segment + j], phase.intervals + 1)[1:] for j, phase in enumerate(tr.phases)])
+        index = np.searchsorted(self.t, edges)
+        last = self.t.size - 1
+
+        def peaks(values):
+            return np.array([values[max(a - 1, 0):min(b + 1, last) + 1].max(axis=0) for a, b in zip(index[:-1], index[1:])]).T
+
+        rate, torque = peaks(self.rate), peaks(self.torque)
+        at_nodes = np.maximum(np.column_stack([rate[:, :1], rate]), np.column_stack([rate, rate[:, -1:]]))
+        return at_nodes, torque
+
+    def change(self, other: DriveBackOff, limits: DriveLimits) -> float:
+        """The largest change from ``other``'s back-off relative to its limit, compared at the same
+        shares of each segment (plans of one schedule, whatever their timing)."""
+        def shares(b: DriveBackOff, values: np.ndarray) -> np.ndarray:
+            times = np.concatenate([np.linspace(a, z, 64) for a, z in b.windows])
+            return np.column_stack([np.interp(times, b.t, v) for v in values.T])
+
+        return float(max(np.max(np.abs(shares(self, self.rate) - shares(other, other.rate)) / limits.rate),
+                         np.max(np.abs(shares(self, self.torque) - shares(other, other.torque)) / limits.torque)))
+
+
 def model_plants(uncertainty: UncertaintySet, n: int, count: int, seed: int, directions: np.ndarray = ()
                  ) -> list[ScenarioConfig]:
     """``count`` plants: the set's two binding corners, then pairs at ``REACH`` either way along
@@ -116,6 +189,7 @@ class MultiModel(RestToRestProblem):
     base: RestToRestProblem = None
     plants: tuple[ScenarioConfig, ...] = ()
     paths: tuple[np.ndarray, ...] = ()
+    back_off: DriveBackOff | None = None   # the nominal's drive back-off (``optimal.robust.drive_back_off``)
 
     @staticmethod
     def of(base: RestToRestProblem, seed_plan: PlannedMotion | None = None) -> MultiModel:
@@ -142,10 +216,26 @@ class MultiModel(RestToRestProblem):
         """Whether the task's models are not all here yet (they need :meth:`of`'s ``seed_plan``)."""
         return self.models < self.task.config.optimal.robust.models - 1
 
-    def along(self, solved) -> MultiModel:
+    def along(self, solved, guess=None) -> MultiModel:
         """This problem with the gains scheduled along the nominal paths of ``solved`` (an
-        :class:`~biorob_ocp.ocp.moves.OptimalPlan` of its schedule)."""
-        return dataclasses.replace(self, paths=tuple(s.values.X[:self.task.robot.n] for s in solved.solutions))
+        :class:`~biorob_ocp.ocp.moves.OptimalPlan` of its schedule) and, with
+        ``optimal.robust.drive_back_off``, the nominal's drive back-off along its motion, or along
+        ``guess`` (a trajectory of the schedule and its motor reference: the next solve's guess)."""
+        sigmas, back_off = self.task.config.optimal.robust.drive_back_off, None
+        if sigmas > 0:
+            trajectory, motor = guess or (solved.trajectory, solved.motor)
+            back_off = DriveBackOff.along(self.task, self.schedule(), PlannedMotion.of(trajectory, motor), trajectory,
+                                          sigmas)
+        return dataclasses.replace(self, paths=tuple(s.values.X[:self.task.robot.n] for s in solved.solutions),
+                                   back_off=back_off)
+
+    def back_off_change(self, rescheduled: MultiModel) -> float:
+        """How far ``rescheduled``'s drive back-off is from this one's, relative to the limits (0
+        without a back-off)."""
+        if self.back_off is None or rescheduled.back_off is None:
+            return 0.0
+        drive = self.task.robot.drive_limits(self.task.config.optimal.drive_margin)
+        return rescheduled.back_off.change(self.back_off, drive)
 
     def gain_change(self, solved) -> float:
         """How far the models' gains are from the simulator's along ``solved``'s paths: the largest
@@ -289,6 +379,20 @@ class MultiModel(RestToRestProblem):
         return np.concatenate([np.full(n, tolerance), np.full(n, 10 * tolerance), np.full(n, tolerance),
                                np.full(n, 10 * tolerance), integral, spring])
 
+    def _back_off(self, ocp: OCP, move: Move) -> None:
+        """Tighten the nominal's motor rate (nodes not fixed by a rest) and torque bounds by the
+        drive back-off, never past zero."""
+        n = self.task.robot.n
+        moves = [m for m in self.schedule() if isinstance(m, Move)]
+        index = next(i for i, m in enumerate(moves) if m.segments[0] is move.segments[0])
+        rate, torque = self.back_off.on(ocp.transcription, sum(len(m.segments) for m in moves[:index]))
+        lower, upper = ocp.bounds.lower, ocp.bounds.upper
+        free = lower.X[3 * n:] < upper.X[3 * n:]
+        lower.X[3 * n:] = np.where(free, np.minimum(lower.X[3 * n:] + rate, 0.0), lower.X[3 * n:])
+        upper.X[3 * n:] = np.where(free, np.maximum(upper.X[3 * n:] - rate, 0.0), upper.X[3 * n:])
+        lower.U[:] = np.minimum(lower.U + torque, 0.0)
+        upper.U[:] = np.maximum(upper.U - torque, 0.0)
+
     def complete(self, ocp: OCP, move: Move) -> None:
         """The model plants: their dynamics under the controller, limits, task constraints, rests."""
         task, tr = self.task, ocp.transcription
@@ -301,6 +405,8 @@ class MultiModel(RestToRestProblem):
         owner = tr.phase_of_interval()[interval]
         counts = np.array([p.intervals for p in tr.phases], dtype=float)
         nodes = np.arange(0, N * S + 1, S)
+        if self.back_off is not None:
+            self._back_off(ocp, move)
         task_blocks = [b for b in ocp.constraints if not b.is_equality and not b.name.startswith("voltage")]
         limits = np.tile(np.concatenate([drive.torque, np.full(n, drive.voltage)]), N)
         gains = self._move_gains(tr, move)

@@ -10,9 +10,10 @@ from biorob_ocp.config import ScenarioConfig
 from biorob_ocp.ocp.dynamics import closed_loop_model_step
 from biorob_ocp.planner import Method, plan, plan_summary
 from biorob_ocp.problems import MultiModel, problem_for
-from biorob_ocp.problems.multi_model import REACH, plant_at, sensitive_directions
+from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.task import load_task
+from biorob_ocp.sim.simulator import simulate, tracking
 from biorob_ocp.verification import verify_on_plant
 from conftest import ROOT, one_error_line, run_cli_on_variant
 
@@ -165,6 +166,54 @@ def test_the_most_sensitive_direction_rings_most_at_the_final_rest(small_p2p):
     others = [REACH * e for e in np.eye(3 + 2 * n)]
     others += [REACH * d / np.linalg.norm(d) for d in np.random.default_rng(0).normal(size=(6, 3 + 2 * n))]
     assert worst > max(max(ringing(o), ringing(-o)) for o in others)
+
+
+def test_the_linearized_spread_of_the_motor_rate_matches_monte_carlo(small_p2p):
+    """The first-order spread of the motor rate over the set (22 runs at the factors' bounds)
+    against its standard deviation over 64 random plants of the set, along the nominal optimum: at
+    the peak of each joint's spread they agree within 25 %, and the 2-sigma envelope holds the
+    peak motor rate of at least 90 % of the plants on every joint."""
+    task = small_p2p
+    nominal = plan(task, Method.OPTIMAL, verified=False)
+    n, settings = task.robot.n, task.config.simulation
+
+    def rate(sim):
+        return sim.x[:, 3 * n:4 * n]
+
+    t, sigma = spread(task, nominal.motion, rate)
+    prepared = tracking(task.robot, nominal.motion, settings)
+    nominal_rate = rate(simulate(task.robot, prepared, settings, plant_at(task.config.uncertainty, n, np.zeros(11))))
+    runs = np.array([rate(simulate(task.robot, prepared, settings, plant))
+                     for plant in sample_plants(task.config.uncertainty, n, 64, 3)])
+    peak = sigma.argmax(axis=0)
+    sampled = runs.std(axis=0)[peak, np.arange(n)]
+    np.testing.assert_allclose(sigma[peak, np.arange(n)], sampled, rtol=0.25)
+    envelope = (np.abs(nominal_rate) + 2 * sigma).max(axis=0)
+    assert (np.abs(runs).max(axis=1) <= envelope).mean(axis=0).min() >= 0.9
+    assert t.size == runs.shape[1]
+
+
+def test_the_drive_back_off_covers_each_interval_of_a_move(small_p2p):
+    """Read at a transcription's nodes and intervals, the back-off is at least its value at every
+    sample inside each interval, and no more than the largest around it."""
+    task = small_p2p.variant(optimal={"robust": {"drive_back_off": 2.0}})
+    nominal = plan(task, Method.OPTIMAL, verified=False)
+    problem = problem_for(task)
+    back_off = DriveBackOff.along(task, problem.schedule(), nominal.motion, nominal.trajectory, 2.0)
+    move = first_move(problem)
+    built = ocp.build_ocp(problem, move, [b - a for a, b in back_off.windows])
+    rate, torque = back_off.on(built.transcription, 0)
+    N = built.transcription.intervals
+    assert rate.shape == (task.robot.n, N + 1) and torque.shape == (task.robot.n, N)
+    start, end = back_off.windows[0]
+    edges = np.linspace(start, end, N + 1)
+    for k in range(N):
+        inside = (back_off.t >= edges[k]) & (back_off.t <= edges[k + 1])
+        assert np.all(torque[:, k] >= back_off.torque[inside].max(axis=0, initial=0.0))
+        assert np.all(rate[:, k] >= back_off.rate[inside].max(axis=0, initial=0.0))
+        assert np.all(rate[:, k + 1] >= back_off.rate[inside].max(axis=0, initial=0.0))
+    assert rate.max() <= back_off.rate.max() and torque.max() <= back_off.torque.max()
+    assert np.all(back_off.rate >= 0) and back_off.rate.max() > 0
 
 
 @pytest.mark.parametrize("extra, field", [

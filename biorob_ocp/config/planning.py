@@ -58,6 +58,10 @@ class RobustSettings(Strict):
                                       "the nominal plan's tip most at its final rest) or random (draws of seed)")
     seed: int = Field(1, description="seed of the plants drawn (selection: random; judge the plan on plants of "
                                      "another seed)")
+    drive_back_off: NonNegative = Field(
+        0.0, description="keep the nominal plan's motor rate and torque this many standard deviations of their "
+                         "spread over the uncertainty set (the closed loop linearized along the last plan) inside "
+                         "the drive margin; 0: off")
     rest_tolerance: Positive = Field(1e-3, description="each model plant ends its moves this close to its rest "
                                                        "[rad], and ten times this [rad/s] in its rates")
 
