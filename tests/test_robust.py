@@ -123,17 +123,44 @@ def test_a_model_plant_at_its_own_rest_stays_there(small_p2p, integral):
     np.testing.assert_allclose(x[still], rest[still], atol=1e-9)
 
 
-def test_robust_plan_lands_on_plants_it_never_saw(small_p2p):
-    """The robust plan (3 models: the nominal one and the set's two corners) against the optimal
-    one, both judged in closed loop on 16 plants of another seed than the planner's: the robust plan
-    passes more of them, for a longer move (the price of robustness)."""
+@pytest.fixture(scope="module")
+def p2p_plans(small_p2p):
+    """The point-to-point move's optimal plan and its robust plans (3 models: the nominal one and
+    the set's two corners) with and without a 2-sigma drive back-off, and 16 plants of another seed
+    than the planner's."""
     task = small_p2p.variant(optimal={"robust": {"models": 3, "seed": 1}, "drive_margin": 0.9})
-    optimal, robust = plan(task, Method.OPTIMAL), plan(task, Method.ROBUST)
-    plants = sample_plants(task.config.uncertainty, task.robot.n, 16, 7)
-    passed = {p.method: sum(verify_on_plant(task, p.motion, plan_summary(task, p), plant).passed for plant in plants)
-              for p in (optimal, robust)}
+    plans = {"optimal": plan(task, Method.OPTIMAL)}
+    for sigmas in (0.0, 2.0):
+        plans[f"robust {sigmas:g}"] = plan(task.variant(optimal={"robust": {"drive_back_off": sigmas}}), Method.ROBUST)
+    return task, plans, sample_plants(task.config.uncertainty, task.robot.n, 16, 7)
+
+
+def unseen_runs(task, planned, plants):
+    return [verify_on_plant(task, planned.motion, plan_summary(task, planned), plant) for plant in plants]
+
+
+def test_robust_plan_lands_on_plants_it_never_saw(p2p_plans):
+    """The robust plan against the optimal one, both judged in closed loop on plants the planner
+    never saw: the robust plan passes more of them, for a longer move (the price of robustness)."""
+    task, plans, plants = p2p_plans
+    optimal, robust = plans["optimal"], plans["robust 0"]
+    passed = {name: sum(run.passed for run in unseen_runs(task, plans[name], plants)) for name in ("optimal", "robust 0")}
     assert robust.method is Method.ROBUST and robust.report.objective > optimal.report.objective
-    assert passed[Method.ROBUST] >= passed[Method.OPTIMAL] + 4, passed
+    assert passed["robust 0"] >= passed["optimal"] + 4, passed
+
+
+def test_the_drive_back_off_keeps_unseen_plants_motors_slower(p2p_plans):
+    """With the back-off the fastest motor over the unseen plants runs at least 5 % slower
+    (measured: 728 -> 673 rad/s), every one within its limit, for a plan at most 3 % longer."""
+    task, plans, plants = p2p_plans
+
+    def peak_speeds(name):
+        return [max(c.max for c in run.checks if c.name == "motor speed") for run in unseen_runs(task, plans[name], plants)]
+
+    plain, backed_off = peak_speeds("robust 0"), peak_speeds("robust 2")
+    assert max(backed_off) <= 0.95 * max(plain)
+    assert max(backed_off) <= task.robot.max_motor_speed.min()
+    assert plans["robust 2"].trajectory.duration <= 1.03 * plans["robust 0"].trajectory.duration
 
 
 def test_plant_offsets_span_the_set_from_the_nominal_plant(small_p2p):
