@@ -69,40 +69,40 @@ def plant_at(uncertainty: UncertaintySet, n: int, offset: np.ndarray) -> Scenari
                           stiffness_factor={j + 1: factors[3 + n + j] for j in range(n)})
 
 
+def central_differences(task: Task, motion: PlannedMotion, quantity, step: float
+                        ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """``quantity(simulation)`` differentiated by each of :func:`plant_at`'s offsets, by central
+    differences of ``step`` on the closed-loop simulation along ``motion`` (2 x (3 + 2n) runs):
+    the simulation's times [s] and one derivative per offset."""
+    robot, settings, band = task.robot, task.config.simulation, task.config.uncertainty
+    prepared = tracking(robot, motion, settings)
+    derivatives = []
+    for e in np.eye(len(offset_factors(robot.n))):
+        plus, minus = (simulate(robot, prepared, settings, plant_at(band, robot.n, side * step * e)) for side in (1, -1))
+        derivatives.append((quantity(plus) - quantity(minus)) / (2 * step))
+    return plus.t, derivatives
+
+
 def sensitive_directions(task: Task, motion: PlannedMotion, count: int) -> np.ndarray:
     """The ``count`` directions (unit rows over :func:`plant_at`'s offsets) in which plants of the
     task's set move the tip most while ``motion`` rests at its end under the controller: the leading
     right singular vectors of the tip's path there (relative to where it settles), by central
     differences (``STEP``) on the closed-loop simulation."""
-    robot, settings, band = task.robot, task.config.simulation, task.config.uncertainty
-    prepared = tracking(robot, motion, settings)
-
-    def settling(offset: np.ndarray) -> np.ndarray:
-        sim = simulate(robot, prepared, settings, plant_at(band, robot.n, offset))
-        tip = tip_positions(robot, sim.q[sim.t >= motion.t[-1]])
+    def settling(sim) -> np.ndarray:
+        tip = tip_positions(task.robot, sim.q[sim.t >= motion.t[-1]])
         return (tip - tip[-1]).ravel()
 
-    axes = np.eye(len(offset_factors(robot.n)))
-    sensitivity = np.column_stack([settling(STEP * e) - settling(-STEP * e) for e in axes]) / (2 * STEP)
+    sensitivity = np.column_stack(central_differences(task, motion, settling, STEP)[1])
     return np.linalg.svd(sensitivity, full_matrices=False)[2][:count]
 
 
 def spread(task: Task, motion: PlannedMotion, quantity) -> tuple[np.ndarray, np.ndarray]:
     """One standard deviation of ``quantity(simulation) -> (M, n)`` over the plants of the task's
     set along ``motion`` under the controller, to first order: central differences between each
-    factor's bounds (2 x (3 + 2n) runs), a uniform draw's variance (1/3 of the squared half
-    difference) summed over the factors. Returns the simulation's times [s] and the spread (M, n)."""
-    robot, settings, band = task.robot, task.config.simulation, task.config.uncertainty
-    prepared = tracking(robot, motion, settings)
-    runs = {}
-
-    def at(offset: np.ndarray) -> np.ndarray:
-        sim = simulate(robot, prepared, settings, plant_at(band, robot.n, offset))
-        runs.setdefault("t", sim.t)
-        return quantity(sim)
-
-    half = [(at(e) - at(-e)) / 2 for e in np.eye(len(offset_factors(robot.n)))]
-    return runs["t"], np.sqrt(np.sum(np.square(half), axis=0) / 3)
+    factor's bounds, a uniform draw's variance (1/3 of the squared half difference) summed over
+    the factors. Returns the simulation's times [s] and the spread (M, n)."""
+    t, half = central_differences(task, motion, quantity, 1.0)
+    return t, np.sqrt(np.sum(np.square(half), axis=0) / 3)
 
 
 @dataclass(frozen=True)
@@ -119,14 +119,15 @@ class DriveBackOff:
     windows: tuple[tuple[float, float], ...]
 
     @staticmethod
-    def along(task: Task, schedule, motion: PlannedMotion, trajectory, sigmas: float) -> DriveBackOff:
-        """Along ``motion`` (whose :class:`~biorob_ocp.trajectory.JointTrajectory` is ``trajectory``)."""
+    def along(task: Task, schedule, trajectory, motor, sigmas: float) -> DriveBackOff:
+        """Along a :class:`~biorob_ocp.trajectory.JointTrajectory` of ``schedule`` and its
+        :class:`~biorob_ocp.trajectory.MotorReference`."""
         n = task.robot.n
 
         def drive(sim):
             return np.column_stack([sim.x[:, 3 * n:4 * n], sim.tau_m])
 
-        t, sigma = spread(task, motion, drive)
+        t, sigma = spread(task, PlannedMotion.of(trajectory, motor), drive)
         windows = tuple(phase_windows(schedule, trajectory, 0.0, task.config.sample_time))
         return DriveBackOff(t, sigmas * sigma[:, :n], sigmas * sigma[:, n:], windows)
 
@@ -223,8 +224,7 @@ class MultiModel(RestToRestProblem):
         ``guess`` (a trajectory of the schedule and its motor reference: the next solve's guess)."""
         sigmas, back_off = self.task.config.optimal.robust.drive_back_off, None
         if sigmas > 0:
-            trajectory, motor = guess or (solved.trajectory, solved.motor)
-            back_off = DriveBackOff.along(self.task, self.schedule(), PlannedMotion.of(trajectory, motor), trajectory,
+            back_off = DriveBackOff.along(self.task, self.schedule(), *(guess or (solved.trajectory, solved.motor)),
                                           sigmas)
         return dataclasses.replace(self, paths=tuple(s.values.X[:self.task.robot.n] for s in solved.solutions),
                                    back_off=back_off)
@@ -354,14 +354,17 @@ class MultiModel(RestToRestProblem):
         """The controller's gains over each of the move's intervals: at its first node (N, n, 5)."""
         return self._node_gains(move, tr.intervals)[:-1]
 
+    def _moves_and_index(self, move: Move) -> tuple[list[Move], int]:
+        """The schedule's moves, and where ``move`` is among them."""
+        moves = [m for m in self.schedule() if isinstance(m, Move)]
+        return moves, next(i for i, m in enumerate(moves) if m.segments[0] is move.segments[0])
+
     def _node_gains(self, move: Move, intervals: int) -> np.ndarray:
         """The controller's gains at the move's nodes along its path in ``paths``, or along the
         straight joint path between its rests (N + 1, n, 5)."""
         n = self.task.robot.n
-        moves = [m for m in self.schedule() if isinstance(m, Move)]
-        index = next(i for i, m in enumerate(moves) if m.segments[0] is move.segments[0])
         if self.paths:
-            q_path = self.paths[index].T
+            q_path = self.paths[self._moves_and_index(move)[1]].T
         else:
             q_start, q_end = move.x_start[:n], move.x_end[:n]
             q_path = q_start + np.linspace(0.0, 1.0, intervals + 1)[:, None] * (q_end - q_start)
@@ -383,8 +386,7 @@ class MultiModel(RestToRestProblem):
         """Tighten the nominal's motor rate (nodes not fixed by a rest) and torque bounds by the
         drive back-off, never past zero."""
         n = self.task.robot.n
-        moves = [m for m in self.schedule() if isinstance(m, Move)]
-        index = next(i for i, m in enumerate(moves) if m.segments[0] is move.segments[0])
+        moves, index = self._moves_and_index(move)
         rate, torque = self.back_off.on(ocp.transcription, sum(len(m.segments) for m in moves[:index]))
         lower, upper = ocp.bounds.lower, ocp.bounds.upper
         free = lower.X[3 * n:] < upper.X[3 * n:]

@@ -226,7 +226,7 @@ def test_the_drive_back_off_covers_each_interval_of_a_move(small_p2p):
     task = small_p2p.variant(optimal={"robust": {"drive_back_off": 2.0}})
     nominal = plan(task, Method.OPTIMAL, verified=False)
     problem = problem_for(task)
-    back_off = DriveBackOff.along(task, problem.schedule(), nominal.motion, nominal.trajectory, 2.0)
+    back_off = DriveBackOff.along(task, problem.schedule(), nominal.trajectory, nominal.motor, 2.0)
     move = first_move(problem)
     built = ocp.build_ocp(problem, move, [b - a for a, b in back_off.windows])
     rate, torque = back_off.on(built.transcription, 0)
