@@ -141,7 +141,7 @@ def bench_ocp(repeats: int) -> None:
     warm = [plan(moved, Method.OPTIMAL, warm_start=first) for _ in range(repeats)]
     print(f"  warm start (place moved by 3 cm): solve {_median_report(warm, 'solve_time_s'):.2f} s, "
           f"{warm[0].report.iterations} iterations")
-    fatrop = plan(task.variant(optimal={"solver": "fatrop"}), Method.OPTIMAL)  # one run: it takes ~10 s
+    fatrop = plan(task.variant(optimal={"solver": "fatrop"}), Method.OPTIMAL)  # one run: it takes ~7 s
     print(f"  FATROP on the same problem: solve {fatrop.report.solve_time_s:.2f} s, build "
           f"{fatrop.report.build_time_s:.2f} s, {fatrop.report.iterations} iterations, motion "
           f"{fatrop.trajectory.duration:.3f} s; IPOPT/FATROP solve time ratio "

@@ -45,9 +45,21 @@ def compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
 
 
-def _library(function: ca.Function, flags: tuple[str, ...]) -> Path:
+def _contents(function: ca.Function, derivatives: bool) -> list[ca.Function]:
+    """What ``function``'s library holds: the function and, with ``derivatives``, its Jacobian,
+    its reverse (adjoint) and the reverse's Jacobian, under the names CasADi's AD looks up in an
+    external library (``jac_f``, ``adj1_f``, ``jac_adj1_f``): first and second derivatives of an
+    expression that calls the external run compiled too."""
+    if not derivatives:
+        return [function]
+    reverse = function.reverse(1)
+    return [function, function.jacobian(), reverse, reverse.jacobian()]
+
+
+def _library(function: ca.Function, flags: tuple[str, ...], derivatives: bool = False) -> Path:
     """The cached library of ``function`` built with ``flags``: keyed by a hash of both."""
-    key = hashlib.sha256((function.serialize() + " ".join(flags)).encode()).hexdigest()[:20]
+    marker = " derivatives" if derivatives else ""
+    key = hashlib.sha256((function.serialize() + " ".join(flags) + marker).encode()).hexdigest()[:20]
     return cache_dir() / f"{function.name()}_{key}.so"
 
 
@@ -58,20 +70,23 @@ def compiled(function: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Fun
 
 
 def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-O1",),
-                      quick: tuple[str, ...] | None = None) -> list[ca.Function]:
+                      quick: tuple[str, ...] | None = None, derivatives: bool = False) -> list[ca.Function]:
     """:func:`compiled` for several Functions, the missing libraries built by concurrent compiler
     processes (one per Function: the first build's wall time is the slowest one's).
 
     ``quick``: where the ``flags`` library is missing, build with ``quick`` now (unless that one
     is cached) and, once that is built, with ``flags`` in the background (detached, at low
     priority) for the runs after this one.
+    ``derivatives``: each library holds the Function's first and second derivatives too (see
+    :func:`_contents`), so that CasADi's AD through the external stays compiled.
     """
     cc = compiler()
     if cc is None:
         return list(functions)
-    wanted = libraries = [_library(f, flags) for f in functions]
+    wanted = libraries = [_library(f, flags, derivatives) for f in functions]
     if quick is not None and not all(lib.exists() for lib in libraries):
-        libraries = [lib if lib.exists() else _library(f, quick) for f, lib in zip(functions, libraries)]
+        libraries = [lib if lib.exists() else _library(f, quick, derivatives)
+                     for f, lib in zip(functions, libraries)]
         later, flags = flags, quick
     missing = [(f, lib) for f, lib in zip(functions, libraries) if not lib.exists()]
     if missing:
@@ -81,7 +96,7 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
         with tempfile.TemporaryDirectory() as tmp:
             jobs = []
             for function, library in missing:
-                source = _source(function, Path(tmp))
+                source = _source(_contents(function, derivatives), Path(tmp))
                 built = Path(tmp) / library.name
                 jobs.append((subprocess.Popen(_compile_command(cc, flags, source, built), stdout=subprocess.DEVNULL,
                                               stderr=subprocess.PIPE), built, library))
@@ -93,7 +108,7 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
     if libraries is not wanted:   # after the quick build, not beside it: on 2 cores it took a core from it
         for function, library in zip(functions, wanted):
             if not library.exists():
-                _build_in_background(cc, function, later, library)
+                _build_in_background(cc, _contents(function, derivatives), later, library)
     return [ca.external(f.name(), str(lib)) for f, lib in zip(functions, libraries)]
 
 
@@ -102,11 +117,12 @@ def _compile_command(cc: str, flags: tuple[str, ...], source: Path, library: Pat
     return [cc, *flags, "-shared", "-fPIC", str(source), "-o", str(library), "-lm"]
 
 
-def _source(function: ca.Function, folder: Path) -> Path:
-    """``function``'s C source written into ``folder``."""
-    source = folder / f"{function.name()}.c"
+def _source(functions: list[ca.Function], folder: Path) -> Path:
+    """The C source of ``functions`` (one library, named after the first) written into ``folder``."""
+    source = folder / f"{functions[0].name()}.c"
     generator = ca.CodeGenerator(source.name, {"with_header": False})
-    generator.add(function)
+    for function in functions:
+        generator.add(function)
     generator.generate(str(folder) + os.sep)
     return source
 
@@ -114,8 +130,8 @@ def _source(function: ca.Function, folder: Path) -> Path:
 BUILDING_S = 600.0   # a background build marked longer ago than this is taken as dead
 
 
-def _build_in_background(cc: str, function: ca.Function, flags: tuple[str, ...], library: Path) -> None:
-    """Compile ``function`` with ``flags`` into ``library`` by a detached shell (it outlives this
+def _build_in_background(cc: str, functions: list[ca.Function], flags: tuple[str, ...], library: Path) -> None:
+    """Compile ``functions`` with ``flags`` into ``library`` by a detached shell (it outlives this
     process); one build per library at a time (a marker folder while it runs)."""
     import shlex
     import time
@@ -128,7 +144,7 @@ def _build_in_background(cc: str, function: ca.Function, flags: tuple[str, ...],
         building.mkdir(parents=True)
     except FileExistsError:   # another run has just started it
         return
-    source = _source(function, building)
+    source = _source(functions, building)
     built = building / library.name
     polite = ["nice", "-n", "19"] if shutil.which("nice") else []   # never slower for the run that started it
     command = " ".join(shlex.quote(part) for part in polite + _compile_command(cc, flags, source, built))

@@ -52,3 +52,27 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path
     for point in rng.normal(size=(20, 4)):
         for a, b in zip(quick.call([point]), loaded.call([point])):
             assert np.array_equal(np.array(a), np.array(b))       # bit for bit
+
+
+def test_an_external_with_derivatives_gives_casadis_first_and_second_derivatives(tmp_path, monkeypatch):
+    """AD through the compiled external (an MX expression calling it, as FATROP's problem does)
+    agrees with CasADi's own SX derivatives to rounding: the compiled Jacobian and the reverse's
+    Jacobian are found (finite differences would miss by ~1e-7)."""
+    monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
+    if cache.compiler() is None:
+        pytest.skip("no C compiler: nothing is built")
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p")
+    f = ca.Function("derivative_probe", [x, p], [ca.vertcat(ca.sin(x[0] * x[1]) * p, ca.exp(x[2]) * x[0] ** 3)])
+    external, = cache.compiled_together([f], ("-O0",), derivatives=True)
+    assert isinstance(external, ca.Function) and external.class_name() == "External"
+    lam = np.array([0.7, -1.3])
+    derivatives = {}
+    for name, g, sym in (("sx", f, ca.SX), ("external", external, ca.MX)):
+        xs, ps = sym.sym("x", 3), sym.sym("p")
+        out = g(xs, ps)
+        hessian = ca.hessian(ca.dot(ca.DM(lam), out), xs)[0]
+        derivatives[name] = ca.Function(name, [xs, ps], [ca.jacobian(out, xs), hessian])
+    rng = np.random.default_rng(1)
+    for point in rng.normal(size=(10, 4)):
+        for a, b in zip(derivatives["sx"](point[:3], point[3]), derivatives["external"](point[:3], point[3])):
+            np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-12, atol=1e-12)

@@ -89,6 +89,13 @@ def derivatives_of(name: str, z: ca.SX, p: ca.SX, c: ca.SX) -> StageDerivatives:
 
 
 @lru_cache(maxsize=8)
+def compiled_stage(robot: RobotModel, substeps: int) -> ca.Function:
+    """:func:`lifted_rk4_stage` compiled with its first and second derivatives (one library):
+    CasADi's AD of an expression that calls it, per stage, runs compiled code."""
+    return compiled_together([lifted_rk4_stage(robot, substeps)], quick=QUICK_BUILD, derivatives=True)[0]
+
+
+@lru_cache(maxsize=8)
 def stage_derivatives(robot: RobotModel, substeps: int) -> StageDerivatives:
     """The lifted RK4 interval: ``z = (x, u, a, h)``, ``p = payload``, ``c = (x_next, residual)``."""
     stage = lifted_rk4_stage(robot, substeps)

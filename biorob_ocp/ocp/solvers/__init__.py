@@ -4,7 +4,7 @@ guess in the transcription's layout and returns a :class:`~..problem.Solution`.
 | solver | layout | objectives |
 |---|---|---|
 | ipopt | full space, compiled stage derivatives, MUMPS | min-time, min-effort, mix |
-| fatrop | stage-wise (Opti), CasADi's derivatives | min-time, min-effort, mix |
+| fatrop | stage-wise (Opti), CasADi's AD through the compiled stage | min-time, min-effort, mix |
 | sqp | full space, SQP with OSQP for the QPs | min-effort |
 """
 

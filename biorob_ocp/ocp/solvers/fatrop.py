@@ -5,8 +5,9 @@ FATROP exploits the optimal-control structure only when every constraint involve
 the next state, for the gap). So the per-stage state is ``s_k = (x_k, h_prev, u_prev)`` and the
 control ``v_k = (u_k, a_k, h_k)``: the interval length and the previous torque travel in the
 state, which keeps "equal steps within a phase", the torque-rate cost and the end-of-interval
-constraints stage-local. FATROP takes no user Hessian: CasADi's derivatives run in its virtual
-machine.
+constraints stage-local. FATROP takes no user Hessian: CasADi differentiates the problem, whose
+every stage calls the compiled stage (:func:`~..dynamics.compiled_stage`, its derivatives in the
+same library), so only the small per-stage bounds and costs run in CasADi's virtual machine.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ..constraints import TorqueAt
-from ..dynamics import lifted_rk4_stage
+from ..dynamics import compiled_stage
 from ..problem import OCP, Solution, SolveStatus
 from ..transcription import Values
 from .options import SolverOptions
@@ -40,7 +41,7 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
     start = time.perf_counter()
     tr, bounds, objective = problem.transcription, problem.bounds, problem.objective
     n, N = tr.robot.n, tr.intervals
-    stage = lifted_rk4_stage(tr.robot, tr.substeps)
+    stage = compiled_stage(tr.robot, tr.substeps)
     owner, counts = tr.phase_of_interval(), np.array([p.intervals for p in tr.phases])
     first = set(tr.first_intervals().tolist())
     at_node = {k: [] for k in range(N + 1)}
@@ -85,7 +86,9 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
             opti.set_initial(us[k], np.clip(start_values.U[:, k], lo.U[:, k], hi.U[:, k]))
             opti.set_initial(as_[k], start_values.A[:, k])
             opti.set_initial(hs[k], start_values.T[owner[k]] / counts[owner[k]])
-    opti.solver("fatrop", {"structure_detection": "auto", "expand": True, "print_time": False,
+    # not expanded: the compiled stage stays one call per stage (expanded, every derivative of the
+    # whole problem ran in the virtual machine: 3.6x slower on the 200-interval move, measured)
+    opti.solver("fatrop", {"structure_detection": "auto", "expand": False, "print_time": False,
                            "fatrop.print_level": 0, "fatrop.max_iter": options.max_iterations,
                            "fatrop.tol": options.tolerance})
     setup = time.perf_counter() - start
