@@ -43,7 +43,7 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
         settings.update({"jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag})
     if multipliers is not None:
         settings.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-                         "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-8})
+                         "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": options.warm_barrier})
     solver = ca.nlpsol("ocp", "ipopt", {"x": nlp.w, "f": nlp.f, "g": nlp.g}, settings)
     build = time.perf_counter() - start
     arguments = {"x0": np.clip(guess, nlp.lbx, nlp.ubx), "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg,
