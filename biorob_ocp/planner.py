@@ -152,7 +152,7 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     simulator schedules them. Without a warm start the nominal OCP is solved first, from ``guess``:
     its optimum slowed down ``ROBUST_STRETCH`` times seeds the robust solve (on the point-to-point
     move the first robust round took 86-131 iterations over stretch factors 1.3-1.7, against 134
-    from the Ruckig guess); the seed plan (the nominal optimum, or the warm start) places the
+    from the Ruckig guess, and 82 at 1.5 since IPOPT starts nearer its guess); the seed plan (the nominal optimum, or the warm start) places the
     models beyond the set's corners (``selection: sensitive``) and schedules their first gains. The
     OCP is then solved again along its last solution's path (warm started, IPOPT's barrier
     restarting at ``ROUND_BARRIER``) until no gain is off by
