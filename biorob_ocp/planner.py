@@ -139,10 +139,6 @@ def _optimal(task: Task, method: Method, warm_start: Plan | None, start: float) 
 
 GAIN_TOLERANCE = 0.03   # the models' gain schedule has converged when no gain is off by more (relative)
 GAIN_ROUNDS = 4         # at most this many robust solves
-ROUND_BARRIER = 1e-4    # IPOPT's barrier parameter at the start of a robust round warm-started from the last
-                        # (point-to-point, K = 3, all rounds: 264 iterations, against 361 at a re-plan's
-                        # 1e-8, 330 at 1e-6, 261 at 1e-5, 271 at 1e-3, 445 at 1e-2, the same plan within
-                        # 5e-5 s; a re-plan keeps 1e-8: 28 iterations, 43 at 1e-4)
 ROBUST_STRETCH = 1.5    # the robust plan's first guess: the nominal optimum this many times slower
                         # (robust plans measured 1.37x and 1.60x the nominal)
 
@@ -152,13 +148,11 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     simulator schedules them. Without a warm start the nominal OCP is solved first, from ``guess``:
     its optimum slowed down ``ROBUST_STRETCH`` times seeds the robust solve (on the point-to-point
     move the first robust round took 86-131 iterations over stretch factors 1.3-1.7, against 134
-    from the Ruckig guess, and 82 at 1.5 since IPOPT starts nearer its guess); the seed plan (the nominal optimum, or the warm start) places the
+    from the Ruckig guess); the seed plan (the nominal optimum, or the warm start) places the
     models beyond the set's corners (``selection: sensitive``) and schedules their first gains. The
-    OCP is then solved again along its last solution's path (warm started, IPOPT's barrier
-    restarting at ``ROUND_BARRIER``) until no gain is off by
+    OCP is then solved again along its last solution's path (warm started) until no gain is off by
     more than ``GAIN_TOLERANCE`` (measured: 112, 23, 7, 2 % in four solves), at most ``GAIN_ROUNDS``
     solves; the nominal solve counts in the iterations and times."""
-    from .ocp import SolverOptions
     from .ocp.moves import solve_problem, stretched
 
     rounds, lag, first_guess = [], None, None
@@ -172,13 +166,12 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     if problem.needs_seed_plan:
         problem = type(problem).of(problem.base, PlannedMotion.of(seed.trajectory, seed.motor))
     problem = problem.along(seed, first_guess)
-    barrier = SolverOptions.warm_barrier   # the first round from a user's warm start: a re-plan
     for _ in range(GAIN_ROUNDS):
-        solved = solve_problem(problem, guess, guess_motor, previous, lag, barrier)
+        solved = solve_problem(problem, guess, guess_motor, previous, lag)
         rounds.append(solved)
         rescheduled = problem.along(solved)
         converged = max(problem.gain_change(solved), problem.back_off_change(rescheduled)) < GAIN_TOLERANCE
-        problem, previous, barrier = rescheduled, solved, ROUND_BARRIER
+        problem, previous = rescheduled, solved
         if converged:
             break
     return dataclasses.replace(solved, iterations=sum(r.iterations for r in rounds),

@@ -266,16 +266,14 @@ def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTraje
 
 # ----------------------------------------------------------------------------- solving
 def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: MotorReference | None,
-                  warm_start: OptimalPlan | None = None, guess_lag: float | None = None,
-                  warm_barrier: float = SolverOptions.warm_barrier) -> OptimalPlan:
+                  warm_start: OptimalPlan | None = None, guess_lag: float | None = None) -> OptimalPlan:
     """Solve every move of ``problem`` with the task's solver and sample the result on a
     <= sample_time grid.
 
     ``guess`` (with its motor reference) seeds each move, its segments ending ``guess_lag`` [s]
     before its visits (default: the retiming filters' lag); ``warm_start``, a previous plan of the
     same schedule (e.g. a moved place point), seeds it with its primal-dual point instead, and
-    without a ``guess`` its transcriptions are built on the warm start's durations; IPOPT restarts
-    from it at the barrier parameter ``warm_barrier``.
+    without a ``guess`` its transcriptions are built on the warm start's durations.
 
     Raises
     ------
@@ -283,7 +281,7 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     """
     task = problem.task
     cfg, robot, dt = task.config.optimal, task.robot, task.config.sample_time
-    options = SolverOptions(cfg.max_iterations, cfg.tolerance, warm_barrier=warm_barrier)
+    options = SolverOptions(cfg.max_iterations, cfg.tolerance)
     schedule = problem.schedule()
     moves = [item for item in schedule if isinstance(item, Move)]
     if guess is None:

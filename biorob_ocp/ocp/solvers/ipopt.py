@@ -38,17 +38,12 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
                 # the fill-reducing ordering, measured: QAMD (6) solves the 200-interval move 2.5x
                 # faster than MUMPS's own choice (7), and the 70-interval moves as fast; with model
                 # plants (robust) QAMD is 6x slower per iteration and MUMPS's choice the fastest
-                "ipopt.mumps_pivot_order": 7 if problem.groups else 6,
-                # the start moved less far into its bounds (default 1e-2): the robust plan's first round
-                # from the stretched nominal and its models' rollouts took 200 instead of 264 iterations
-                # in all (point-to-point, K = 3) and 209 instead of 247 (K = 5), the same plans; the
-                # nominal solves took as many as before (29 and 89)
-                "ipopt.bound_push": 1e-4, "ipopt.bound_frac": 1e-4}
+                "ipopt.mumps_pivot_order": 7 if problem.groups else 6}
     if options.compiled_derivatives:
         settings.update({"jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag})
     if multipliers is not None:
         settings.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-                         "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": options.warm_barrier})
+                         "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-8})
     solver = ca.nlpsol("ocp", "ipopt", {"x": nlp.w, "f": nlp.f, "g": nlp.g}, settings)
     build = time.perf_counter() - start
     arguments = {"x0": np.clip(guess, nlp.lbx, nlp.ubx), "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg,
