@@ -57,7 +57,8 @@ def _contents(function: ca.Function, derivatives: bool) -> list[ca.Function]:
 
 
 def _library(function: ca.Function, flags: tuple[str, ...], derivatives: bool = False) -> Path:
-    """The cached library of ``function`` built with ``flags``: keyed by a hash of both."""
+    """The cached library of ``function`` built with ``flags``, with or without its derivatives
+    (:func:`_contents`): keyed by a hash of all three."""
     marker = " derivatives" if derivatives else ""
     key = hashlib.sha256((function.serialize() + " ".join(flags) + marker).encode()).hexdigest()[:20]
     return cache_dir() / f"{function.name()}_{key}.so"

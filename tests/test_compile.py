@@ -57,7 +57,8 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path
 def test_an_external_with_derivatives_gives_casadis_first_and_second_derivatives(tmp_path, monkeypatch):
     """AD through the compiled external (an MX expression calling it, as FATROP's problem does)
     agrees with CasADi's own SX derivatives to rounding: the compiled Jacobian and the reverse's
-    Jacobian are found (finite differences would miss by ~1e-7)."""
+    Jacobian are found (without them in the library CasADi cannot differentiate the external and
+    raises)."""
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
     if cache.compiler() is None:
         pytest.skip("no C compiler: nothing is built")
