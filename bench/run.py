@@ -67,12 +67,10 @@ def bench_sim(repeats: int) -> None:
     step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution)
     n = robot.n
     s0 = np.concatenate([sim.x[0], sim.x[0, :n], sim.x[0, 2 * n:3 * n], np.zeros(2 * n)])
-    ref = sim.reference
-    params = np.column_stack([ref.q, ref.dq, ref.theta, ref.dtheta, ref.feedforward,
-                              ref.gains.transpose(0, 2, 1).reshape(len(ref.q), -1), sim.tau_ext, sim.payload,
-                              np.zeros((len(ref.q), 2 * n)), sim.payload, np.zeros(len(ref.q)),
-                              np.ones((len(ref.q), 2 * n + 2))])
-    t_roll = median_time(lambda: rollout(step, s0, params), repeats)
+    setpoints = tracking(robot, motion, settings).setpoints
+    steps = len(setpoints)
+    run = np.column_stack([sim.tau_ext, sim.payload, np.zeros((steps, 2 * n + 1)), np.ones((steps, 2 * n + 2))])
+    t_roll = median_time(lambda: rollout(step, s0, setpoints, run), repeats)
     t_full = median_time(lambda: simulate(robot, motion, settings, scenario), repeats)
     robust_settings = default.config.simulation
     simulate(robot, motion, robust_settings, scenario)

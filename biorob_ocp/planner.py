@@ -152,28 +152,34 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     models beyond the set's corners (``selection: sensitive``) and schedules their first gains. The
     OCP is then solved again along its last solution's path (warm started) until no gain is off by
     more than ``GAIN_TOLERANCE`` (measured: 112, 23, 7, 2 % in four solves), at most ``GAIN_ROUNDS``
-    solves; the nominal solve counts in the iterations and times."""
-    from .ocp.moves import solve_problem, stretched
+    solves; the nominal solve counts in the iterations and times. The moves of a round are solved
+    side by side on ``optimal.robust.scheduler``'s Dask cluster (a local one by default) when there
+    are several."""
+    from .cluster import SERIAL, Cluster
+    from .ocp.moves import Move, solve_problem, stretched
 
-    rounds, lag, first_guess = [], None, None
-    if previous is not None:
-        seed = previous
-    else:
-        seed = solve_problem(problem.base, guess, guess_motor)
-        rounds.append(seed)
-        guess, guess_motor = stretched(seed, problem.schedule(), ROBUST_STRETCH, problem.task.robot)
-        lag, first_guess = 0.0, (guess, guess_motor)
-    if problem.needs_seed_plan:
-        problem = type(problem).of(problem.base, PlannedMotion.of(seed.trajectory, seed.motor))
-    problem = problem.along(seed, first_guess)
-    for _ in range(GAIN_ROUNDS):
-        solved = solve_problem(problem, guess, guess_motor, previous, lag)
-        rounds.append(solved)
-        rescheduled = problem.along(solved)
-        converged = max(problem.gain_change(solved), problem.back_off_change(rescheduled)) < GAIN_TOLERANCE
-        problem, previous = rescheduled, solved
-        if converged:
-            break
+    moves = sum(isinstance(item, Move) for item in problem.schedule())
+    scheduler = problem.task.config.optimal.robust.scheduler if moves > 1 else SERIAL
+    with Cluster(scheduler, (str(problem.task.path), "optimal.robust.scheduler")) as cluster:
+        rounds, lag, first_guess = [], None, None
+        if previous is not None:
+            seed = previous
+        else:
+            seed = solve_problem(problem.base, guess, guess_motor)
+            rounds.append(seed)
+            guess, guess_motor = stretched(seed, problem.schedule(), ROBUST_STRETCH, problem.task.robot)
+            lag, first_guess = 0.0, (guess, guess_motor)
+        if problem.needs_seed_plan:
+            problem = type(problem).of(problem.base, PlannedMotion.of(seed.trajectory, seed.motor))
+        problem = problem.along(seed, first_guess)
+        for _ in range(GAIN_ROUNDS):
+            solved = solve_problem(problem, guess, guess_motor, previous, lag, cluster)
+            rounds.append(solved)
+            rescheduled = problem.along(solved)
+            converged = max(problem.gain_change(solved), problem.back_off_change(rescheduled)) < GAIN_TOLERANCE
+            problem, previous = rescheduled, solved
+            if converged:
+                break
     return dataclasses.replace(solved, iterations=sum(r.iterations for r in rounds),
                                solve_time_s=sum(r.solve_time_s for r in rounds),
                                build_time_s=sum(r.build_time_s for r in rounds))

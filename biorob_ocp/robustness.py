@@ -9,7 +9,6 @@ by its scheduler address; ``serial`` runs them in this process (same results).
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import yaml
 from scipy.stats import binomtest
 from tqdm import tqdm
 
+from .cluster import Cluster
 from .config import ScenarioConfig, UncertaintySet
 from .errors import ConfigError
 from .files import PlannedMotion, atomic_directory, write_json
@@ -89,38 +89,13 @@ def evaluate(task: Task, motion: PlannedMotion, summary: dict, plants: list[tupl
     return out
 
 
-class SamplePool:
-    """Where the samples run, for as long as the ``with`` block: ``scheduler`` ``None`` (an
-    embedded Dask ``LocalCluster``, one single-threaded worker process per core), a Dask scheduler
-    address, or ``"serial"`` (this process)."""
+class SamplePool(Cluster):
+    """Where the samples run, for as long as the ``with`` block: ``scheduler`` as :class:`Cluster`
+    (``None``: an embedded local cluster, an address, or ``"serial"``)."""
 
     def __init__(self, scheduler: str | None = None, progress: bool = False):
-        self.scheduler, self.progress = scheduler, progress
-        self.client = self.cluster = None
-
-    def __enter__(self) -> SamplePool:
-        if self.scheduler == "serial":
-            return self
-        from dask.distributed import Client, LocalCluster
-
-        if self.scheduler is None:
-            self.cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                        dashboard_address=":0", silence_logs=50)
-            self.client = Client(self.cluster)
-            return self
-        try:
-            self.client = Client(self.scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ConfigError("--scheduler", "scheduler", f"no Dask scheduler answers at {self.scheduler} "
-                              f"({type(exc).__name__})", "start one (dask scheduler; dask worker ADDRESS) or leave "
-                              "--scheduler out for a local cluster") from None
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+        super().__init__(scheduler)
+        self.progress = progress
 
     def run(self, task: Task, plans: dict[Method, tuple[PlannedMotion, dict]], plants: list[ScenarioConfig]
             ) -> dict[Method, list[SampleResult]]:

@@ -77,6 +77,18 @@ def feedback_torque(feedforward, gains, error):
     return feedforward + ca.sum2(gains * error)
 
 
+def observer_compensation(robot: RobotModel, q_d, theta_d, estimate):
+    """The disturbance observer's correction (one definition for the simulator and the multi-model
+    OCP): the springs are asked for ``-estimate`` [Nm, link side] more. Returns the motor set-point
+    moved by the exact inverse spring (eq 13) and the torque added to the feed-forward (CasADi):
+    ``extra = -(I + P^T)^-1 estimate``, ``theta_d + k^-1(k(delta_d) + extra) - delta_d``."""
+    coupling = ca.DM(robot.coupling)
+    extra = -ca.solve(ca.DM.eye(robot.n) + coupling.T, estimate)
+    deflection = theta_d - q_d - coupling @ q_d
+    spring = robot.symbolic.spring_torque(deflection)
+    return theta_d + robot.symbolic.spring_deflection(spring + extra) - deflection, extra
+
+
 def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weights: LqrWeights,
                   motor_only: bool, every: int) -> np.ndarray:
     """LQR gains on the errors of (integral of q, q, dq, theta, dtheta) along the reference,

@@ -19,7 +19,7 @@ from biorob_ocp.model import RobotModel
 from biorob_ocp.files import PlannedMotion
 from biorob_ocp.symbolic import rk4
 
-from .controller import ControlReference, control_reference, feedback_torque
+from .controller import ControlReference, control_reference, feedback_torque, observer_compensation
 from .scenarios import external_torque, plant_factors
 
 
@@ -32,16 +32,21 @@ def _coriolis_transpose(robot: RobotModel) -> ca.Function:
     return ca.Function("coriolis_transpose", [q, dq, payload], [value])
 
 
+SETPOINTS = 10   # the controller's tracked values per joint: q, dq, theta, dtheta, feed-forward, 5 gains
+
+
 @lru_cache(maxsize=16)
 def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: float, observer: bool = False,
                      plant: RobotModel | None = None) -> ca.Function:
-    """``(s, p) -> (s_next, y)`` for one control period of the controller on ``robot`` and the
+    """``(s, r, p) -> (s_next, y)`` for one control period of the controller on ``robot`` and the
     plant ``plant`` (default: ``robot``) times its factors.
 
     s = (x (4n), measured q and theta of the previous period (2n), integral of the q error (n),
     the momentum observer's integral (n));
-    p = (q_d, dq_d, theta_d, dtheta_d, feed-forward, gains (5n), tau_ext, plant payload, noise (2n),
-    planned payload, observer gain [1/s], plant factors (2n + 2, :func:`~.scenarios.plant_factors`));
+    r = what the controller tracks, the same for every plant (:attr:`Tracking.setpoints`): (q_d,
+    dq_d, theta_d, dtheta_d, feed-forward, gains (5n), planned payload);
+    p = the run's: (tau_ext, plant payload, noise (2n), observer gain [1/s], plant factors (2n + 2,
+    :func:`~.scenarios.plant_factors`));
     y = (applied torque, commanded torque, estimated link disturbance, the drive's torque (after
     saturation, nominal motor constant), the encoder readings of q and theta (2n)).
 
@@ -58,14 +63,13 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
     """
     n = robot.n
     sym = robot.symbolic
-    s = ca.SX.sym("s", 8 * n)
-    p = ca.SX.sym("p", 13 * n + 3 + 2 * n + 2)
+    s, r, p = ca.SX.sym("s", 8 * n), ca.SX.sym("r", SETPOINTS * n + 1), ca.SX.sym("p", 5 * n + 4)
     x, previous, integral, momentum_integral = s[:4 * n], s[4 * n:6 * n], s[6 * n:7 * n], s[7 * n:]
-    q_d, dq_d, th_d, dth_d, ff = (p[i * n:(i + 1) * n] for i in range(5))
-    gains = ca.reshape(p[5 * n:10 * n], n, 5)           # row j: joint j's gains (column-major)
-    tau_ext, payload, noise = p[10 * n:11 * n], p[11 * n], p[11 * n + 1:13 * n + 1]
-    planned_payload, observer_gain = p[13 * n + 1], p[13 * n + 2]
-    factors, motor_constant = p[13 * n + 3:15 * n + 4], p[15 * n + 4]
+    q_d, dq_d, th_d, dth_d, ff = (r[i * n:(i + 1) * n] for i in range(5))
+    gains = ca.reshape(r[5 * n:10 * n], n, 5)           # row j: joint j's gains (column-major)
+    planned_payload = r[10 * n]
+    tau_ext, payload, noise, observer_gain = p[:n], p[n], p[n + 1:3 * n + 1], p[3 * n + 1]
+    factors, motor_constant = p[3 * n + 2:5 * n + 3], p[5 * n + 3]
 
     measured = ca.vertcat(x[:n], x[2 * n:3 * n]) + noise
     if resolution > 0:
@@ -82,10 +86,7 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
         momentum_rate = (tau_spring + coupling.T @ tau_spring - sym.gravity(q_m, planned_payload)
                          - ca.DM(robot.joint_friction) * dq_m + coriolis_t + disturbance)
         momentum_integral = momentum_integral + dt * momentum_rate
-        # the springs take -tau_d more: tau_e,d + d_tau_e, through the exact inverse spring
-        spring_d = sym.spring_torque(th_d - q_d - coupling @ q_d)
-        extra = -ca.solve(ca.DM.eye(n) + coupling.T, disturbance)
-        th_d = th_d + sym.spring_deflection(spring_d + extra) - sym.spring_deflection(spring_d)
+        th_d, extra = observer_compensation(robot, q_d, th_d, disturbance)
         ff = ff + extra
     error = ca.horzcat(integral, q_d - q_m, dq_d - dq_m, th_d - measured[n:], dth_d - rates[n:])
     command = feedback_torque(ff, gains, error)
@@ -97,9 +98,9 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
 
     plant_ode = (plant or robot).symbolic.plant_ode
     x = rk4(lambda state: plant_ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
-    return ca.Function("closed_loop_step", [s, p], [ca.vertcat(x, measured, integral, momentum_integral),
-                                                    ca.vertcat(applied, command, disturbance, delivered, measured)],
-                       ["s", "p"], ["s_next", "y"])
+    return ca.Function("closed_loop_step", [s, r, p], [ca.vertcat(x, measured, integral, momentum_integral),
+                                                       ca.vertcat(applied, command, disturbance, delivered, measured)],
+                       ["s", "r", "p"], ["s_next", "y"])
 
 
 @dataclass(frozen=True)
@@ -181,13 +182,17 @@ class Tracking:
 
     motion: PlannedMotion
     reference: ControlReference
+    setpoints: np.ndarray    # (N, 10n + 1): the closed loop's ``r`` at each step (:func:`closed_loop_step`)
 
 
 def tracking(robot: RobotModel, motion: PlannedMotion, settings) -> Tracking:
     """The controller's set-up for ``motion`` (eq 15 map, gain schedule): done once per plan, then
     shared by every plant it is simulated on."""
     on_grid = extend_with_hold(motion, settings.hold_time, 1.0 / settings.rate_hz)
-    return Tracking(on_grid, control_reference(robot, on_grid, settings))
+    ref = control_reference(robot, on_grid, settings)
+    setpoints = np.column_stack([ref.q, ref.dq, ref.theta, ref.dtheta, ref.feedforward,
+                                 ref.gains.transpose(0, 2, 1).reshape(len(ref.q), -1), on_grid.payload])
+    return Tracking(on_grid, ref, setpoints)
 
 
 def simulate(robot: RobotModel, motion: PlannedMotion | Tracking, settings, scenario, divergence_margin: float = 0.5,
@@ -211,13 +216,11 @@ def simulate(robot: RobotModel, motion: PlannedMotion | Tracking, settings, scen
     noise_std = np.hypot(settings.noise_std, scenario.encoder_noise_rad)
     noise = rng.normal(0.0, noise_std, (steps, 2 * n)) if noise_std > 0 else np.zeros((steps, 2 * n))
     observer_gain = 2 * np.pi * settings.observer_hz
-    params = np.column_stack([reference.q, reference.dq, reference.theta, reference.dtheta, reference.feedforward,
-                              reference.gains.transpose(0, 2, 1).reshape(steps, -1), tau_ext, payload, noise,
-                              motion.payload, np.full(steps, observer_gain), np.tile(factors, (steps, 1))])
+    run = np.column_stack([tau_ext, payload, noise, np.full(steps, observer_gain), np.tile(factors, (steps, 1))])
     s0 = held_start(robot, plant, reference, motion.payload[0], payload[0], factors, observer_gain)
     step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0,
                             None if plant is robot else plant)
-    states, outputs = rollout(step, s0, params)
+    states, outputs = rollout(step, s0, prepared.setpoints, run)
     x = states[:, :4 * n]
     stop, why = _divergence(robot, x, divergence_margin)
     keep = slice(0, stop)
@@ -235,26 +238,37 @@ def _chunk_rollout(step: ca.Function) -> ca.Function:
     return compiled(step.mapaccum("rollout", CHUNK), ("-O3", "-march=native"))
 
 
-def rollout(step: ca.Function, s0: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Apply ``step`` along the rows of ``params``; returns the state at each step's start (N, ns)
-    and the outputs (N, ny). Rolled out in chunks of a cached ``mapaccum``."""
-    steps = params.shape[0]
-    chunks = -(-steps // CHUNK)
-    padded = np.ascontiguousarray(np.vstack([params, np.repeat(params[-1:], chunks * CHUNK - steps, axis=0)]))
-    states = np.empty((chunks * CHUNK + 1, s0.size))
-    outputs = np.empty((chunks * CHUNK, _chunk_rollout(step).size1_out(1)))
+def rollout(step: ca.Function, s0: np.ndarray, *inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Apply ``step`` along the rows of its ``inputs`` (after the state, each (N, size)); returns
+    the state at each step's start (N, ns) and the outputs (N, ny). Rolled out in chunks of a
+    cached ``mapaccum``, the inputs read in place (the last chunk from a padded copy)."""
+    steps = inputs[0].shape[0]
+    inputs = [np.ascontiguousarray(a, dtype=float) for a in inputs]
+    chunk_rollout = _chunk_rollout(step)
+    states = np.empty((steps + 1, s0.size))
+    outputs = np.empty((steps, chunk_rollout.size1_out(1)))
     states[0] = s0
     # zero-copy evaluation: a column-major (rows x CHUNK) CasADi matrix is a C-order (CHUNK, rows) array
-    buffer, evaluate = _chunk_rollout(step).buffer()
-    for c in range(chunks):
-        rows = slice(c * CHUNK, (c + 1) * CHUNK)
-        start = np.array(states[c * CHUNK])
+    buffer, evaluate = chunk_rollout.buffer()
+    for first in range(0, steps, CHUNK):
+        rows = slice(first, first + CHUNK)
+        start = np.array(states[first])
         buffer.set_arg(0, memoryview(start))
-        buffer.set_arg(1, memoryview(padded[rows]))
-        buffer.set_res(0, memoryview(states[c * CHUNK + 1:(c + 1) * CHUNK + 1]))
-        buffer.set_res(1, memoryview(outputs[rows]))
+        if first + CHUNK <= steps:
+            chunk_inputs, chunk_states, chunk_outputs = [a[rows] for a in inputs], states[first + 1:][:CHUNK], outputs[rows]
+        else:   # the last rows, padded by repeating the last one
+            pad = first + CHUNK - steps
+            chunk_inputs = [np.vstack([a[rows], np.repeat(a[-1:], pad, axis=0)]) for a in inputs]
+            chunk_states, chunk_outputs = np.empty((CHUNK, s0.size)), np.empty((CHUNK, outputs.shape[1]))
+        for i, a in enumerate(chunk_inputs, start=1):
+            buffer.set_arg(i, memoryview(a))
+        buffer.set_res(0, memoryview(chunk_states))
+        buffer.set_res(1, memoryview(chunk_outputs))
         evaluate()
-    return states[:steps], outputs[:steps]
+        if first + CHUNK > steps:
+            states[first + 1:] = chunk_states[:steps - first]
+            outputs[first:] = chunk_outputs[:steps - first]
+    return states[:steps], outputs
 
 
 def _divergence(robot: RobotModel, x: np.ndarray, margin: float) -> tuple[int, str]:

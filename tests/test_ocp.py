@@ -137,6 +137,24 @@ def test_warm_start_from_a_moved_place_point(task, optimal, tmp_path):
 
 
 
+def test_moves_solved_side_by_side_on_a_dask_cluster_equal_the_serial_solve(task, optimal):
+    """The moves are independent NLPs: on a local cluster's workers (2 processes) they give the
+    serial solve's plan exactly, and the solves did run there."""
+    from dask.distributed import get_task_stream
+
+    from biorob_ocp.cluster import Cluster
+    from biorob_ocp.ocp.moves import solve_problem
+
+    problem = problem_for(task)
+    serial = solve_problem(problem, None, None, optimal.solution)
+    with Cluster(None) as cluster, get_task_stream(cluster.client) as stream:
+        parallel = solve_problem(problem, None, None, optimal.solution, cluster=cluster)
+    assert sum("_solve_move" in record["key"] for record in stream.data) == 3    # one per move
+    assert parallel.iterations == serial.iterations
+    np.testing.assert_array_equal(parallel.trajectory.q, serial.trajectory.q)
+    np.testing.assert_array_equal(parallel.motor.tau_m, serial.motor.tau_m)
+
+
 def test_a_stretched_plan_keeps_its_path_holds_and_rests(task, optimal):
     """The robust solve's first guess: the moves 1.5x slower along the same path, the grasp and
     release holds as long as before, and the motor reference of eqs 13-14 at the static equilibrium

@@ -1,6 +1,8 @@
 """The multi-model OCP (``--method robust``): its model plants under the controller, its rests,
 its refusals, and a robust plan judged on plants it never saw."""
 
+import socket
+
 import numpy as np
 import pytest
 import yaml
@@ -15,7 +17,7 @@ from biorob_ocp.robustness import sample_plants
 from biorob_ocp.task import load_task
 from biorob_ocp.sim.simulator import simulate, tracking
 from biorob_ocp.verification import verify_on_plant
-from conftest import ROOT, one_error_line, run_cli_on_variant
+from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
 
 P2P = ROOT / "configs" / "point_to_point.yaml"
 HEAVY_SOFT = ScenarioConfig(payload_factor=1.2, link_mass_factor={1: 1.1, 2: 0.9, 3: 1.1, 4: 1.0},
@@ -253,6 +255,20 @@ def test_bad_robust_settings_are_refused_in_one_line(tmp_path, extra, field):
     result, path = run_cli_on_variant(p2p_variant(extra), tmp_path.name, "plan", "--method", "robust", "--out",
                                       tmp_path / "out")
     assert one_error_line(result).startswith(f"error: {path}: {field}: ")
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_unreachable_scheduler_for_the_moves_is_exit_2_before_any_solve(tmp_path):
+    """The default task has three moves, solved side by side on ``optimal.robust.scheduler``."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    raw = yaml.safe_load(TASK.read_text())
+    raw.setdefault("optimal", {})["robust"] = {"scheduler": address}
+    text = yaml.safe_dump(raw)
+    result, path = run_cli_on_variant(text, tmp_path.name, "plan", "--method", "robust", "--out", tmp_path / "out")
+    line = one_error_line(result)
+    assert line.startswith(f"error: {path}: optimal.robust.scheduler: ") and address in line
     assert not (tmp_path / "out").exists()
 
 

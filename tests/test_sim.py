@@ -15,7 +15,7 @@ from biorob_ocp.sim.simulator import rollout
 from conftest import TASK, random_state, run_cli
 
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
-N_PARAMS = 65   # the step's parameters; the last 10 are the plant factors (1: the model itself)
+SETPOINT_COLUMNS, RUN_COLUMNS = 41, 24   # the step's inputs r and p; p ends with the 10 plant factors
 # the paper's controller: eq 15, gravity compensation, no integral, no disturbance observer
 PAPER = {"setpoint": "steady-state", "feedforward": False, "observer_hz": 0.0, "lqr": {"integral": 0.0}}
 
@@ -43,9 +43,10 @@ def test_energy_conserved_with_controller_and_friction_off(robot, rng):
     step = closed_loop_step(free, 1e-3, 4, 0.0)
     x0 = random_state(free, rng)
     s0 = np.concatenate([x0, x0[:4], x0[8:12], np.zeros(8)])
-    params = np.zeros((2000, N_PARAMS))  # no gains, no feed-forward, no external torque
-    params[:, -10:] = 1.0
-    states, outputs = rollout(step, s0, params)
+    setpoints = np.zeros((2000, SETPOINT_COLUMNS))  # no gains, no feed-forward
+    run = np.zeros((2000, RUN_COLUMNS))             # no external torque, no noise
+    run[:, -10:] = 1.0                              # the plant factors: the model itself
+    states, outputs = rollout(step, s0, setpoints, run)
     assert np.all(outputs[:, :16] == 0.0)  # torques (applied, commanded, the drive's) and disturbance
     np.testing.assert_array_equal(outputs[:, 16:], np.hstack([states[:, :4], states[:, 8:12]]))  # ideal encoders
     energy = np.array([free.energy(x) for x in states[::20, :16]])

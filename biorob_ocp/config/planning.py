@@ -64,6 +64,9 @@ class RobustSettings(Strict):
                          "the drive margin; 0: off")
     rest_tolerance: Positive = Field(1e-3, description="each model plant ends its moves this close to its rest "
                                                        "[rad], and ten times this [rad/s] in its rates")
+    scheduler: str | None = Field(None, description="where the moves of a gain round are solved side by side (they "
+                                  "are independent): a Dask scheduler address, 'serial' (one after the other, here), "
+                                  "or unset: a local Dask cluster, one worker per core")
 
 
 class OptimalSettings(Strict):

@@ -176,7 +176,7 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
     plant's motor torque [Nm]. Not modelled: the drive's saturation and the integral's anti-windup
     (the plan keeps a margin to them), the encoders' sampling.
     """
-    from ..sim.controller import feedback_torque
+    from ..sim.controller import feedback_torque, observer_compensation
 
     n, sym, plant = robot.n, robot.symbolic, plant or robot
     x_ref, x, a, u = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("a", n), ca.SX.sym("u", n)
@@ -190,9 +190,7 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
     coupled_t = ca.DM.eye(n) + coupling.T
     joint_friction, motor_inertia, motor_damping = (ca.DM(v) for v in (plant.joint_friction, plant.motor_inertia,
                                                                        plant.motor_damping))
-    extra = -ca.solve(coupled_t, estimate)
-    spring_d = sym.spring_torque(th_d - q_d - coupling @ q_d)
-    th_d = th_d + sym.spring_deflection(spring_d + extra) - sym.spring_deflection(spring_d)
+    th_d, extra = observer_compensation(robot, q_d, th_d, estimate)
     error = ca.horzcat(integral, q_d - q, dq_d - dq, th_d - th, dth_d - dth)
     applied = motor_constant * feedback_torque(u + extra, gains, error)
     nominal_spring = sym.spring_torque(th - q - coupling @ q)

@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ..cluster import Cluster
 from ..errors import InfeasibleError
 from ..inverse import MotorReference, motor_reference
 from ..model import RobotModel
@@ -111,11 +112,16 @@ def transcription(task: Task, move: Move, guess_durations: list[float], models: 
     return Transcription(task.robot, tuple(phases), cfg.substeps, models, model_substeps)
 
 
+def move_transcription(problem: Problem, move: Move, guess_durations: list[float]) -> Transcription:
+    """The transcription of one move of ``problem`` (its model plants included)."""
+    return transcription(problem.task, move, guess_durations, problem.models, problem.model_substeps(guess_durations))
+
+
 def build_ocp(problem: Problem, move: Move, guess_durations: list[float]) -> OCP:
     """One move's OCP: drive limits (with the planning margin), the problem's path constraints,
     the default box bounds between the move's rests, the problem's objective."""
     task = problem.task
-    tr = transcription(task, move, guess_durations, problem.models, problem.model_substeps(guess_durations))
+    tr = move_transcription(problem, move, guess_durations)
     drive = task.robot.drive_limits(task.config.optimal.drive_margin)
     ocp = OCP(tr, drive_constraints(tr, drive) + problem.path_constraints(move, tr),
               Bounds.default(tr, drive, move.x_start, move.x_end), problem.objective(move))
@@ -265,23 +271,37 @@ def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTraje
 
 
 # ----------------------------------------------------------------------------- solving
+def _solve_move(problem: Problem, move: Move, durations: list[float], start: np.ndarray, multipliers
+                ) -> tuple[Solution, float]:
+    """One move's OCP (as :func:`build_ocp` builds it) solved from ``start`` with the task's
+    solver: the solution and its re-integration error [rad] (:func:`guarded`). Runs where a
+    :class:`~biorob_ocp.cluster.Cluster` sends it, the OCP built there again."""
+    cfg = problem.task.config.optimal
+    ocp = build_ocp(problem, move, durations)
+    options = SolverOptions(cfg.max_iterations, cfg.tolerance)
+    return guarded(ocp.transcription, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
+
+
 def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: MotorReference | None,
-                  warm_start: OptimalPlan | None = None, guess_lag: float | None = None) -> OptimalPlan:
+                  warm_start: OptimalPlan | None = None, guess_lag: float | None = None,
+                  cluster: Cluster | None = None) -> OptimalPlan:
     """Solve every move of ``problem`` with the task's solver and sample the result on a
     <= sample_time grid.
 
     ``guess`` (with its motor reference) seeds each move, its segments ending ``guess_lag`` [s]
     before its visits (default: the retiming filters' lag); ``warm_start``, a previous plan of the
     same schedule (e.g. a moved place point), seeds it with its primal-dual point instead, and
-    without a ``guess`` its transcriptions are built on the warm start's durations.
+    without a ``guess`` its transcriptions are built on the warm start's durations. The moves are
+    independent NLPs: with a ``cluster`` (:class:`~biorob_ocp.cluster.Cluster` with a client) they
+    are solved side by side on its workers, the largest first; the result is the same.
 
     Raises
     ------
-    OptimalControlFailure  a move is not solved to optimality (or inaccurately).
+    OptimalControlFailure  a move is not solved to optimality (or inaccurately): the first such
+                           move of the schedule.
     """
     task = problem.task
-    cfg, robot, dt = task.config.optimal, task.robot, task.config.sample_time
-    options = SolverOptions(cfg.max_iterations, cfg.tolerance)
+    robot, dt = task.robot, task.config.sample_time
     schedule = problem.schedule()
     moves = [item for item in schedule if isinstance(item, Move)]
     if guess is None:
@@ -289,36 +309,47 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     else:
         lag = sum(task.config.retiming.time_constants) if guess_lag is None else guess_lag
         windows = iter(phase_windows(schedule, guess, lag, dt))
-    built_on = []
-    solutions, pieces, visits = [], [], [task.first_visit()]
-    clock, accuracy, carried = 0.0, 0.0, moves[0].payload
+    jobs = []   # (move, durations, transcription, start, multipliers)
+    for index, item in enumerate(moves):
+        if guess is None:
+            move_durations = list(next(durations))
+        else:
+            move_windows = [next(windows) for _ in item.segments]
+            move_durations = [t1 - t0 for t0, t1 in move_windows]
+        tr = move_transcription(problem, item, move_durations)
+        if warm_start is not None:
+            previous = warm_start.solutions[index]
+            start, multipliers = tr.pack(previous.values), previous.multipliers
+        else:
+            nominal = guess_from_trajectory(tr, guess, guess_motor, move_windows)
+            start = tr.pack(dataclasses.replace(nominal, models=problem.model_guess(tr, item, nominal)))
+            multipliers = None
+        jobs.append((item, move_durations, tr, start, multipliers))
+    def checked(number: int, result: tuple[Solution, float]) -> tuple[Solution, float]:
+        sol = result[0]
+        if sol.status is not SolveStatus.OPTIMAL:
+            raise OptimalControlFailure(sol.status, sol.worst_constraint, sol.worst_violation, number, len(moves))
+        return result
+
+    if cluster is not None and cluster.client is not None and len(jobs) > 1:
+        shared = cluster.client.scatter(problem, broadcast=True)
+        order = sorted(range(len(jobs)), key=lambda i: -jobs[i][3].size)
+        futures = {i: cluster.client.submit(_solve_move, shared, jobs[i][0], jobs[i][1], jobs[i][3], jobs[i][4],
+                                            pure=False) for i in order}
+        results = [checked(i + 1, futures[i].result()) for i in range(len(jobs))]
+    else:
+        results = [checked(number, _solve_move(problem, item, d, start, multipliers))
+                   for number, (item, d, _, start, multipliers) in enumerate(jobs, start=1)]
+    solutions = [sol for sol, _ in results]
+    pieces, visits, solved = [], [task.first_visit()], iter(zip(jobs, solutions))
+    clock, carried = 0.0, moves[0].payload
     for item in schedule:
         if isinstance(item, Hold):
             t, x, u, payload = sample_hold(robot, item, clock, dt)
             pieces.append((t, x, u, payload))
             clock += t.size * dt
             continue
-        if guess is None:
-            move_durations = list(next(durations))
-        else:
-            move_windows = [next(windows) for _ in item.segments]
-            move_durations = [t1 - t0 for t0, t1 in move_windows]
-        built_on.append(tuple(move_durations))
-        ocp = build_ocp(problem, item, move_durations)
-        tr = ocp.transcription
-        if warm_start is not None:
-            previous = warm_start.solutions[len(solutions)]
-            start, multipliers = tr.pack(previous.values), previous.multipliers
-        else:
-            nominal = guess_from_trajectory(tr, guess, guess_motor, move_windows)
-            start = tr.pack(dataclasses.replace(nominal, models=problem.model_guess(tr, item, nominal)))
-            multipliers = None
-        sol, error = guarded(tr, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
-        solutions.append(sol)
-        if sol.status is not SolveStatus.OPTIMAL:
-            raise OptimalControlFailure(sol.status, sol.worst_constraint, sol.worst_violation, len(solutions),
-                                        len(moves))
-        accuracy = max(accuracy, error)
+        (_, _, tr, _, _), sol = next(solved)
         pieces.append(sample_solution(tr, sol, clock, dt))
         for i, seg in enumerate(item.segments):
             clock += sol.T[i]
@@ -332,8 +363,8 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     trajectory, motor = _trajectory(robot, t, x, u, payload, tuple(visits))
     return OptimalPlan(tuple(solutions), trajectory, motor, sum(s.iterations for s in solutions),
                        sum(s.solve_time_s for s in solutions), sum(s.build_time_s for s in solutions),
-                       sum(s.objective for s in solutions), sum(s.values.U.shape[1] for s in solutions), accuracy,
-                       tuple(built_on))
+                       sum(s.objective for s in solutions), sum(s.values.U.shape[1] for s in solutions),
+                       max(error for _, error in results), tuple(tuple(job[1]) for job in jobs))
 
 
 def check_solver(task: Task, robust: bool = False) -> None:

@@ -1,0 +1,45 @@
+"""Where independent jobs run: a Dask cluster (an embedded ``LocalCluster`` by default, or the
+scheduler at an address), or this process."""
+
+from __future__ import annotations
+
+import os
+
+from .errors import ConfigError
+
+SERIAL = "serial"
+
+
+class Cluster:
+    """A Dask client for as long as the ``with`` block: ``scheduler`` ``None`` (an embedded
+    ``LocalCluster``, one single-threaded worker process per core), a Dask scheduler address, or
+    ``"serial"`` (no client: this process). ``source``: the (file, field) that gave the address,
+    named in the error when nothing answers there."""
+
+    def __init__(self, scheduler: str | None = None, source: tuple[str, str] = ("--scheduler", "scheduler")):
+        self.scheduler, self.source = scheduler, source
+        self.client = self.cluster = None
+
+    def __enter__(self) -> Cluster:
+        if self.scheduler == SERIAL:
+            return self
+        from dask.distributed import Client, LocalCluster
+
+        if self.scheduler is None:
+            self.cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                        dashboard_address=":0", silence_logs=50)
+            self.client = Client(self.cluster)
+            return self
+        try:
+            self.client = Client(self.scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(*self.source, f"no Dask scheduler answers at {self.scheduler} "
+                              f"({type(exc).__name__})", "start one (dask scheduler; dask worker ADDRESS) or leave "
+                              "it out for a local cluster") from None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
