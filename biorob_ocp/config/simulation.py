@@ -85,8 +85,8 @@ class SimulationSettings(Strict):
     scenario: str = "nominal"
     rate_hz: Positive = 1000.0
     substeps: Annotated[int, Field(ge=1, le=50, description="RK4 steps per control period; at the default 1 kHz "
-                        "one resolves the BioRob's fastest spring mode (43 rad/s) to a tip error of 1.5e-11 m "
-                        "against 16 (measured)")] = 1
+                        "one resolves the BioRob's fastest spring mode (43 rad/s): the tip within 1.5e-11 m of 16 "
+                        "steps (2.3e-9 m under torque pulses; measured)")] = 1
     setpoint: Literal["steady-state", "full"] = "full"
     feedforward: bool = True
     controller: Literal["full-state", "motor-only"] = "full-state"
