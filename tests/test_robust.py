@@ -1,6 +1,7 @@
 """The multi-model OCP (``--method robust``): its model plants under the controller, its rests,
 its refusals, and a robust plan judged on plants it never saw."""
 
+import dataclasses
 import socket
 
 import numpy as np
@@ -256,6 +257,26 @@ def test_bad_robust_settings_are_refused_in_one_line(tmp_path, extra, field):
                                       tmp_path / "out")
     assert one_error_line(result).startswith(f"error: {path}: {field}: ")
     assert not (tmp_path / "out").exists()
+
+
+def test_the_moves_of_a_multi_model_problem_build_and_solve_alike_on_dask_workers():
+    """The default task's three moves with model plants, their gains and drive back-off along the
+    nominal optimum, three IPOPT iterations each: built again and solved on a local cluster's
+    workers, they stop where the serial solve stops."""
+    from biorob_ocp.cluster import Cluster
+    from biorob_ocp.ocp.moves import OptimalControlFailure, solve_problem
+
+    task = load_task(TASK).variant(optimal={"robust": {"models": 3, "selection": "random"}})
+    guess = plan(task, Method.RUCKIG)
+    nominal = solve_problem(problem_for(task), guess.trajectory, guess.motor)
+    problem = dataclasses.replace(MultiModel.of(problem_for(task)).along(nominal),
+                                  task=task.variant(optimal={"max_iterations": 3}))
+    failures = []
+    for scheduler in ("serial", None):
+        with Cluster(scheduler) as cluster, pytest.raises(OptimalControlFailure) as failure:
+            solve_problem(problem, guess.trajectory, guess.motor, cluster=cluster)
+        failures.append(str(failure.value))
+    assert failures[0] == failures[1] and "max_iterations in move 1 of 3" in failures[0], failures
 
 
 def test_an_unreachable_scheduler_for_the_moves_is_exit_2_before_any_solve(tmp_path):

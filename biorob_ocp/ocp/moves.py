@@ -271,12 +271,14 @@ def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTraje
 
 
 # ----------------------------------------------------------------------------- solving
-def _solve_move(problem: Problem, move: Move, durations: list[float], start: np.ndarray, multipliers
+def _solve_move(problem: Problem, index: int, durations: list[float], start: np.ndarray, multipliers
                 ) -> tuple[Solution, float]:
-    """One move's OCP (as :func:`build_ocp` builds it) solved from ``start`` with the task's
-    solver: the solution and its re-integration error [rad] (:func:`guarded`). Runs where a
-    :class:`~biorob_ocp.cluster.Cluster` sends it, the OCP built there again."""
+    """The OCP of the ``index``-th move of ``problem``'s schedule (as :func:`build_ocp` builds it)
+    solved from ``start`` with the task's solver: the solution and its re-integration error [rad]
+    (:func:`guarded`). Runs where a :class:`~biorob_ocp.cluster.Cluster` sends it, the OCP built
+    there again (on that process's own schedule: a problem finds its moves by identity)."""
     cfg = problem.task.config.optimal
+    move = [item for item in problem.schedule() if isinstance(item, Move)][index]
     ocp = build_ocp(problem, move, durations)
     options = SolverOptions(cfg.max_iterations, cfg.tolerance)
     return guarded(ocp.transcription, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
@@ -334,12 +336,12 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     if cluster is not None and cluster.client is not None and len(jobs) > 1:
         shared = cluster.client.scatter(problem, broadcast=True)
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i][3].size)
-        futures = {i: cluster.client.submit(_solve_move, shared, jobs[i][0], jobs[i][1], jobs[i][3], jobs[i][4],
-                                            pure=False) for i in order}
+        futures = {i: cluster.client.submit(_solve_move, shared, i, jobs[i][1], jobs[i][3], jobs[i][4], pure=False)
+                   for i in order}
         results = [checked(i + 1, futures[i].result()) for i in range(len(jobs))]
     else:
-        results = [checked(number, _solve_move(problem, item, d, start, multipliers))
-                   for number, (item, d, _, start, multipliers) in enumerate(jobs, start=1)]
+        results = [checked(i + 1, _solve_move(problem, i, d, start, multipliers))
+                   for i, (_, d, _, start, multipliers) in enumerate(jobs)]
     solutions = [sol for sol, _ in results]
     pieces, visits, solved = [], [task.first_visit()], iter(zip(jobs, solutions))
     clock, carried = 0.0, moves[0].payload
