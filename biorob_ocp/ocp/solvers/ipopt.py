@@ -35,10 +35,11 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
                 "ipopt.sb": "yes", "print_time": False,
                 # MUMPS scaling costs more than it helps on these KKT systems (measured 3x)
                 "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
-                # the fill-reducing ordering, measured: QAMD (6) solves the 200-interval move 2.5x
-                # faster than MUMPS's own choice (7), and the 70-interval moves as fast; with model
-                # plants (robust) QAMD is 6x slower per iteration and MUMPS's choice the fastest
-                "ipopt.mumps_pivot_order": 7 if problem.groups else 6}
+                # the fill-reducing ordering, measured: AMD (0) and QAMD (6) solve the 200-interval
+                # move 2.5x faster than MUMPS's own choice (7); on the default task's moves AMD is
+                # 1.15x (cold) and 1.3x (warm re-plan) faster than QAMD; with model plants (robust)
+                # AMD and QAMD are 2x slower per iteration and MUMPS's choice the fastest (PORD as fast)
+                "ipopt.mumps_pivot_order": 7 if problem.groups else 0}
     if options.compiled_derivatives:
         settings.update({"jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag})
     if multipliers is not None:
