@@ -271,7 +271,18 @@ def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTraje
 
 
 # ----------------------------------------------------------------------------- solving
-def _solve_move(problem: Problem, index: int, durations: list[float], start: np.ndarray, multipliers
+@dataclass(frozen=True)
+class _MoveStart:
+    """A move ready to solve: its phase durations [s] (what its OCP is built on), transcription,
+    start in that layout and multipliers (a warm start's, else None)."""
+
+    durations: tuple[float, ...]
+    transcription: Transcription
+    start: np.ndarray
+    multipliers: tuple[np.ndarray, np.ndarray] | None
+
+
+def _solve_move(problem: Problem, index: int, durations: tuple[float, ...], start: np.ndarray, multipliers
                 ) -> tuple[Solution, float]:
     """The OCP of the ``index``-th move of ``problem``'s schedule (as :func:`build_ocp` builds it)
     solved from ``start`` with the task's solver: the solution and its re-integration error [rad]
@@ -279,7 +290,7 @@ def _solve_move(problem: Problem, index: int, durations: list[float], start: np.
     there again (on that process's own schedule: a problem finds its moves by identity)."""
     cfg = problem.task.config.optimal
     move = [item for item in problem.schedule() if isinstance(item, Move)][index]
-    ocp = build_ocp(problem, move, durations)
+    ocp = build_ocp(problem, move, list(durations))
     options = SolverOptions(cfg.max_iterations, cfg.tolerance)
     return guarded(ocp.transcription, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
 
@@ -311,7 +322,7 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     else:
         lag = sum(task.config.retiming.time_constants) if guess_lag is None else guess_lag
         windows = iter(phase_windows(schedule, guess, lag, dt))
-    jobs = []   # (move, durations, transcription, start, multipliers)
+    jobs: list[_MoveStart] = []
     for index, item in enumerate(moves):
         if guess is None:
             move_durations = list(next(durations))
@@ -326,7 +337,8 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
             nominal = guess_from_trajectory(tr, guess, guess_motor, move_windows)
             start = tr.pack(dataclasses.replace(nominal, models=problem.model_guess(tr, item, nominal)))
             multipliers = None
-        jobs.append((item, move_durations, tr, start, multipliers))
+        jobs.append(_MoveStart(tuple(move_durations), tr, start, multipliers))
+
     def checked(number: int, result: tuple[Solution, float]) -> tuple[Solution, float]:
         sol = result[0]
         if sol.status is not SolveStatus.OPTIMAL:
@@ -335,13 +347,13 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
 
     if cluster is not None and cluster.client is not None and len(jobs) > 1:
         shared = cluster.client.scatter(problem, broadcast=True)
-        order = sorted(range(len(jobs)), key=lambda i: -jobs[i][3].size)
-        futures = {i: cluster.client.submit(_solve_move, shared, i, jobs[i][1], jobs[i][3], jobs[i][4], pure=False)
-                   for i in order}
+        order = sorted(range(len(jobs)), key=lambda i: -jobs[i].start.size)
+        futures = {i: cluster.client.submit(_solve_move, shared, i, jobs[i].durations, jobs[i].start,
+                                            jobs[i].multipliers, pure=False) for i in order}
         results = [checked(i + 1, futures[i].result()) for i in range(len(jobs))]
     else:
-        results = [checked(i + 1, _solve_move(problem, i, d, start, multipliers))
-                   for i, (_, d, _, start, multipliers) in enumerate(jobs)]
+        results = [checked(i + 1, _solve_move(problem, i, job.durations, job.start, job.multipliers))
+                   for i, job in enumerate(jobs)]
     solutions = [sol for sol, _ in results]
     pieces, visits, solved = [], [task.first_visit()], iter(zip(jobs, solutions))
     clock, carried = 0.0, moves[0].payload
@@ -351,8 +363,8 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
             pieces.append((t, x, u, payload))
             clock += t.size * dt
             continue
-        (_, _, tr, _, _), sol = next(solved)
-        pieces.append(sample_solution(tr, sol, clock, dt))
+        job, sol = next(solved)
+        pieces.append(sample_solution(job.transcription, sol, clock, dt))
         for i, seg in enumerate(item.segments):
             clock += sol.T[i]
             visits.append(Visit(seg.end, clock, task.waypoints[seg.end].position))
@@ -366,7 +378,7 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     return OptimalPlan(tuple(solutions), trajectory, motor, sum(s.iterations for s in solutions),
                        sum(s.solve_time_s for s in solutions), sum(s.build_time_s for s in solutions),
                        sum(s.objective for s in solutions), sum(s.values.U.shape[1] for s in solutions),
-                       max(error for _, error in results), tuple(tuple(job[1]) for job in jobs))
+                       max(error for _, error in results), tuple(job.durations for job in jobs))
 
 
 def check_solver(task: Task, robust: bool = False) -> None:
