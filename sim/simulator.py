@@ -251,23 +251,22 @@ def rollout(step: ca.Function, s0: np.ndarray, *inputs: np.ndarray) -> tuple[np.
     # zero-copy evaluation: a column-major (rows x CHUNK) CasADi matrix is a C-order (CHUNK, rows) array
     buffer, evaluate = chunk_rollout.buffer()
     for first in range(0, steps, CHUNK):
-        rows = slice(first, first + CHUNK)
+        rows, count = slice(first, first + CHUNK), min(CHUNK, steps - first)
         start = np.array(states[first])
         buffer.set_arg(0, memoryview(start))
-        if first + CHUNK <= steps:
+        if count == CHUNK:   # read and written in place
             chunk_inputs, chunk_states, chunk_outputs = [a[rows] for a in inputs], states[first + 1:][:CHUNK], outputs[rows]
-        else:   # the last rows, padded by repeating the last one
-            pad = first + CHUNK - steps
-            chunk_inputs = [np.vstack([a[rows], np.repeat(a[-1:], pad, axis=0)]) for a in inputs]
+        else:                # the last rows, padded by repeating the last one, through scratch arrays
+            chunk_inputs = [np.vstack([a[rows], np.repeat(a[-1:], CHUNK - count, axis=0)]) for a in inputs]
             chunk_states, chunk_outputs = np.empty((CHUNK, s0.size)), np.empty((CHUNK, outputs.shape[1]))
         for i, a in enumerate(chunk_inputs, start=1):
             buffer.set_arg(i, memoryview(a))
         buffer.set_res(0, memoryview(chunk_states))
         buffer.set_res(1, memoryview(chunk_outputs))
         evaluate()
-        if first + CHUNK > steps:
-            states[first + 1:] = chunk_states[:steps - first]
-            outputs[first:] = chunk_outputs[:steps - first]
+        if count < CHUNK:
+            states[first + 1:] = chunk_states[:count]
+            outputs[first:] = chunk_outputs[:count]
     return states[:steps], outputs
 
 
