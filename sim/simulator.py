@@ -23,15 +23,6 @@ from .controller import ControlReference, control_reference, feedback_torque, ob
 from .scenarios import external_torque, plant_factors
 
 
-@lru_cache(maxsize=8)
-def _coriolis_transpose(robot: RobotModel) -> ca.Function:
-    """``(q, dq, payload) -> C(q, dq)^T dq = dM/dt dq - C(q, dq) dq`` [Nm] (the momentum observer's term)."""
-    q, dq, payload = ca.SX.sym("q", robot.n), ca.SX.sym("dq", robot.n), ca.SX.sym("payload")
-    momentum = robot.symbolic.mass_matrix(q, payload) @ dq
-    value = ca.jtimes(momentum, q, dq) - robot.symbolic.coriolis(q, dq, payload)
-    return ca.Function("coriolis_transpose", [q, dq, payload], [value])
-
-
 SETPOINTS = 10   # the controller's tracked values per joint: q, dq, theta, dtheta, feed-forward, 5 gains
 
 
@@ -79,10 +70,9 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
     coupling = ca.DM(robot.coupling)
     disturbance = ca.DM.zeros(n)
     if observer:
-        momentum = sym.mass_matrix(q_m, planned_payload) @ dq_m
+        momentum, coriolis_t = sym.momentum(q_m, dq_m, planned_payload)
         disturbance = observer_gain * (momentum - momentum_integral)
         tau_spring = sym.spring_torque(measured[n:] - q_m - coupling @ q_m)
-        coriolis_t = _coriolis_transpose(robot)(q_m, dq_m, planned_payload)
         momentum_rate = (tau_spring + coupling.T @ tau_spring - sym.gravity(q_m, planned_payload)
                          - ca.DM(robot.joint_friction) * dq_m + coriolis_t + disturbance)
         momentum_integral = momentum_integral + dt * momentum_rate

@@ -28,6 +28,22 @@ def test_symbolic_dynamics_match_pinocchio(robot, rng, payload):
                                    robot.xdot(x, tau_m, tau_ext, payload), rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.parametrize("payload", [0.0, 0.7])
+def test_the_momentum_observer_terms_match_pinocchio(robot, rng, payload):
+    """The kinetic energy's gradients (the simulator's momentum observer) against Pinocchio's
+    CRBA and Christoffel Coriolis matrix: M dq and C^T dq, and 2 T = dq . M dq."""
+    import pinocchio as pin
+    model, data = robot.pin_model(payload)
+    for _ in range(10):
+        x = random_state(robot, rng, spread=2.0)
+        q, dq = x[:4], x[4:8]
+        momentum, coriolis_t = (np.array(v).ravel() for v in robot.symbolic.momentum(q, dq, payload))
+        coriolis = pin.computeCoriolisMatrix(model, data, q, dq)
+        np.testing.assert_allclose(momentum, robot.mass_matrix(q, payload) @ dq, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(coriolis_t, coriolis.T @ dq, rtol=1e-9, atol=1e-12)
+        assert 0.5 * dq @ momentum == pytest.approx(pin.computeKineticEnergy(model, data, q, dq), rel=1e-12)
+
+
 def test_symbolic_springs_match_numeric(robot, rng):
     d = rng.uniform(-0.6, 0.6, 4)
     np.testing.assert_allclose(np.array(robot.symbolic.spring_torque(d)).ravel(), robot.spring_torque(d),
