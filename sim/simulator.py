@@ -264,9 +264,12 @@ def _divergence(robot: RobotModel, x: np.ndarray, margin: float) -> tuple[int, s
     """First step where the state is not finite or a joint is ``margin`` rad past its limit."""
     n = robot.n
     q = x[:, :n]
-    bad_value = ~np.all(np.isfinite(x), axis=1)
+    centre, half_range = (robot.q_upper + robot.q_lower) / 2, (robot.q_upper - robot.q_lower) / 2 + margin
     with np.errstate(invalid="ignore"):
+        if np.isfinite(x).all() and np.max(np.abs(q - centre) / half_range) <= 1.0:
+            return len(x), ""   # the common case, by whole-array reductions (0.15 ms instead of 0.75)
         past = np.any((q < robot.q_lower - margin) | (q > robot.q_upper + margin), axis=1)
+    bad_value = ~np.all(np.isfinite(x), axis=1)
     bad = bad_value | past
     if not bad.any():
         return len(x), ""
