@@ -118,15 +118,42 @@ def test_simulator_verifies_the_plan(task, optimal):
     assert metrics["max_tip_error_mm"] < 5.0
 
 
-def test_warm_start_from_a_moved_place_point(task, optimal, tmp_path):
+@pytest.fixture(scope="module")
+def moved_task(tmp_path_factory):
+    """The default task with its place point moved 3 cm."""
     raw = yaml.safe_load(TASK.read_text())
     raw["place"]["position"] = [0.45, 0.28, 0.05]
-    moved = ROOT / "configs" / f".moved_{tmp_path.name}.yaml"
+    moved = ROOT / "configs" / f".moved_{tmp_path_factory.mktemp('moved').name}.yaml"
     moved.write_text(yaml.safe_dump(raw))
     try:
-        moved_task = load_task(moved)
+        return load_task(moved)
     finally:
         moved.unlink()
+
+
+def test_a_warm_start_is_moved_onto_the_new_waypoints(task, optimal, moved_task):
+    """Each move's previous solution, moved onto the new task: it starts and ends at the new rests,
+    passes the new waypoints at its phase boundaries, and a move whose waypoints stayed keeps its
+    path."""
+    from biorob_ocp.ocp.moves import Move, _moved_to, move_transcription
+
+    problem, n = problem_for(moved_task), task.robot.n
+    moves = [item for item in problem.schedule() if isinstance(item, Move)]
+    for index, move in enumerate(moves):
+        previous = optimal.solution.solutions[index].values
+        tr = move_transcription(problem, move, list(optimal.solution.guess_durations[index]))
+        moved = _moved_to(task.robot, previous, tr, move)
+        np.testing.assert_allclose(moved.X[:, 0], move.x_start, atol=1e-12)
+        np.testing.assert_allclose(moved.X[:, -1], move.x_end, atol=1e-12)
+        for phase, segment in enumerate(move.segments[:-1]):
+            np.testing.assert_allclose(moved.X[:n, tr.phase_nodes(phase)[-1]], segment.samples[-1], atol=1e-12)
+        if index == 0:   # home to pick: nothing moved
+            assert np.abs(moved.X - previous.X).max() < 1e-6
+        else:
+            assert np.abs(moved.X[:n] - previous.X[:n]).max() > 1e-2
+
+
+def test_warm_start_from_a_moved_place_point(task, optimal, moved_task):
     warm = plan(moved_task, Method.OPTIMAL, warm_start=optimal)   # built on the warm start's durations: no guess
     cold = plan(moved_task, Method.OPTIMAL)
     assert warm.status.value == "optimal"

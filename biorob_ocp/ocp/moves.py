@@ -295,6 +295,23 @@ def _solve_move(problem: Problem, index: int, durations: tuple[float, ...], star
     return guarded(ocp.transcription, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
 
 
+def _moved_to(robot: RobotModel, values: Values, tr: Transcription, move: Move) -> Values:
+    """A previous solution of a move moved onto ``move``'s waypoints: at each phase boundary the
+    joint angles shift by where the waypoint moved (the motor angles with them, through the
+    coupling; the rests exactly), linearly in between, so a re-plan starts on its new path."""
+    n = robot.n
+    boundaries = [0] + [tr.phase_nodes(i)[-1] for i in range(len(tr.phases))]
+    shifts = []
+    for j, node in enumerate(boundaries):
+        if j in (0, len(boundaries) - 1):
+            shifts.append((move.x_start if j == 0 else move.x_end) - values.X[:, node])
+        else:
+            dq = move.segments[j - 1].samples[-1] - values.X[:n, node]
+            shifts.append(np.concatenate([dq, np.zeros(n), dq + robot.coupling @ dq, np.zeros(n)]))
+    shift = np.stack([np.interp(np.arange(tr.intervals + 1), boundaries, np.array(shifts)[:, i]) for i in range(4 * n)])
+    return dataclasses.replace(values, X=values.X + shift)
+
+
 def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: MotorReference | None,
                   warm_start: OptimalPlan | None = None, guess_lag: float | None = None,
                   cluster: Cluster | None = None) -> OptimalPlan:
@@ -332,7 +349,7 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
         tr = move_transcription(problem, item, move_durations)
         if warm_start is not None:
             previous = warm_start.solutions[index]
-            start, multipliers = tr.pack(previous.values), previous.multipliers
+            start, multipliers = tr.pack(_moved_to(robot, previous.values, tr, item)), previous.multipliers
         else:
             nominal = guess_from_trajectory(tr, guess, guess_motor, move_windows)
             start = tr.pack(dataclasses.replace(nominal, models=problem.model_guess(tr, item, nominal)))
