@@ -227,6 +227,18 @@ def test_diverging_simulation_is_flagged_with_a_partial_result(tmp_path, robot):
     assert 0 < rows < len(motion.t)
 
 
+def test_the_divergence_check_finds_the_first_bad_step(robot):
+    """The run stops at the first step whose state is not finite or whose joint is past its limit
+    by more than the margin, and a run that stays inside passes whole."""
+    from biorob_ocp.sim.simulator import _divergence
+
+    x = np.tile(np.concatenate([POSE, np.zeros(12)]), (50, 1))
+    assert _divergence(robot, x, 0.5) == (50, "")
+    x[30, 2], x[40:, 5] = robot.q_upper[2] + 0.6, np.nan
+    assert _divergence(robot, x, 0.5)[0] == 30 and "joint 3" in _divergence(robot, x, 0.5)[1]
+    assert _divergence(robot, x, 0.7) == (40, "the state is not finite at step 40")
+
+
 def test_plant_ode_equals_the_aba_of_a_perturbed_robot(robot, rng):
     """Oracle: the simulator's parametrised plant (one compiled step for every sampled plant)
     against Pinocchio's ABA on a robot whose masses, springs and frictions were changed."""
