@@ -22,7 +22,7 @@ from .config import ScenarioConfig, UncertaintySet
 from .errors import ConfigError
 from .files import PlannedMotion, atomic_directory, write_json
 from .names import DEFAULT_METHODS, Method
-from .planner import plan, plan_summary, write_plan
+from .verification import planned_or_reused
 from .report import write_report
 from .task import Task
 
@@ -203,12 +203,13 @@ def robustness(task: Task, out: Path, methods: list[Method] = DEFAULT_METHODS, s
         raise ConfigError("--samples", "samples", f"{samples} samples", "give at least 1")
     plants = sample_plants(task.config.uncertainty, task.robot.n, samples, seed)
     out = Path(out)
+    previous = out if out.is_dir() else None
     with atomic_directory(out) as tmp:
-        plans = {}
-        for method in methods:
-            planned = plan(task, method)
-            write_plan(task, planned, tmp)
-            plans[method] = (planned.motion, plan_summary(task, planned))
+        with tqdm(total=len(methods), desc="planning", unit="plan", disable=not progress, leave=False) as bar:
+            plans = {}
+            for method in methods:
+                plans[method] = planned_or_reused(task, method, tmp, previous, bar)
+                bar.update()
         with SamplePool(scheduler, progress) as pool:
             results = pool.run(task, plans, plants)
         data = {"samples": samples, "seed": seed, "task": str(task.path),

@@ -255,6 +255,25 @@ def _reusable(task: Task, folder: Path) -> tuple[PlannedMotion, dict] | None:
     return read_trajectory_csv(folder / "trajectory.csv", task.robot.n), summary
 
 
+def planned_or_reused(task: Task, method: Method, out: Path, previous: Path | None, bar: tqdm
+                      ) -> tuple[PlannedMotion, dict]:
+    """``method``'s plan (motion and summary) written into ``out/<method>/``: the one in
+    ``previous/<method>/`` if the same config made it (its ``config_hash``), else planned now,
+    ``bar`` naming the step."""
+    bar.set_postfix_str(f"plan {method.value}")
+    reused = _reusable(task, previous / method.value) if previous is not None else None
+    if reused is not None:
+        target = out / method.value
+        target.mkdir(parents=True, exist_ok=True)
+        for name in ("trajectory.csv", "summary.json"):
+            shutil.copyfile(previous / method.value / name, target / name)
+        return reused
+    with announcing(lambda step: bar.set_postfix_str(f"plan {method.value}: {step}")):
+        result = plan(task, method)
+    write_plan(task, result, out)
+    return result.motion, plan_summary(task, result)
+
+
 def run_methods(task: Task, methods: list[Method], scenarios: list[str], out: Path, previous: Path | None = None,
                 progress: bool = True) -> list[Run]:
     """Plan (or reuse the plan in ``previous``), write and simulate every method in every scenario."""
@@ -262,19 +281,7 @@ def run_methods(task: Task, methods: list[Method], scenarios: list[str], out: Pa
     bar = tqdm(total=len(methods) * (1 + len(scenarios)), desc="biorob-ocp", unit="step", disable=not progress,
                leave=False)
     for method in methods:
-        bar.set_postfix_str(f"plan {method.value}")
-        reused = _reusable(task, previous / method.value) if previous is not None else None
-        if reused is not None:
-            motion, summary = reused
-            target = out / method.value
-            target.mkdir(parents=True, exist_ok=True)
-            for name in ("trajectory.csv", "summary.json"):
-                shutil.copyfile(previous / method.value / name, target / name)
-        else:
-            with announcing(lambda step: bar.set_postfix_str(f"plan {method.value}: {step}")):
-                result = plan(task, method)
-            write_plan(task, result, out)
-            motion, summary = result.motion, plan_summary(task, result)
+        motion, summary = planned_or_reused(task, method, out, previous, bar)
         bar.update()
         for scenario in scenarios:
             bar.set_postfix_str(f"simulate {method.value} / {scenario}")

@@ -178,3 +178,21 @@ def test_compare_fastest_reports_honest_times(tmp_path, task):
     assert home - 0.05 <= row["arrival_s"] < np.inf   # truly arrived: not before the plan's last waypoint
     assert row["fastest_verified_s"] is not None and row["fastest_verified_s"] < row["arrival_s"]
     assert "fastest verified [s]" in result.markdown
+
+
+def test_a_plan_already_in_the_folder_is_reused_and_one_of_another_config_is_not(task, tmp_path):
+    """``--out``: a second run (other samples, another seed) takes the plan from the folder, as
+    long as the same config made it (its ``config_hash``)."""
+    from biorob_ocp.robustness import robustness
+
+    out = tmp_path / "out"
+    robustness(task, out, [Method.RUCKIG], samples=2, scheduler="serial")
+    path = out / "ruckig" / "summary.json"
+    summary = json.loads(path.read_text())
+    path.write_text(json.dumps({**summary, "plan_time_s": -1.0}))   # a mark only a reused plan carries
+    robustness(task, out, [Method.RUCKIG], samples=3, seed=1, scheduler="serial")
+    assert json.loads(path.read_text())["plan_time_s"] == -1.0
+    assert json.loads((out / "robustness.json").read_text())["samples"] == 3
+    path.write_text(json.dumps({**summary, "plan_time_s": -1.0, "config_hash": "another config"}))
+    robustness(task, out, [Method.RUCKIG], samples=2, scheduler="serial")
+    assert json.loads(path.read_text())["plan_time_s"] > 0
