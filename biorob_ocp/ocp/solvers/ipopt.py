@@ -35,6 +35,11 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
                 "ipopt.sb": "yes", "print_time": False,
                 # MUMPS scaling costs more than it helps on these KKT systems (measured 3x)
                 "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
+                # MUMPS's work space 3x its estimate, not IPOPT's 10x: the kernel no longer spends 10 % of
+                # the solve mapping fresh pages for every factorization (200-interval move 1.39 -> 1.23 s,
+                # default task 1.34 -> 1.21 s, medians of 5; the robust K = 3 move as fast; the same
+                # iterates: IPOPT enlarges the space and factorizes again if MUMPS ever asks)
+                "ipopt.mumps_mem_percent": 300,
                 # the fill-reducing ordering, measured: AMD (0) and QAMD (6) solve the 200-interval
                 # move 2.5x faster than MUMPS's own choice (7); on the default task's moves AMD is
                 # 1.15x (cold) and 1.3x (warm re-plan) faster than QAMD; with model plants (robust)
