@@ -17,24 +17,11 @@ import os
 import shutil
 import subprocess
 import tempfile
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable
 
 import casadi as ca
 
-
-_listeners: list[Callable[[str], None]] = []
-
-
-@contextmanager
-def announcing(listener: Callable[[str], None]):
-    """Inside the block, ``listener`` (e.g. a progress bar's label) is told what is being compiled."""
-    _listeners.append(listener)
-    try:
-        yield
-    finally:
-        _listeners.remove(listener)
+from .progress import announce
 
 
 def cache_dir() -> Path:
@@ -91,8 +78,7 @@ def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-
         later, flags = flags, quick
     missing = [(f, lib) for f, lib in zip(functions, libraries) if not lib.exists()]
     if missing:
-        for listener in _listeners:
-            listener(f"compiling {', '.join(f.name() for f, _ in missing)} (first run; cached after)")
+        announce(f"compiling {', '.join(f.name() for f, _ in missing)} (first run; cached after)")
         cache_dir().mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory() as tmp:
             jobs = []

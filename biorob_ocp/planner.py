@@ -15,6 +15,7 @@ from .filtered_cubic import filtered_cubic
 from .inverse import MotorReference, motor_reference
 from .names import Method, ObjectiveKind
 from .path_timing import retimed
+from .progress import announce
 from .task import Task, check_static_feasibility
 from .trajectory import JointTrajectory
 
@@ -165,6 +166,7 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
         if previous is not None:
             seed = previous
         else:
+            announce("the nominal seed")
             seed = solve_problem(problem.base, guess, guess_motor)
             rounds.append(seed)
             guess, guess_motor = stretched(seed, problem.schedule(), ROBUST_STRETCH, problem.task.robot)
@@ -172,7 +174,8 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
         if problem.needs_seed_plan:
             problem = type(problem).of(problem.base, PlannedMotion.of(seed.trajectory, seed.motor))
         problem = problem.along(seed, first_guess)
-        for _ in range(GAIN_ROUNDS):
+        for count in range(1, GAIN_ROUNDS + 1):
+            announce(f"robust solve {count} (of at most {GAIN_ROUNDS}), {problem.models + 1} models")
             solved = solve_problem(problem, guess, guess_motor, previous, lag, cluster)
             rounds.append(solved)
             rescheduled = problem.along(solved)

@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .compile import announcing
 from .config import ScenarioConfig
 from .files import PlannedMotion, atomic_directory, read_trajectory_csv, write_json
 from .model import RobotModel
 from .names import Method
 from .planner import Plan, plan, plan_summary, write_plan
+from .progress import announcing
 from .sim import get_scenario, simulation_metrics, write_simulation
 from .sim.metrics import tip_positions
 from .sim.simulator import Simulation, Tracking

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from biorob_ocp import compile as cache
+from biorob_ocp.progress import announcing
 
 
 def test_a_function_compiles_once_says_so_and_evaluates_as_casadi(tmp_path, monkeypatch):
@@ -13,7 +14,7 @@ def test_a_function_compiles_once_says_so_and_evaluates_as_casadi(tmp_path, monk
     x = ca.SX.sym("x", 3)
     f = ca.Function("cache_probe", [x], [ca.sin(x) * ca.sumsqr(x)])
     heard = []
-    with cache.announcing(heard.append):
+    with announcing(heard.append):
         first = cache.compiled(f)
         again = cache.compiled(f)
     if cache.compiler() is None:    # no C compiler: CasADi's virtual machine, nothing to announce
@@ -45,7 +46,7 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path
     assert optimized.exists(), "the background build did not finish"
     assert not list(tmp_path.glob("*.building"))                 # it cleaned up after itself
     heard = []
-    with cache.announcing(heard.append):
+    with announcing(heard.append):
         loaded, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
     assert heard == []                                            # nothing compiled: -O1 loaded
     rng = np.random.default_rng(0)

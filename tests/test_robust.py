@@ -14,6 +14,7 @@ from biorob_ocp.ocp.dynamics import closed_loop_model_step
 from biorob_ocp.planner import Method, plan, plan_summary
 from biorob_ocp.problems import MultiModel, problem_for
 from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
+from biorob_ocp.progress import announcing
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.task import load_task
 from biorob_ocp.sim.simulator import simulate, tracking
@@ -129,13 +130,25 @@ def test_a_model_plant_at_its_own_rest_stays_there(small_p2p, integral):
 @pytest.fixture(scope="module")
 def p2p_plans(small_p2p):
     """The point-to-point move's optimal plan and its robust plans (3 models: the nominal one and
-    the set's two corners) with and without a 2-sigma drive back-off, and 16 plants of another seed
-    than the planner's."""
+    the set's two corners) with and without a 2-sigma drive back-off, 16 plants of another seed
+    than the planner's, and what the robust plans announced to a progress display."""
     task = small_p2p.variant(optimal={"robust": {"models": 3, "seed": 1}, "drive_margin": 0.9})
-    plans = {"optimal": plan(task, Method.OPTIMAL)}
+    plans, heard = {"optimal": plan(task, Method.OPTIMAL)}, []
     for sigmas in (0.0, 2.0):
-        plans[f"robust {sigmas:g}"] = plan(task.variant(optimal={"robust": {"drive_back_off": sigmas}}), Method.ROBUST)
-    return task, plans, sample_plants(task.config.uncertainty, task.robot.n, 16, 7)
+        with announcing(heard.append):
+            plans[f"robust {sigmas:g}"] = plan(task.variant(optimal={"robust": {"drive_back_off": sigmas}}),
+                                               Method.ROBUST)
+    return task, plans, sample_plants(task.config.uncertainty, task.robot.n, 16, 7), heard
+
+
+def test_a_robust_plan_names_its_solve_rounds(p2p_plans):
+    """The progress display is told each step of the robust plans: the nominal seed, then each
+    round."""
+    heard = p2p_plans[3]
+    rounds = [step for step in heard if step.startswith("robust solve")]
+    assert heard[0] == "the nominal seed" and heard.count("the nominal seed") == 2
+    assert rounds[0] == "robust solve 1 (of at most 4), 3 models"
+    assert len(rounds) >= 2 * 2   # both plans, several rounds each
 
 
 def unseen_runs(task, planned, plants):
@@ -145,7 +158,7 @@ def unseen_runs(task, planned, plants):
 def test_robust_plan_lands_on_plants_it_never_saw(p2p_plans):
     """The robust plan against the optimal one, both judged in closed loop on plants the planner
     never saw: the robust plan passes more of them, for a longer move (the price of robustness)."""
-    task, plans, plants = p2p_plans
+    task, plans, plants, _ = p2p_plans
     optimal, robust = plans["optimal"], plans["robust 0"]
     passed = {name: sum(run.passed for run in unseen_runs(task, plans[name], plants)) for name in ("optimal", "robust 0")}
     assert robust.method is Method.ROBUST and robust.report.objective > optimal.report.objective
@@ -155,7 +168,7 @@ def test_robust_plan_lands_on_plants_it_never_saw(p2p_plans):
 def test_the_drive_back_off_keeps_unseen_plants_motors_slower(p2p_plans):
     """With the back-off the fastest motor over the unseen plants runs at least 5 % slower
     (measured: 728 -> 673 rad/s), every one within its limit, for a plan at most 3 % longer."""
-    task, plans, plants = p2p_plans
+    task, plans, plants, _ = p2p_plans
 
     def peak_speeds(name):
         return [max(c.max for c in run.checks if c.name == "motor speed") for run in unseen_runs(task, plans[name], plants)]
