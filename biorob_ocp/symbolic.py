@@ -58,6 +58,17 @@ class BodyInertia:
         return self.mass * v - ca.cross(h, w), self.rotational @ w + ca.cross(h, v)
 
 
+def _bodies(model: pin.Model, payload, payload_position, mass_factors=None) -> list[BodyInertia]:
+    """The links' spatial inertias, scaled by ``mass_factors`` if given, the payload point mass
+    added to the last one (arguments as :func:`rnea`)."""
+    bodies = [BodyInertia.from_pinocchio(model.inertias[i]) for i in range(1, model.nq + 1)]
+    if mass_factors is not None:
+        bodies = [body.scaled(mass_factors[i]) for i, body in enumerate(bodies)]
+    if payload_position is not None:
+        bodies[-1] = bodies[-1] + BodyInertia.point_mass(payload, payload_position)
+    return bodies
+
+
 def rnea(model: pin.Model, q, dq, ddq, payload=0.0, payload_position=None, with_gravity=True, mass_factors=None):
     """Joint torques ``M(q) ddq + C(q, dq) dq + g(q)`` [Nm] for a revolute-z serial chain.
 
@@ -69,11 +80,7 @@ def rnea(model: pin.Model, q, dq, ddq, payload=0.0, payload_position=None, with_
     mass_factors : SX, shape (n,), optional  each link's mass and inertia scaled (a plant's error)
     """
     n = model.nq
-    bodies = [BodyInertia.from_pinocchio(model.inertias[i]) for i in range(1, n + 1)]
-    if mass_factors is not None:
-        bodies = [body.scaled(mass_factors[i]) for i, body in enumerate(bodies)]
-    if payload_position is not None:
-        bodies[-1] = bodies[-1] + BodyInertia.point_mass(payload, payload_position)
+    bodies = _bodies(model, payload, payload_position, mass_factors)
     g0 = ca.DM(model.gravity.linear) if with_gravity else ca.DM.zeros(3)
     v, w = ca.DM.zeros(3), ca.DM.zeros(3)
     a, alpha = -g0, ca.DM.zeros(3)
@@ -112,13 +119,10 @@ def kinetic_energy(model: pin.Model, q, dq, payload=0.0, payload_position=None):
     """The chain's kinetic energy ``dq^T M(q) dq / 2`` [J] from its links' twists (the RNEA's
     forward pass, without the mass matrix); arguments as :func:`rnea`."""
     v, w, energy = ca.DM.zeros(3), ca.DM.zeros(3), 0
-    for i in range(model.nq):
+    for i, body in enumerate(_bodies(model, payload, payload_position)):
         placement = model.jointPlacements[i + 1]
         rot = ca.DM(placement.rotation) @ _rot_z(q[i])
         v, w = rot.T @ (v + ca.cross(w, ca.DM(placement.translation))), rot.T @ w + _EZ * dq[i]
-        body = BodyInertia.from_pinocchio(model.inertias[i + 1])
-        if payload_position is not None and i == model.nq - 1:
-            body = body + BodyInertia.point_mass(payload, payload_position)
         linear, angular = body.momentum(v, w)
         energy = energy + 0.5 * (ca.dot(v, linear) + ca.dot(w, angular))
     return energy

@@ -266,16 +266,17 @@ def _divergence(robot: RobotModel, x: np.ndarray, margin: float) -> tuple[int, s
     q = x[:, :n]
     centre, half_range = (robot.q_upper + robot.q_lower) / 2, (robot.q_upper - robot.q_lower) / 2 + margin
     with np.errstate(invalid="ignore"):
-        if np.isfinite(x).all() and np.max(np.abs(q - centre) / half_range) <= 1.0:
-            return len(x), ""   # the common case, by whole-array reductions (0.15 ms instead of 0.75)
-        past = np.any((q < robot.q_lower - margin) | (q > robot.q_upper + margin), axis=1)
+        distance = np.abs(q - centre) / half_range   # > 1: past a limit by more than the margin
+        if np.isfinite(x).all() and np.max(distance) <= 1.0:
+            return len(x), ""   # the common case, by whole-array reductions (0.34 ms instead of 0.75)
+        past = distance > 1.0
     bad_value = ~np.all(np.isfinite(x), axis=1)
-    bad = bad_value | past
+    bad = bad_value | past.any(axis=1)
     if not bad.any():
         return len(x), ""
     i = int(np.argmax(bad))
     if bad_value[i]:
         return i, f"the state is not finite at step {i}"
-    j = int(np.argmax((q[i] < robot.q_lower - margin) | (q[i] > robot.q_upper + margin)))
+    j = int(np.argmax(past[i]))
     return i, (f"joint {j + 1} reached {q[i, j]:.2f} rad at step {i}, more than {margin} rad past its "
                f"limits [{robot.q_lower[j]:.2f}, {robot.q_upper[j]:.2f}]")
