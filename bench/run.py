@@ -14,6 +14,7 @@ from scipy.integrate import solve_ivp
 
 from biorob_ocp.planner import Method, plan
 from biorob_ocp.sim import get_scenario, simulate
+from biorob_ocp.sim.controller import KINDS
 from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout, tracking
 from biorob_ocp.task import load_task
 
@@ -30,7 +31,7 @@ def median_time(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
-def scipy_reference_rollout(robot, sim, steps: int, dt: float) -> np.ndarray:
+def scipy_reference_rollout(robot, sim, steps: int, dt: float, bound: float) -> np.ndarray:
     """The same closed loop in Python: the controller per period, solve_ivp (RK45) on Pinocchio's ABA."""
     ref = sim.reference
     n = robot.n
@@ -42,7 +43,8 @@ def scipy_reference_rollout(robot, sim, steps: int, dt: float) -> np.ndarray:
         rates = (measured - previous) / dt
         error = np.stack([np.zeros(n), ref.q[k] - measured[:n], ref.dq[k] - rates[:n], ref.theta[k] - measured[n:],
                           ref.dtheta[k] - rates[n:]], axis=1)
-        command = ref.feedforward[k] + np.sum(ref.gains[k] * error, axis=1)
+        command = (ref.feedforward[k] + np.sum(ref.gains[k, :, :KINDS] * error, axis=1)
+                   + bound * np.tanh(np.sum(ref.gains[k, :, KINDS:] * error, axis=1) / max(bound, 1e-12)))
         lower, upper = robot.drive_limits(1.0).torque_range(x[3 * n:])
         tau = np.clip(command, lower, upper)
         ext, payload = sim.tau_ext[k], sim.payload[k]
@@ -56,7 +58,7 @@ def bench_sim(repeats: int) -> None:
     """The closed loop against scipy on the same control law: the paper's (the Python reference
     loop has no integral action or observer); the default controller's cost beside it."""
     default = load_task(TASK)
-    task = default.variant(simulation={"observer_hz": 0.0, "lqr": {"integral": 0.0}})
+    task = default.variant(simulation={"observer_hz": 0.0, "lqr": {"integral": 0.0}, "damping": {"bound": 0.0}})
     robot, settings = task.robot, task.config.simulation
     motion = plan(task, Method.FILTERED_CUBIC).motion
     scenario = get_scenario("disturbance")
@@ -69,7 +71,8 @@ def bench_sim(repeats: int) -> None:
     s0 = np.concatenate([sim.x[0], sim.x[0, :n], sim.x[0, 2 * n:3 * n], np.zeros(2 * n)])
     setpoints = tracking(robot, motion, settings).setpoints
     steps = len(setpoints)
-    run = np.column_stack([sim.tau_ext, sim.payload, np.zeros((steps, 2 * n + 1)), np.ones((steps, 2 * n + 2))])
+    run = np.column_stack([sim.tau_ext, sim.payload, np.zeros((steps, 2 * n + 1)), np.ones((steps, 2 * n + 2)),
+                           np.full(steps, settings.damping.bound)])
     t_roll = median_time(lambda: rollout(step, s0, setpoints, run), repeats)
     t_full = median_time(lambda: simulate(robot, motion, settings, scenario), repeats)
     robust_settings = default.config.simulation
@@ -78,8 +81,9 @@ def bench_sim(repeats: int) -> None:
     prepared = tracking(robot, motion, robust_settings)
     t_shared = median_time(lambda: simulate(robot, prepared, robust_settings, scenario), repeats)
     horizon = 1000  # steps of the slow reference
-    t_ref = median_time(lambda: scipy_reference_rollout(robot, sim, horizon, dt), 1)
-    x_ref = scipy_reference_rollout(robot, sim, horizon, dt)
+    bound = settings.damping.bound
+    t_ref = median_time(lambda: scipy_reference_rollout(robot, sim, horizon, dt, bound), 1)
+    x_ref = scipy_reference_rollout(robot, sim, horizon, dt, bound)
     agreement = np.abs(x_ref[-1] - sim.x[horizon]).max()
     per_step_roll, per_step_ref = t_roll / len(grid.t), t_ref / horizon
     print(f"sim: {simulated:.2f} s of motion at {settings.rate_hz:.0f} Hz, {settings.substeps} RK4 substeps")

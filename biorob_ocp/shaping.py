@@ -74,22 +74,27 @@ def residual_vibration(shaper: Shaper, mode: Mode) -> float:
                           np.sum(shaper.amplitudes * decay * np.sin(phase))))
 
 
+RINGING = 1 / np.sqrt(2)   # the damping below which a mode's response peaks: the modes a shaper cancels
+
+
 def first_mode(robot: RobotModel, q: np.ndarray, payload: float, settings: SimulationSettings) -> Mode:
-    """The lowest underdamped mode of the closed loop linearised at rest at q [rad] with the
-    payload [kg]: the elastic-joint ODE with the controller's full-state gains at that pose."""
-    from .sim.controller import gain_schedule
+    """The lowest ringing mode (damping below :data:`RINGING`) of the closed loop linearised at
+    rest at q [rad] with the payload [kg]: the elastic-joint ODE with the controller's full-state
+    gains at that pose (the damping's small-signal gains included)."""
+    from .sim.controller import KINDS, gain_schedule
 
     n = robot.n
     x, u = ca.SX.sym("x", 4 * n), ca.SX.sym("u", n)
     xdot = robot.symbolic.ode(x, u, ca.DM.zeros(n), payload)
     jacobians = ca.Function("linearised", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)])
     a, b = (np.array(m) for m in jacobians(robot.rest_state(q, payload), robot.static_torque(q, payload)))
-    gains = gain_schedule(robot, q[None, :], np.array([payload]), settings.lqr, settings.controller == "motor-only",
-                          1)[0]
+    gains = gain_schedule(robot, q[None, :], np.array([payload]), settings.lqr, settings.damping,
+                          settings.controller == "motor-only", 1)[0]
+    small_signal = gains[:, 1:KINDS] + gains[:, KINDS + 1:]    # the damping's bound is not met by a small error
     feedback = np.zeros((n, 4 * n))
     for j in range(n):
-        feedback[j, [j, n + j, 2 * n + j, 3 * n + j]] = gains[j, 1:]
+        feedback[j, [j, n + j, 2 * n + j, 3 * n + j]] = small_signal[j]
     poles = np.linalg.eigvals(a - b @ feedback)
-    oscillating = poles[poles.imag > 1e-6]
-    slowest = oscillating[np.argmin(np.abs(oscillating))]
+    ringing = poles[(poles.imag > 1e-6) & (-poles.real < RINGING * np.abs(poles))]
+    slowest = ringing[np.argmin(np.abs(ringing))]
     return Mode(float(np.abs(slowest) / (2 * np.pi)), float(-slowest.real / np.abs(slowest)))

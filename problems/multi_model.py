@@ -18,6 +18,7 @@ the opposite), then draws with ``optimal.robust.seed``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,10 +32,11 @@ from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, 
 from biorob_ocp.ocp.moves import phase_windows
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
-from biorob_ocp.ocp.dynamics import (MODEL_STATE, MODEL_STEP_S, closed_loop_derivatives, closed_loop_model_step,
+from biorob_ocp.ocp.dynamics import (MODEL_STATE, MODEL_STEP_REACH, MODEL_STEP_S, closed_loop_derivatives,
+                                     closed_loop_model_step, closed_loop_poles,
                                      model_parameters)
 from biorob_ocp.robustness import sample_plants
-from biorob_ocp.sim.controller import gain_schedule
+from biorob_ocp.sim.controller import KINDS, gain_schedule
 from biorob_ocp.sim.scenarios import plant_factors
 from biorob_ocp.sim.metrics import tip_positions
 from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
@@ -246,7 +248,7 @@ class MultiModel(RestToRestProblem):
         for move, solution in zip(moves, solved.solutions):
             intervals = solution.values.U.shape[1]
             used, actual = (problem._node_gains(move, intervals) for problem in (self, rescheduled))
-            scale = np.abs(actual).max(axis=0)    # (n, 5): a joint's gain of one kind over the move
+            scale = np.abs(actual).max(axis=0)    # (n, 10): a joint's gain of one kind over the move
             used_kinds = scale > 0                # (no integral gain: that kind is not used)
             change = max(change, float((np.abs(actual - used).max(axis=0)[used_kinds] / scale[used_kinds]).max()))
         return change
@@ -303,14 +305,30 @@ class MultiModel(RestToRestProblem):
         robot = self.task.robot
         return held_rest(robot, robot, q, robot.equilibrium_motor_angles(q, payload), payload,
                          payload * plant.payload_factor, plant_factors(robot, plant),
-                         self._gains(q[None, :], payload)[0], self._observer_gain)
+                         self._gains(q[None, :], payload)[0], self._observer_gain, self._bound)
 
     def model_substeps(self, guess_durations: list[float]) -> int:
-        """RK4 steps per interval for the model plants: at most ``MODEL_STEP_S`` each at 1.5x the
-        guessed durations [s] (the controller's poles are faster than the arm's; the solution's
-        moves are shorter than the guess's)."""
+        """RK4 steps per interval for the model plants at 1.5x the guessed durations [s] (the
+        solution's moves are shorter than the guess's): at most ``MODEL_STEP_S`` each, and short
+        enough for the fastest pole of the closed loop (``MODEL_STEP_REACH``)."""
         longest = max(guess_durations) / self.task.config.optimal.intervals_per_phase
-        return int(np.ceil(1.5 * longest / MODEL_STEP_S))
+        return int(np.ceil(1.5 * longest / min(MODEL_STEP_S, MODEL_STEP_REACH / self.fastest_pole)))
+
+    @functools.cached_property
+    def fastest_pole(self) -> float:
+        """The largest pole magnitude [1/s] of the model plants held by the controller at the
+        schedule's rests (:func:`~biorob_ocp.ocp.dynamics.closed_loop_poles`)."""
+        robot, n = self.task.robot, self.task.robot.n
+        fastest = 0.0
+        for move in (m for m in self.schedule() if isinstance(m, Move)):
+            for x in (move.x_start, move.x_end):
+                q, gains = x[:n], self._gains(x[None, :n], move.payload)
+                for plant in self.plants:
+                    params = model_parameters(move.payload, move.payload * plant.payload_factor,
+                                              plant_factors(robot, plant), gains, self._observer_gain, self._bound)[0]
+                    poles = closed_loop_poles(robot, x, self._rest(q, move.payload, plant), params)
+                    fastest = max(fastest, float(np.abs(poles).max()))
+        return fastest
 
     def model_guess(self, tr: Transcription, move: Move, nominal: Values
                     ) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
@@ -336,22 +354,27 @@ class MultiModel(RestToRestProblem):
     def _observer_gain(self) -> float:
         return 2 * np.pi * self.task.config.simulation.observer_hz
 
+    @property
+    def _bound(self) -> float:
+        return self.task.config.simulation.damping.bound
+
     def _params(self, tr: Transcription, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
         """The model steps' parameters (N S_m, p, :func:`~biorob_ocp.ocp.dynamics.model_parameters`)
         with the move's ``gains`` (:meth:`_move_gains`), each step's place in its interval."""
         N, S = tr.intervals, tr.model_substeps
         payloads = np.repeat(tr.payloads(), S)
         return model_parameters(payloads, plant.payload_factor * payloads, plant_factors(self.task.robot, plant),
-                                np.repeat(gains, S, axis=0), self._observer_gain, np.tile(np.arange(S) / S, N), 1.0 / S)
+                                np.repeat(gains, S, axis=0), self._observer_gain, self._bound, np.tile(np.arange(S) / S, N),
+                                1.0 / S)
 
     def _gains(self, q_path: np.ndarray, payload: float) -> np.ndarray:
-        """The controller's gains at the joint angles ``q_path`` (m, n): (m, n, 5)."""
+        """The controller's gains at the joint angles ``q_path`` (m, n): (m, n, 10)."""
         settings = self.task.config.simulation
-        return gain_schedule(self.task.robot, q_path, np.full(len(q_path), payload), settings.lqr,
+        return gain_schedule(self.task.robot, q_path, np.full(len(q_path), payload), settings.lqr, settings.damping,
                              settings.controller == "motor-only", 1)
 
     def _move_gains(self, tr: Transcription, move: Move) -> np.ndarray:
-        """The controller's gains over each of the move's intervals: at its first node (N, n, 5)."""
+        """The controller's gains over each of the move's intervals: at its first node (N, n, 10)."""
         return self._node_gains(move, tr.intervals)[:-1]
 
     def _moves_and_index(self, move: Move) -> tuple[list[Move], int]:
@@ -361,7 +384,7 @@ class MultiModel(RestToRestProblem):
 
     def _node_gains(self, move: Move, intervals: int) -> np.ndarray:
         """The controller's gains at the move's nodes along its path in ``paths``, or along the
-        straight joint path between its rests (N + 1, n, 5)."""
+        straight joint path between its rests (N + 1, n, 10)."""
         n = self.task.robot.n
         if self.paths:
             q_path = self.paths[self._moves_and_index(move)[1]].T
@@ -376,7 +399,8 @@ class MultiModel(RestToRestProblem):
         moves a spring by ``rest_tolerance`` (free with no integral gain)."""
         n, tolerance = self.task.robot.n, self.task.config.optimal.robust.rest_tolerance
         spring = tolerance * np.asarray(self.task.robot.stiffness_at_rest)   # [Nm]
-        integral_gain = np.abs(self._gains(q[None, :], payload)[0, :, 0])
+        gains = self._gains(q[None, :], payload)[0]
+        integral_gain = np.abs(gains[:, 0] + gains[:, KINDS])    # the small-signal gain: base and damping
         with np.errstate(divide="ignore"):
             integral = np.where(integral_gain > 0, spring / integral_gain, np.inf)
         return np.concatenate([np.full(n, tolerance), np.full(n, 10 * tolerance), np.full(n, tolerance),

@@ -18,6 +18,12 @@ to the elbow and shoulder, and gains designed for ``M_ii`` go unstable), spring 
 
 The reduced controller (Fig. 9a) feeds back the motor only: its gains come from LQR on the motor
 with the link held at its set-point.
+
+Beyond the paper, on by default: extra link damping (:class:`~biorob_ocp.config.Damping`), the
+LQR gains with a heavier link-velocity weight, of which only a bounded torque beyond the base
+gains' is applied (:func:`feedback_torque`): small errors meet the damped gains, large ones the
+base loop. The damped gains alone damp what an off-model plant excites far better, but a 5 Nm
+push on the shoulder drove them into a saturated oscillation that lasted to the end of the run.
 """
 
 from __future__ import annotations
@@ -27,9 +33,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from biorob_ocp.config import LqrWeights
+from biorob_ocp.config import Damping, LqrWeights
 from biorob_ocp.inverse import motor_reference_function
 from biorob_ocp.model import RobotModel
+
+KINDS = 5   # gains per joint and kind of error: (integral of q, q, dq, theta, dtheta)
 
 
 def lqr_gains(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
@@ -70,11 +78,16 @@ def joint_models(m, k, motor_inertia, d, d_m, motor_only: bool, integral: bool):
     return a, np.stack(inputs, -1)[:, :, None]
 
 
-def feedback_torque(feedforward, gains, error):
+def feedback_torque(feedforward, gains, error, bound):
     """The control law (one definition for the simulator and the multi-model OCP): the
-    feed-forward plus each joint's gains times its errors, ``u_j = ff_j + sum_i K_ji e_ji``;
-    gains and errors (n, m), CasADi (on the errors of (integral of q,) q, dq, theta, dtheta)."""
-    return feedforward + ca.sum2(gains * error)
+    feed-forward, each joint's gains times its errors, and the damping's extra gains times them,
+    saturated smoothly at ``bound`` [Nm] (:class:`~biorob_ocp.config.Damping`):
+    ``u_j = ff_j + sum_i K_ji e_ji + b tanh(sum_i D_ji e_ji / b)``; gains (n, 10) = (K, D), errors
+    (n, 5), on (integral of q, q, dq, theta, dtheta); CasADi. Smooth, so that the OCP's model
+    plants and the rests' Newton solve see derivatives everywhere (a clip left one rest of 64
+    plants unsolved, measured)."""
+    extra = ca.sum2(gains[:, KINDS:] * error)
+    return feedforward + ca.sum2(gains[:, :KINDS] * error) + bound * ca.tanh(extra / ca.fmax(bound, 1e-12))
 
 
 def observer_compensation(robot: RobotModel, q_d, theta_d, estimate):
@@ -89,28 +102,39 @@ def observer_compensation(robot: RobotModel, q_d, theta_d, estimate):
     return theta_d + robot.symbolic.spring_deflection(spring + extra) - deflection, extra
 
 
-def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weights: LqrWeights,
+def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weights: LqrWeights, damping: Damping,
                   motor_only: bool, every: int) -> np.ndarray:
-    """LQR gains on the errors of (integral of q, q, dq, theta, dtheta) along the reference,
-    recomputed every ``every`` samples and interpolated in between, shape (N, n, 5)."""
+    """The gains along the reference, recomputed every ``every`` samples and interpolated in
+    between, shape (N, n, 10): the LQR gains of ``weights`` on the errors of (integral of q, q,
+    dq, theta, dtheta), then the extra of the LQR gains with ``damping.dq`` over them (zero
+    without damping, and for the motor-only controller)."""
     index = np.unique(np.append(np.arange(0, len(q_d), every), len(q_d) - 1))
     inertia = np.array([1.0 / np.diag(np.linalg.inv(robot.mass_matrix(q_d[i], payload[i]))) for i in index])
     tau_e = np.array([robot.static_torque(q_d[i], payload[i]) for i in index])
     deflection = robot.spring_deflection(tau_e)
-    gains = np.zeros((index.size, robot.n, 5))
+    gains = np.zeros((index.size, robot.n, 2 * KINDS))
     integral = weights.integral > 0 and not motor_only
-    weight = np.diag([weights.theta, weights.dtheta] if motor_only else
-                     [weights.integral] * integral + [weights.q, weights.dq, weights.theta, weights.dtheta])
+    damped = damping.bound > 0 and not motor_only
     first = 3 if motor_only else 1 - integral
     for j, spring in enumerate(robot.springs):
         a, b = joint_models(inertia[:, j], spring.stiffness(deflection[:, j]),
                             np.full(index.size, robot.motor_inertia[j]), np.full(index.size, robot.joint_friction[j]),
                             np.full(index.size, robot.motor_damping[j]), motor_only, integral)
-        gains[:, j, first:] = lqr_gains(a, b, weight, weights.torque)
+        base = lqr_gains(a, b, _weight_matrix(weights, weights.dq, motor_only, integral), weights.torque)
+        gains[:, j, first:KINDS] = base
+        if damped:
+            gains[:, j, KINDS + first:] = lqr_gains(a, b, _weight_matrix(weights, damping.dq, motor_only, integral),
+                                                    weights.torque) - base
     samples = np.arange(len(q_d))
     flat = gains.reshape(index.size, -1)
     return np.column_stack([np.interp(samples, index, flat[:, c]) for c in range(flat.shape[1])]).reshape(
-        len(q_d), robot.n, 5)
+        len(q_d), robot.n, 2 * KINDS)
+
+
+def _weight_matrix(weights: LqrWeights, dq: float, motor_only: bool, integral: bool) -> np.ndarray:
+    """The LQR state weights of ``weights`` with the link-velocity weight ``dq``."""
+    return np.diag([weights.theta, weights.dtheta] if motor_only else
+                   [weights.integral] * integral + [weights.q, dq, weights.theta, weights.dtheta])
 
 
 @dataclass(frozen=True)
@@ -122,7 +146,7 @@ class ControlReference:
     theta: np.ndarray
     dtheta: np.ndarray
     feedforward: np.ndarray     # torque added to the feedback [Nm]
-    gains: np.ndarray           # (N, n, 5): on the errors of (integral of q, q, dq, theta, dtheta)
+    gains: np.ndarray           # (N, n, 10): :func:`gain_schedule`'s
 
 
 def control_reference(robot: RobotModel, motion, settings) -> ControlReference:
@@ -141,5 +165,6 @@ def control_reference(robot: RobotModel, motion, settings) -> ControlReference:
     theta, dtheta = (motion.theta, motion.dtheta) if full else (theta_ss, dtheta_ss)
     feedforward = motion.tau_m if settings.feedforward else tau_e
     every = max(1, int(round(settings.gain_update * settings.rate_hz)))
-    gains = gain_schedule(robot, motion.q, motion.payload, settings.lqr, settings.controller == "motor-only", every)
+    gains = gain_schedule(robot, motion.q, motion.payload, settings.lqr, settings.damping,
+                          settings.controller == "motor-only", every)
     return ControlReference(motion.q, motion.dq, theta, dtheta, feedforward, gains)

@@ -19,11 +19,11 @@ from biorob_ocp.model import RobotModel
 from biorob_ocp.files import PlannedMotion
 from biorob_ocp.symbolic import rk4
 
-from .controller import ControlReference, control_reference, feedback_torque, observer_compensation
+from .controller import KINDS, ControlReference, control_reference, feedback_torque, observer_compensation
 from .scenarios import external_torque, plant_factors
 
 
-SETPOINTS = 10   # the controller's tracked values per joint: q, dq, theta, dtheta, feed-forward, 5 gains
+SETPOINTS = 15   # the controller's tracked values per joint: q, dq, theta, dtheta, feed-forward, 10 gains
 
 
 @lru_cache(maxsize=16)
@@ -35,9 +35,9 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
     s = (x (4n), measured q and theta of the previous period (2n), integral of the q error (n),
     the momentum observer's integral (n));
     r = what the controller tracks, the same for every plant (:attr:`Tracking.setpoints`): (q_d,
-    dq_d, theta_d, dtheta_d, feed-forward, gains (5n), planned payload);
+    dq_d, theta_d, dtheta_d, feed-forward, gains (10n), planned payload);
     p = the run's: (tau_ext, plant payload, noise (2n), observer gain [1/s], plant factors (2n + 2,
-    :func:`~.scenarios.plant_factors`));
+    :func:`~.scenarios.plant_factors`), the damping's bound [Nm]);
     y = (applied torque, commanded torque, estimated link disturbance, the drive's torque (after
     saturation, nominal motor constant), the encoder readings of q and theta (2n)).
 
@@ -54,13 +54,13 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
     """
     n = robot.n
     sym = robot.symbolic
-    s, r, p = ca.SX.sym("s", 8 * n), ca.SX.sym("r", SETPOINTS * n + 1), ca.SX.sym("p", 5 * n + 4)
+    s, r, p = ca.SX.sym("s", 8 * n), ca.SX.sym("r", SETPOINTS * n + 1), ca.SX.sym("p", 5 * n + 5)
     x, previous, integral, momentum_integral = s[:4 * n], s[4 * n:6 * n], s[6 * n:7 * n], s[7 * n:]
     q_d, dq_d, th_d, dth_d, ff = (r[i * n:(i + 1) * n] for i in range(5))
-    gains = ca.reshape(r[5 * n:10 * n], n, 5)           # row j: joint j's gains (column-major)
-    planned_payload = r[10 * n]
+    gains = ca.reshape(r[5 * n:15 * n], n, 2 * KINDS)   # row j: joint j's gains (column-major)
+    planned_payload = r[15 * n]
     tau_ext, payload, noise, observer_gain = p[:n], p[n], p[n + 1:3 * n + 1], p[3 * n + 1]
-    factors, motor_constant = p[3 * n + 2:5 * n + 3], p[5 * n + 3]
+    factors, motor_constant, bound = p[3 * n + 2:5 * n + 3], p[5 * n + 3], p[5 * n + 4]
 
     measured = ca.vertcat(x[:n], x[2 * n:3 * n]) + noise
     if resolution > 0:
@@ -79,7 +79,7 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
         th_d, extra = observer_compensation(robot, q_d, th_d, disturbance)
         ff = ff + extra
     error = ca.horzcat(integral, q_d - q_m, dq_d - dq_m, th_d - measured[n:], dth_d - rates[n:])
-    command = feedback_torque(ff, gains, error)
+    command = feedback_torque(ff, gains, error, bound)
     lower, upper = robot.drive_limits(1.0).torque_range(motor_constant * x[3 * n:])
     delivered = ca.fmin(ca.fmax(command, lower), upper)
     saturated = ca.fabs(delivered - command) > 0
@@ -129,14 +129,16 @@ def rest_state(robot: RobotModel, q: np.ndarray, payload: float, factors: np.nda
 
 
 def held_rest(robot: RobotModel, plant: RobotModel, q: np.ndarray, theta: np.ndarray, planned_payload: float,
-              payload: float, factors: np.ndarray, gains: np.ndarray, observer_gain: float) -> np.ndarray:
+              payload: float, factors: np.ndarray, gains: np.ndarray, observer_gain: float, bound: float
+              ) -> np.ndarray:
     """The plant held at rest at q by the controller (reference at rest at (q, theta), the nominal
-    holding torque as feed-forward, ``gains`` (n, 5)): its state, integral and observer estimate
-    (6n, :func:`biorob_ocp.ocp.dynamics.closed_loop_rest`), from its static rest."""
+    holding torque as feed-forward, ``gains`` (n, 10), the damping's ``bound`` [Nm]): its state,
+    integral and observer estimate (6n, :func:`biorob_ocp.ocp.dynamics.closed_loop_rest`), from
+    its static rest."""
     from biorob_ocp.ocp.dynamics import MODEL_STATE, closed_loop_rest, model_parameters
 
     zero = np.zeros(robot.n)
-    params = model_parameters(planned_payload, payload, factors, gains[None], observer_gain)[0]
+    params = model_parameters(planned_payload, payload, factors, gains[None], observer_gain, bound)[0]
     guess = np.concatenate([rest_state(plant, q, payload, factors), np.zeros((MODEL_STATE - 4) * robot.n)])
     held = closed_loop_rest(robot, None if plant is robot else plant)(
         np.concatenate([q, zero, theta, zero]), robot.static_torque(q, planned_payload), params, guess)
@@ -144,12 +146,12 @@ def held_rest(robot: RobotModel, plant: RobotModel, q: np.ndarray, theta: np.nda
 
 
 def held_start(robot: RobotModel, plant: RobotModel, reference: ControlReference, planned_payload: float,
-               payload: float, factors: np.ndarray, observer_gain: float) -> np.ndarray:
+               payload: float, factors: np.ndarray, observer_gain: float, bound: float) -> np.ndarray:
     """The simulator's state (:func:`closed_loop_step`) at the reference's first point, held there
     by the controller as before a move (:func:`held_rest`)."""
     n = robot.n
     held = held_rest(robot, plant, reference.q[0], reference.theta[0], planned_payload, payload, factors,
-                     reference.gains[0], observer_gain)
+                     reference.gains[0], observer_gain, bound)
     x, integral, estimate = held[:4 * n], held[4 * n:5 * n], held[5 * n:]
     momentum_integral = -estimate / observer_gain if observer_gain > 0 else np.zeros(n)   # r = -K_o I at rest
     return np.concatenate([x, x[:n], x[2 * n:3 * n], integral, momentum_integral])
@@ -206,8 +208,10 @@ def simulate(robot: RobotModel, motion: PlannedMotion | Tracking, settings, scen
     noise_std = np.hypot(settings.noise_std, scenario.encoder_noise_rad)
     noise = rng.normal(0.0, noise_std, (steps, 2 * n)) if noise_std > 0 else np.zeros((steps, 2 * n))
     observer_gain = 2 * np.pi * settings.observer_hz
-    run = np.column_stack([tau_ext, payload, noise, np.full(steps, observer_gain), np.tile(factors, (steps, 1))])
-    s0 = held_start(robot, plant, reference, motion.payload[0], payload[0], factors, observer_gain)
+    bound = settings.damping.bound
+    run = np.column_stack([tau_ext, payload, noise, np.full(steps, observer_gain), np.tile(factors, (steps, 1)),
+                           np.full(steps, bound)])
+    s0 = held_start(robot, plant, reference, motion.payload[0], payload[0], factors, observer_gain, bound)
     step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0,
                             None if plant is robot else plant)
     states, outputs = rollout(step, s0, prepared.setpoints, run)

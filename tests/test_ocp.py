@@ -229,7 +229,7 @@ def test_fatrop_and_ipopt_find_the_same_minimum_time(task):
     durations = {}
     for solver in ("ipopt", "fatrop"):
         small = task.variant(optimal={"intervals_per_phase": 10, "solver": solver})
-        result = plan(small, Method.OPTIMAL)
+        result = plan(small, Method.OPTIMAL, verified=False)   # the coarse plan's closed loop is not the point
         assert result.status.value == "optimal"
         durations[solver] = result.trajectory.duration
     assert durations["fatrop"] == pytest.approx(durations["ipopt"], rel=2e-3)

@@ -63,8 +63,9 @@ def test_a_model_plant_equal_to_the_nominal_one_follows_the_nominal_plan(small_p
     bound = 2.0 * nominal.report.reintegration_error_rad
     assert 0 < bound < 1e-3
     assert np.abs(nodes[:n] - values.X[:n]).max() < bound                  # joint angles [rad]
-    # the motor side's faster mode carries more of the 10 ms intervals' discretisation error
-    assert np.abs(nodes[2 * n:3 * n] - values.X[2 * n:3 * n]).max() < 5 * bound
+    # the motor side's faster mode carries more of the intervals' discretisation error, and the
+    # damping's stiff gains answer the link's share of it there (measured 6.7x the bound; 3.4x without)
+    assert np.abs(nodes[2 * n:3 * n] - values.X[2 * n:3 * n]).max() < 8 * bound
 
 
 def test_a_model_plant_predicts_the_simulator(small_p2p):
@@ -101,6 +102,20 @@ def test_a_model_plant_predicts_the_simulator(small_p2p):
     assert np.abs((model - model_0) - (sim - sim_0)).max() < 0.05 * effect
 
 
+def held_model(task):
+    """``HEAVY_SOFT`` as the model plant of the task's first move (0.5 s long), held at its start:
+    the transcription, the reference and the holding torque there, the plant's rest (6n) and its
+    steps' parameters with the gains at the start."""
+    problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
+    move = first_move(problem)
+    tr = ocp.build_ocp(problem, move, [0.5]).transcription
+    n = task.robot.n
+    reference, u = move.x_start, task.robot.static_torque(move.x_start[:n], move.payload)
+    rest = problem._rest(move.x_start[:n], move.payload, HEAVY_SOFT)
+    gains = np.repeat(problem._gains(reference[None, :n], move.payload), tr.intervals, axis=0)
+    return tr, reference, u, rest, problem._params(tr, HEAVY_SOFT, gains)
+
+
 @pytest.mark.parametrize("integral", [3e5, 0.0])
 def test_a_model_plant_at_its_own_rest_stays_there(small_p2p, integral):
     """Static equilibrium: a heavier, softer plant held at its own rest under the controller (springs
@@ -108,23 +123,40 @@ def test_a_model_plant_at_its_own_rest_stays_there(small_p2p, integral):
     error) under the nominal holding torque does not move; with the integral action it holds the
     link exactly on the reference, without it (the observer alone) a little off."""
     task = small_p2p.variant(simulation={"lqr": {"integral": integral}})
-    problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
-    move = first_move(problem)
-    tr = ocp.build_ocp(problem, move, [0.5]).transcription
-    robot, n = task.robot, task.robot.n
-    reference, u = move.x_start, robot.static_torque(move.x_start[:n], move.payload)
-    rest = problem._rest(move.x_start[:n], move.payload, HEAVY_SOFT)
+    tr, reference, u, rest, params = held_model(task)
+    n = task.robot.n
     assert np.abs(rest[2 * n:3 * n] - reference[2 * n:3 * n]).max() > 1e-3   # the plant's springs sag further
     static_error = np.abs(rest[:n] - reference[:n]).max()
     assert static_error < 1e-9 if integral else 1e-4 < static_error < 1e-2, static_error
     assert np.abs(rest[5 * n:]).max() > 1e-2                                   # the observer carries it [Nm]
-    step, x = closed_loop_model_step(robot), rest
-    held_gains = np.repeat(problem._gains(reference[None, :n], move.payload), tr.intervals, axis=0)
-    params = problem._params(tr, HEAVY_SOFT, held_gains)
+    step, x = closed_loop_model_step(task.robot), rest
     for r in range(3 * tr.model_substeps):
         x = step(reference, reference, x, u, 0.5 / tr.intervals, params[r])[0].full().ravel()
     still = np.r_[0:4 * n, 4 * n:5 * n if integral else 4 * n, 5 * n:6 * n]   # with no gain the integral drifts
     np.testing.assert_allclose(x[still], rest[still], atol=1e-9)
+
+
+def test_the_closed_loop_poles_match_the_model_steps_growth_and_bound_its_length(small_p2p):
+    """Agreement with an independent computation: a short RK4 step of the model plant (its
+    accelerations solved by Newton's method) near its held rest, differenced, has the eigenvalues
+    ``exp(lambda h)`` of the poles found by linearising the rates; and the model steps the problem
+    takes are short enough for the fastest of them (the damping's gains are fast)."""
+    from biorob_ocp.ocp.dynamics import MODEL_STEP_REACH, closed_loop_poles
+
+    tr, reference, u, rest, params = held_model(small_p2p)
+    robot, params = small_p2p.robot, params[0]
+    params[-2:] = (0.0, 1.0)                       # one step over the whole (short) interval
+    h, eps, step = 2e-4, 1e-5, closed_loop_model_step(robot)
+    columns = [(step(reference, reference, rest + eps * e, u, h, params)[0]
+                - step(reference, reference, rest - eps * e, u, h, params)[0]).full().ravel() / (2 * eps)
+               for e in np.eye(rest.size)]
+    growth = np.linalg.eigvals(np.column_stack(columns))
+    poles = closed_loop_poles(robot, reference, rest, params)
+    np.testing.assert_allclose(np.sort(np.abs(np.log(growth) / h)), np.sort(np.abs(poles)), rtol=1e-3, atol=0.5)
+    problem = MultiModel(small_p2p, problem_for(small_p2p), (HEAVY_SOFT,))
+    assert problem.fastest_pole >= np.abs(poles).max() > 200      # over the move's rests [1/s]
+    longest = max(tr.interval_lengths(np.array([0.5]))) / tr.model_substeps
+    assert longest * problem.fastest_pole <= MODEL_STEP_REACH / 1.5 + 1e-9
 
 
 @pytest.fixture(scope="module")
@@ -215,7 +247,8 @@ def test_the_linearized_spread_of_the_motor_rate_matches_monte_carlo(small_p2p):
     """The first-order spread of the motor rate over the set (22 runs at the factors' bounds)
     against its standard deviation over 64 random plants of the set, along the nominal optimum: at
     the peak of each joint's spread they agree within 25 %, and the 2-sigma envelope holds the
-    peak motor rate of at least 90 % of the plants on every joint."""
+    peak motor rate of at least 85 % of the plants on every joint (measured 89-100 % with the
+    damping, 93-100 % without)."""
     task = small_p2p
     nominal = plan(task, Method.OPTIMAL, verified=False)
     n, settings = task.robot.n, task.config.simulation
@@ -232,7 +265,7 @@ def test_the_linearized_spread_of_the_motor_rate_matches_monte_carlo(small_p2p):
     sampled = runs.std(axis=0)[peak, np.arange(n)]
     np.testing.assert_allclose(sigma[peak, np.arange(n)], sampled, rtol=0.25)
     envelope = (np.abs(nominal_rate) + 2 * sigma).max(axis=0)
-    assert (np.abs(runs).max(axis=1) <= envelope).mean(axis=0).min() >= 0.9
+    assert (np.abs(runs).max(axis=1) <= envelope).mean(axis=0).min() >= 0.85
     assert t.size == runs.shape[1]
 
 
@@ -326,7 +359,7 @@ def test_the_default_controller_removes_a_gravity_model_error_within_the_dwell()
 
     heavy = Plant(payload_factor=1.2, link_mass_factor={j: 1.1 for j in range(1, 5)})
     task = load_task(ROOT / "configs" / "pick_place.yaml")
-    paper = task.variant(simulation={"observer_hz": 0.0, "lqr": {"integral": 0.0}})
+    paper = task.variant(simulation={"observer_hz": 0.0, "lqr": {"integral": 0.0}, "damping": {"bound": 0.0}})
     planned = plan(task, Method.FILTERED_CUBIC)
     errors = {}
     for label, variant in (("default", task), ("paper", paper)):

@@ -40,7 +40,7 @@ def test_a_payload_error_changes_nothing_before_the_grasp(task):
     the disturbance observer) removes the static error before the release."""
     ruckig = plan(task, Method.RUCKIG)
     heavier = {"scenarios": {"heavy": {"payload_factor": 1.1}}}
-    paper = {"observer_hz": 0.0, "lqr": {"integral": 0.0}}
+    paper = {"observer_hz": 0.0, "lqr": {"integral": 0.0}, "damping": {"bound": 0.0}}
 
     def accuracy(run, name):
         return next(c for c in run.checks if c.name == f"waypoint accuracy ({name})").max

@@ -15,9 +15,11 @@ from biorob_ocp.sim.simulator import rollout
 from conftest import TASK, random_state, run_cli
 
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
-SETPOINT_COLUMNS, RUN_COLUMNS = 41, 24   # the step's inputs r and p; p ends with the 10 plant factors
+SETPOINT_COLUMNS, RUN_COLUMNS = 61, 25   # the step's inputs r and p; p ends with the 10 plant factors and
+                                        # the damping's bound
 # the paper's controller: eq 15, gravity compensation, no integral, no disturbance observer
-PAPER = {"setpoint": "steady-state", "feedforward": False, "observer_hz": 0.0, "lqr": {"integral": 0.0}}
+PAPER = {"setpoint": "steady-state", "feedforward": False, "observer_hz": 0.0, "lqr": {"integral": 0.0},
+         "damping": {"bound": 0.0}}
 
 
 def hold(robot, q, seconds, payload=0.0, dt=1e-3):
@@ -45,7 +47,7 @@ def test_energy_conserved_with_controller_and_friction_off(robot, rng):
     s0 = np.concatenate([x0, x0[:4], x0[8:12], np.zeros(8)])
     setpoints = np.zeros((2000, SETPOINT_COLUMNS))  # no gains, no feed-forward
     run = np.zeros((2000, RUN_COLUMNS))             # no external torque, no noise
-    run[:, -10:] = 1.0                              # the plant factors: the model itself
+    run[:, -11:-1] = 1.0                            # the plant factors: the model itself
     states, outputs = rollout(step, s0, setpoints, run)
     assert np.all(outputs[:, :16] == 0.0)  # torques (applied, commanded, the drive's) and disturbance
     np.testing.assert_array_equal(outputs[:, 16:], np.hstack([states[:, :4], states[:, 8:12]]))  # ideal encoders
@@ -99,6 +101,38 @@ def test_full_state_feedback_damps_what_motor_only_leaves_ringing(robot):
         rates[controller] = _decay_rate(sim.t, sim.q[:, 1] - POSE[1])
     assert rates["full-state"] > 3 * rates["motor-only"]
     assert rates["motor-only"] < 1.0  # motor-only: the link rings for seconds
+
+
+def test_the_bounded_damping_survives_a_push_the_damped_gains_alone_do_not(robot):
+    """A 3 Nm push on the shoulder (0.1 s) of the arm held with 0.5 kg: the default controller is
+    back out of saturation and within 5 mrad; the damped gains without their bound stay saturated."""
+    for bound, recovers in ((5.0, True), (1e9, False)):
+        settings = SimulationSettings(hold_time=0.1, damping={"bound": bound})
+        sim = simulate(robot, hold(robot, POSE, 2.0, 0.5), settings, pulse_scenario(2, torque=3.0, end=0.3))
+        saturated = np.any(np.abs(sim.tau_cmd - sim.tau_m) > 1e-9, axis=1)[-500:].mean()
+        error = np.abs(sim.q - POSE)[-200:].max()
+        if recovers:
+            assert saturated == 0.0 and error < 5e-3
+        else:
+            assert saturated > 0.9 and error > 0.1
+
+
+def test_the_damping_lands_the_minimum_time_plan_on_a_heavier_payload(task):
+    """The nominal min-time plan with the payload 20 % heavier than planned: the damped controller
+    releases within the waypoint tolerance, the base gains alone miss it."""
+    from biorob_ocp.config import ScenarioConfig
+    from biorob_ocp.planner import plan_summary
+    from biorob_ocp.robustness import evaluate
+
+    optimal = plan(task, Method.OPTIMAL, verified=False)
+    tolerance = task.config.verification.waypoint_tolerance_mm
+    errors = {}
+    for bound in (5.0, 0.0):
+        variant = task.variant(simulation={"damping": {"bound": bound}})
+        [result] = evaluate(variant, optimal.motion, plan_summary(variant, optimal),
+                            [(0, ScenarioConfig(payload_factor=1.2))])
+        errors[bound] = result.figures["place_error_mm"]
+    assert errors[5.0] < tolerance < errors[0.0]
 
 
 def test_saturation_respects_torque_voltage_and_current(robot):

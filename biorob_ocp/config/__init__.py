@@ -8,13 +8,13 @@ from .loading import load_config
 from .planning import (FilteredCubicSettings, JointLimitSettings, OptimalSettings, PathSettings, RetimingSettings,
                        SpeedRule)
 from .robot import DH, Coupling, Drive, Gear, Joint, JointRange, Link, Motor, RobotConfig, SpringConfig
-from .simulation import (LqrWeights, ScenarioConfig, SimulationSettings, TorquePulse, UncertaintySet,
+from .simulation import (Damping, LqrWeights, ScenarioConfig, SimulationSettings, TorquePulse, UncertaintySet,
                          VerificationSettings)
 from .task import Dwell, JointMove, Pose, TaskConfig
 
 __all__ = [
     "DH", "Coupling", "Drive", "Dwell", "FieldProblem", "FilteredCubicSettings", "Gear", "Joint", "JointLimitSettings",
-    "JointMove", "JointRange", "Link", "LqrWeights", "Motor", "NonNegative", "OptimalSettings", "PathSettings",
+    "Damping", "JointMove", "JointRange", "Link", "LqrWeights", "Motor", "NonNegative", "OptimalSettings", "PathSettings",
     "Pose", "Positive", "RetimingSettings", "RobotConfig", "ScenarioConfig", "SimulationSettings", "SpeedRule",
     "SpringConfig", "Strict", "TaskConfig", "TorquePulse", "UncertaintySet", "VerificationSettings", "load_config",
 ]

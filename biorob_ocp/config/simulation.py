@@ -81,6 +81,18 @@ class LqrWeights(Strict):
     torque: Positive = 1.0
 
 
+class Damping(Strict):
+    """Extra link damping on top of the LQR: the gains of the LQR with the link-velocity weight
+    ``dq`` (the ``lqr`` weights otherwise), whose torque beyond the ``lqr`` gains' is saturated
+    smoothly at ``bound`` [Nm] per joint (``bound tanh(extra / bound)``). Small errors meet the
+    well-damped gains; a large one (a push, a saturated drive) meets the ``lqr`` gains' loop, which
+    the damped gains alone would lose (a 5 Nm push on the shoulder left them saturated to the end of
+    the run; measured). ``bound: 0``: off (the paper's controller)."""
+
+    dq: Positive = Field(10000.0, description="the link-velocity error's LQR weight of the damped gains")
+    bound: NonNegative = Field(5.0, description="[Nm] the most their extra torque adds per joint; 0: off")
+
+
 class SimulationSettings(Strict):
     scenario: str = "nominal"
     rate_hz: Positive = 1000.0
@@ -91,6 +103,7 @@ class SimulationSettings(Strict):
     feedforward: bool = True
     controller: Literal["full-state", "motor-only"] = "full-state"
     lqr: LqrWeights = LqrWeights()
+    damping: Damping = Damping()
     observer_hz: NonNegative = Field(40.0, description="bandwidth of the link-side disturbance observer [Hz], whose "
                                                        "estimate the springs are asked to cancel; 0: off (with "
                                                        "lqr.integral 0: the paper's controller)")

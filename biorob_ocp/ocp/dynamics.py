@@ -116,7 +116,11 @@ def rk4_integrator(robot: RobotModel, substeps: int) -> ca.Function:
     return ca.Function("rk4", [x, u, h, payload], [state], ["x", "u", "h", "payload"], ["x_next"])
 
 
-MODEL_STEP_S = 0.01   # a model plant's RK4 step [s]: |lambda| h <= 1.4 for the controller's fastest pole (~135 rad/s)
+MODEL_STEP_S = 0.01     # a model plant's longest RK4 step [s]
+MODEL_STEP_REACH = 3.2  # |lambda| h of a model plant's RK4 step at the guess's durations for the closed loop's
+                        # fastest pole; the solution's steps are 1.5x shorter (model_substeps) if its moves are no
+                        # longer than the guess's: |lambda| h <= 2.13, where RK4 keeps 0.39 of a real mode per step
+                        # (exactly 0.12) and is stable up to 2.79
 
 
 def hermite_reference(x0, x1, h, tau, n: int):
@@ -140,20 +144,21 @@ MODEL_STATE = 6   # a model plant's states per joint: q, dq, theta, dtheta, the 
 
 def model_parameter_count(n: int) -> int:
     """Size of a model plant step's parameters: payload, plant payload, factors (2n + 2), gains
-    (n x 5), the observer's gain [1/s], where the step starts in its interval and its length
-    (fractions of the interval)."""
-    return 2 + 2 * n + 2 + 5 * n + 1 + 2
+    (n x 10), the observer's gain [1/s], the damping's bound [Nm], where the step starts in its
+    interval and its length (fractions of the interval)."""
+    return 2 + 2 * n + 2 + 10 * n + 2 + 2
 
 
 def model_parameters(payload, plant_payload, factors: np.ndarray, gains: np.ndarray, observer_gain: float,
-                     s0=0.0, ds=1.0) -> np.ndarray:
+                     bound: float, s0=0.0, ds=1.0) -> np.ndarray:
     """The parameters of :func:`model_parameter_count`'s layout, one row per step (m, p): payloads
-    [kg] (m,), plant factors (2n + 2,), gains (m, n, 5), observer gain [1/s], the step's place."""
+    [kg] (m,), plant factors (2n + 2,), gains (m, n, 10), observer gain [1/s], the damping's bound
+    [Nm], the step's place."""
     payload = np.atleast_1d(np.asarray(payload, dtype=float))
     m = payload.size
     return np.column_stack([payload, np.broadcast_to(plant_payload, (m,)), np.tile(factors, (m, 1)),
                             np.asarray(gains).transpose(0, 2, 1).reshape(m, -1), np.full(m, observer_gain),
-                            np.broadcast_to(s0, (m,)), np.broadcast_to(ds, (m,))])
+                            np.full(m, bound), np.broadcast_to(s0, (m,)), np.broadcast_to(ds, (m,))])
 
 
 @lru_cache(maxsize=8)
@@ -166,7 +171,8 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
     estimate r; ``x_ref`` (4n) the nominal reference, ``u`` its feed-forward [Nm], ``a`` the
     plant's link accelerations, tied to its own inverse dynamics by ``residual = 0``. ``p`` as
     :func:`model_parameter_count` (payload, plant payload, factors as
-    :func:`biorob_ocp.sim.scenarios.plant_factors`, vec gains (n x 5), observer gain K_o, ...).
+    :func:`biorob_ocp.sim.scenarios.plant_factors`, vec gains (n x 10), observer gain K_o, the damping's
+    bound, ...).
 
     The control law is :func:`biorob_ocp.sim.controller.feedback_torque`, the observer the
     simulator's (:func:`biorob_ocp.sim.simulator.closed_loop_step`) without its sampling:
@@ -181,8 +187,8 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
     n, sym, plant = robot.n, robot.symbolic, plant or robot
     x_ref, x, a, u = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("a", n), ca.SX.sym("u", n)
     p = ca.SX.sym("p", model_parameter_count(n))
-    payload, plant_payload, factors, gains = p[0], p[1], p[2:2 * n + 4], ca.reshape(p[2 * n + 4:7 * n + 4], n, 5)
-    observer_gain = p[7 * n + 4]
+    payload, plant_payload, factors, gains = p[0], p[1], p[2:2 * n + 4], ca.reshape(p[2 * n + 4:12 * n + 4], n, 10)
+    observer_gain, bound = p[12 * n + 4], p[12 * n + 5]
     mass, stiffness, friction, motor_constant = factors[:n], factors[n:2 * n], factors[2 * n], factors[2 * n + 1]
     q, dq, th, dth, integral, estimate = (x[i * n:(i + 1) * n] for i in range(MODEL_STATE))
     q_d, dq_d, th_d, dth_d = (x_ref[i * n:(i + 1) * n] for i in range(4))
@@ -192,7 +198,7 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
                                                                        plant.motor_damping))
     th_d, extra = observer_compensation(robot, q_d, th_d, estimate)
     error = ca.horzcat(integral, q_d - q, dq_d - dq, th_d - th, dth_d - dth)
-    applied = motor_constant * feedback_torque(u + extra, gains, error)
+    applied = motor_constant * feedback_torque(u + extra, gains, error, bound)
     nominal_spring = sym.spring_torque(th - q - coupling @ q)
     tau_e = stiffness * plant.symbolic.spring_torque(th - q - coupling @ q)
     residual = (plant.symbolic.plant_rnea(q, dq, a, plant_payload, mass) + friction * joint_friction * dq
@@ -202,6 +208,26 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
                       observer_gain * (disturbance - estimate))
     return ca.Function("closed_loop_rates", [x_ref, x, a, u, p], [xdot, residual, applied],
                        ["x_ref", "x", "a", "u", "p"], ["xdot", "residual", "applied"])
+
+
+@lru_cache(maxsize=8)
+def _closed_loop_jacobians(robot: RobotModel) -> ca.Function:
+    """``(x_ref, x, a, p) ->`` the Jacobians of :func:`closed_loop_rates`' ``xdot`` and ``residual``
+    in ``x`` and ``a`` (the feed-forward enters affinely and drops out)."""
+    n, rates = robot.n, closed_loop_rates(robot)
+    x_ref, x, a = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("a", n)
+    p = ca.SX.sym("p", model_parameter_count(n))
+    xdot, residual, _ = rates(x_ref, x, a, ca.DM.zeros(n), p)
+    return ca.Function("closed_loop_jacobians", [x_ref, x, a, p],
+                       [ca.jacobian(xdot, x), ca.jacobian(xdot, a), ca.jacobian(residual, x), ca.jacobian(residual, a)])
+
+
+def closed_loop_poles(robot: RobotModel, x_ref: np.ndarray, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The poles [1/s] of a model plant under the controller (:func:`closed_loop_rates`) held at
+    rest at ``x`` (6n), the reference at rest at ``x_ref`` (4n): the eigenvalues of ``d xdot / dx``
+    with the link accelerations tied to the state by ``residual = 0``."""
+    f_x, f_a, r_x, r_a = (m.full() for m in _closed_loop_jacobians(robot)(x_ref, x, np.zeros(robot.n), p))
+    return np.linalg.eigvals(f_x - f_a @ np.linalg.solve(r_a, r_x))
 
 
 @lru_cache(maxsize=8)
@@ -292,9 +318,9 @@ def closed_loop_rest(robot: RobotModel, plant: RobotModel | None = None) -> ca.F
     zero = ca.DM.zeros(n)
     x = ca.vertcat(z[:n], zero, z[n:2 * n], zero, z[2 * n:])
     xdot, residual, _ = rates(x_ref, x, zero, u, p)
-    integral_gain = ca.reshape(p[2 * n + 4:7 * n + 4], n, 5)[:, 0]
+    integral_gain = ca.reshape(p[2 * n + 4:12 * n + 4], n, 10)[:, 0]
     balance = ca.vertcat(residual, xdot[3 * n:4 * n], ca.if_else(integral_gain != 0, xdot[4 * n:5 * n], z[2 * n:3 * n]),
-                         ca.if_else(p[7 * n + 4] != 0, xdot[5 * n:], z[3 * n:]))
+                         ca.if_else(p[12 * n + 4] != 0, xdot[5 * n:], z[3 * n:]))
     solve = ca.rootfinder("closed_loop_rest", "newton", ca.Function("b", [z, ca.vertcat(x_ref, u, p)], [balance]),
                           {"abstol": 1e-11, "max_iter": 50})
     guess = ca.SX.sym("guess", MODEL_STATE * n)
