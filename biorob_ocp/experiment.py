@@ -38,10 +38,12 @@ SETTLED = 5e-3           # [rad] a pose's hold error 3 s after a nudge
 ENCODER_RESOLUTION = 2 * np.pi / 2**16   # [rad] 16-bit encoders, joint and motor
 ENCODER_NOISE = 2e-5                     # [rad] std
 # The closed loop the experiment is checked in and its task simulates: the LQR with integral
-# action on quantised, noisy encoders. The disturbance observer is off: it differentiates the
-# encoders, and at this resolution its estimate saturated the motors (10 Nm, measured).
-SETTINGS = SimulationSettings(observer_hz=0.0, encoder_resolution=ENCODER_RESOLUTION, noise_std=ENCODER_NOISE,
-                              hold_time=0.5)
+# action on quantised, noisy encoders. The disturbance observer and the extra damping are off: both
+# differentiate the encoders; at this resolution the observer's estimate saturated the motors
+# (10 Nm), and the damping made the held arm's torque chatter by 2.5-3.5 Nm RMS against 0.8-1.2
+# without it, the drive saturated 9 % of the time (measured).
+SETTINGS = SimulationSettings(observer_hz=0.0, damping={"bound": 0.0}, encoder_resolution=ENCODER_RESOLUTION,
+                              noise_std=ENCODER_NOISE, hold_time=0.5)
 
 
 @dataclass(frozen=True)
@@ -224,8 +226,8 @@ def write_experiment(experiment: Experiment, robot_file: Path, out: Path) -> Pat
     robot_path = os.path.relpath(Path(robot_file).resolve(), target.resolve())
     task = {"robot": robot_path, "payload_kg": 0.0,
             "move": {"start": experiment.poses[0].tolist(), "goal": experiment.poses[-1].tolist()},
-            "simulation": {"observer_hz": SETTINGS.observer_hz, "encoder_resolution": SETTINGS.encoder_resolution,
-                           "noise_std": SETTINGS.noise_std}}
+            "simulation": {"observer_hz": SETTINGS.observer_hz, "damping": {"bound": SETTINGS.damping.bound},
+                           "encoder_resolution": SETTINGS.encoder_resolution, "noise_std": SETTINGS.noise_std}}
     with atomic_directory(target) as tmp:
         write_csv(tmp / "trajectory.csv", trajectory_columns(motion.q.shape[1]), motion.table())
         (tmp / "task.yaml").write_text("# simulate the experiment: biorob-ocp simulate task.yaml --trajectory "
