@@ -81,7 +81,7 @@ def first_mode(robot: RobotModel, q: np.ndarray, payload: float, settings: Simul
     """The lowest ringing mode (damping below :data:`RINGING`) of the closed loop linearised at
     rest at q [rad] with the payload [kg]: the elastic-joint ODE with the controller's full-state
     gains at that pose (the damping's small-signal gains included)."""
-    from .sim.controller import KINDS, gain_schedule
+    from .sim.controller import gain_schedule, small_signal_gains
 
     n = robot.n
     x, u = ca.SX.sym("x", 4 * n), ca.SX.sym("u", n)
@@ -90,7 +90,7 @@ def first_mode(robot: RobotModel, q: np.ndarray, payload: float, settings: Simul
     a, b = (np.array(m) for m in jacobians(robot.rest_state(q, payload), robot.static_torque(q, payload)))
     gains = gain_schedule(robot, q[None, :], np.array([payload]), settings.lqr, settings.damping,
                           settings.controller == "motor-only", 1)[0]
-    small_signal = gains[:, 1:KINDS] + gains[:, KINDS + 1:]    # the damping's bound is not met by a small error
+    small_signal = small_signal_gains(gains)[:, 1:]    # on (q, dq, theta, dtheta): the ODE has no integral
     feedback = np.zeros((n, 4 * n))
     for j in range(n):
         feedback[j, [j, n + j, 2 * n + j, 3 * n + j]] = small_signal[j]

@@ -36,7 +36,7 @@ from biorob_ocp.ocp.dynamics import (MODEL_STATE, MODEL_STEP_REACH, MODEL_STEP_S
                                      closed_loop_model_step, closed_loop_poles,
                                      model_parameters)
 from biorob_ocp.robustness import sample_plants
-from biorob_ocp.sim.controller import KINDS, gain_schedule
+from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
 from biorob_ocp.sim.scenarios import plant_factors
 from biorob_ocp.sim.metrics import tip_positions
 from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
@@ -399,8 +399,7 @@ class MultiModel(RestToRestProblem):
         moves a spring by ``rest_tolerance`` (free with no integral gain)."""
         n, tolerance = self.task.robot.n, self.task.config.optimal.robust.rest_tolerance
         spring = tolerance * np.asarray(self.task.robot.stiffness_at_rest)   # [Nm]
-        gains = self._gains(q[None, :], payload)[0]
-        integral_gain = np.abs(gains[:, 0] + gains[:, KINDS])    # the small-signal gain: base and damping
+        integral_gain = np.abs(small_signal_gains(self._gains(q[None, :], payload)[0])[:, 0])
         with np.errstate(divide="ignore"):
             integral = np.where(integral_gain > 0, spring / integral_gain, np.inf)
         return np.concatenate([np.full(n, tolerance), np.full(n, 10 * tolerance), np.full(n, tolerance),

@@ -131,6 +131,12 @@ def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weigh
         len(q_d), robot.n, 2 * KINDS)
 
 
+def small_signal_gains(gains: np.ndarray) -> np.ndarray:
+    """The gains an error too small to meet the damping's bound sees, (..., n, 5): the base gains
+    plus the damping's extra (:func:`gain_schedule`'s (..., n, 10))."""
+    return gains[..., :KINDS] + gains[..., KINDS:]
+
+
 def _weight_matrix(weights: LqrWeights, dq: float, motor_only: bool, integral: bool) -> np.ndarray:
     """The LQR state weights of ``weights`` with the link-velocity weight ``dq``."""
     return np.diag([weights.theta, weights.dtheta] if motor_only else
