@@ -3,8 +3,8 @@ plants, the nominal one and K-1 model plants from the task's uncertainty set.
 
 Each model plant follows the reference under the controller (the simulator's control law, gains,
 integral action and disturbance observer, :func:`biorob_ocp.ocp.dynamics.closed_loop_rates`),
-integrated inside every shooting interval with its own RK4 steps (``model_substeps``, at most
-``MODEL_STEP_S`` each); its gains are scheduled along ``paths`` (the planner iterates them to the
+integrated inside every shooting interval with its own L-stable Radau IIA steps
+(``model_substeps``, at most ``MODEL_STEP_S`` each); its gains are scheduled along ``paths`` (the planner iterates them to the
 plan's own path, as the simulator schedules them). On every plant: the motor torque, voltage and
 speed limits (its own applied torque), the spring deflection, the task's corridors and table
 clearance (the waypoints' equalities stay the nominal's); each move starts with every plant held
@@ -18,7 +18,6 @@ the opposite), then draws with ``optimal.robust.seed``.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,9 +31,8 @@ from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, 
 from biorob_ocp.ocp.moves import phase_windows
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
-from biorob_ocp.ocp.dynamics import (MODEL_STATE, MODEL_STEP_REACH, MODEL_STEP_S, closed_loop_derivatives,
-                                     closed_loop_model_step, closed_loop_poles,
-                                     model_parameters)
+from biorob_ocp.ocp.dynamics import (MODEL_STAGE, MODEL_STATE, MODEL_STEP_S, closed_loop_derivatives,
+                                     closed_loop_model_step, model_parameters)
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
 from biorob_ocp.sim.scenarios import plant_factors
@@ -308,27 +306,10 @@ class MultiModel(RestToRestProblem):
                          self._gains(q[None, :], payload)[0], self._observer_gain, self._bound)
 
     def model_substeps(self, guess_durations: list[float]) -> int:
-        """RK4 steps per interval for the model plants at 1.5x the guessed durations [s] (the
-        solution's moves are shorter than the guess's): at most ``MODEL_STEP_S`` each, and short
-        enough for the fastest pole of the closed loop (``MODEL_STEP_REACH``)."""
+        """Radau steps per interval for the model plants: at most ``MODEL_STEP_S`` each at the
+        guessed durations [s] (the step is L-stable: the closed loop's fast poles set no bound)."""
         longest = max(guess_durations) / self.task.config.optimal.intervals_per_phase
-        return int(np.ceil(1.5 * longest / min(MODEL_STEP_S, MODEL_STEP_REACH / self.fastest_pole)))
-
-    @functools.cached_property
-    def fastest_pole(self) -> float:
-        """The largest pole magnitude [1/s] of the model plants held by the controller at the
-        schedule's rests (:func:`~biorob_ocp.ocp.dynamics.closed_loop_poles`)."""
-        robot, n = self.task.robot, self.task.robot.n
-        fastest = 0.0
-        for move in (m for m in self.schedule() if isinstance(m, Move)):
-            for x in (move.x_start, move.x_end):
-                q, gains = x[:n], self._gains(x[None, :n], move.payload)
-                for plant in self.plants:
-                    params = model_parameters(move.payload, move.payload * plant.payload_factor,
-                                              plant_factors(robot, plant), gains, self._observer_gain, self._bound)[0]
-                    poles = closed_loop_poles(robot, x, self._rest(q, move.payload, plant), params)
-                    fastest = max(fastest, float(np.abs(poles).max()))
-        return fastest
+        return int(np.ceil(longest / MODEL_STEP_S))
 
     def model_guess(self, tr: Transcription, move: Move, nominal: Values
                     ) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
@@ -341,12 +322,12 @@ class MultiModel(RestToRestProblem):
         out = []
         for plant in self.plants:
             params = self._params(tr, plant, gains)
-            X, A = np.zeros((MODEL_STATE * n, N * S + 1)), np.zeros((4 * n, N * S))
+            X, A = np.zeros((MODEL_STATE * n, N * S + 1)), np.zeros((MODEL_STAGE * n, N * S))
             X[:, 0] = self._rest(move.x_start[:n], move.payload, plant)
             for r in range(N * S):
                 k = r // S
-                x_next, a = step(nominal.X[:, k], nominal.X[:, k + 1], X[:, r], nominal.U[:, k], lengths[k], params[r])
-                X[:, r + 1], A[:, r] = x_next.full().ravel(), a.full().ravel()
+                x_next, stage = step(nominal.X[:, k], nominal.X[:, k + 1], X[:, r], nominal.U[:, k], lengths[k], params[r])
+                X[:, r + 1], A[:, r] = x_next.full().ravel(), stage.full().ravel()
             out.append((X, A))
         return tuple(out)
 
@@ -439,7 +420,7 @@ class MultiModel(RestToRestProblem):
             label = f"model {k + 1}: "
             XM, AM = (m.astype(int) for m in at.models[k])
             params = self._params(tr, plant, gains)
-            index = np.hstack([at.X[:, interval].T, at.X[:, interval + 1].T, XM[:, :-1].T, AM.T, at.U[:, interval].T,
+            index = np.hstack([at.X[:, interval].T, at.X[:, interval + 1].T, XM[:, :-1].T, AM.T, XM[:, 1:].T, at.U[:, interval].T,
                                at.T[owner][:, None]]).astype(int)
             scale = np.ones(index.shape)
             scale[:, -1] = 1.0 / counts[owner]

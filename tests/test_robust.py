@@ -4,13 +4,14 @@ its refusals, and a robust plan judged on plants it never saw."""
 import dataclasses
 import socket
 
+import casadi as ca
 import numpy as np
 import pytest
 import yaml
 
 from biorob_ocp import ocp
 from biorob_ocp.config import ScenarioConfig
-from biorob_ocp.ocp.dynamics import closed_loop_model_step
+from biorob_ocp.ocp.dynamics import closed_loop_model_step, closed_loop_rates
 from biorob_ocp.planner import Method, plan, plan_summary
 from biorob_ocp.problems import MultiModel, problem_for
 from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
@@ -72,7 +73,7 @@ def test_a_model_plant_predicts_the_simulator(small_p2p):
     """Agreement with an independent computation: a plant's error (20 % payload) moves the closed
     loop away from the nominal one; the model plant (its gains scheduled along the plan's path)
     predicts that deviation as the simulator, run at 10 kHz so that its controller's sampling
-    vanishes, finds it: within 5 % on the joint angles (measured 1.6 %). Both start held at rest by
+    vanishes, finds it: within 5 % on the joint angles (measured 2.4 %). Both start held at rest by
     the controller. The nominal runs agree too."""
     from biorob_ocp.sim.simulator import simulate
 
@@ -96,7 +97,9 @@ def test_a_model_plant_predicts_the_simulator(small_p2p):
 
     model_0, sim_0 = runs(ScenarioConfig())
     model, sim = runs(ScenarioConfig(payload_factor=1.2))
-    assert np.abs(model_0 - sim_0).max() < 2e-3       # [rad]: the model's own RK4 steps of <= 10 ms
+    # [rad]: the model's own Radau steps (here one per 11 ms interval) smooth out the closed loop's
+    # fast ringing modes (200-300 rad/s): measured 4.0e-3 (1.2e-3 at two steps per interval)
+    assert np.abs(model_0 - sim_0).max() < 5e-3
     effect = np.abs(sim - sim_0).max()
     assert effect > 3e-3                                                   # [rad]: the error shows
     assert np.abs((model - model_0) - (sim - sim_0)).max() < 0.05 * effect
@@ -136,27 +139,36 @@ def test_a_model_plant_at_its_own_rest_stays_there(small_p2p, integral):
     np.testing.assert_allclose(x[still], rest[still], atol=1e-9)
 
 
-def test_the_closed_loop_poles_match_the_model_steps_growth_and_bound_its_length(small_p2p):
-    """Agreement with an independent computation: a short RK4 step of the model plant (its
-    accelerations solved by Newton's method) near its held rest, differenced, has the eigenvalues
-    ``exp(lambda h)`` of the poles found by linearising the rates; and the model steps the problem
-    takes are short enough for the fastest of them (the damping's gains are fast)."""
-    from biorob_ocp.ocp.dynamics import MODEL_STEP_REACH, closed_loop_poles
+def radau_growth(z):
+    """Radau IIA's (two stages) stability function: one step's growth of ``x' = lambda x``, z = lambda h."""
+    return (1 + z / 3) / (1 - 2 * z / 3 + z**2 / 6)
 
+
+@pytest.mark.parametrize("h", [2e-4, 0.02])
+def test_the_model_step_grows_as_radau_iia_on_the_closed_loop_poles(small_p2p, h):
+    """Agreement with an independent computation: one model plant step of ``h`` [s] (its implicit
+    equations solved by Newton's method) near its held rest, differenced, has the eigenvalues
+    ``R(lambda h)`` of Radau IIA's stability function at the poles of the closed loop's rates
+    linearised there (the link accelerations tied to the state by their residual). At 20 ms the
+    damping's fast poles lie where RK4 would diverge, and the step damps them (L-stability)."""
     tr, reference, u, rest, params = held_model(small_p2p)
-    robot, params = small_p2p.robot, params[0]
-    params[-2:] = (0.0, 1.0)                       # one step over the whole (short) interval
-    h, eps, step = 2e-4, 1e-5, closed_loop_model_step(robot)
+    robot, params, n = small_p2p.robot, params[0], small_p2p.robot.n
+    params[-2:] = (0.0, 1.0)                       # one step over the whole interval
+    x, a = ca.SX.sym("x", rest.size), ca.SX.sym("a", n)
+    xdot, residual, _ = closed_loop_rates(robot)(reference, x, a, u, params)
+    f_x, f_a, r_x, r_a = (m.full() for m in ca.Function("linearised", [x, a], [
+        ca.jacobian(xdot, x), ca.jacobian(xdot, a), ca.jacobian(residual, x), ca.jacobian(residual, a)])(rest, 0))
+    poles = np.linalg.eigvals(f_x - f_a @ np.linalg.solve(r_a, r_x))
+    eps, step = 1e-6, closed_loop_model_step(robot)
     columns = [(step(reference, reference, rest + eps * e, u, h, params)[0]
                 - step(reference, reference, rest - eps * e, u, h, params)[0]).full().ravel() / (2 * eps)
                for e in np.eye(rest.size)]
     growth = np.linalg.eigvals(np.column_stack(columns))
-    poles = closed_loop_poles(robot, reference, rest, params)
-    np.testing.assert_allclose(np.sort(np.abs(np.log(growth) / h)), np.sort(np.abs(poles)), rtol=1e-3, atol=0.5)
-    problem = MultiModel(small_p2p, problem_for(small_p2p), (HEAVY_SOFT,))
-    assert problem.fastest_pole >= np.abs(poles).max() > 200      # over the move's rests [1/s]
-    longest = max(tr.interval_lengths(np.array([0.5]))) / tr.model_substeps
-    assert longest * problem.fastest_pole <= MODEL_STEP_REACH / 1.5 + 1e-9
+    np.testing.assert_allclose(np.sort(np.abs(growth)), np.sort(np.abs(radau_growth(poles * h))), atol=1e-4)
+    if h > 0.01:
+        z = poles * h
+        assert np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24).max() > 10     # RK4 would diverge
+        assert np.sum(np.abs(growth) < 0.3) >= np.sum(np.abs(z) > 5) > 0       # the fast ones die out
 
 
 @pytest.fixture(scope="module")

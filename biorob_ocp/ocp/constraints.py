@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from ..drive import DriveLimits
-from .dynamics import MODEL_STATE
+from .dynamics import MODEL_STAGE, MODEL_STATE
 from .transcription import Transcription, Values
 
 
@@ -126,7 +126,7 @@ class Bounds:
         controller = np.full((MODEL_STATE - 4) * n, np.inf)   # its integral and observer: free
         m_lo, m_hi = (np.tile(np.concatenate([b[:, 1], sign * controller])[:, None], (1, steps + 1))
                       for b, sign in ((x_lo, -1), (x_hi, 1)))
-        m_a = np.full((4 * n, steps), np.inf)
+        m_a = np.full((MODEL_STAGE * n, steps), np.inf)
         return Bounds(Values(np.array([p.duration_bounds[0] for p in tr.phases]), x_lo, -u, -a,
                              tuple((m_lo.copy(), -m_a) for _ in range(tr.models))),
                       Values(np.array([p.duration_bounds[1] for p in tr.phases]), x_hi, u, a,

@@ -1,5 +1,6 @@
-"""The dynamics of one shooting interval: the lifted RK4 stage, its compiled derivatives, and the
-plain RK4 integrator used to sample and re-integrate a solution.
+"""The dynamics of one shooting interval: the lifted RK4 stage, its compiled derivatives, the
+plain RK4 integrator used to sample and re-integrate a solution, and a model plant under the
+controller (robust plans) on implicit Radau IIA steps.
 
 The link accelerations at the RK stages are decision variables, tied to the link dynamics by the
 inverse-dynamics residual ``RNEA(q, dq, A) + D dq - (I + P)^T tau_e = 0`` (no mass-matrix inverse
@@ -116,11 +117,7 @@ def rk4_integrator(robot: RobotModel, substeps: int) -> ca.Function:
     return ca.Function("rk4", [x, u, h, payload], [state], ["x", "u", "h", "payload"], ["x_next"])
 
 
-MODEL_STEP_S = 0.01     # a model plant's longest RK4 step [s]
-MODEL_STEP_REACH = 3.2  # |lambda| h of a model plant's RK4 step at the guess's durations for the closed loop's
-                        # fastest pole; the solution's steps are 1.5x shorter (model_substeps) if its moves are no
-                        # longer than the guess's: |lambda| h <= 2.13, where RK4 keeps 0.39 of a real mode per step
-                        # (exactly 0.12) and is stable up to 2.79
+MODEL_STEP_S = 0.02     # a model plant's longest step [s] at the guess's durations (model_substeps)
 
 
 def hermite_reference(x0, x1, h, tau, n: int):
@@ -210,56 +207,42 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
                        ["x_ref", "x", "a", "u", "p"], ["xdot", "residual", "applied"])
 
 
-@lru_cache(maxsize=8)
-def _closed_loop_jacobians(robot: RobotModel) -> ca.Function:
-    """``(x_ref, x, a, p) ->`` the Jacobians of :func:`closed_loop_rates`' ``xdot`` and ``residual``
-    in ``x`` and ``a`` (the feed-forward enters affinely and drops out)."""
-    n, rates = robot.n, closed_loop_rates(robot)
-    x_ref, x, a = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("a", n)
-    p = ca.SX.sym("p", model_parameter_count(n))
-    xdot, residual, _ = rates(x_ref, x, a, ca.DM.zeros(n), p)
-    return ca.Function("closed_loop_jacobians", [x_ref, x, a, p],
-                       [ca.jacobian(xdot, x), ca.jacobian(xdot, a), ca.jacobian(residual, x), ca.jacobian(residual, a)])
-
-
-def closed_loop_poles(robot: RobotModel, x_ref: np.ndarray, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The poles [1/s] of a model plant under the controller (:func:`closed_loop_rates`) held at
-    rest at ``x`` (6n), the reference at rest at ``x_ref`` (4n): the eigenvalues of ``d xdot / dx``
-    with the link accelerations tied to the state by ``residual = 0``."""
-    f_x, f_a, r_x, r_a = (m.full() for m in _closed_loop_jacobians(robot)(x_ref, x, np.zeros(robot.n), p))
-    return np.linalg.eigvals(f_x - f_a @ np.linalg.solve(r_a, r_x))
+RADAU_NODES = (1 / 3, 1.0)                         # Radau IIA, two stages: order 3 and L-stable, so that the
+RADAU_WEIGHTS = ((5 / 12, -1 / 12), (3 / 4, 1 / 4))  # closed loop's fast, well-damped poles (the damping's and the
+                                                     # observer's, up to ~450 rad/s) decay in one step of any length
+MODEL_STAGE = 8   # a model step's stage variables per joint: the state at its first stage (6), the link
+                  # accelerations at both stages (2)
 
 
 @lru_cache(maxsize=8)
 def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
-    """A model plant under the controller, following the nominal reference: one RK4 step of
-    :func:`closed_loop_rates`, lifted like :func:`lifted_rk4_stage`, ``(x_ref0, x_ref1, x, a, u, h,
-    p) -> (x_next, residual)``, and ``(x_ref, x, u, p) -> applied`` the plant's motor torque [Nm].
+    """A model plant under the controller, following the nominal reference: one Radau IIA step of
+    :func:`closed_loop_rates` (``RADAU_NODES``, ``RADAU_WEIGHTS``), ``(x_ref0, x_ref1, x, stage,
+    x_next, u, h, p) -> (x_next implied, stage residual)``, zero residual and implied ``x_next``
+    equal to the given one when ``stage`` (the first stage's state, then the link accelerations at
+    both stages, ``MODEL_STAGE`` n) and ``x_next`` (the second stage's state) solve the step; and
+    ``(x_ref, x, u, p) -> applied`` the plant's motor torque [Nm].
 
     The step covers ``[s0, s0 + ds] h`` of an interval of length h (``p`` ends with s0, ds), whose
     nominal nodes are x_ref0, x_ref1; the reference inside is :func:`hermite_reference`, the
     feed-forward ``u`` the nominal's.
     """
-    n, rates = robot.n, closed_loop_rates(robot)
-    x_ref0, x_ref1, a = (ca.SX.sym(name, 4 * n) for name in ("x_ref0", "x_ref1", "a"))
-    x, u, h, p = ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", model_parameter_count(n))
+    n, m, rates = robot.n, MODEL_STATE * robot.n, closed_loop_rates(robot)
+    x_ref0, x_ref1 = (ca.SX.sym(name, 4 * n) for name in ("x_ref0", "x_ref1"))
+    x, stage, x_next = ca.SX.sym("x", m), ca.SX.sym("stage", MODEL_STAGE * n), ca.SX.sym("x_next", m)
+    u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", model_parameter_count(n))
     s0, ds = p[-2], p[-1]
-    residuals = []
-
-    def rate(fraction, state, accel):
-        xdot, residual, _ = rates(hermite_reference(x_ref0, x_ref1, h, (s0 + fraction * ds) * h, n), state, accel,
-                                  u, p)
+    states, accelerations = (stage[:m], x_next), (stage[m:m + n], stage[m + n:])
+    slopes, residuals = [], []
+    for node, state, accel in zip(RADAU_NODES, states, accelerations):
+        xdot, residual, _ = rates(hermite_reference(x_ref0, x_ref1, h, (s0 + node * ds) * h, n), state, accel, u, p)
+        slopes.append(xdot)
         residuals.append(residual)
-        return xdot
-
     step = ds * h
-    k1 = rate(0.0, x, a[:n])
-    k2 = rate(0.5, x + step / 2 * k1, a[n:2 * n])
-    k3 = rate(0.5, x + step / 2 * k2, a[2 * n:3 * n])
-    k4 = rate(1.0, x + step * k3, a[3 * n:])
-    x_next = x + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    interval = ca.Function("closed_loop_model", [x_ref0, x_ref1, x, a, u, h, p], [x_next, ca.vertcat(*residuals)],
-                           ["x_ref0", "x_ref1", "x", "a", "u", "h", "p"], ["x_next", "residual"])
+    implied = [x + step * sum(w * k for w, k in zip(row, slopes)) for row in RADAU_WEIGHTS]
+    interval = ca.Function("closed_loop_model", [x_ref0, x_ref1, x, stage, x_next, u, h, p],
+                           [implied[1], ca.vertcat(states[0] - implied[0], *residuals)],
+                           ["x_ref0", "x_ref1", "x", "stage", "x_next", "u", "h", "p"], ["implied", "residual"])
     torque = ca.Function("closed_loop_torque", [x_ref0, x, u, p], [rates(x_ref0, x, ca.DM.zeros(n), u, p)[2]],
                          ["x_ref", "x", "u", "p"], ["applied"])
     return interval, torque
@@ -267,13 +250,13 @@ def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
 
 @lru_cache(maxsize=8)
 def closed_loop_derivatives(robot: RobotModel) -> tuple[StageDerivatives, StageDerivatives]:
-    """The model plant's step and its drive rows, compiled: ``z = (x_ref0, x_ref1, x, a, u, h)``
-    -> ``(x_next, residual)``, and ``z = (x_ref, x, u)`` -> ``(applied torque, voltage)``; both with
-    the parameters ``p`` of :func:`closed_loop_model`."""
+    """The model plant's step and its drive rows, compiled: ``z = (x_ref0, x_ref1, x, stage,
+    x_next, u, h)`` -> ``(x_next implied, stage residual)``, and ``z = (x_ref, x, u)`` -> ``(applied
+    torque, voltage)``; both with the parameters ``p`` of :func:`closed_loop_model`."""
     n, m = robot.n, MODEL_STATE * robot.n
     interval, torque = closed_loop_model(robot)
-    z, p = ca.SX.sym("z", 12 * n + m + n + 1), ca.SX.sym("p", model_parameter_count(n))
-    parts = ca.vertsplit(z, np.cumsum([0, 4 * n, 4 * n, m, 4 * n, n, 1]).tolist())
+    z, p = ca.SX.sym("z", 8 * n + 2 * m + MODEL_STAGE * n + n + 1), ca.SX.sym("p", model_parameter_count(n))
+    parts = ca.vertsplit(z, np.cumsum([0, 4 * n, 4 * n, m, MODEL_STAGE * n, m, n, 1]).tolist())
     drive_z = ca.SX.sym("z", 4 * n + m + n)
     xr, xd, ud = ca.vertsplit(drive_z, [0, 4 * n, 4 * n + m, 4 * n + m + n])
     applied = torque(xr, xd, ud, p)
@@ -286,20 +269,21 @@ def closed_loop_derivatives(robot: RobotModel) -> tuple[StageDerivatives, StageD
 @lru_cache(maxsize=8)
 def closed_loop_model_step(robot: RobotModel) -> ca.Function:
     """:func:`closed_loop_model`'s step simulated forward: ``(x_ref0, x_ref1, x, u, h, p) ->
-    (x_next, a)``, the accelerations solved from their residual by Newton's method."""
+    (x_next, stage)``, the step's implicit equations solved by Newton's method from the state held."""
     interval, _ = closed_loop_model(robot)
-    n = robot.n
-    a = ca.SX.sym("a", 4 * n)
-    x_ref0, x_ref1, x = ca.SX.sym("x_ref0", 4 * n), ca.SX.sym("x_ref1", 4 * n), ca.SX.sym("x", MODEL_STATE * n)
+    n, m = robot.n, MODEL_STATE * robot.n
+    unknown = ca.SX.sym("unknown", MODEL_STAGE * n + m)      # stage, x_next
+    x_ref0, x_ref1, x = ca.SX.sym("x_ref0", 4 * n), ca.SX.sym("x_ref1", 4 * n), ca.SX.sym("x", m)
     u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", model_parameter_count(n))
     rest = ca.vertcat(x_ref0, x_ref1, x, u, h, p)
-    x_next, residual = interval(x_ref0, x_ref1, x, a, u, h, p)
-    solve = ca.rootfinder("closed_loop_accelerations", "newton", ca.Function("r", [a, rest], [residual]),
+    stage, x_next = unknown[:MODEL_STAGE * n], unknown[MODEL_STAGE * n:]
+    implied, residual = interval(x_ref0, x_ref1, x, stage, x_next, u, h, p)
+    solve = ca.rootfinder("closed_loop_step", "newton", ca.Function("r", [unknown, rest], [ca.vertcat(implied - x_next, residual)]),
                           {"abstol": 1e-9, "max_iter": 30})
-    a_solved = solve(ca.DM.zeros(4 * n), rest)
+    solved = solve(ca.vertcat(x, ca.DM.zeros(2 * n), x), rest)
     return ca.Function("closed_loop_model_step", [x_ref0, x_ref1, x, u, h, p],
-                       [ca.Function("x", [a, rest], [x_next])(a_solved, rest), a_solved],
-                       ["x_ref0", "x_ref1", "x", "u", "h", "p"], ["x_next", "a"])
+                       [solved[MODEL_STAGE * n:], solved[:MODEL_STAGE * n]],
+                       ["x_ref0", "x_ref1", "x", "u", "h", "p"], ["x_next", "stage"])
 
 
 @lru_cache(maxsize=8)

@@ -5,7 +5,8 @@ decision vector that every solver, guess and warm start uses.
 accelerations at the RK stages (4 n substeps, N), ``T`` the phase durations (P,); a multi-model
 problem adds each model plant's states ``XM[k]`` (6n, N S_m + 1: the plant and its controller's
 integral and observer, :data:`~.dynamics.MODEL_STATE`) at ``model_substeps`` S_m steps
-per interval and its link accelerations ``AM[k]`` (4n, N S_m) at their RK stages. The decision
+per interval and its steps' stage variables ``AM[k]`` (``MODEL_STAGE`` n, N S_m: the state at the
+first Radau stage, the link accelerations at both). The decision
 vector is ``w = (T, vec X, vec U, vec A, vec XM[0], vec AM[0], ...)`` (column-major):
 :meth:`Transcription.pack` and
 :meth:`Transcription.unpack` are the only places that know it.
@@ -19,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import RobotModel
-from .dynamics import MODEL_STATE, lifted_rk4_stage
+from .dynamics import MODEL_STAGE, MODEL_STATE, lifted_rk4_stage
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,7 @@ class Transcription:
         self.T = ca.MX.sym("T", len(self.phases))
         M = N * self.model_substeps
         self.XM = tuple(ca.MX.sym(f"XM{k}", MODEL_STATE * n, M + 1) for k in range(self.models))
-        self.AM = tuple(ca.MX.sym(f"AM{k}", 4 * n, M) for k in range(self.models))
+        self.AM = tuple(ca.MX.sym(f"AM{k}", MODEL_STAGE * n, M) for k in range(self.models))
 
     @property
     def intervals(self) -> int:
@@ -115,9 +116,9 @@ class Transcription:
         n, N, P, na = self.robot.n, self.intervals, len(self.phases), self.accelerations_per_interval
         M = N * self.model_substeps
         m = MODEL_STATE * n
-        cut = np.cumsum([P, 4 * n * (N + 1), n * N, na * N] + [m * (M + 1), 4 * n * M] * self.models)
+        cut = np.cumsum([P, 4 * n * (N + 1), n * N, na * N] + [m * (M + 1), MODEL_STAGE * n * M] * self.models)
         models = tuple((w[cut[3 + 2 * k]:cut[4 + 2 * k]].reshape(m, M + 1, order="F"),
-                        w[cut[4 + 2 * k]:cut[5 + 2 * k]].reshape(4 * n, M, order="F")) for k in range(self.models))
+                        w[cut[4 + 2 * k]:cut[5 + 2 * k]].reshape(MODEL_STAGE * n, M, order="F")) for k in range(self.models))
         return Values(w[:P], w[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
                       w[cut[1]:cut[2]].reshape(n, N, order="F"), w[cut[2]:cut[3]].reshape(na, N, order="F"), models)
 
