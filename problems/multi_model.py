@@ -3,9 +3,9 @@ plants, the nominal one and K-1 model plants from the task's uncertainty set.
 
 Each model plant follows the reference under the controller (the simulator's control law, gains,
 integral action and disturbance observer, :func:`biorob_ocp.ocp.dynamics.closed_loop_rates`),
-integrated inside every shooting interval with its own L-stable Radau IIA steps
-(``model_substeps``, at most ``MODEL_STEP_S`` each); its gains are scheduled along ``paths`` (the planner iterates them to the
-plan's own path, as the simulator schedules them). On every plant: the motor torque, voltage and
+integrated inside every shooting interval with its own L-stable Radau IIA steps (``model_substeps``,
+at most ``MODEL_STEP_S`` each); its gains are scheduled along ``paths`` (the planner iterates them
+to the plan's own path, as the simulator schedules them). On every plant: the motor torque, voltage and
 speed limits (its own applied torque), the spring deflection, the task's corridors and table
 clearance (the waypoints' equalities stay the nominal's); each move starts with every plant held
 at rest by the controller and ends (grasp, release, home) near that rest at its end (within

@@ -278,8 +278,8 @@ def closed_loop_model_step(robot: RobotModel) -> ca.Function:
     rest = ca.vertcat(x_ref0, x_ref1, x, u, h, p)
     stage, x_next = unknown[:MODEL_STAGE * n], unknown[MODEL_STAGE * n:]
     implied, residual = interval(x_ref0, x_ref1, x, stage, x_next, u, h, p)
-    solve = ca.rootfinder("closed_loop_step", "newton", ca.Function("r", [unknown, rest], [ca.vertcat(implied - x_next, residual)]),
-                          {"abstol": 1e-9, "max_iter": 30})
+    equations = ca.Function("r", [unknown, rest], [ca.vertcat(implied - x_next, residual)])
+    solve = ca.rootfinder("closed_loop_step", "newton", equations, {"abstol": 1e-9, "max_iter": 30})
     solved = solve(ca.vertcat(x, ca.DM.zeros(2 * n), x), rest)
     return ca.Function("closed_loop_model_step", [x_ref0, x_ref1, x, u, h, p],
                        [solved[MODEL_STAGE * n:], solved[:MODEL_STAGE * n]],
