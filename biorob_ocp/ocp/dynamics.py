@@ -210,8 +210,8 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
 RADAU_NODES = (1 / 3, 1.0)                         # Radau IIA, two stages: order 3 and L-stable, so that the
 RADAU_WEIGHTS = ((5 / 12, -1 / 12), (3 / 4, 1 / 4))  # closed loop's fast, well-damped poles (the damping's and the
                                                      # observer's, up to ~450 rad/s) decay in one step of any length
-MODEL_STAGE = 8   # a model step's stage variables per joint: the state at its first stage (6), the link
-                  # accelerations at both stages (2)
+MODEL_STAGE = MODEL_STATE + len(RADAU_NODES)   # a model step's stage variables per joint: the state at its
+                                                # first stage, the link accelerations at both stages
 
 
 @lru_cache(maxsize=8)
@@ -280,7 +280,7 @@ def closed_loop_model_step(robot: RobotModel) -> ca.Function:
     implied, residual = interval(x_ref0, x_ref1, x, stage, x_next, u, h, p)
     equations = ca.Function("r", [unknown, rest], [ca.vertcat(implied - x_next, residual)])
     solve = ca.rootfinder("closed_loop_step", "newton", equations, {"abstol": 1e-9, "max_iter": 30})
-    solved = solve(ca.vertcat(x, ca.DM.zeros(2 * n), x), rest)
+    solved = solve(ca.vertcat(x, ca.DM.zeros(len(RADAU_NODES) * n), x), rest)
     return ca.Function("closed_loop_model_step", [x_ref0, x_ref1, x, u, h, p],
                        [solved[MODEL_STAGE * n:], solved[:MODEL_STAGE * n]],
                        ["x_ref0", "x_ref1", "x", "u", "h", "p"], ["x_next", "stage"])
