@@ -150,7 +150,10 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     its optimum slowed down ``ROBUST_STRETCH`` times seeds the robust solve (on the point-to-point
     move the first robust round took 86-131 iterations over stretch factors 1.3-1.7, against 134
     from the Ruckig guess); the seed plan (the nominal optimum, or the warm start) places the
-    models beyond the set's corners (``selection: sensitive``) and schedules their first gains. The
+    models beyond the set's corners (``selection: sensitive``) and schedules their first gains.
+    Where the simulator damps (``simulation.damping``), the models under the base gains alone are
+    solved first (:meth:`~biorob_ocp.problems.MultiModel.on_base_gains`), and that optimum seeds
+    the damped solves (on the default task the damped solve stalls from the stretched nominal). The
     OCP is then solved again along its last solution's path (warm started) until no gain is off by
     more than ``GAIN_TOLERANCE`` (measured: 112, 23, 7, 2 % in four solves), at most ``GAIN_ROUNDS``
     solves; the nominal solve counts in the iterations and times. The moves of a round are solved
@@ -174,6 +177,13 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
         if problem.needs_seed_plan:
             problem = type(problem).of(problem.base, PlannedMotion.of(seed.trajectory, seed.motor))
         problem = problem.along(seed, first_guess)
+        base_gains = problem.on_base_gains() if previous is None else None
+        if base_gains is not None:
+            announce(f"robust solve on the base gains (it seeds the damped ones), {problem.models + 1} models")
+            solved = solve_problem(base_gains, guess, guess_motor, None, lag, cluster)
+            rounds.append(solved)
+            guess, guess_motor, lag = solved.trajectory, solved.motor, 0.0
+            problem = problem.along(solved, (guess, guess_motor))
         for count in range(1, GAIN_ROUNDS + 1):
             announce(f"robust solve {count} (of at most {GAIN_ROUNDS}), {problem.models + 1} models")
             solved = solve_problem(problem, guess, guess_motor, previous, lag, cluster)

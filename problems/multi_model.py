@@ -191,6 +191,8 @@ class MultiModel(RestToRestProblem):
     plants: tuple[ScenarioConfig, ...] = ()
     paths: tuple[np.ndarray, ...] = ()
     back_off: DriveBackOff | None = None   # the nominal's drive back-off (``optimal.robust.drive_back_off``)
+    damped: bool = True   # the models' controller with the simulator's damping; False: its base gains alone
+                          # (a continuation step, see :meth:`on_base_gains`)
 
     @staticmethod
     def of(base: RestToRestProblem, seed_plan: PlannedMotion | None = None) -> MultiModel:
@@ -211,6 +213,13 @@ class MultiModel(RestToRestProblem):
         problem = MultiModel(task, base, tuple(model_plants(band, n, count, cfg.seed, directions)))
         problem.check_rests()
         return problem
+
+    def on_base_gains(self) -> MultiModel | None:
+        """This problem with the models under the controller's base gains alone (no damping), or
+        None where the simulator has no damping. The damping's stiff gains make the models' rows
+        about 6x steeper; from a stretched nominal guess IPOPT stalls on them (steps of 1e-4 to
+        1e-2 for hundreds of iterations, measured), from this problem's optimum it converges."""
+        return dataclasses.replace(self, damped=False) if self.damped and self._bound > 0 else None
 
     @property
     def needs_seed_plan(self) -> bool:
@@ -337,7 +346,7 @@ class MultiModel(RestToRestProblem):
 
     @property
     def _bound(self) -> float:
-        return self.task.config.simulation.damping.bound
+        return self.task.config.simulation.damping.bound if self.damped else 0.0
 
     def _params(self, tr: Transcription, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
         """The model steps' parameters (N S_m, p, :func:`~biorob_ocp.ocp.dynamics.model_parameters`)
@@ -351,7 +360,8 @@ class MultiModel(RestToRestProblem):
     def _gains(self, q_path: np.ndarray, payload: float) -> np.ndarray:
         """The controller's gains at the joint angles ``q_path`` (m, n): (m, n, 10)."""
         settings = self.task.config.simulation
-        return gain_schedule(self.task.robot, q_path, np.full(len(q_path), payload), settings.lqr, settings.damping,
+        damping = settings.damping if self.damped else settings.damping.model_copy(update={"bound": 0.0})
+        return gain_schedule(self.task.robot, q_path, np.full(len(q_path), payload), settings.lqr, damping,
                              settings.controller == "motor-only", 1)
 
     def _move_gains(self, tr: Transcription, move: Move) -> np.ndarray:

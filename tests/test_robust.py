@@ -69,27 +69,34 @@ def test_a_model_plant_equal_to_the_nominal_one_follows_the_nominal_plan(small_p
     assert np.abs(nodes[2 * n:3 * n] - values.X[2 * n:3 * n]).max() < 8 * bound
 
 
-def test_a_model_plant_predicts_the_simulator(small_p2p):
+@pytest.mark.parametrize("base_gains", [False, True])
+def test_a_model_plant_predicts_the_simulator(small_p2p, base_gains):
     """Agreement with an independent computation: a plant's error (20 % payload) moves the closed
     loop away from the nominal one; the model plant (its gains scheduled along the plan's path)
     predicts that deviation as the simulator, run at 10 kHz so that its controller's sampling
-    vanishes, finds it: within 5 % on the joint angles (measured 2.4 %). Both start held at rest by
-    the controller. The nominal runs agree too."""
+    vanishes, finds it: within 5 % on the joint angles (measured 2.4 %, on the base gains too).
+    Both start held at rest by the controller. The nominal runs agree too. On the base gains (the
+    robust solve's first step, ``on_base_gains``) the model must match the simulator without the
+    damping (``damping.bound: 0``)."""
     from biorob_ocp.sim.simulator import simulate
 
     task = small_p2p.variant(optimal={"drive_margin": 0.7},
                              simulation={"lqr": {"integral": 3e5}, "rate_hz": 10000.0, "hold_time": 0.05})
     nominal = plan(task, Method.OPTIMAL, verified=False)
     values, n = nominal.solution.solutions[0].values, task.robot.n
+    settings = task.config.simulation
+    if base_gains:
+        settings = settings.model_copy(update={"damping": settings.damping.model_copy(update={"bound": 0.0})})
 
     def runs(plant):
         problem = MultiModel(task, problem_for(task), (plant,), (values.X[:n],))
+        problem = problem.on_base_gains() if base_gains else problem
         move = first_move(problem)
         tr = ocp.build_ocp(problem, move, list(values.T)).transcription
         (states, _), = problem.model_guess(tr, move, values)
         steps = np.repeat(tr.interval_lengths(values.T), tr.model_substeps) / tr.model_substeps
         t_model = np.concatenate([[0.0], np.cumsum(steps)])
-        sim = simulate(task.robot, nominal.motion, task.config.simulation, plant)
+        sim = simulate(task.robot, nominal.motion, settings, plant)
         assert np.abs(sim.tau_cmd - sim.drive_torque).max() == 0            # no saturation: the model has none
         t = sim.t - sim.t[0]
         inside = t <= t_model[-1]
@@ -186,13 +193,14 @@ def p2p_plans(small_p2p):
 
 
 def test_a_robust_plan_names_its_solve_rounds(p2p_plans):
-    """The progress display is told each step of the robust plans: the nominal seed, then each
-    round."""
+    """The progress display is told each step of the robust plans: the nominal seed, the solve on
+    the base gains (the default controller damps), then each round."""
     heard = p2p_plans[3]
-    rounds = [step for step in heard if step.startswith("robust solve")]
+    rounds = [step for step in heard if step.startswith("robust solve ")]
     assert heard[0] == "the nominal seed" and heard.count("the nominal seed") == 2
-    assert rounds[0] == "robust solve 1 (of at most 4), 3 models"
-    assert len(rounds) >= 2 * 2   # both plans, several rounds each
+    assert heard[1] == "robust solve on the base gains (it seeds the damped ones), 3 models"
+    assert heard[2] == "robust solve 1 (of at most 4), 3 models"
+    assert len(rounds) >= 2 * 3   # both plans, the base gains and several rounds each
 
 
 def unseen_runs(task, planned, plants):
