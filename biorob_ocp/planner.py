@@ -142,6 +142,10 @@ GAIN_TOLERANCE = 0.03   # the models' gain schedule has converged when no gain i
 GAIN_ROUNDS = 4         # at most this many robust solves
 ROBUST_STRETCH = 1.5    # the robust plan's first guess: the nominal optimum this many times slower
                         # (robust plans measured 1.37x and 1.60x the nominal)
+NEAR_BARRIER = 1e-3     # IPOPT's first barrier parameter for the damped solve from the base gains' optimum
+                        # (point-to-point, K = 3: 89 iterations); from the stretched nominal, IPOPT's own
+                        # 0.1 (the base gains' solve: 160 iterations; the default task's moves, K = 5:
+                        # 263, 201, 209, against 270 and over 245 on its second move at 1e-3)
 
 
 def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference | None, previous):
@@ -165,7 +169,7 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     moves = sum(isinstance(item, Move) for item in problem.schedule())
     scheduler = problem.task.config.optimal.robust.scheduler if moves > 1 else SERIAL
     with Cluster(scheduler, (str(problem.task.path), "optimal.robust.scheduler")) as cluster:
-        rounds, lag, first_guess = [], None, None
+        rounds, lag, first_guess, barrier = [], None, None, None
         if previous is not None:
             seed = previous
         else:
@@ -182,11 +186,11 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
             announce(f"robust solve on the base gains (it seeds the damped ones), {problem.models + 1} models")
             solved = solve_problem(base_gains, guess, guess_motor, None, lag, cluster)
             rounds.append(solved)
-            guess, guess_motor, lag = solved.trajectory, solved.motor, 0.0
+            guess, guess_motor, lag, barrier = solved.trajectory, solved.motor, 0.0, NEAR_BARRIER
             problem = problem.along(solved, (guess, guess_motor))
         for count in range(1, GAIN_ROUNDS + 1):
             announce(f"robust solve {count} (of at most {GAIN_ROUNDS}), {problem.models + 1} models")
-            solved = solve_problem(problem, guess, guess_motor, previous, lag, cluster)
+            solved = solve_problem(problem, guess, guess_motor, previous, lag, cluster, barrier)
             rounds.append(solved)
             rescheduled = problem.along(solved)
             converged = max(problem.gain_change(solved), problem.back_off_change(rescheduled)) < GAIN_TOLERANCE

@@ -282,16 +282,17 @@ class _MoveStart:
     multipliers: tuple[np.ndarray, np.ndarray] | None
 
 
-def _solve_move(problem: Problem, index: int, durations: tuple[float, ...], start: np.ndarray, multipliers
-                ) -> tuple[Solution, float]:
+def _solve_move(problem: Problem, index: int, durations: tuple[float, ...], start: np.ndarray, multipliers,
+                barrier: float | None) -> tuple[Solution, float]:
     """The OCP of the ``index``-th move of ``problem``'s schedule (as :func:`build_ocp` builds it)
-    solved from ``start`` with the task's solver: the solution and its re-integration error [rad]
+    solved from ``start`` with the task's solver (a cold start at ``barrier``, see
+    :class:`~biorob_ocp.ocp.solvers.SolverOptions`): the solution and its re-integration error [rad]
     (:func:`guarded`). Runs where a :class:`~biorob_ocp.cluster.Cluster` sends it, the OCP built
     there again (on that process's own schedule: a problem finds its moves by identity)."""
     cfg = problem.task.config.optimal
     move = [item for item in problem.schedule() if isinstance(item, Move)][index]
     ocp = build_ocp(problem, move, list(durations))
-    options = SolverOptions(cfg.max_iterations, cfg.tolerance)
+    options = SolverOptions(cfg.max_iterations, cfg.tolerance, barrier)
     return guarded(ocp.transcription, solve(ocp, start, cfg.solver, options, multipliers), cfg.reintegration_tolerance)
 
 
@@ -314,7 +315,7 @@ def _moved_to(robot: RobotModel, values: Values, tr: Transcription, move: Move) 
 
 def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: MotorReference | None,
                   warm_start: OptimalPlan | None = None, guess_lag: float | None = None,
-                  cluster: Cluster | None = None) -> OptimalPlan:
+                  cluster: Cluster | None = None, barrier: float | None = None) -> OptimalPlan:
     """Solve every move of ``problem`` with the task's solver and sample the result on a
     <= sample_time grid.
 
@@ -323,7 +324,8 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     same schedule (e.g. a moved place point), seeds it with its primal-dual point instead, and
     without a ``guess`` its transcriptions are built on the warm start's durations. The moves are
     independent NLPs: with a ``cluster`` (:class:`~biorob_ocp.cluster.Cluster` with a client) they
-    are solved side by side on its workers, the largest first; the result is the same.
+    are solved side by side on its workers, the largest first; the result is the same. A cold
+    start begins at IPOPT's ``barrier`` parameter (None: its own).
 
     Raises
     ------
@@ -366,10 +368,10 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
         shared = cluster.client.scatter(problem, broadcast=True)
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i].start.size)
         futures = {i: cluster.client.submit(_solve_move, shared, i, jobs[i].durations, jobs[i].start,
-                                            jobs[i].multipliers, pure=False) for i in order}
+                                            jobs[i].multipliers, barrier, pure=False) for i in order}
         results = [checked(i + 1, futures[i].result()) for i in range(len(jobs))]
     else:
-        results = [checked(i + 1, _solve_move(problem, i, job.durations, job.start, job.multipliers))
+        results = [checked(i + 1, _solve_move(problem, i, job.durations, job.start, job.multipliers, barrier))
                    for i, job in enumerate(jobs)]
     solutions = [sol for sol, _ in results]
     pieces, visits, solved = [], [task.first_visit()], iter(zip(jobs, solutions))

@@ -50,13 +50,8 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
     if multipliers is not None:
         settings.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
                          "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-8})
-    elif problem.groups:
-        # model plants (robust), a cold start: their guess meets their dynamics, and the default
-        # barrier (0.1) pushed the iterates off it for hundreds of iterations. The first robust round,
-        # measured at 0.1, 1e-2, 1e-3 and 1e-5: the point-to-point move (K = 3) 607, 912, 114, 113
-        # iterations; the default task's first move (K = 5, base gains) 255, 288, 252, over 638, but its
-        # round's other moves 263 and 203 iterations at 0.1 against 492 and over 333 at 1e-3
-        settings["ipopt.mu_init"] = 1e-3
+    elif options.barrier is not None:
+        settings["ipopt.mu_init"] = options.barrier
     solver = ca.nlpsol("ocp", "ipopt", {"x": nlp.w, "f": nlp.f, "g": nlp.g}, settings)
     build = time.perf_counter() - start
     arguments = {"x0": np.clip(guess, nlp.lbx, nlp.ubx), "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg,
