@@ -16,10 +16,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# plan the default task with every method but the multi-model robust OCP (with the default controller's
-# damping its solve on this task does not converge: README, "Robust plans"), simulate and verify each,
-# print the comparison table, write plots and out/report.html; then gate on the optimal plan's limits
-METHODS := filtered-cubic ruckig toppra shaped optimal
+# plan the default task with every method (the multi-model robust OCP takes about 12 minutes), simulate
+# and verify each, print the comparison table, write plots and out/report.html; then gate on the
+# optimal plan's limits
+METHODS := filtered-cubic ruckig toppra shaped optimal robust
 plan: $(STAMP)
 	$(BIN)/biorob-ocp compare $(CONFIG) --out $(OUT) $(foreach m,$(METHODS),--method $(m))
 	$(BIN)/biorob-ocp check $(CONFIG) --out $(OUT)/check --junit $(OUT)/check/junit.xml

@@ -52,14 +52,16 @@ class RetimingSettings(Strict):
 class RobustSettings(Strict):
     """The multi-model OCP (``--method robust``): one plan for K plants."""
 
-    models: Annotated[int, Field(ge=1, le=9)] = Field(5, description="plants in the OCP, the nominal one included")
+    models: Annotated[int, Field(ge=1, le=9)] = Field(3, description="plants in the OCP, the nominal one included "
+                                                      "(3: it and the set's two corners; on the default task with "
+                                                      "the damping, 5 did not converge)")
     selection: ModelSelection = Field(ModelSelection.SENSITIVE, description="the plants beyond the set's two "
                                       "corners: sensitive (pairs along the directions in which plants of the set move "
                                       "the nominal plan's tip most at its final rest) or random (draws of seed)")
     seed: int = Field(1, description="seed of the plants drawn (selection: random; judge the plan on plants of "
                                      "another seed)")
     drive_back_off: NonNegative = Field(
-        2.0, description="keep the nominal plan's motor rate and torque this many standard deviations of their "
+        3.0, description="keep the nominal plan's motor rate and torque this many standard deviations of their "
                          "spread over the uncertainty set (the closed loop linearized along the last plan) inside "
                          "the drive margin; 0: off")
     rest_tolerance: Positive = Field(1e-3, description="each model plant ends its moves this close to its rest "
