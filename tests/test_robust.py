@@ -112,6 +112,23 @@ def test_a_model_plant_predicts_the_simulator(small_p2p, base_gains):
     assert np.abs((model - model_0) - (sim - sim_0)).max() < 0.05 * effect
 
 
+def test_the_base_gains_step_drops_only_the_damping(small_p2p):
+    """The robust solve's first step (``on_base_gains``) keeps the controller's base gains (the
+    damped problem's, exactly) and drops the damping's extra gains and bound; a task without
+    damping has no such step (one solve less)."""
+    from biorob_ocp.sim.controller import KINDS
+
+    problem = MultiModel(small_p2p, problem_for(small_p2p), (HEAVY_SOFT,))
+    move = first_move(problem)
+    path = move.x_start[None, :small_p2p.robot.n]
+    damped, base = problem._gains(path, move.payload), problem.on_base_gains()._gains(path, move.payload)
+    assert np.abs(damped[..., KINDS:]).max() > 0 and problem._bound > 0
+    assert np.all(base[..., KINDS:] == 0) and problem.on_base_gains()._bound == 0
+    np.testing.assert_array_equal(base[..., :KINDS], damped[..., :KINDS])
+    undamped = small_p2p.variant(simulation={"damping": {"bound": 0}})
+    assert MultiModel(undamped, problem_for(undamped), (HEAVY_SOFT,)).on_base_gains() is None
+
+
 def held_model(task):
     """``HEAVY_SOFT`` as the model plant of the task's first move (0.5 s long), held at its start:
     the transcription, the reference and the holding torque there, the plant's rest (6n) and its
