@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from biorob_ocp.config import ScenarioConfig, UncertaintySet
+from biorob_ocp.config import Damping, ScenarioConfig, UncertaintySet
 from biorob_ocp.drive import DriveLimits
 from biorob_ocp.errors import ConfigError, InfeasibleError
 from biorob_ocp.files import PlannedMotion
@@ -346,8 +346,14 @@ class MultiModel(RestToRestProblem):
         return 2 * np.pi * self.task.config.simulation.observer_hz
 
     @property
+    def _damping(self) -> Damping:
+        """The damping of the models' controller: the simulator's, or none on the base gains."""
+        damping = self.task.config.simulation.damping
+        return damping if self.damped else damping.model_copy(update={"bound": 0.0})
+
+    @property
     def _bound(self) -> float:
-        return self.task.config.simulation.damping.bound if self.damped else 0.0
+        return self._damping.bound
 
     def _params(self, tr: Transcription, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
         """The model steps' parameters (N S_m, p, :func:`~biorob_ocp.ocp.dynamics.model_parameters`)
@@ -361,8 +367,7 @@ class MultiModel(RestToRestProblem):
     def _gains(self, q_path: np.ndarray, payload: float) -> np.ndarray:
         """The controller's gains at the joint angles ``q_path`` (m, n): (m, n, 10)."""
         settings = self.task.config.simulation
-        damping = settings.damping if self.damped else settings.damping.model_copy(update={"bound": 0.0})
-        return gain_schedule(self.task.robot, q_path, np.full(len(q_path), payload), settings.lqr, damping,
+        return gain_schedule(self.task.robot, q_path, np.full(len(q_path), payload), settings.lqr, self._damping,
                              settings.controller == "motor-only", 1)
 
     def _move_gains(self, tr: Transcription, move: Move) -> np.ndarray:

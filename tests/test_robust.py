@@ -84,9 +84,7 @@ def test_a_model_plant_predicts_the_simulator(small_p2p, base_gains):
                              simulation={"lqr": {"integral": 3e5}, "rate_hz": 10000.0, "hold_time": 0.05})
     nominal = plan(task, Method.OPTIMAL, verified=False)
     values, n = nominal.solution.solutions[0].values, task.robot.n
-    settings = task.config.simulation
-    if base_gains:
-        settings = settings.model_copy(update={"damping": settings.damping.model_copy(update={"bound": 0.0})})
+    settings = (task.variant(simulation={"damping": {"bound": 0}}) if base_gains else task).config.simulation
 
     def runs(plant):
         problem = MultiModel(task, problem_for(task), (plant,), (values.X[:n],))
