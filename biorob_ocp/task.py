@@ -18,7 +18,7 @@ from .config import TaskConfig, load_config
 from .errors import ConfigError, InfeasibleError
 from .kinematics import DifferentialIK, UnreachableError, ik_along_line, solve_ik
 from .model import RobotModel, load_robot
-from .trajectory import MAX_SAMPLES, Visit
+from .trajectory import MAX_SAMPLES, RAMP_START, Visit
 
 
 class TaskKind(Enum):
@@ -82,6 +82,16 @@ class Task:
         """How long the plan rests at target ``name`` [s]: its dwell, or None (the end of the run)."""
         return {"pick": self.config.dwell.pick, "place": self.config.dwell.place}.get(name) \
             if self.kind is TaskKind.PICK_PLACE else None
+
+    def judged_after_arrival(self, name: str) -> tuple[float, float]:
+        """Where the check judges the arm at rest at ``name`` [s from the arrival]: at pick and place
+        the ``verification.grasp_window_s`` before the payload starts to change (``RAMP_START`` into
+        the dwell); at the end of the run (home, a goal) the whole simulated hold."""
+        rest = self.rest_after(name)
+        if rest is None:
+            return 0.0, self.config.simulation.hold_time
+        change = RAMP_START * rest
+        return max(0.0, change - self.config.verification.grasp_window_s), change
 
     def first_visit(self) -> Visit:
         start = self.segments[0].start

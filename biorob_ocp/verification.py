@@ -23,7 +23,6 @@ from .sim.metrics import tip_positions
 from .sim.simulator import Simulation, Tracking
 from .sim.simulator import simulate as closed_loop
 from .task import Task
-from .trajectory import RAMP_START
 
 
 @dataclass(frozen=True)
@@ -61,13 +60,14 @@ def rest_windows(task: Task, summary: dict, end: float) -> dict[str, tuple[float
 def judged_window(task: Task, name: str, rest: tuple[float, float], sim: Simulation) -> tuple[float, float]:
     """Where target ``name`` is judged within its rest [s]: at pick and place the
     ``grasp_window_s`` before the payload starts to change (the grasp, the release: found in the
-    run's payload, else a quarter into the dwell); at a goal, all of the rest."""
+    run's payload, else where the plan starts it: :meth:`~biorob_ocp.task.Task.judged_after_arrival`); at a
+    goal, all of the rest."""
     t0, t1 = rest
     if task.rest_after(name) is None:
         return t0, t1
     inside = np.flatnonzero((sim.t >= t0) & (sim.t <= t1))
     changing = inside[np.abs(sim.payload[inside] - sim.payload[inside[0]]) > 1e-12] if inside.size else inside
-    change = float(sim.t[changing[0] - 1]) if changing.size else t0 + RAMP_START * (t1 - t0)
+    change = float(sim.t[changing[0] - 1]) if changing.size else t0 + task.judged_after_arrival(name)[1]
     return max(t0, change - task.config.verification.grasp_window_s), change
 
 

@@ -8,9 +8,10 @@ at most ``MODEL_STEP_S`` each); its gains are scheduled along ``paths`` (the pla
 to the plan's own path, as the simulator schedules them). On every plant: the motor torque, voltage and
 speed limits (its own applied torque), the spring deflection, the task's corridors and table
 clearance (the waypoints' equalities stay the nominal's); each move starts with every plant held
-at rest by the controller and ends (grasp, release, home) near that rest at its end (within
-``optimal.robust.rest_tolerance`` [rad], ten times that [rad/s] on the rates, and the integral and
-observer within what moves a spring by as much). Minimum time. The plants: the set's two corners
+at rest by the controller, and each plant's arrival, carried on by its closed loop linearised at
+its rest there, keeps its tip still where the check judges it (``optimal.robust.settle_share`` of
+the check's tolerance over the window it judges) and, before a dwell, is back at rest when the
+next move starts (``optimal.robust.rest_tolerance``). Minimum time. The plants: the set's two corners
 where the error binds (heaviest payload and links with the softest springs and most friction, and
 the opposite), then draws with ``optimal.robust.seed``.
 """
@@ -20,7 +21,9 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
+from scipy.linalg import expm
 
 from biorob_ocp.config import Damping, ScenarioConfig, UncertaintySet
 from biorob_ocp.drive import DriveLimits
@@ -32,7 +35,7 @@ from biorob_ocp.ocp.moves import phase_windows
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
 from biorob_ocp.ocp.dynamics import (MODEL_STAGE, MODEL_STATE, MODEL_STEP_S, closed_loop_derivatives,
-                                     closed_loop_model_step, model_parameters)
+                                     closed_loop_jacobian, closed_loop_model_step, model_parameters)
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
 from biorob_ocp.sim.scenarios import plant_factors
@@ -47,6 +50,8 @@ FACTORS = ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_f
 REACH = 2 / np.sqrt(3)   # a sensitive model's offset along its unit direction (see plant_at): two standard
                          # deviations of a uniform draw's projection on it
 STEP = 0.5               # the offset of the central differences that find the directions
+SETTLE_SAMPLE_S = 0.01   # the judged windows' sampling in the models' settling rows [s] (the fastest spring
+                         # mode, 43 rad/s, rings with a period of 0.15 s)
 
 
 def offset_factors(n: int) -> tuple[str, ...]:
@@ -107,15 +112,17 @@ def spread(task: Task, motion: PlannedMotion, quantity) -> tuple[np.ndarray, np.
 
 @dataclass(frozen=True)
 class DriveBackOff:
-    """How far the nominal plan keeps its motor rate and torque inside their limits so that the
-    plants of the uncertainty set stay within them under the controller: ``sigmas`` standard
-    deviations of their spread along a plan (:func:`spread`). Over the plan's times ``t`` [s]:
-    ``rate`` [rad/s, joint side] and ``torque`` [Nm], (M, n); ``windows``: each moving segment's
-    (start, end) in the plan [s], in the schedule's order."""
+    """How far the nominal plan keeps its motor rate and torque inside their limits, and its joint
+    angles inside their range, so that the plants of the uncertainty set stay within them under the
+    controller: ``sigmas`` standard deviations of their spread along a plan (:func:`spread`). Over
+    the plan's times ``t`` [s]: ``rate`` [rad/s, joint side], ``torque`` [Nm] and ``angle`` [rad],
+    (M, n); ``windows``: each moving segment's (start, end) in the plan [s], in the schedule's
+    order."""
 
     t: np.ndarray
     rate: np.ndarray
     torque: np.ndarray
+    angle: np.ndarray
     windows: tuple[tuple[float, float], ...]
 
     @staticmethod
@@ -125,17 +132,17 @@ class DriveBackOff:
         n = task.robot.n
 
         def drive(sim):
-            return np.column_stack([sim.x[:, 3 * n:4 * n], sim.tau_m])
+            return np.column_stack([sim.x[:, 3 * n:4 * n], sim.tau_m, sim.q])
 
         t, sigma = spread(task, PlannedMotion.of(trajectory, motor), drive)
         windows = tuple(phase_windows(schedule, trajectory, 0.0, task.config.sample_time))
-        return DriveBackOff(t, sigmas * sigma[:, :n], sigmas * sigma[:, n:], windows)
+        return DriveBackOff(t, *(sigmas * sigma[:, i * n:(i + 1) * n] for i in range(3)), windows)
 
-    def on(self, tr: Transcription, first_segment: int) -> tuple[np.ndarray, np.ndarray]:
-        """The back-off at the nodes (rate, (n, N + 1)) and over the intervals (torque, (n, N)) of a
-        move's transcription whose phases are the plan's segments from ``first_segment`` on, each
-        phase's intervals spread evenly over its segment: the largest over each interval's samples
-        (and the one either side)."""
+    def on(self, tr: Transcription, first_segment: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The back-off at the nodes (rate and angle, (n, N + 1)) and over the intervals (torque,
+        (n, N)) of a move's transcription whose phases are the plan's segments from
+        ``first_segment`` on, each phase's intervals spread evenly over its segment: the largest
+        over each interval's samples (and the one either side)."""
         edges = np.concatenate([[self.windows[first_segment][0]]] + [
             np.linspace(*self.windows[first_segment + j], phase.intervals + 1)[1:] for j, phase in enumerate(tr.phases)])
         index = np.searchsorted(self.t, edges)
@@ -144,9 +151,11 @@ class DriveBackOff:
         def peaks(values):
             return np.array([values[max(a - 1, 0):min(b + 1, last) + 1].max(axis=0) for a, b in zip(index[:-1], index[1:])]).T
 
-        rate, torque = peaks(self.rate), peaks(self.torque)
-        at_nodes = np.maximum(np.column_stack([rate[:, :1], rate]), np.column_stack([rate, rate[:, -1:]]))
-        return at_nodes, torque
+        def at_nodes(values):
+            over = peaks(values)
+            return np.maximum(np.column_stack([over[:, :1], over]), np.column_stack([over, over[:, -1:]]))
+
+        return at_nodes(self.rate), at_nodes(self.angle), peaks(self.torque)
 
     def change(self, other: DriveBackOff, limits: DriveLimits) -> float:
         """The largest change from ``other``'s back-off relative to its limit, compared at the same
@@ -391,9 +400,10 @@ class MultiModel(RestToRestProblem):
         return self._gains(q_path, move.payload)
 
     def _rest_band(self, q: np.ndarray, payload: float) -> np.ndarray:
-        """How far from its rest a model plant may end a move (6n): ``rest_tolerance`` [rad] on the
-        angles, ten times that [rad/s] on the rates, and on the integral and the observer what
-        moves a spring by ``rest_tolerance`` (free with no integral gain)."""
+        """How far from its rest a model plant may be when the move after a dwell starts (6n):
+        ``rest_tolerance`` [rad] on the angles, ten times that [rad/s] on the rates, and on the
+        integral and the observer what moves a spring by ``rest_tolerance`` (free with no integral
+        gain)."""
         n, tolerance = self.task.robot.n, self.task.config.optimal.robust.rest_tolerance
         spring = tolerance * np.asarray(self.task.robot.stiffness_at_rest)   # [Nm]
         integral_gain = np.abs(small_signal_gains(self._gains(q[None, :], payload)[0])[:, 0])
@@ -402,16 +412,57 @@ class MultiModel(RestToRestProblem):
         return np.concatenate([np.full(n, tolerance), np.full(n, 10 * tolerance), np.full(n, tolerance),
                                np.full(n, 10 * tolerance), integral, spring])
 
+    def _settling(self, end: ca.MX, move: Move, plant: ScenarioConfig, label: str
+                  ) -> list[tuple[str, ca.MX, np.ndarray, np.ndarray]]:
+        """A model plant where the check judges it after ``move``: its state at the arrival
+        (``end``, 6n), carried on by the closed loop linearised at its held rest there, keeps its tip
+        within ``optimal.robust.settle_share`` of the check's tolerance over the window judged
+        (:meth:`~biorob_ocp.task.Task.judged_after_arrival`, every ``SETTLE_SAMPLE_S``) and, where
+        a dwell follows, is back within :meth:`_rest_band` when the next move starts."""
+        task, robot, n = self.task, self.task.robot, self.task.robot.n
+        q, name = move.x_end[:n], move.segments[-1].end
+        rest = self._rest(q, move.payload, plant)
+        slope = self._linearised(q, move.payload, plant, rest)
+        t0, t1 = task.judged_after_arrival(name)
+        times = np.linspace(t0, t1, int(np.ceil((t1 - t0) / SETTLE_SAMPLE_S)) + 1)
+        tip = robot.tip_jacobian(q)[:3]
+        rows = np.vstack([tip @ expm(slope * t)[:n] for t in times])
+        check = task.config.verification
+        reach = task.config.optimal.robust.settle_share * 1e-3 * min(check.residual_oscillation_mm / 2,
+                                                                   check.waypoint_tolerance_mm / np.sqrt(3))
+        offset = end - rest
+        out = [(label + f"tip settled at '{name}'", ca.mtimes(ca.DM(rows), offset), np.full(rows.shape[0], -reach),
+                np.full(rows.shape[0], reach))]
+        dwell = task.rest_after(name)
+        if dwell is not None:
+            band = self._rest_band(q, move.payload)
+            out.append((label + f"at rest after the dwell at '{name}'", ca.mtimes(ca.DM(expm(slope * dwell)), offset),
+                        -band, band))
+        return out
+
+    def _linearised(self, q: np.ndarray, payload: float, plant: ScenarioConfig, rest: np.ndarray) -> np.ndarray:
+        """The plant's closed loop linearised at its held ``rest`` at q (6n, 6n [1/s],
+        :func:`~biorob_ocp.ocp.dynamics.closed_loop_jacobian`)."""
+        robot, zero = self.task.robot, np.zeros(self.task.robot.n)
+        params = model_parameters(payload, payload * plant.payload_factor, plant_factors(robot, plant),
+                                  self._gains(q[None, :], payload), self._observer_gain, self._bound)[0]
+        reference = np.concatenate([q, zero, robot.equilibrium_motor_angles(q, payload), zero])
+        return np.array(closed_loop_jacobian(robot)(reference, rest, zero, robot.static_torque(q, payload), params))
+
     def _back_off(self, ocp: OCP, move: Move) -> None:
-        """Tighten the nominal's motor rate (nodes not fixed by a rest) and torque bounds by the
-        drive back-off, never past zero."""
+        """Tighten the nominal's motor rate and joint range (at the nodes not fixed by a rest) and
+        torque bounds by the back-off, the rates never past zero, the angles never past the move's
+        rests."""
         n = self.task.robot.n
         moves, index = self._moves_and_index(move)
-        rate, torque = self.back_off.on(ocp.transcription, sum(len(m.segments) for m in moves[:index]))
+        rate, angle, torque = self.back_off.on(ocp.transcription, sum(len(m.segments) for m in moves[:index]))
         lower, upper = ocp.bounds.lower, ocp.bounds.upper
-        free = lower.X[3 * n:] < upper.X[3 * n:]
-        lower.X[3 * n:] = np.where(free, np.minimum(lower.X[3 * n:] + rate, 0.0), lower.X[3 * n:])
-        upper.X[3 * n:] = np.where(free, np.maximum(upper.X[3 * n:] - rate, 0.0), upper.X[3 * n:])
+        free = lower.X < upper.X
+        rests = np.column_stack([move.x_start[:n], move.x_end[:n]])
+        for rows, by, inner_lo, inner_hi in ((slice(3 * n, None), rate, 0.0, 0.0),
+                                             (slice(0, n), angle, rests.min(axis=1)[:, None], rests.max(axis=1)[:, None])):
+            lower.X[rows] = np.where(free[rows], np.minimum(lower.X[rows] + by, inner_lo), lower.X[rows])
+            upper.X[rows] = np.where(free[rows], np.maximum(upper.X[rows] - by, inner_hi), upper.X[rows])
         lower.U[:] = np.minimum(lower.U + torque, 0.0)
         upper.U[:] = np.maximum(upper.U - torque, 0.0)
 
@@ -448,8 +499,6 @@ class MultiModel(RestToRestProblem):
                 ocp.groups.append(StageGroup(label + f"motor torque and voltage (interval {end})", drive_rows, z,
                                              np.ones(z.shape), None, params[::S], -limits, limits))
             ocp.coupled += stacked(tr, task_blocks, tr.XM[k][:4 * n, nodes.tolist()], label)
-            for node, q in ((0, move.x_start[:n]), (-1, move.x_end[:n])):   # at rest at both ends: held
-                rest = self._rest(q, move.payload, plant)                    # by the controller
-                band = 0.0 if node == 0 else self._rest_band(q, move.payload)
-                ocp.bounds.lower.models[k][0][:, node] = rest - band
-                ocp.bounds.upper.models[k][0][:, node] = rest + band
+            start = self._rest(move.x_start[:n], move.payload, plant)    # held at rest by the controller
+            ocp.bounds.lower.models[k][0][:, 0] = ocp.bounds.upper.models[k][0][:, 0] = start
+            ocp.coupled += self._settling(tr.XM[k][:, -1], move, plant, label)

@@ -11,7 +11,7 @@ import yaml
 
 from biorob_ocp import ocp
 from biorob_ocp.config import ScenarioConfig
-from biorob_ocp.ocp.dynamics import closed_loop_model_step, closed_loop_rates
+from biorob_ocp.ocp.dynamics import closed_loop_jacobian, closed_loop_model_step
 from biorob_ocp.planner import Method, plan, plan_summary
 from biorob_ocp.problems import MultiModel, problem_for
 from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
@@ -19,7 +19,8 @@ from biorob_ocp.progress import announcing
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.task import load_task
 from biorob_ocp.sim.simulator import simulate, tracking
-from biorob_ocp.verification import verify_on_plant
+from biorob_ocp.sim.metrics import tip_positions
+from biorob_ocp.verification import judged_window, rest_windows, verify_on_plant
 from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
 
 P2P = ROOT / "configs" / "point_to_point.yaml"
@@ -127,16 +128,17 @@ def test_the_base_gains_step_drops_only_the_damping(small_p2p):
     assert MultiModel(undamped, problem_for(undamped), (HEAVY_SOFT,)).on_base_gains() is None
 
 
-def held_model(task):
-    """``HEAVY_SOFT`` as the model plant of the task's first move (0.5 s long), held at its start:
-    the transcription, the reference and the holding torque there, the plant's rest (6n) and its
-    steps' parameters with the gains at the start."""
+def held_model(task, at_end: bool = False):
+    """``HEAVY_SOFT`` as the model plant of the task's first move (0.5 s long), held at its start
+    (or its end): the transcription, the reference and the holding torque there, the plant's rest
+    (6n) and its steps' parameters with the gains there."""
     problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
     move = first_move(problem)
     tr = ocp.build_ocp(problem, move, [0.5]).transcription
     n = task.robot.n
-    reference, u = move.x_start, task.robot.static_torque(move.x_start[:n], move.payload)
-    rest = problem._rest(move.x_start[:n], move.payload, HEAVY_SOFT)
+    reference = move.x_end if at_end else move.x_start
+    u = task.robot.static_torque(reference[:n], move.payload)
+    rest = problem._rest(reference[:n], move.payload, HEAVY_SOFT)
     gains = np.repeat(problem._gains(reference[None, :n], move.payload), tr.intervals, axis=0)
     return tr, reference, u, rest, problem._params(tr, HEAVY_SOFT, gains)
 
@@ -176,11 +178,7 @@ def test_the_model_step_grows_as_radau_iia_on_the_closed_loop_poles(small_p2p, h
     tr, reference, u, rest, params = held_model(small_p2p)
     robot, params, n = small_p2p.robot, params[0], small_p2p.robot.n
     params[-2:] = (0.0, 1.0)                       # one step over the whole interval
-    x, a = ca.SX.sym("x", rest.size), ca.SX.sym("a", n)
-    xdot, residual, _ = closed_loop_rates(robot)(reference, x, a, u, params)
-    f_x, f_a, r_x, r_a = (m.full() for m in ca.Function("linearised", [x, a], [
-        ca.jacobian(xdot, x), ca.jacobian(xdot, a), ca.jacobian(residual, x), ca.jacobian(residual, a)])(rest, 0))
-    poles = np.linalg.eigvals(f_x - f_a @ np.linalg.solve(r_a, r_x))
+    poles = np.linalg.eigvals(closed_loop_jacobian(robot)(reference, rest, np.zeros(n), u, params).full())
     eps, step = 1e-6, closed_loop_model_step(robot)
     columns = [(step(reference, reference, rest + eps * e, u, h, params)[0]
                 - step(reference, reference, rest - eps * e, u, h, params)[0]).full().ravel() / (2 * eps)
@@ -191,6 +189,50 @@ def test_the_model_step_grows_as_radau_iia_on_the_closed_loop_poles(small_p2p, h
         z = poles * h
         assert np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24).max() > 10     # RK4 would diverge
         assert np.sum(np.abs(growth) < 0.3) >= np.sum(np.abs(z) > 5) > 0       # the fast ones die out
+
+
+def test_the_settling_rows_predict_where_an_arriving_model_plant_moves_its_tip(small_p2p):
+    """Agreement with an independent computation: the rows that bound a model plant's tip after the
+    move's arrival (its closed loop linearised at its held rest, carried on by the exponential)
+    predict how a plant that arrives a little off that rest moves its tip over the window the check
+    judges at the goal (the whole hold): integrated by the model's own Radau steps (0.5 ms),
+    held at the goal. Each tip offset is within 1 % of the largest."""
+    task, n = small_p2p, small_p2p.robot.n
+    problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
+    move, end = first_move(problem), ca.MX.sym("end", 6 * n)
+    (name, rows, lower, upper), = problem._settling(end, move, HEAVY_SOFT, "")
+    tr, reference, u, rest, params = held_model(task, at_end=True)
+    np.testing.assert_allclose(rest, problem._rest(move.x_end[:n], move.payload, HEAVY_SOFT))
+    assert name == "tip settled at 'goal'" and np.allclose(upper, 0.5e-3) and np.allclose(lower, -upper)
+    band = problem._rest_band(move.x_end[:n], move.payload)       # (this task has no integral gain: that
+    offset = 0.1 * np.where(np.isfinite(band), band, 0.0) * np.random.default_rng(3).standard_normal(6 * n)   # is free)
+    predicted = ca.Function("rows", [end], [rows])(rest + offset).full().reshape(-1, 3)
+    times = np.linspace(*task.judged_after_arrival("goal"), len(predicted))
+    h, params = 5e-4, params[0]
+    params[-2:] = (0.0, 1.0)                       # each step over its whole length h
+    step, x, q = closed_loop_model_step(task.robot), rest + offset, [(rest + offset)[:n]]
+    for _ in range(int(round(times[-1] / h))):
+        x = step(reference, reference, x, u, h, params)[0].full().ravel()
+        q.append(x[:n])
+    q = np.array(q)[np.rint(times / h).astype(int)]
+    moved = tip_positions(task.robot, q) - tip_positions(task.robot, rest[None, :n])
+    assert np.abs(predicted).max() > 1e-5         # the offset moves the tip by tens of microns
+    np.testing.assert_allclose(moved, predicted, atol=0.01 * np.abs(predicted).max())
+
+
+def test_the_planned_grasp_is_where_the_check_judges_it():
+    """One rule for where pick and place are judged: the window after the arrival that the
+    robust models are held to (``Task.judged_after_arrival``) is the one the check finds in a
+    closed-loop run of the optimal plan, where the payload starts to change (to the simulator's
+    step)."""
+    task = load_task(TASK)
+    planned = plan(task, Method.OPTIMAL)
+    summary = plan_summary(task, planned)
+    run = verify_on_plant(task, planned.motion, summary, ScenarioConfig())
+    windows = rest_windows(task, summary, float(run.sim.t[-1]))
+    for name in ("pick", "place"):
+        judged = np.array(judged_window(task, name, windows[name], run.sim))
+        np.testing.assert_allclose(judged, windows[name][0] + np.array(task.judged_after_arrival(name)), atol=1.5e-3)
 
 
 @pytest.fixture(scope="module")
@@ -234,7 +276,8 @@ def test_robust_plan_lands_on_plants_it_never_saw(p2p_plans):
 
 def test_the_drive_back_off_keeps_unseen_plants_motors_slower(p2p_plans):
     """With the back-off the fastest motor over the unseen plants runs at least 5 % slower
-    (measured: 728 -> 673 rad/s), every one within its limit, for a plan at most 3 % longer."""
+    (measured: 747 -> 653 rad/s), every one within its limit, for a plan at most 5 % longer
+    (0.5330 -> 0.5548 s)."""
     task, plans, plants, _ = p2p_plans
 
     def peak_speeds(name):
@@ -243,7 +286,7 @@ def test_the_drive_back_off_keeps_unseen_plants_motors_slower(p2p_plans):
     plain, backed_off = peak_speeds("robust 0"), peak_speeds("robust 2")
     assert max(backed_off) <= 0.95 * max(plain)
     assert max(backed_off) <= task.robot.max_motor_speed.min()
-    assert plans["robust 2"].trajectory.duration <= 1.03 * plans["robust 0"].trajectory.duration
+    assert plans["robust 2"].trajectory.duration <= 1.05 * plans["robust 0"].trajectory.duration
 
 
 def test_plant_offsets_span_the_set_from_the_nominal_plant(small_p2p):
@@ -313,9 +356,9 @@ def test_the_drive_back_off_covers_each_interval_of_a_move(small_p2p):
     back_off = DriveBackOff.along(task, problem.schedule(), nominal.trajectory, nominal.motor, 2.0)
     move = first_move(problem)
     built = ocp.build_ocp(problem, move, [b - a for a, b in back_off.windows])
-    rate, torque = back_off.on(built.transcription, 0)
+    rate, angle, torque = back_off.on(built.transcription, 0)
     N = built.transcription.intervals
-    assert rate.shape == (task.robot.n, N + 1) and torque.shape == (task.robot.n, N)
+    assert rate.shape == angle.shape == (task.robot.n, N + 1) and torque.shape == (task.robot.n, N)
     start, end = back_off.windows[0]
     edges = np.linspace(start, end, N + 1)
     for k in range(N):
@@ -323,13 +366,15 @@ def test_the_drive_back_off_covers_each_interval_of_a_move(small_p2p):
         assert np.all(torque[:, k] >= back_off.torque[inside].max(axis=0, initial=0.0))
         assert np.all(rate[:, k] >= back_off.rate[inside].max(axis=0, initial=0.0))
         assert np.all(rate[:, k + 1] >= back_off.rate[inside].max(axis=0, initial=0.0))
+        assert np.all(angle[:, k] >= back_off.angle[inside].max(axis=0, initial=0.0))
     assert rate.max() <= back_off.rate.max() and torque.max() <= back_off.torque.max()
-    assert np.all(back_off.rate >= 0) and back_off.rate.max() > 0
+    assert np.all(back_off.rate >= 0) and back_off.rate.max() > 0 and back_off.angle.max() > 0
 
 
 @pytest.mark.parametrize("extra, field", [
     ({"optimal": {"robust": {"models": 0}}}, "optimal.robust.models"),
     ({"optimal": {"robust": {"models": 12}}}, "optimal.robust.models"),
+    ({"optimal": {"robust": {"settle_share": 1.5}}}, "optimal.robust.settle_share"),
     ({"uncertainty": {"payload_factor": 1.0, "link_mass_factor": 1.0, "friction_factor": 1.0,
                       "stiffness_factor": 1.0, "motor_constant_factor": 1.0}}, "uncertainty"),
 ])

@@ -63,9 +63,14 @@ class RobustSettings(Strict):
     drive_back_off: NonNegative = Field(
         3.0, description="keep the nominal plan's motor rate and torque this many standard deviations of their "
                          "spread over the uncertainty set (the closed loop linearized along the last plan) inside "
-                         "the drive margin; 0: off")
-    rest_tolerance: Positive = Field(1e-3, description="each model plant ends its moves this close to its rest "
-                                                       "[rad], and ten times this [rad/s] in its rates")
+                         "the drive margin, and its joint angles inside their range; 0: off")
+    settle_share: Annotated[float, Field(gt=0, le=1)] = Field(
+        1.0, description="each model plant's tip stays within this share of the check's tolerance (per axis: half "
+                         "the residual oscillation's peak-to-peak, or the waypoint tolerance over sqrt 3 if tighter) "
+                         "over the window the check judges after each arrival, the closed loop linearised at the rest")
+    rest_tolerance: Positive = Field(1e-2, description="each model plant is back this close to its rest [rad], and "
+                                                       "ten times this [rad/s] in its rates, when the move after a "
+                                                       "dwell starts")
     scheduler: str | None = Field(None, description="where the moves of a gain round are solved side by side (they "
                                   "are independent): a Dask scheduler address, 'serial' (one after the other, here), "
                                   "or unset: a local Dask cluster, one worker per core")

@@ -207,6 +207,18 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
                        ["x_ref", "x", "a", "u", "p"], ["xdot", "residual", "applied"])
 
 
+@lru_cache(maxsize=8)
+def closed_loop_jacobian(robot: RobotModel) -> ca.Function:
+    """:func:`closed_loop_rates` linearised in the model plant's state: ``(x_ref, x, a, u, p) -> A``
+    (6n, 6n), d xdot / d x with the link accelerations ``a`` tied to the state by the residual."""
+    n, rates = robot.n, closed_loop_rates(robot)
+    x_ref, x, a, u = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", MODEL_STATE * n), ca.SX.sym("a", n), ca.SX.sym("u", n)
+    p = ca.SX.sym("p", model_parameter_count(n))
+    xdot, residual, _ = rates(x_ref, x, a, u, p)
+    slope = ca.jacobian(xdot, x) - ca.jacobian(xdot, a) @ ca.solve(ca.jacobian(residual, a), ca.jacobian(residual, x))
+    return ca.Function("closed_loop_jacobian", [x_ref, x, a, u, p], [slope], ["x_ref", "x", "a", "u", "p"], ["A"])
+
+
 RADAU_NODES = (1 / 3, 1.0)                         # Radau IIA, two stages: order 3 and L-stable, so that the
 RADAU_WEIGHTS = ((5 / 12, -1 / 12), (3 / 4, 1 / 4))  # closed loop's fast, well-damped poles (the damping's and the
                                                      # observer's, up to ~450 rad/s) decay in one step of any length
