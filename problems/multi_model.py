@@ -34,8 +34,9 @@ from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, 
 from biorob_ocp.ocp.moves import phase_windows
 from biorob_ocp.ocp.problem import StageGroup
 from biorob_ocp.ocp.constraints import stacked
-from biorob_ocp.ocp.dynamics import (MODEL_STAGE, MODEL_STATE, MODEL_STEP_S, closed_loop_derivatives,
-                                     closed_loop_jacobian, closed_loop_model_step, model_parameters)
+from biorob_ocp.ocp.dynamics import (MODEL_DRIVE_Z, MODEL_STAGE, MODEL_STATE, MODEL_STEP_S, MODEL_STEP_Z,
+                                     closed_loop_derivatives, closed_loop_jacobian, closed_loop_model_step,
+                                     model_parameters)
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
 from biorob_ocp.sim.scenarios import plant_factors
@@ -487,15 +488,17 @@ class MultiModel(RestToRestProblem):
             label = f"model {k + 1}: "
             XM, AM = (m.astype(int) for m in at.models[k])
             params = self._params(tr, plant, gains)
-            index = np.hstack([at.X[:, interval].T, at.X[:, interval + 1].T, XM[:, :-1].T, AM.T, XM[:, 1:].T, at.U[:, interval].T,
-                               at.T[owner][:, None]]).astype(int)
-            scale = np.ones(index.shape)
-            scale[:, -1] = 1.0 / counts[owner]
+            step = {"x_ref0": at.X[:, interval].T, "x_ref1": at.X[:, interval + 1].T, "x": XM[:, :-1].T, "stage": AM.T,
+                    "x_next": XM[:, 1:].T, "u": at.U[:, interval].T, "h": at.T[owner][:, None]}
+            index = np.hstack([step[name] for name in MODEL_STEP_Z]).astype(int)
+            scale = np.hstack([1.0 / counts[owner][:, None] if name == "h" else np.ones(step[name].shape)
+                               for name in MODEL_STEP_Z])   # each phase's duration shared by its intervals
             rows = N * S * dynamics.size_c
             ocp.groups.append(StageGroup(label + "dynamics under the controller", dynamics, index, scale,
                                          XM[:, 1:].T, params, np.zeros(rows), np.zeros(rows)))
             for end, node, ref in (("start", nodes[:-1], at.X[:, :-1]), ("end", nodes[1:], at.X[:, 1:])):
-                z = np.hstack([ref.T, XM[:, node].T, at.U.T]).astype(int)
+                drive_at = {"x_ref": ref.T, "x": XM[:, node].T, "u": at.U.T}
+                z = np.hstack([drive_at[name] for name in MODEL_DRIVE_Z]).astype(int)
                 ocp.groups.append(StageGroup(label + f"motor torque and voltage (interval {end})", drive_rows, z,
                                              np.ones(z.shape), None, params[::S], -limits, limits))
             ocp.coupled += stacked(tr, task_blocks, tr.XM[k][:4 * n, nodes.tolist()], label)

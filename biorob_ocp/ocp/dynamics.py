@@ -260,17 +260,28 @@ def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
     return interval, torque
 
 
+MODEL_STEP_Z = ("x_ref0", "x_ref1", "x", "stage", "x_next", "u", "h")   # a model step's z, in order
+MODEL_DRIVE_Z = ("x_ref", "x", "u")                                       # its drive rows' z
+
+
+def model_input_sizes(n: int) -> dict[str, int]:
+    """The size of each part of :func:`closed_loop_derivatives`' inputs (``MODEL_STEP_Z``,
+    ``MODEL_DRIVE_Z``)."""
+    m = MODEL_STATE * n
+    return {"x_ref0": 4 * n, "x_ref1": 4 * n, "x_ref": 4 * n, "x": m, "stage": MODEL_STAGE * n, "x_next": m, "u": n,
+            "h": 1}
+
+
 @lru_cache(maxsize=8)
 def closed_loop_derivatives(robot: RobotModel) -> tuple[StageDerivatives, StageDerivatives]:
-    """The model plant's step and its drive rows, compiled: ``z = (x_ref0, x_ref1, x, stage,
-    x_next, u, h)`` -> ``(x_next implied, stage residual)``, and ``z = (x_ref, x, u)`` -> ``(applied
+    """The model plant's step and its drive rows, compiled: ``z`` (its parts in ``MODEL_STEP_Z``'s
+    order) -> ``(x_next implied, stage residual)``, and ``z`` (``MODEL_DRIVE_Z``) -> ``(applied
     torque, voltage)``; both with the parameters ``p`` of :func:`closed_loop_model`."""
-    n, m = robot.n, MODEL_STATE * robot.n
-    interval, torque = closed_loop_model(robot)
-    z, p = ca.SX.sym("z", 8 * n + 2 * m + MODEL_STAGE * n + n + 1), ca.SX.sym("p", model_parameter_count(n))
-    parts = ca.vertsplit(z, np.cumsum([0, 4 * n, 4 * n, m, MODEL_STAGE * n, m, n, 1]).tolist())
-    drive_z = ca.SX.sym("z", 4 * n + m + n)
-    xr, xd, ud = ca.vertsplit(drive_z, [0, 4 * n, 4 * n + m, 4 * n + m + n])
+    n, (interval, torque) = robot.n, closed_loop_model(robot)
+    sizes, p = model_input_sizes(n), ca.SX.sym("p", model_parameter_count(n))
+    z, drive_z = (ca.SX.sym("z", sum(sizes[name] for name in order)) for order in (MODEL_STEP_Z, MODEL_DRIVE_Z))
+    parts = ca.vertsplit(z, np.cumsum([0] + [sizes[name] for name in MODEL_STEP_Z]).tolist())
+    xr, xd, ud = ca.vertsplit(drive_z, np.cumsum([0] + [sizes[name] for name in MODEL_DRIVE_Z]).tolist())
     applied = torque(xr, xd, ud, p)
     c = p[2 * n + 3]
     volts = robot.drive_limits(1.0).voltage_of(applied / c, c * xd[3 * n:4 * n])
