@@ -203,7 +203,8 @@ def test_the_settling_rows_predict_where_an_arriving_model_plant_moves_its_tip(s
     (name, rows, lower, upper), = problem._settling(end, move, HEAVY_SOFT, "")
     tr, reference, u, rest, params = held_model(task, at_end=True)
     np.testing.assert_allclose(rest, problem._rest(move.x_end[:n], move.payload, HEAVY_SOFT))
-    assert name == "tip settled at 'goal'" and np.allclose(upper, 0.5e-3) and np.allclose(lower, -upper)
+    assert name == "tip settled at 'goal'" and np.allclose(lower, -upper)
+    np.testing.assert_allclose(upper, 0.25e-3)     # the task's share, 0.5, of half the 1 mm peak-to-peak
     band = problem._rest_band(move.x_end[:n], move.payload)       # (this task has no integral gain: that
     offset = 0.1 * np.where(np.isfinite(band), band, 0.0) * np.random.default_rng(3).standard_normal(6 * n)   # is free)
     predicted = ca.Function("rows", [end], [rows])(rest + offset).full().reshape(-1, 3)
