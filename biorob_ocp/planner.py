@@ -139,13 +139,13 @@ def _optimal(task: Task, method: Method, warm_start: Plan | None, start: float) 
 
 
 GAIN_TOLERANCE = 0.03   # the models' gain schedule has converged when no gain is off by more (relative)
-GAIN_ROUNDS = 4         # at most this many robust solves
+GAIN_ROUNDS = 2         # at most this many damped robust solves (see _robust)
 ROBUST_STRETCH = 1.5    # the robust plan's first guess: the nominal optimum this many times slower
                         # (robust plans measured 1.37x and 1.60x the nominal)
-NEAR_BARRIER = 1e-3     # IPOPT's first barrier parameter for the damped solve from the base gains' optimum
-                        # (point-to-point, K = 3: 89 iterations); from the stretched nominal, IPOPT's own
-                        # 0.1 (the base gains' solve: 160 iterations; the default task's moves, K = 5:
-                        # 263, 201, 209, against 270 and over 245 on its second move at 1e-3)
+RESOLVE_BARRIER = 1e-4  # IPOPT's first barrier parameter for a robust solve warm started from the one before
+                        # (its start pushed as far inside its bounds): the point-to-point move's second
+                        # damped round took 40 iterations against 111 at a warm start's usual 1e-8; the
+                        # default task's first, from the base gains' optimum, 181-185 against 458 cold at 1e-3
 
 
 def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference | None, previous):
@@ -156,20 +156,24 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     from the Ruckig guess); the seed plan (the nominal optimum, or the warm start) places the
     models beyond the set's corners (``selection: sensitive``) and schedules their first gains.
     Where the simulator damps (``simulation.damping``), the models under the base gains alone are
-    solved first (:meth:`~biorob_ocp.problems.MultiModel.on_base_gains`), and that optimum seeds
-    the damped solves (on the default task the damped solve stalls from the stretched nominal). The
-    OCP is then solved again along its last solution's path (warm started) until no gain is off by
-    more than ``GAIN_TOLERANCE`` (measured: 112, 23, 7, 2 % in four solves), at most ``GAIN_ROUNDS``
-    solves; the nominal solve counts in the iterations and times. The moves of a round are solved
-    side by side on ``optimal.robust.scheduler``'s Dask cluster (a local one by default) when there
-    are several."""
+    solved first (:meth:`~biorob_ocp.problems.MultiModel.on_base_gains`), and that optimum, with its
+    multipliers, warm starts the damped solves (on the default task the damped solve stalls from the
+    stretched nominal). The OCP is then solved again along its last solution's path (warm started,
+    each warm solve from IPOPT's barrier ``RESOLVE_BARRIER``) while a gain is off by
+    more than ``GAIN_TOLERANCE``, at most ``GAIN_ROUNDS`` damped solves: the rounds do not settle
+    (the largest gain change stays 34-111 %, README "Robust plans"), and the second round's plan
+    passes as many unseen plants as the fourth's, in fewer iterations (507 of 512 on the default
+    task, 62 of 64 on the point-to-point move). The nominal solve counts in the
+    iterations and times. The moves
+    of a round are solved side by side on ``optimal.robust.scheduler``'s Dask cluster (a local one
+    by default) when there are several."""
     from .cluster import SERIAL, Cluster
     from .ocp.moves import Move, solve_problem, stretched
 
     moves = sum(isinstance(item, Move) for item in problem.schedule())
     scheduler = problem.task.config.optimal.robust.scheduler if moves > 1 else SERIAL
     with Cluster(scheduler, (str(problem.task.path), "optimal.robust.scheduler")) as cluster:
-        rounds, lag, first_guess, barrier = [], None, None, None
+        rounds, lag, first_guess = [], None, None
         if previous is not None:
             seed = previous
         else:
@@ -186,11 +190,12 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
             announce(f"robust solve on the base gains (it seeds the damped ones), {problem.models + 1} models")
             solved = solve_problem(base_gains, guess, guess_motor, None, lag, cluster)
             rounds.append(solved)
-            guess, guess_motor, lag, barrier = solved.trajectory, solved.motor, 0.0, NEAR_BARRIER
+            guess, guess_motor, lag, previous = solved.trajectory, solved.motor, 0.0, solved
             problem = problem.along(solved, (guess, guess_motor))
         for count in range(1, GAIN_ROUNDS + 1):
             announce(f"robust solve {count} (of at most {GAIN_ROUNDS}), {problem.models + 1} models")
-            solved = solve_problem(problem, guess, guess_motor, previous, lag, cluster, barrier)
+            solved = solve_problem(problem, guess, guess_motor, previous, lag, cluster,
+                                   None if previous is None else RESOLVE_BARRIER)
             rounds.append(solved)
             rescheduled = problem.along(solved)
             converged = max(problem.gain_change(solved), problem.back_off_change(rescheduled)) < GAIN_TOLERANCE

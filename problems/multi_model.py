@@ -158,15 +158,29 @@ class DriveBackOff:
 
         return at_nodes(self.rate), at_nodes(self.angle), peaks(self.torque)
 
-    def change(self, other: DriveBackOff, limits: DriveLimits) -> float:
-        """The largest change from ``other``'s back-off relative to its limit, compared at the same
-        shares of each segment (plans of one schedule, whatever their timing)."""
+    def covering(self, earlier: DriveBackOff) -> DriveBackOff:
+        """This back-off, and ``earlier``'s (along an earlier plan of the schedule) where it is
+        larger, matched at the same shares of each segment: a round's plan is kept clear of the
+        spread of every plan before it too."""
+        knots = np.ravel(self.windows)
+        at = np.interp(self.t, knots, np.ravel(earlier.windows))   # the same share in the earlier plan [s]
+
+        def larger(kind: str) -> np.ndarray:
+            before = np.column_stack([np.interp(at, earlier.t, v) for v in getattr(earlier, kind).T])
+            return np.maximum(getattr(self, kind), before)
+
+        return dataclasses.replace(self, rate=larger("rate"), torque=larger("torque"), angle=larger("angle"))
+
+    def change(self, other: DriveBackOff, limits: DriveLimits, joint_range: np.ndarray) -> float:
+        """The largest change from ``other``'s back-off relative to its limit (the angles' to the
+        ``joint_range`` [rad], (n,)), compared at the same shares of each segment (plans of one
+        schedule, whatever their timing)."""
         def shares(b: DriveBackOff, values: np.ndarray) -> np.ndarray:
             times = np.concatenate([np.linspace(a, z, 64) for a, z in b.windows])
             return np.column_stack([np.interp(times, b.t, v) for v in values.T])
 
-        return float(max(np.max(np.abs(shares(self, self.rate) - shares(other, other.rate)) / limits.rate),
-                         np.max(np.abs(shares(self, self.torque) - shares(other, other.torque)) / limits.torque)))
+        return float(max(np.max(np.abs(shares(self, getattr(self, kind)) - shares(other, getattr(other, kind))) / scale)
+                         for kind, scale in (("rate", limits.rate), ("torque", limits.torque), ("angle", joint_range))))
 
 
 def model_plants(uncertainty: UncertaintySet, n: int, count: int, seed: int, directions: np.ndarray = ()
@@ -241,21 +255,25 @@ class MultiModel(RestToRestProblem):
         """This problem with the gains scheduled along the nominal paths of ``solved`` (an
         :class:`~biorob_ocp.ocp.moves.OptimalPlan` of its schedule) and, with
         ``optimal.robust.drive_back_off``, the nominal's drive back-off along its motion, or along
-        ``guess`` (a trajectory of the schedule and its motor reference: the next solve's guess)."""
+        ``guess`` (a trajectory of the schedule and its motor reference: the next solve's guess),
+        covering this problem's (:meth:`DriveBackOff.covering`)."""
         sigmas, back_off = self.task.config.optimal.robust.drive_back_off, None
         if sigmas > 0:
             back_off = DriveBackOff.along(self.task, self.schedule(), *(guess or (solved.trajectory, solved.motor)),
                                           sigmas)
+            if self.back_off is not None:
+                back_off = back_off.covering(self.back_off)
         return dataclasses.replace(self, paths=tuple(s.values.X[:self.task.robot.n] for s in solved.solutions),
                                    back_off=back_off)
 
     def back_off_change(self, rescheduled: MultiModel) -> float:
-        """How far ``rescheduled``'s drive back-off is from this one's, relative to the limits (0
-        without a back-off)."""
+        """How far ``rescheduled``'s back-off is from this one's, relative to the limits and the
+        joint range (0 without a back-off)."""
         if self.back_off is None or rescheduled.back_off is None:
             return 0.0
-        drive = self.task.robot.drive_limits(self.task.config.optimal.drive_margin)
-        return rescheduled.back_off.change(self.back_off, drive)
+        robot = self.task.robot
+        return rescheduled.back_off.change(self.back_off, robot.drive_limits(self.task.config.optimal.drive_margin),
+                                           robot.q_upper - robot.q_lower)
 
     def gain_change(self, solved) -> float:
         """How far the models' gains are from the simulator's along ``solved``'s paths: the largest

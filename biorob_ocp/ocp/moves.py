@@ -285,7 +285,7 @@ class _MoveStart:
 def _solve_move(problem: Problem, index: int, durations: tuple[float, ...], start: np.ndarray, multipliers,
                 barrier: float | None) -> tuple[Solution, float]:
     """The OCP of the ``index``-th move of ``problem``'s schedule (as :func:`build_ocp` builds it)
-    solved from ``start`` with the task's solver (a cold start at ``barrier``, see
+    solved from ``start`` with the task's solver (from IPOPT's ``barrier``, see
     :class:`~biorob_ocp.ocp.solvers.SolverOptions`): the solution and its re-integration error [rad]
     (:func:`guarded`). Runs where a :class:`~biorob_ocp.cluster.Cluster` sends it, the OCP built
     there again (on that process's own schedule: a problem finds its moves by identity)."""
@@ -324,8 +324,9 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     same schedule (e.g. a moved place point), seeds it with its primal-dual point instead, and
     without a ``guess`` its transcriptions are built on the warm start's durations. The moves are
     independent NLPs: with a ``cluster`` (:class:`~biorob_ocp.cluster.Cluster` with a client) they
-    are solved side by side on its workers, the largest first; the result is the same. A cold
-    start begins at IPOPT's ``barrier`` parameter (None: its own).
+    are solved side by side on its workers, the largest first; the result is the same. IPOPT
+    starts at its ``barrier`` parameter (None: its own, see
+    :class:`~biorob_ocp.ocp.solvers.SolverOptions`).
 
     Raises
     ------

@@ -48,8 +48,10 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
     if options.compiled_derivatives:
         settings.update({"jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag})
     if multipliers is not None:
-        settings.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-                         "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-8})
+        push = 1e-6 if options.barrier is None else options.barrier
+        settings.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": push,
+                         "ipopt.warm_start_mult_bound_push": push,
+                         "ipopt.mu_init": 1e-8 if options.barrier is None else options.barrier})
     elif options.barrier is not None:
         settings["ipopt.mu_init"] = options.barrier
     solver = ca.nlpsol("ocp", "ipopt", {"x": nlp.w, "f": nlp.f, "g": nlp.g}, settings)

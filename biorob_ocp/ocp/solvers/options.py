@@ -7,9 +7,10 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Iteration cap, tolerance, IPOPT's first barrier parameter on a cold start (None: its own,
-    0.1; a warm start takes 1e-8), and (for benchmarks) whether IPOPT takes the compiled
-    derivatives or lets CasADi differentiate the whole NLP."""
+    """Iteration cap, tolerance, IPOPT's first barrier parameter (None: its own 0.1 on a cold start,
+    1e-8 on a warm one, whose start is then pushed 1e-6 inside its bounds; given, a warm start is
+    pushed that far), and (for benchmarks) whether IPOPT takes the compiled derivatives or lets
+    CasADi differentiate the whole NLP."""
 
     max_iterations: int = 1000
     tolerance: float = 1e-6
