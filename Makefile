@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# plan the default task with every method (the multi-model robust OCP takes about 6 minutes), simulate
+# plan the default task with every method (the multi-model robust OCP takes about 3.5 minutes), simulate
 # and verify each, print the comparison table, write plots and out/report.html; then gate on the
 # optimal plan's limits
 METHODS := filtered-cubic ruckig toppra shaped optimal robust

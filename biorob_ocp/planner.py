@@ -159,14 +159,13 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
     solved first (:meth:`~biorob_ocp.problems.MultiModel.on_base_gains`), and that optimum, with its
     multipliers, warm starts the damped solves (on the default task the damped solve stalls from the
     stretched nominal). The OCP is then solved again along its last solution's path (warm started,
-    each warm solve from IPOPT's barrier ``RESOLVE_BARRIER``) while a gain is off by
-    more than ``GAIN_TOLERANCE``, at most ``GAIN_ROUNDS`` damped solves: the rounds do not settle
-    (the largest gain change stays 34-111 %, README "Robust plans"), and the second round's plan
-    passes as many unseen plants as the fourth's, in fewer iterations (507 of 512 on the default
-    task, 62 of 64 on the point-to-point move). The nominal solve counts in the
-    iterations and times. The moves
-    of a round are solved side by side on ``optimal.robust.scheduler``'s Dask cluster (a local one
-    by default) when there are several."""
+    each warm solve from IPOPT's barrier ``RESOLVE_BARRIER``) while a gain is off by more than
+    ``GAIN_TOLERANCE``, at most ``GAIN_ROUNDS`` damped solves: the rounds do not settle (the largest
+    gain change stays 34-111 %, README "Robust plans"), and the second round's plan passes as many
+    unseen plants as the fourth's, in fewer iterations (507 of 512 on the default task, 62 of 64 on
+    the point-to-point move). The nominal solve counts in the iterations and times. The moves of a
+    round are solved side by side on ``optimal.robust.scheduler``'s Dask cluster (a local one by
+    default) when there are several."""
     from .cluster import SERIAL, Cluster
     from .ocp.moves import Move, solve_problem, stretched
 
