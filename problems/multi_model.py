@@ -242,8 +242,9 @@ class MultiModel(RestToRestProblem):
         """This problem with the models under the controller's base gains alone (no damping), or
         None where the simulator has no damping. The damping's stiff gains make the models' rows
         about 6x steeper; from a stretched nominal guess IPOPT stalls on them (steps of 1e-4 to
-        1e-2 for hundreds of iterations), from this problem's optimum it converges (the default
-        task at K = 3; at K = 5 it still stalls; measured)."""
+        1e-2 for hundreds of iterations), warm started from this problem's optimum it converges
+        (the default task at K = 3 and K = 5: 185 and 281 iterations on the first damped round;
+        measured)."""
         return dataclasses.replace(self, damped=False) if self.damped and self._bound > 0 else None
 
     @property
