@@ -90,8 +90,12 @@ class Task:
         rest = self.rest_after(name)
         if rest is None:
             return 0.0, self.config.simulation.hold_time
-        change = RAMP_START * rest
-        return max(0.0, change - self.config.verification.grasp_window_s), change
+        return self.grasp_window(RAMP_START * rest)
+
+    def grasp_window(self, change: float, since: float = 0.0) -> tuple[float, float]:
+        """Where a grasp or release is judged [s]: the ``verification.grasp_window_s`` before the
+        payload starts to change at ``change`` [s], not before ``since``."""
+        return max(since, change - self.config.verification.grasp_window_s), change
 
     def first_visit(self) -> Visit:
         start = self.segments[0].start

@@ -68,7 +68,7 @@ def judged_window(task: Task, name: str, rest: tuple[float, float], sim: Simulat
     inside = np.flatnonzero((sim.t >= t0) & (sim.t <= t1))
     changing = inside[np.abs(sim.payload[inside] - sim.payload[inside[0]]) > 1e-12] if inside.size else inside
     change = float(sim.t[changing[0] - 1]) if changing.size else t0 + task.judged_after_arrival(name)[1]
-    return max(t0, change - task.config.verification.grasp_window_s), change
+    return task.grasp_window(change, t0)
 
 
 def sag_mm(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:

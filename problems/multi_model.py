@@ -158,28 +158,29 @@ class DriveBackOff:
 
         return at_nodes(self.rate), at_nodes(self.angle), peaks(self.torque)
 
+    def at(self, kind: str, times: np.ndarray) -> np.ndarray:
+        """Its ``kind`` back-off (``rate``, ``torque`` or ``angle``) at ``times`` [s] of its plan, (M, n)."""
+        return np.column_stack([np.interp(times, self.t, v) for v in getattr(self, kind).T])
+
+    def same_shares(self, other: DriveBackOff, times: np.ndarray) -> np.ndarray:
+        """The times [s] in ``other``'s plan (of the same schedule, whatever its timing) at the same
+        share of each segment as ``times`` [s] in this one."""
+        return np.interp(times, np.ravel(self.windows), np.ravel(other.windows))
+
     def covering(self, earlier: DriveBackOff) -> DriveBackOff:
         """This back-off, and ``earlier``'s (along an earlier plan of the schedule) where it is
         larger, matched at the same shares of each segment: a round's plan is kept clear of the
         spread of every plan before it too."""
-        knots = np.ravel(self.windows)
-        at = np.interp(self.t, knots, np.ravel(earlier.windows))   # the same share in the earlier plan [s]
-
-        def larger(kind: str) -> np.ndarray:
-            before = np.column_stack([np.interp(at, earlier.t, v) for v in getattr(earlier, kind).T])
-            return np.maximum(getattr(self, kind), before)
-
-        return dataclasses.replace(self, rate=larger("rate"), torque=larger("torque"), angle=larger("angle"))
+        there = self.same_shares(earlier, self.t)
+        return dataclasses.replace(self, **{kind: np.maximum(getattr(self, kind), earlier.at(kind, there))
+                                            for kind in ("rate", "torque", "angle")})
 
     def change(self, other: DriveBackOff, limits: DriveLimits, joint_range: np.ndarray) -> float:
         """The largest change from ``other``'s back-off relative to its limit (the angles' to the
-        ``joint_range`` [rad], (n,)), compared at the same shares of each segment (plans of one
-        schedule, whatever their timing)."""
-        def shares(b: DriveBackOff, values: np.ndarray) -> np.ndarray:
-            times = np.concatenate([np.linspace(a, z, 64) for a, z in b.windows])
-            return np.column_stack([np.interp(times, b.t, v) for v in values.T])
-
-        return float(max(np.max(np.abs(shares(self, getattr(self, kind)) - shares(other, getattr(other, kind))) / scale)
+        ``joint_range`` [rad], (n,)), compared at the same shares of each segment."""
+        times = np.concatenate([np.linspace(a, z, 64) for a, z in self.windows])
+        there = self.same_shares(other, times)
+        return float(max(np.max(np.abs(self.at(kind, times) - other.at(kind, there)) / scale)
                          for kind, scale in (("rate", limits.rate), ("torque", limits.torque), ("angle", joint_range))))
 
 
