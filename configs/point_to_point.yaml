@@ -7,7 +7,8 @@ optimal: {intervals_per_phase: 200, substeps: 1, objective: min-time, drive_marg
           robust: {settle_share: 0.5}}
 # The robust plan's models keep their tip within half the check's tolerance at the goal, where the
 # check judges accuracy and ringing from the arrival on (measured at 40 intervals, drive margin 0.9,
-# 64 unseen plants: 0.5825 s and 62/64 pass; with the default share of 1, 0.4804 s and 56/64).
+# 64 unseen plants: 0.5665 s and 62/64 pass; with the default share of 1, and the four gain rounds
+# the planner ran before, 0.4804 s and 56/64).
 # The disturbance observer alone removes the static error here: with the default integral action
 # (lqr.integral 3e5) the optimal plan's final rest creeps past 1 mm while the integral settles
 # (measured: 1.17 mm long_transfer, 1.23 mm point_to_point), and the planner refuses the plan.
