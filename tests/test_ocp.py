@@ -164,6 +164,40 @@ def test_warm_start_from_a_moved_place_point(task, optimal, moved_task):
 
 
 
+def test_a_re_plan_reuses_the_nlp_and_lands_on_the_moved_waypoints(task, optimal, moved_task):
+    """The place point moved: the carrying move's NLP functions (and IPOPT on them) are the ones
+    built before, since the waypoints are bounds; the re-plan ends on the new place point, and
+    equals a solve on freshly built functions."""
+    from biorob_ocp.ocp.moves import _moved_to
+    from biorob_ocp.ocp.solvers import full_space, ipopt
+
+    cfg, robot = task.config.optimal, task.robot
+    problems = [problem_for(t) for t in (task, moved_task)]
+    moves = [[m for m in p.schedule() if isinstance(m, ocp.Move)][1] for p in problems]
+    solved = optimal.solution          # the OptimalPlan
+    durations = list(solved.guess_durations[1])
+    built, moved = (ocp.build_ocp(p, m, durations) for p, m in zip(problems, moves))
+    assert full_space.FullSpaceNLP.of(built).functions is full_space.FullSpaceNLP.of(moved).functions
+    previous = solved.solutions[1]
+    start = moved.transcription.pack(_moved_to(robot, previous.values, moved.transcription, moves[1]))
+    options = ocp.SolverOptions(cfg.max_iterations, cfg.tolerance)
+    reused = ocp.solve(moved, start, options=options, multipliers=previous.multipliers)
+    above = moves[1].segments[1].end                   # where the transfer ends: above the place point
+    node = moved.transcription.phase_nodes(1)[-1]
+    tip = np.array(robot.symbolic.tip(reused.X[:robot.n, node])).ravel()
+    np.testing.assert_allclose(tip, moved_task.waypoints[above].position, atol=1e-7)
+    assert np.linalg.norm(tip - task.waypoints[above].position) > 0.02
+    full_space._KEPT.clear()
+    ipopt.ipopt_solver.cache_clear()
+    fresh = ocp.solve(moved, start, options=options, multipliers=previous.multipliers)
+    assert fresh.iterations == reused.iterations
+    np.testing.assert_allclose(fresh.X, reused.X, atol=1e-9)
+    # another payload is another NLP
+    heavy = problem_for(task.variant(payload_kg=0.4))
+    heavier = ocp.build_ocp(heavy, [m for m in heavy.schedule() if isinstance(m, ocp.Move)][1], durations)
+    assert full_space.FullSpaceNLP.of(heavier).functions is not full_space.FullSpaceNLP.of(built).functions
+
+
 def test_moves_solved_side_by_side_on_a_dask_cluster_equal_the_serial_solve(task, optimal):
     """The moves are independent NLPs: on a local cluster's workers (2 processes) they give the
     serial solve's plan exactly, and the solves did run there."""

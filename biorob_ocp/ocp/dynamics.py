@@ -9,8 +9,9 @@ anywhere); the motor side is explicit, ``ddtheta = (u - D_m dtheta - tau_e) / I_
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import casadi as ca
 import numpy as np
@@ -71,6 +72,12 @@ class StageDerivatives:
     jacobian_sparsity: ca.Sparsity
     hessian_sparsity: ca.Sparsity
     size_c: int
+
+    @cached_property
+    def key(self) -> str:
+        """A digest of the derivatives (of their libraries, where compiled): equal for the same
+        function built the same way, whichever robot object it was built for."""
+        return hashlib.sha256((self.jacobian.serialize() + self.hessian.serialize()).encode()).hexdigest()
 
 
 QUICK_BUILD = ("-O0",)   # a first build's flags: the stage Hessian in 2.2 s instead of 14.9 s at -O1, evaluated

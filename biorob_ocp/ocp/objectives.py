@@ -47,7 +47,19 @@ class Objective:
         return cost
 
     def total(self, tr: Transcription) -> ca.MX:
-        """The sum of the stage costs over the transcription."""
-        deviation = tr.U - ca.repmat(ca.DM(self.hold_torque), 1, tr.intervals)
-        return (self.time * ca.sum1(tr.T) + self.effort * ca.sum2(tr.interval_lengths() * ca.sum1(deviation**2))
-                + self.torque_rate * ca.sumsqr(ca.diff(tr.U, 1, 1)))
+        """The sum of the stage costs over the transcription; a term of zero weight is left out (so
+        that ``hold_torque`` is in the expression only where it counts, see :meth:`structure`)."""
+        cost = ca.MX(0)
+        if self.time:
+            cost += self.time * ca.sum1(tr.T)
+        if self.effort:
+            deviation = tr.U - ca.repmat(ca.DM(self.hold_torque), 1, tr.intervals)
+            cost += self.effort * ca.sum2(tr.interval_lengths() * ca.sum1(deviation**2))
+        if self.torque_rate:
+            cost += self.torque_rate * ca.sumsqr(ca.diff(tr.U, 1, 1))
+        return cost
+
+    def structure(self) -> tuple:
+        """What :meth:`total`'s expression depends on: objectives with equal structures are the same
+        function of the decision variables."""
+        return (self.time, self.effort, self.torque_rate, self.hold_torque.tobytes() if self.effort else None)

@@ -2,10 +2,16 @@
 dynamics rows differentiated by the compiled stage derivatives.
 
 ``min f(w)  s.t.  lbg <= g(w) <= ubg,  lbx <= w <= ubx`` with ``g = (dynamics, path constraints)``.
+
+The functions (``f``, ``g`` and their derivatives, :class:`NLPFunctions`) depend on the problem's
+structure only, not on its bounds: a problem of a structure met before (a re-plan after a
+waypoint moved, another drive margin) reuses them, and the solver built on them, instead of
+differentiating again (:func:`nlp_functions`).
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import casadi as ca
@@ -17,43 +23,48 @@ from ..problem import OCP, Solution, SolveStatus, StageGroup
 from ..transcription import Transcription
 
 DYNAMICS = "dynamics (continuity and link residual)"
+KEPT_STRUCTURES = 8     # NLPs kept for re-use in a process (the default task has 3 moves)
 
 
-@dataclass(frozen=True)
-class FullSpaceNLP:
-    """``w``, ``f``, ``g`` (MX), the Functions ``jac_g(x, p) -> (g, J)`` and
-    ``hess_lag(x, p, lam_f, lam_g) -> triu(H)``, bounds, and the named row blocks of g."""
+@dataclass(frozen=True, eq=False)
+class NLPFunctions:
+    """``w``, ``f``, ``g`` (MX), the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f,
+    lam_g) -> triu(H)``, and the named row blocks of g: what problems of one structure share
+    (compared by identity, so that a solver built on them can be kept with them)."""
 
     w: ca.MX
     f: ca.MX
     g: ca.MX
     jac_g: ca.Function
     hess_lag: ca.Function
+    blocks: tuple[tuple[str, int], ...]     # (name, rows), in the order of g
+
+
+@dataclass(frozen=True)
+class FullSpaceNLP:
+    """A problem's :class:`NLPFunctions` and its bounds."""
+
+    functions: NLPFunctions
     lbx: np.ndarray
     ubx: np.ndarray
     lbg: np.ndarray
     ubg: np.ndarray
-    blocks: tuple[tuple[str, int], ...]     # (name, rows), in the order of g
 
     @staticmethod
     def of(problem: OCP) -> FullSpaceNLP:
         tr = problem.transcription
-        w, f = tr.variables(), problem.objective.total(tr)
         rest = stacked(tr, problem.constraints) + list(problem.coupled)
-        g_rest = ca.vertcat(*[g for _, g, _, _ in rest])
         groups = [nominal_dynamics(tr), *problem.groups]
-        g, jac_g, hess_lag = derivative_functions(w, f, g_rest, groups)
         lbg = np.concatenate([*[grp.lower for grp in groups], *[lo for _, _, lo, _ in rest]])
         ubg = np.concatenate([*[grp.upper for grp in groups], *[hi for _, _, _, hi in rest]])
         lbx, ubx = problem.bounds.flat(tr)
-        blocks = (*[(grp.name, grp.lower.size) for grp in groups], *[(name, g_.shape[0]) for name, g_, _, _ in rest])
-        return FullSpaceNLP(w, f, g, jac_g, hess_lag, lbx, ubx, lbg, ubg, blocks)
+        return FullSpaceNLP(nlp_functions(problem, groups, rest), lbx, ubx, lbg, ubg)
 
     def worst(self, g: np.ndarray) -> tuple[str, float]:
         """The block with the largest violation at constraint values g, and that violation."""
         violation = np.maximum(self.lbg - g, g - self.ubg)
         worst, offset = ("none", 0.0), 0
-        for name, rows in self.blocks:
+        for name, rows in self.functions.blocks:
             block = violation[offset:offset + rows].max(initial=-np.inf)
             if block > worst[1]:
                 worst = (name, float(block))
@@ -65,6 +76,42 @@ class FullSpaceNLP:
         name, violation = self.worst(g)
         return Solution(status, tr.unpack(w), float(np.squeeze(f)), iterations, solve_time, build_time, name,
                         violation, tr.phases, multipliers)
+
+
+def structure(problem: OCP) -> tuple | None:
+    """What a problem's NLP functions depend on besides its bounds: the dynamics (the compiled
+    stage), each phase's intervals and payload, each path constraint's function, nodes and torque,
+    and the objective. None for a problem with stage groups or coupled constraints (a multi-model
+    problem: its expressions carry its models' gains), which is built afresh."""
+    if problem.groups or problem.coupled:
+        return None
+    tr = problem.transcription
+    return (stage_derivatives(tr.robot, tr.substeps).key, tuple((p.intervals, p.payload) for p in tr.phases),
+            tuple((c.name, c.g.serialize(), c.nodes, c.torque) for c in problem.constraints),
+            problem.objective.structure())
+
+
+_KEPT: OrderedDict[tuple, NLPFunctions] = OrderedDict()
+
+
+def nlp_functions(problem: OCP, groups: list[StageGroup], rest) -> NLPFunctions:
+    """The NLP functions of ``problem`` (its stage ``groups`` and remaining constraint rows
+    ``rest``): those of an earlier problem of the same :func:`structure` if one of the last
+    ``KEPT_STRUCTURES`` had it, else built (and kept)."""
+    key = structure(problem)
+    if key is not None and key in _KEPT:
+        _KEPT.move_to_end(key)
+        return _KEPT[key]
+    tr = problem.transcription
+    w, f = tr.variables(), problem.objective.total(tr)
+    g, jac_g, hess_lag = derivative_functions(w, f, ca.vertcat(*[g for _, g, _, _ in rest]), groups)
+    blocks = (*[(grp.name, grp.lower.size) for grp in groups], *[(name, g_.shape[0]) for name, g_, _, _ in rest])
+    functions = NLPFunctions(w, f, g, jac_g, hess_lag, blocks)
+    if key is not None:
+        _KEPT[key] = functions
+        if len(_KEPT) > KEPT_STRUCTURES:
+            _KEPT.popitem(last=False)
+    return functions
 
 
 def _scatter(shape, rows, cols, weights, sources: np.ndarray, count: int):

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import time
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
 from ..problem import OCP, Solution, SolveStatus
-from .full_space import FullSpaceNLP
+from .full_space import KEPT_STRUCTURES, FullSpaceNLP, NLPFunctions
 from .options import SolverOptions
 
 
@@ -45,8 +46,6 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
                 # 1.15x (cold) and 1.3x (warm re-plan) faster than QAMD; with model plants (robust)
                 # AMD and QAMD are 2x slower per iteration and MUMPS's choice the fastest (PORD as fast)
                 "ipopt.mumps_pivot_order": 7 if problem.groups else 0}
-    if options.compiled_derivatives:
-        settings.update({"jac_g": nlp.jac_g, "hess_lag": nlp.hess_lag})
     if multipliers is not None:
         push = 1e-6 if options.barrier is None else options.barrier
         settings.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": push,
@@ -54,7 +53,7 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
                          "ipopt.mu_init": 1e-8 if options.barrier is None else options.barrier})
     elif options.barrier is not None:
         settings["ipopt.mu_init"] = options.barrier
-    solver = ca.nlpsol("ocp", "ipopt", {"x": nlp.w, "f": nlp.f, "g": nlp.g}, settings)
+    solver = ipopt_solver(nlp.functions, tuple(sorted(settings.items())), options.compiled_derivatives)
     build = time.perf_counter() - start
     arguments = {"x0": np.clip(guess, nlp.lbx, nlp.ubx), "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg,
                  "ubg": nlp.ubg}
@@ -67,3 +66,12 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
     w, g, f, lam_x, lam_g = (np.array(result[k]).ravel() for k in ("x", "g", "f", "lam_x", "lam_g"))
     return nlp.solution(problem.transcription, status_of(stats), w, g, float(f[0]), int(stats.get("iter_count", -1)),
                         solve_time, build, (lam_x, lam_g))
+
+
+@lru_cache(maxsize=2 * KEPT_STRUCTURES)
+def ipopt_solver(functions: NLPFunctions, settings: tuple[tuple[str, object], ...], compiled: bool) -> ca.Function:
+    """IPOPT on ``functions`` with ``settings`` (and the compiled derivatives, if ``compiled``):
+    built once for the functions a re-plan shares with an earlier problem (a solve starts afresh
+    from its arguments; nothing of the solve before carries over)."""
+    extra = {"jac_g": functions.jac_g, "hess_lag": functions.hess_lag} if compiled else {}
+    return ca.nlpsol("ocp", "ipopt", {"x": functions.w, "f": functions.f, "g": functions.g}, dict(settings) | extra)

@@ -25,13 +25,14 @@ def scipy_csc(m: ca.DM) -> sparse.csc_matrix:
 
 def sqp_nlp(problem: OCP, nlp: FullSpaceNLP) -> sqp_algorithm.NLP:
     """The OCP as an :class:`~.sqp_algorithm.NLP`."""
-    tr, w, f = problem.transcription, nlp.w, nlp.f
+    tr, functions = problem.transcription, nlp.functions
+    w, f = functions.w, functions.f
     p = ca.MX.sym("p", 0)
-    g, J = nlp.jac_g(w, p)
+    g, J = functions.jac_g(w, p)
     first = ca.Function("sqp_first_order", [w], [f, ca.gradient(f, w), g, J])
     values = ca.Function("sqp_values", [w], [f, g])
     lam_g = ca.MX.sym("lam_g", g.shape[0])
-    upper = nlp.hess_lag(w, p, 1.0, lam_g)
+    upper = functions.hess_lag(w, p, 1.0, lam_g)
     hessian = ca.Function("sqp_hessian", [w, lam_g], [upper + upper.T - ca.diag(ca.diag(upper))])
     at = tr.unpack(np.arange(w.shape[0]))
     durations = np.zeros(w.shape[0], dtype=bool)
