@@ -228,19 +228,23 @@ def sample_solution(tr: Transcription, sol: Solution, t0: float, dt: float):
     """States integrated (RK4, step <= dt) from each node with the interval's torque held.
 
     Returns times (M,), states (M, 4n), torques (M, n) and payloads (M,), the last node excluded.
+    The intervals of a phase (one length) are integrated in one mapped call.
     """
     times, states, torques, payloads = [], [], [], []
-    owner, clock = tr.phase_of_interval(), t0
-    lengths = tr.interval_lengths(sol.T)
-    for k in range(tr.intervals):
-        phase, h = tr.phases[owner[k]], lengths[k]
-        steps = max(1, sample_count(h, dt))
-        path = np.array(_substeps(tr.robot, steps)(sol.X[:, k], sol.U[:, k], h / steps, phase.payload))
-        times.append(clock + np.arange(steps) * h / steps)
-        states.append(np.column_stack([sol.X[:, k], path[:, :-1]]).T)
-        torques.append(np.tile(sol.U[:, k], (steps, 1)))
-        payloads.append(np.full(steps, phase.payload))
-        clock += h
+    clock = t0
+    for index, (phase, h) in enumerate(zip(tr.phases, np.asarray(sol.T) / [p.intervals for p in tr.phases])):
+        nodes = list(tr.phase_nodes(index))[:-1]
+        steps, count = max(1, sample_count(h, dt)), len(nodes)
+        held = np.repeat(sol.U[:, nodes], steps, axis=1)            # the torque of each step
+        path = np.array(_substeps(tr.robot, steps).map(count)(sol.X[:, nodes], held, h / steps, phase.payload))
+        # per interval: its node, then the states after its first steps - 1 steps
+        path = path.reshape(-1, count, steps)
+        path = np.concatenate([sol.X[:, nodes][:, :, None], path[:, :, :-1]], axis=2)
+        states.append(path.reshape(path.shape[0], -1).T)
+        times.append(clock + (np.arange(count)[:, None] * h + np.arange(steps)[None, :] * (h / steps)).ravel())
+        torques.append(np.repeat(sol.U[:, nodes].T, steps, axis=0))
+        payloads.append(np.full(count * steps, phase.payload))
+        clock += count * h
     return np.concatenate(times), np.vstack(states), np.vstack(torques), np.concatenate(payloads)
 
 
