@@ -169,7 +169,7 @@ def test_a_re_plan_reuses_the_nlp_and_lands_on_the_moved_waypoints(task, optimal
     built before, since the waypoints are bounds; the re-plan ends on the new place point, and
     equals a solve on freshly built functions."""
     from biorob_ocp.ocp.moves import _moved_to
-    from biorob_ocp.ocp.solvers import full_space, ipopt
+    from biorob_ocp.ocp.solvers import full_space
 
     cfg, robot = task.config.optimal, task.robot
     problems = [problem_for(t) for t in (task, moved_task)]
@@ -188,7 +188,6 @@ def test_a_re_plan_reuses_the_nlp_and_lands_on_the_moved_waypoints(task, optimal
     np.testing.assert_allclose(tip, moved_task.waypoints[above].position, atol=1e-7)
     assert np.linalg.norm(tip - task.waypoints[above].position) > 0.02
     full_space._KEPT.clear()
-    ipopt.ipopt_solver.cache_clear()
     fresh = ocp.solve(moved, start, options=options, multipliers=previous.multipliers)
     assert fresh.iterations == reused.iterations
     np.testing.assert_allclose(fresh.X, reused.X, atol=1e-9)

@@ -12,7 +12,7 @@ differentiating again (:func:`nlp_functions`).
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -29,8 +29,8 @@ KEPT_STRUCTURES = 8     # NLPs kept for re-use in a process (the default task ha
 @dataclass(frozen=True, eq=False)
 class NLPFunctions:
     """``w``, ``f``, ``g`` (MX), the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f,
-    lam_g) -> triu(H)``, and the named row blocks of g: what problems of one structure share
-    (compared by identity, so that a solver built on them can be kept with them)."""
+    lam_g) -> triu(H)``, and the named row blocks of g: what problems of one structure share; and
+    the solvers built on them, by their settings (they live as long as the functions)."""
 
     w: ca.MX
     f: ca.MX
@@ -38,6 +38,7 @@ class NLPFunctions:
     jac_g: ca.Function
     hess_lag: ca.Function
     blocks: tuple[tuple[str, int], ...]     # (name, rows), in the order of g
+    solvers: dict = field(default_factory=dict, repr=False)
 
 
 @dataclass(frozen=True)

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import time
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
 from ..problem import OCP, Solution, SolveStatus
-from .full_space import KEPT_STRUCTURES, FullSpaceNLP, NLPFunctions
+from .full_space import FullSpaceNLP, NLPFunctions
 from .options import SolverOptions
 
 
@@ -55,7 +54,10 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
             settings["ipopt.mu_strategy"] = "adaptive"   # 24; the point-to-point margin retry 9 against 17)
     elif options.barrier is not None:
         settings["ipopt.mu_init"] = options.barrier
-    solver = ipopt_solver(nlp.functions, tuple(sorted(settings.items())), options.compiled_derivatives)
+    key = ("ipopt", tuple(sorted(settings.items())), options.compiled_derivatives)
+    if key not in nlp.functions.solvers:
+        nlp.functions.solvers[key] = ipopt_solver(nlp.functions, settings, options.compiled_derivatives)
+    solver = nlp.functions.solvers[key]
     build = time.perf_counter() - start
     arguments = {"x0": np.clip(guess, nlp.lbx, nlp.ubx), "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg,
                  "ubg": nlp.ubg}
@@ -70,10 +72,9 @@ def solve_ipopt(problem: OCP, guess: np.ndarray, options: SolverOptions,
                         solve_time, build, (lam_x, lam_g))
 
 
-@lru_cache(maxsize=2 * KEPT_STRUCTURES)
-def ipopt_solver(functions: NLPFunctions, settings: tuple[tuple[str, object], ...], compiled: bool) -> ca.Function:
-    """IPOPT on ``functions`` with ``settings`` (and the compiled derivatives, if ``compiled``):
-    built once for the functions a re-plan shares with an earlier problem (a solve starts afresh
-    from its arguments; nothing of the solve before carries over)."""
+def ipopt_solver(functions: NLPFunctions, settings: dict, compiled: bool) -> ca.Function:
+    """IPOPT on ``functions`` with ``settings`` (and the compiled derivatives, if ``compiled``). Kept
+    with the functions, so that a re-plan that shares them with an earlier problem solves with the
+    same solver (each solve starts afresh from its arguments: nothing of the one before carries over)."""
     extra = {"jac_g": functions.jac_g, "hess_lag": functions.hess_lag} if compiled else {}
-    return ca.nlpsol("ocp", "ipopt", {"x": functions.w, "f": functions.f, "g": functions.g}, dict(settings) | extra)
+    return ca.nlpsol("ocp", "ipopt", {"x": functions.w, "f": functions.f, "g": functions.g}, settings | extra)
