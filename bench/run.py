@@ -128,6 +128,7 @@ def _median_report(runs, key):
 
 def bench_ocp(repeats: int) -> None:
     from biorob_ocp import ocp
+    from biorob_ocp.ocp.solvers import full_space
     from biorob_ocp.problems import problem_for
 
     task = load_task(TASK)
@@ -136,13 +137,24 @@ def bench_ocp(repeats: int) -> None:
           "and solver set-up")
     results = [plan(task, Method.OPTIMAL) for _ in range(repeats)]
     first = results[0]
-    print(f"  cold: solve {_median_report(results, 'solve_time_s'):.2f} s, build {_median_report(results, 'build_time_s'):.2f} s, "
+    print(f"  cold: solve {_median_report(results, 'solve_time_s'):.2f} s, build {first.report.build_time_s:.2f} s "
+          f"(then {_median_report(results[1:] or results, 'build_time_s'):.2f} s: the NLP is reused), "
           f"{first.report.iterations} iterations, {first.report.intervals} intervals, plan incl. guess "
           f"{float(np.median([r.plan_time_s for r in results])):.2f} s, motion {first.trajectory.duration:.3f} s")
     moved = _moved_place(task)
     warm = [plan(moved, Method.OPTIMAL, warm_start=first) for _ in range(repeats)]
     print(f"  warm start (place moved by 3 cm): solve {_median_report(warm, 'solve_time_s'):.2f} s, "
           f"{warm[0].report.iterations} iterations")
+    replans = {"reused": [], "built again": []}
+    for _ in range(repeats):      # alternating: the NLP kept from the plans before, or built again
+        for how, runs in replans.items():
+            if how == "built again":
+                full_space._KEPT.clear()
+            runs.append(plan(moved, Method.OPTIMAL, warm_start=first, verified=False))
+    (reused, rebuilt) = (float(np.median([r.plan_time_s for r in runs])) for runs in replans.values())
+    print(f"  warm re-plan, plan time: NLP reused {reused:.3f} s (build "
+          f"{_median_report(replans['reused'], 'build_time_s'):.3f} s), built again {rebuilt:.3f} s (build "
+          f"{_median_report(replans['built again'], 'build_time_s'):.3f} s): ratio {rebuilt / reused:.2f}")
     fatrop = plan(task.variant(optimal={"solver": "fatrop"}), Method.OPTIMAL)  # one run: it takes ~7 s
     print(f"  FATROP on the same problem: solve {fatrop.report.solve_time_s:.2f} s, build "
           f"{fatrop.report.build_time_s:.2f} s, {fatrop.report.iterations} iterations, motion "
