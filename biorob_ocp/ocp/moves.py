@@ -234,15 +234,15 @@ def sample_solution(tr: Transcription, sol: Solution, t0: float, dt: float):
     clock = t0
     for index, (phase, h) in enumerate(zip(tr.phases, np.asarray(sol.T) / [p.intervals for p in tr.phases])):
         nodes = list(tr.phase_nodes(index))[:-1]
+        x0, u = sol.X[:, nodes], sol.U[:, nodes]
         steps, count = max(1, sample_count(h, dt)), len(nodes)
-        held = np.repeat(sol.U[:, nodes], steps, axis=1)            # the torque of each step
-        path = np.array(_substeps(tr.robot, steps).map(count)(sol.X[:, nodes], held, h / steps, phase.payload))
+        held = np.repeat(u, steps, axis=1)            # the torque of each step
+        path = np.array(_substeps(tr.robot, steps).map(count)(x0, held, h / steps, phase.payload))
         # per interval: its node, then the states after its first steps - 1 steps
-        path = path.reshape(-1, count, steps)
-        path = np.concatenate([sol.X[:, nodes][:, :, None], path[:, :, :-1]], axis=2)
+        path = np.concatenate([x0[:, :, None], path.reshape(-1, count, steps)[:, :, :-1]], axis=2)
         states.append(path.reshape(path.shape[0], -1).T)
         times.append(clock + (np.arange(count)[:, None] * h + np.arange(steps)[None, :] * (h / steps)).ravel())
-        torques.append(np.repeat(sol.U[:, nodes].T, steps, axis=0))
+        torques.append(held.T)
         payloads.append(np.full(count * steps, phase.payload))
         clock += count * h
     return np.concatenate(times), np.vstack(states), np.vstack(torques), np.concatenate(payloads)
