@@ -70,8 +70,6 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .sim.metrics import tip_positions
-
     robot = task.robot
     first = {}
     for run in runs:
@@ -101,7 +99,7 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
     ax3d = fig.add_subplot(1, 2, 1, projection="3d")
     top = fig.add_subplot(1, 2, 2)
     for name, run in first.items():
-        tips = tip_positions(robot, run.sim.q)
+        tips = run.sim.tip
         ax3d.plot(tips[:, 0], tips[:, 1], tips[:, 2], label=name)
         top.plot(tips[:, 0], tips[:, 1], label=name)
     for w in task.targets:
@@ -135,12 +133,11 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
     fig, (ax_err, ax_osc) = plt.subplots(1, 2, figsize=(12, 4))
     target = task.targets[-1]
     for name, run in first.items():
-        ref = tip_positions(robot, run.sim.reference.q[: len(run.sim.t)])
-        tips = tip_positions(robot, run.sim.q)
-        ax_err.semilogy(run.sim.t, 1e3 * np.linalg.norm(tips - ref, axis=1) + 1e-6, label=name)
+        ax_err.semilogy(run.sim.t, 1e3 * np.linalg.norm(run.sim.tip - run.sim.reference_tip, axis=1) + 1e-6,
+                        label=name)
         t0, t1 = rest_windows(task, run.summary, run.sim.t[-1])[target]
         window = (run.sim.t >= t0) & (run.sim.t <= t1)
-        offset = 1e3 * (tips[window] - task.waypoints[target].position)
+        offset = 1e3 * (run.sim.tip[window] - task.waypoints[target].position)
         ax_osc.plot(run.sim.t[window] - t0, np.linalg.norm(offset, axis=1), label=name)
     ax_err.set_xlabel("time [s]")
     ax_err.set_ylabel("tip tracking error [mm]")

@@ -17,9 +17,11 @@ import os
 import shutil
 import subprocess
 import tempfile
+from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from .progress import announce
 
@@ -140,3 +142,34 @@ def _build_in_background(cc: str, functions: list[ca.Function], flags: tuple[str
     # no file descriptor of this process's (a caller waiting on its pipes would wait for the compile)
     subprocess.run(["sh", "-c", script], check=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+ROWS_PER_CALL = 2048   # rows per call of :func:`over_rows`'s compiled map
+
+
+@lru_cache(maxsize=32)
+def _row_map(function: ca.Function) -> ca.Function:
+    return compiled(function.map(ROWS_PER_CALL))
+
+
+def over_rows(function: ca.Function, *inputs: np.ndarray) -> list[np.ndarray]:
+    """``function`` (dense column inputs and outputs) applied to each row of ``inputs`` ((N, size
+    of input i) each): its outputs as (N, size of output j) arrays. Evaluated by a compiled map of
+    ``ROWS_PER_CALL`` rows, in place (a column-major (size x rows) CasADi matrix is a C-order
+    (rows, size) array), the last call's rows padded with zeros."""
+    count = len(inputs[0])
+    outputs = [np.empty((count, function.size1_out(j))) for j in range(function.n_out())]
+    buffer, evaluate = _row_map(function).buffer()
+    for first in range(0, count, ROWS_PER_CALL):
+        rows = min(ROWS_PER_CALL, count - first)
+        chunk_in = [np.zeros((ROWS_PER_CALL, function.size1_in(i))) for i in range(function.n_in())]
+        chunk_out = [np.empty((ROWS_PER_CALL, out.shape[1])) for out in outputs]
+        for i, (source, target) in enumerate(zip(inputs, chunk_in)):
+            target[:rows] = source[first:first + rows]
+            buffer.set_arg(i, memoryview(target))
+        for j, target in enumerate(chunk_out):
+            buffer.set_res(j, memoryview(target))
+        evaluate()
+        for out, part in zip(outputs, chunk_out):
+            out[first:first + rows] = part[:rows]
+    return outputs

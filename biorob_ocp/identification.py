@@ -34,6 +34,7 @@ import yaml
 from scipy.optimize import root
 from scipy.signal import savgol_filter
 
+from .compile import over_rows
 from .errors import ConfigError
 from .files import read_columns, write_text_atomic
 from .model import RobotModel
@@ -390,12 +391,9 @@ def payload_from_statics(robot: RobotModel, q: np.ndarray, tau_e: np.ndarray) ->
     """The payload [kg] that the spring torques ``tau_e`` (N, n) [Nm] hold at rest at the joint
     angles ``q`` (N, n) beyond the arm itself: least squares on ``(I + P)^T tau_e - g(q, 0) =
     m (g(q, 1) - g(q, 0))``."""
-    per_kg, excess = [], []
-    for qk, tk in zip(q, tau_e):
-        empty = robot.gravity(qk, 0.0)
-        per_kg.append(robot.gravity(qk, 1.0) - empty)
-        excess.append(robot.spring_torque_on_links(tk) - empty)
-    per_kg, excess = np.concatenate(per_kg), np.concatenate(excess)
+    gravity = robot.symbolic.gravity     # compiled, over the rows (a rest's samples)
+    empty, loaded = (over_rows(gravity, q, np.full((len(q), 1), payload))[0] for payload in (0.0, 1.0))
+    per_kg, excess = (loaded - empty).ravel(), (robot.spring_torque_on_links(tau_e) - empty).ravel()
     return float(per_kg @ excess / (per_kg @ per_kg))
 
 

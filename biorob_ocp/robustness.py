@@ -24,6 +24,7 @@ from .files import PlannedMotion, atomic_directory, write_json
 from .names import DEFAULT_METHODS, Method
 from .verification import planned_or_reused
 from .report import write_report
+from .sim.simulator import Tracking, tracking
 from .task import Task
 
 CHUNK = 8   # samples per Dask task
@@ -63,15 +64,14 @@ class SampleResult:
     figures: dict[str, float]
 
 
-def evaluate(task: Task, motion: PlannedMotion, summary: dict, plants: list[tuple[int, ScenarioConfig]]
-             ) -> list[SampleResult]:
-    """Simulate and verify one plan on the given ``(index, plant)`` pairs (a Dask task)."""
-    from .sim.simulator import tracking
+def evaluate(task: Task, motion: PlannedMotion, prepared: Tracking, summary: dict,
+             plants: list[tuple[int, ScenarioConfig]]) -> list[SampleResult]:
+    """Simulate and verify one plan (``motion``, the controller's set-up for it ``prepared``) on the
+    given ``(index, plant)`` pairs (a Dask task)."""
     from .verification import verify_on_plant
 
     out = []
     last = task.targets[-1]
-    prepared = tracking(task.robot, motion, task.config.simulation)   # the controller's set-up, once
     for index, plant in plants:
         run = verify_on_plant(task, motion, summary, plant, prepared=prepared)
         worst: dict[str, tuple[float, float, bool]] = {}
@@ -108,15 +108,20 @@ class SamplePool(Cluster):
                   leave=False) as bar:
             if self.client is None:
                 for method, (motion, summary) in plans.items():
+                    prepared = tracking(task.robot, motion, task.config.simulation)
                     for chunk in chunks:
-                        results[method] += evaluate(task, motion, summary, chunk)
+                        results[method] += evaluate(task, motion, prepared, summary, chunk)
                         bar.update(len(chunk))
             else:
                 from dask.distributed import as_completed
 
                 shared = self.client.scatter(task, broadcast=True)
-                futures = {self.client.submit(evaluate, shared, motion, summary, chunk, retries=2, pure=False): method
-                           for method, (motion, summary) in plans.items() for chunk in chunks}
+                futures = {}
+                for method, (motion, summary) in plans.items():
+                    # the controller's set-up, once per plan on a worker (200 ms), then sent to the others
+                    prepared = self.client.submit(tracking, task.robot, motion, task.config.simulation, pure=False)
+                    futures |= {self.client.submit(evaluate, shared, motion, prepared, summary, chunk, retries=2,
+                                                   pure=False): method for chunk in chunks}
                 for future in as_completed(futures):
                     part = future.result()
                     results[futures[future]] += part

@@ -19,7 +19,6 @@ from .names import Method
 from .planner import Plan, plan, plan_summary, write_plan
 from .progress import announcing
 from .sim import get_scenario, simulation_metrics, write_simulation
-from .sim.metrics import tip_positions
 from .sim.simulator import Simulation, Tracking
 from .sim.simulator import simulate as closed_loop
 from .task import Task
@@ -76,7 +75,7 @@ def sag_mm(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:
     target with a dwell [mm]: the largest distance from the tip's position at the grasp over the rest
     of the dwell."""
     windows = rest_windows(task, summary, float(sim.t[-1]))
-    tips = tip_positions(task.robot, sim.q)
+    tips = sim.tip
     out = {}
     for name in task.targets:
         if name not in windows or task.rest_after(name) is None:
@@ -115,7 +114,7 @@ def arrival_time(task: Task, sim: Simulation, summary: dict) -> float:
     ``waypoint_tolerance_mm`` of it and still to ``residual_oscillation_mm`` peak-to-peak (inf if
     never within the run). A method's honest task time: a lagging filter or a ringing arm counts."""
     cfg = task.config.verification
-    tips = 1e3 * tip_positions(task.robot, sim.q)
+    tips = 1e3 * sim.tip
     target = 1e3 * task.waypoints[summary["waypoints"][-1]["name"]].position
     error = np.maximum.accumulate(np.linalg.norm(tips - target, axis=1)[::-1])[::-1]
     spread = (np.maximum.accumulate(tips[::-1], axis=0) - np.minimum.accumulate(tips[::-1], axis=0))[::-1].max(axis=1)
@@ -151,7 +150,7 @@ def verify_simulation(task: Task, sim: Simulation, summary: dict) -> list[Constr
             _check("joint lower limit", j + 1, -sim.q[:, j].min(), -robot.q_lower[j], "rad"),
             _check("spring deflection", j + 1, deflection[j], robot.max_deflection[j], "rad"),
         ]
-    tips = tip_positions(robot, sim.q)
+    tips = sim.tip
     if task.config.table is not None:
         out.append(_check("table clearance", None, task.config.table - tips[:, 2].min(), 0.0, "m"))
     windows = rest_windows(task, summary, float(sim.t[-1]))

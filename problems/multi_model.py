@@ -40,7 +40,6 @@ from biorob_ocp.ocp.dynamics import (MODEL_DRIVE_Z, MODEL_STAGE, MODEL_STATE, MO
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
 from biorob_ocp.sim.scenarios import plant_factors
-from biorob_ocp.sim.metrics import tip_positions
 from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
 from biorob_ocp.task import Task
 
@@ -95,7 +94,7 @@ def sensitive_directions(task: Task, motion: PlannedMotion, count: int) -> np.nd
     right singular vectors of the tip's path there (relative to where it settles), by central
     differences (``STEP``) on the closed-loop simulation."""
     def settling(sim) -> np.ndarray:
-        tip = tip_positions(task.robot, sim.q[sim.t >= motion.t[-1]])
+        tip = sim.tip[sim.t >= motion.t[-1]]
         return (tip - tip[-1]).ravel()
 
     sensitivity = np.column_stack(central_differences(task, motion, settling, STEP)[1])

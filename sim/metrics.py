@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -21,16 +20,6 @@ class Rest:
 
     start: int
     end: int
-
-
-@lru_cache(maxsize=8)
-def _tip_map(robot: RobotModel, count: int):
-    return robot.symbolic.tip.map(count)
-
-
-def tip_positions(robot: RobotModel, q: np.ndarray) -> np.ndarray:
-    """Tip positions [m] for joint angles (N, n), shape (N, 3)."""
-    return np.array(_tip_map(robot, len(q))(q.T)).T
 
 
 def rests(sim: Simulation, dt: float) -> list[Rest]:
@@ -68,7 +57,7 @@ def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: 
     dt = float(sim.t[1] - sim.t[0])
     q_d = sim.reference.q[:count]
     error = sim.q - q_d
-    tip, tip_d = tip_positions(robot, sim.q), tip_positions(robot, q_d)
+    tip, tip_d = sim.tip, sim.reference_tip
     tip_error = 1e3 * np.linalg.norm(tip - tip_d, axis=1)
     dtheta = sim.x[:, 3 * n:]
     current = robot.motor_current(sim.tau_m)

@@ -149,6 +149,16 @@ def test_a_plan_with_the_fitted_robot_verifies_where_the_priors_fails(identified
     assert place["fitted"].max < 1.0  # measured: 0.37 mm
 
 
+def test_the_payload_held_by_exact_static_spring_torques_is_recovered(robot):
+    """Spring torques that hold 0.37 kg still at 2 500 poses (Pinocchio's gravity; more poses than
+    one compiled call takes): the estimate is 0.37 kg to round-off."""
+    from biorob_ocp.identification import payload_from_statics
+
+    q = np.random.default_rng(3).uniform(robot.q_lower, robot.q_upper, (2500, robot.n))
+    tau_e = robot.spring_torque_from_link_torque(np.array([robot.gravity(qk, 0.37) for qk in q]))
+    assert payload_from_statics(robot, q, tau_e) == pytest.approx(0.37, abs=1e-12)
+
+
 @pytest.mark.parametrize("scenario, carried", [("nominal", 0.5), ("payload-error", 1.0)])
 def test_payload_estimated_at_the_grasp(task, scenario, carried):
     """From the encoders at the pick dwell the arm tells the payload it took (the plan says 0.5 kg;

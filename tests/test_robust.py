@@ -19,7 +19,7 @@ from biorob_ocp.progress import announcing
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.task import load_task
 from biorob_ocp.sim.simulator import simulate, tracking
-from biorob_ocp.sim.metrics import tip_positions
+from biorob_ocp.sim import tip_positions
 from biorob_ocp.verification import judged_window, rest_windows, verify_on_plant
 from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
 

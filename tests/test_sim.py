@@ -9,7 +9,8 @@ import pytest
 from biorob_ocp.config import SimulationSettings
 from biorob_ocp.planner import Method, plan
 from biorob_ocp.files import PlannedMotion, trajectory_columns, write_csv
-from biorob_ocp.sim import (closed_loop_step, get_scenario, simulate, simulation_metrics)
+from biorob_ocp.sim import (closed_loop_step, get_scenario, simulate, simulation_metrics, tip_positions)
+from biorob_ocp.compile import ROWS_PER_CALL
 from biorob_ocp.sim.controller import lqr_gains
 from biorob_ocp.sim.simulator import rollout
 from conftest import TASK, random_state, run_cli
@@ -123,13 +124,15 @@ def test_the_damping_lands_the_minimum_time_plan_on_a_heavier_payload(task):
     from biorob_ocp.config import ScenarioConfig
     from biorob_ocp.planner import plan_summary
     from biorob_ocp.robustness import evaluate
+    from biorob_ocp.sim.simulator import tracking
 
     optimal = plan(task, Method.OPTIMAL, verified=False)
     tolerance = task.config.verification.waypoint_tolerance_mm
     errors = {}
     for bound in (5.0, 0.0):
         variant = task.variant(simulation={"damping": {"bound": bound}})
-        [result] = evaluate(variant, optimal.motion, plan_summary(variant, optimal),
+        prepared = tracking(variant.robot, optimal.motion, variant.config.simulation)
+        [result] = evaluate(variant, optimal.motion, prepared, plan_summary(variant, optimal),
                             [(0, ScenarioConfig(payload_factor=1.2))])
         errors[bound] = result.figures["place_error_mm"]
     assert errors[5.0] < tolerance < errors[0.0]
@@ -291,3 +294,28 @@ def test_plant_ode_equals_the_aba_of_a_perturbed_robot(robot, rng):
         expected = perturbed.xdot(x, tau, None, 0.4)
         np.testing.assert_allclose(np.array(robot.symbolic.plant_ode(x, tau, 0, 0.4, factors)).ravel(), expected,
                                    rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("count", [1, ROWS_PER_CALL, ROWS_PER_CALL + 1])
+def test_the_compiled_tip_map_equals_pinocchio_forward_kinematics(robot, rng, count):
+    """Across the chunk boundary (the last chunk is padded), each row is the tip of its own angles."""
+    q = rng.uniform(robot.q_lower, robot.q_upper, (count, robot.n))
+    tips = tip_positions(robot, q)
+    rows = rng.choice(count, size=min(count, 50), replace=False)
+    expected = np.array([robot.tip_position(q[k]) for k in rows])
+    assert tips.shape == (count, 3)
+    np.testing.assert_allclose(tips[rows], expected, atol=1e-12)
+
+
+def test_a_run_carries_its_tip_and_its_reference_tip_step_by_step(robot):
+    """A run cut short by divergence keeps its tip and its reference's tip aligned with its states."""
+    motion = hold(robot, POSE, 3.0)
+    target = motion.q.copy()
+    target[:, 0] = np.linspace(POSE[0], 6.0, len(target))
+    motion = dataclasses.replace(motion, q=target)
+    sim = simulate(robot, motion, SimulationSettings(hold_time=0.1), get_scenario("nominal"))
+    assert sim.diverged and 0 < len(sim.t) < len(motion.t)
+    assert sim.tip.shape == sim.reference_tip.shape == (len(sim.t), 3)
+    for k in (0, len(sim.t) // 2, len(sim.t) - 1):
+        np.testing.assert_allclose(sim.tip[k], robot.tip_position(sim.q[k]), atol=1e-12)
+        np.testing.assert_allclose(sim.reference_tip[k], robot.tip_position(sim.reference.q[k]), atol=1e-12)
