@@ -115,7 +115,8 @@ class SamplePool(Cluster):
             else:
                 from dask.distributed import as_completed
 
-                shared = self.client.scatter(task, broadcast=True)
+                shared = self.client.scatter(task, broadcast=True, hash=False)   # its own key: a run again of the
+                # same task must not race the release of the one before (measured: "lost dependencies")
                 futures = {}
                 for method, (motion, summary) in plans.items():
                     # the controller's set-up, once per plan on a worker (200 ms), then sent to the others

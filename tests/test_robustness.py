@@ -123,6 +123,22 @@ def test_monte_carlo_on_a_dask_cluster_equals_the_serial_run(tmp_path, dask_sche
     assert failed == set(worst["violated"])
 
 
+def test_one_cluster_runs_the_same_plan_again_with_the_serial_results(task, dask_scheduler):
+    """Two runs of the same task on one cluster (as ``compare --fastest`` may ask): each equals the
+    serial run (the second one used to fail: "lost dependencies")."""
+    from biorob_ocp.planner import plan_summary
+    from biorob_ocp.robustness import SamplePool
+
+    planned = plan(task, Method.RUCKIG)
+    plans = {Method.RUCKIG: (planned.motion, plan_summary(task, planned))}
+    plants = sample_plants(task.config.uncertainty, task.robot.n, 10, seed=5)
+    with SamplePool("serial") as pool:
+        serial = pool.run(task, plans, plants)
+    with SamplePool(dask_scheduler) as pool:
+        runs = [pool.run(task, plans, plants) for _ in range(2)]
+    assert runs[0] == runs[1] == serial
+
+
 @pytest.mark.parametrize("band, field", [
     ({"payload_factor": [1.2, 0.8]}, "uncertainty.payload_factor"),
     ({"friction_factor": [-0.5, 2.0]}, "uncertainty.friction_factor[0]"),
