@@ -209,7 +209,7 @@ def bench_robustness(repeats: int) -> None:
     """Monte-Carlo wall time: serial against the local Dask cluster (one worker per core), same plants."""
     import os
 
-    from biorob_ocp.robustness import SamplePool, sample_plants
+    from biorob_ocp.robustness import SamplePool, evaluate, sample_plants
     from biorob_ocp.planner import plan_summary
 
     task = load_task(TASK)
@@ -222,9 +222,16 @@ def bench_robustness(repeats: int) -> None:
 
     with SamplePool("serial") as pool:
         pool.run(task, plans, plants[:8])   # compile (or load) the closed loop once
+    prepared = tracking(task.robot, planned.motion, task.config.simulation)
+    sample = median_time(lambda: evaluate(task, planned.motion, prepared, plans[Method.RUCKIG][1],
+                                          list(enumerate(plants[:16]))), repeats) / 16
+    loop = median_time(lambda: [simulate(task.robot, prepared, task.config.simulation, p) for p in plants[:16]],
+                       repeats) / 16
     serial = median_time(lambda: run("serial"), max(1, repeats // 2))
     local = median_time(lambda: run(None), max(1, repeats // 2))
-    print(f"robustness: 256 plants x ruckig, {os.cpu_count()} cores: serial {serial:.1f} s, local Dask cluster "
+    print(f"robustness: a sample (simulate and verify one plant) {sample * 1e3:.1f} ms, of which the closed loop "
+          f"{loop * 1e3:.1f} ms")
+    print(f"  256 plants x ruckig, {os.cpu_count()} cores: serial {serial:.1f} s, local Dask cluster "
           f"{local:.1f} s (incl. its start); serial/Dask wall-time ratio {serial / local:.2f}")
 
 
