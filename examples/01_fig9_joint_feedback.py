@@ -9,7 +9,7 @@ import numpy as np
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
 
 from biorob_ocp.planner import Method, plan
-from biorob_ocp.sim import get_scenario, simulate, simulation_metrics, tip_positions
+from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from biorob_ocp.task import load_task
 
 
@@ -21,8 +21,7 @@ def main():
         settings = task.variant(simulation={"controller": controller, **PAPER_CONTROLLER}).config.simulation
         sim = simulate(task.robot, motion, settings, get_scenario("nominal"))
         metrics = simulation_metrics(task.robot, sim, settings.settle_tolerance_mm)
-        tip_error = 1e3 * np.linalg.norm(tip_positions(task.robot, sim.q)
-                                         - tip_positions(task.robot, sim.reference.q[: len(sim.t)]), axis=1)
+        tip_error = 1e3 * np.linalg.norm(sim.tip - sim.reference_tip, axis=1)
         ax_q.plot(sim.t, sim.q[:, 1], label=f"q2, {controller}")
         ax_tip.plot(sim.t, tip_error, label=controller)
         print(f"{controller:>10}: max tip error {metrics['max_tip_error_mm']:.1f} mm, residual oscillation "
