@@ -17,6 +17,8 @@ import os
 import shutil
 import subprocess
 import tempfile
+from dataclasses import dataclass
+from enum import Enum
 from functools import lru_cache
 from pathlib import Path
 
@@ -34,23 +36,43 @@ def compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
 
 
-def _contents(function: ca.Function, derivatives: bool) -> list[ca.Function]:
-    """What ``function``'s library holds: the function and, with ``derivatives``, its Jacobian,
-    its reverse (adjoint) and the reverse's Jacobian, under the names CasADi's AD looks up in an
-    external library (``jac_f``, ``adj1_f``, ``jac_adj1_f``): first and second derivatives of an
-    expression that calls the external run compiled too."""
-    if not derivatives:
-        return [function]
-    reverse = function.reverse(1)
-    return [function, function.jacobian(), reverse, reverse.jacobian()]
+class Derivatives(Enum):
+    """What a library holds besides its Functions: their derivatives, under the names CasADi's AD
+    looks up in an external library (``jac_f``, ``adj1_f``, ``jac_adj1_f``), so that AD through the
+    external stays compiled."""
+
+    NONE = ""
+    REVERSE = " reverse"            # adj1_f: a reverse sweep (an NLP's multipliers need one of g)
+    SECOND_ORDER = " derivatives"   # the Jacobian, the reverse and the reverse's Jacobian
 
 
-def _library(function: ca.Function, flags: tuple[str, ...], derivatives: bool = False) -> Path:
-    """The cached library of ``function`` built with ``flags``, with or without its derivatives
-    (:func:`_contents`): keyed by a hash of all three."""
-    marker = " derivatives" if derivatives else ""
-    key = hashlib.sha256((function.serialize() + " ".join(flags) + marker).encode()).hexdigest()[:20]
-    return cache_dir() / f"{function.name()}_{key}.so"
+@dataclass(frozen=True, eq=False)
+class Library:
+    """Functions compiled into one shared library, with their ``derivatives``; with
+    ``interpreted_first``, a first build (quick flags given, the library missing) takes the
+    Functions as they are (CasADi's virtual machine, the same values to the bit for plain
+    arithmetic) and leaves the whole build to the background."""
+
+    functions: tuple[ca.Function, ...]
+    derivatives: Derivatives = Derivatives.NONE
+    interpreted_first: bool = False
+
+    def contents(self) -> list[ca.Function]:
+        """The Functions and the derivatives of each (:class:`Derivatives`)."""
+        out = []
+        for function in self.functions:
+            out.append(function)
+            if self.derivatives is not Derivatives.NONE:
+                reverse = function.reverse(1)
+                out += [reverse] if self.derivatives is Derivatives.REVERSE else \
+                    [function.jacobian(), reverse, reverse.jacobian()]
+        return out
+
+    def path(self, flags: tuple[str, ...]) -> Path:
+        """The cached library built with ``flags``, named after its first Function and keyed by a
+        hash of its Functions, its derivatives and the flags."""
+        text = "".join(f.serialize() for f in self.functions) + " ".join(flags) + self.derivatives.value
+        return cache_dir() / f"{self.functions[0].name()}_{hashlib.sha256(text.encode()).hexdigest()[:20]}.so"
 
 
 def compiled(function: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
@@ -60,45 +82,54 @@ def compiled(function: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Fun
 
 
 def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-O1",),
-                      quick: tuple[str, ...] | None = None, derivatives: bool = False) -> list[ca.Function]:
-    """:func:`compiled` for several Functions, the missing libraries built by concurrent compiler
-    processes (one per Function: the first build's wall time is the slowest one's).
+                      quick: tuple[str, ...] | None = None, derivatives: Derivatives = Derivatives.NONE
+                      ) -> list[ca.Function]:
+    """:func:`compiled_libraries` with one library per Function, each with ``derivatives``."""
+    return [lib[0] for lib in compiled_libraries([Library((f,), derivatives) for f in functions], flags, quick)]
+
+
+def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1",),
+                       quick: tuple[str, ...] | None = None) -> list[list[ca.Function]]:
+    """Each library's Functions compiled (external Functions, in the order given), the missing
+    libraries built by concurrent compiler processes (one per library: the first build's wall
+    time is the slowest one's).
 
     ``quick``: where the ``flags`` library is missing, build with ``quick`` now (unless that one
     is cached) and, once that is built, with ``flags`` in the background (detached, at low
     priority) for the runs after this one.
-    ``derivatives``: each library holds the Function's first and second derivatives too (see
-    :func:`_contents`), so that CasADi's AD through the external stays compiled.
     """
     cc = compiler()
     if cc is None:
-        return list(functions)
-    wanted = libraries = [_library(f, flags, derivatives) for f in functions]
-    if quick is not None and not all(lib.exists() for lib in libraries):
-        libraries = [lib if lib.exists() else _library(f, quick, derivatives)
-                     for f, lib in zip(functions, libraries)]
+        return [list(lib.functions) for lib in libraries]
+    wanted = [lib.path(flags) for lib in libraries]
+    now = wanted     # what this run loads: the library wanted, else the quick one, else none (interpreted)
+    if quick is not None and not all(path.exists() for path in wanted):
+        now = [path if path.exists() else None if lib.interpreted_first else lib.path(quick)
+               for lib, path in zip(libraries, wanted)]
         later, flags = flags, quick
-    missing = [(f, lib) for f, lib in zip(functions, libraries) if not lib.exists()]
+    missing = [(lib, path) for lib, path in zip(libraries, now) if path is not None and not path.exists()]
     if missing:
-        announce(f"compiling {', '.join(f.name() for f, _ in missing)} (first run; cached after)")
+        names = ", ".join(lib.functions[0].name() for lib, _ in missing)
+        announce(f"compiling {names} (first run; cached after)")
         cache_dir().mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory() as tmp:
             jobs = []
-            for function, library in missing:
-                source = _source(_contents(function, derivatives), Path(tmp))
-                built = Path(tmp) / library.name
+            for library, path in missing:
+                source = _source(library.contents(), Path(tmp))
+                built = Path(tmp) / path.name
                 jobs.append((subprocess.Popen(_compile_command(cc, flags, source, built), stdout=subprocess.DEVNULL,
-                                              stderr=subprocess.PIPE), built, library))
-            for process, built, library in jobs:
+                                              stderr=subprocess.PIPE), built, path))
+            for process, built, path in jobs:
                 _, errors = process.communicate()
                 if process.returncode:
                     raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
-                os.replace(built, library)  # atomic: a concurrent run sees a whole library or none
-    if libraries is not wanted:   # after the quick build, not beside it: on 2 cores it took a core from it
-        for function, library in zip(functions, wanted):
-            if not library.exists():
-                _build_in_background(cc, _contents(function, derivatives), later, library)
-    return [ca.external(f.name(), str(lib)) for f, lib in zip(functions, libraries)]
+                os.replace(built, path)  # atomic: a concurrent run sees a whole library or none
+    if now is not wanted:   # after the quick build, not beside it: on 2 cores it took a core from it
+        for library, path in zip(libraries, wanted):
+            if not path.exists():
+                _build_in_background(cc, library.contents(), later, path)
+    return [list(lib.functions) if path is None else [ca.external(f.name(), str(path)) for f in lib.functions]
+            for lib, path in zip(libraries, now)]
 
 
 def _compile_command(cc: str, flags: tuple[str, ...], source: Path, library: Path) -> list[str]:

@@ -32,8 +32,7 @@ from biorob_ocp.files import PlannedMotion
 from biorob_ocp.names import ModelSelection
 from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
 from biorob_ocp.ocp.moves import phase_windows
-from biorob_ocp.ocp.problem import StageGroup
-from biorob_ocp.ocp.constraints import stacked
+from biorob_ocp.ocp.constraints import StageGroup, path_groups
 from biorob_ocp.ocp.dynamics import (MODEL_DRIVE_Z, MODEL_STAGE, MODEL_STATE, MODEL_STEP_S, MODEL_STEP_Z,
                                      closed_loop_derivatives, closed_loop_jacobian, closed_loop_model_step,
                                      model_parameters)
@@ -520,7 +519,7 @@ class MultiModel(RestToRestProblem):
                 z = np.hstack([drive_at[name] for name in MODEL_DRIVE_Z]).astype(int)
                 ocp.groups.append(StageGroup(label + f"motor torque and voltage (interval {end})", drive_rows, z,
                                              np.ones(z.shape), None, params[::S], -limits, limits))
-            ocp.coupled += stacked(tr, task_blocks, tr.XM[k][:4 * n, nodes.tolist()], label)
+            ocp.groups += path_groups(tr, task_blocks, XM[:4 * n, nodes], label)
             start = self._rest(move.x_start[:n], move.payload, plant)    # held at rest by the controller
             ocp.bounds.lower.models[k][0][:, 0] = ocp.bounds.upper.models[k][0][:, 0] = start
             ocp.coupled += self._settling(tr.XM[k][:, -1], move, plant, label)

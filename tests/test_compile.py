@@ -38,8 +38,8 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path
     x = ca.SX.sym("x", 4)
     f = ca.Function("quick_probe", [x], [ca.exp(-x) * ca.cos(3 * x) / (1 + ca.sumsqr(x)), ca.mtimes(x.T, x) ** 1.5])
     quick, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
-    optimized = cache._library(f, ("-O1",))
-    assert cache._library(f, ("-O0",)).exists()
+    optimized = cache.Library((f,)).path(("-O1",))
+    assert cache.Library((f,)).path(("-O0",)).exists()
     deadline = time.time() + 120
     while not optimized.exists() and time.time() < deadline:
         time.sleep(0.2)
@@ -55,6 +55,33 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path
             assert np.array_equal(np.array(a), np.array(b))       # bit for bit
 
 
+def test_an_interpreted_first_build_compiles_only_in_the_background(tmp_path, monkeypatch):
+    """With ``interpreted_first`` a first build returns the Function itself (nothing compiled
+    now, nothing announced); its -O1 library appears by itself, the next call loads it, and both
+    give the same values to the bit."""
+    import time
+
+    monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
+    if cache.compiler() is None:
+        pytest.skip("no C compiler: nothing is built")
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("interpreted_probe", [x], [ca.sin(x) * ca.cos(x[::-1]) / (2 + x**2), ca.sumsqr(x) * x[0]])
+    library = cache.Library((f,), interpreted_first=True)
+    heard = []
+    with announcing(heard.append):
+        (first,), = cache.compiled_libraries([library], ("-O1",), quick=("-O0",))
+    assert heard == [] and first.class_name() == "SXFunction"
+    assert not cache.Library((f,)).path(("-O0",)).exists()
+    deadline = time.time() + 120
+    while not library.path(("-O1",)).exists() and time.time() < deadline:
+        time.sleep(0.2)
+    (loaded,), = cache.compiled_libraries([library], ("-O1",), quick=("-O0",))
+    assert loaded.class_name() == "External"
+    for point in np.random.default_rng(4).normal(size=(20, 3)):
+        for a, b in zip(first.call([point]), loaded.call([point])):
+            assert np.array_equal(np.array(a), np.array(b))
+
+
 def test_an_external_with_derivatives_gives_casadis_first_and_second_derivatives(tmp_path, monkeypatch):
     """AD through the compiled external (an MX expression calling it, as FATROP's problem does)
     agrees with CasADi's own SX derivatives to rounding: the compiled Jacobian and the reverse's
@@ -65,7 +92,7 @@ def test_an_external_with_derivatives_gives_casadis_first_and_second_derivatives
         pytest.skip("no C compiler: nothing is built")
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p")
     f = ca.Function("derivative_probe", [x, p], [ca.vertcat(ca.sin(x[0] * x[1]) * p, ca.exp(x[2]) * x[0] ** 3)])
-    external, = cache.compiled_together([f], ("-O0",), derivatives=True)
+    external, = cache.compiled_together([f], ("-O0",), derivatives=cache.Derivatives.SECOND_ORDER)
     assert isinstance(external, ca.Function) and external.class_name() == "External"
     lam = np.array([0.7, -1.3])
     derivatives = {}
@@ -78,3 +105,28 @@ def test_an_external_with_derivatives_gives_casadis_first_and_second_derivatives
     for point in rng.normal(size=(10, 4)):
         for a, b in zip(derivatives["sx"](point[:3], point[3]), derivatives["external"](point[:3], point[3])):
             np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-12, atol=1e-12)
+
+
+def test_one_library_holds_several_functions_and_a_reverse_sweep_through_each(tmp_path, monkeypatch):
+    """Two Functions in one library (one file, one compiler process), each with its reverse
+    sweep: the gradient of an MX expression calling them agrees with CasADi's SX gradient, and a
+    second derivative, which the library does not hold, is refused rather than guessed."""
+    monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
+    if cache.compiler() is None:
+        pytest.skip("no C compiler: nothing is built")
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("reverse_probe_f", [x], [ca.vertcat(ca.sin(x[0]) * x[1], x[2] ** 3)])
+    h = ca.Function("reverse_probe_h", [x], [ca.exp(x[0] - x[2]) * x[1]])
+    built_f, built_h = cache.compiled_libraries([cache.Library((f, h), cache.Derivatives.REVERSE)], ("-O0",))[0]
+    assert len(list(tmp_path.glob("*.so"))) == 1
+    gradients = {}
+    for name, (a, b), sym in (("sx", (f, h), ca.SX), ("external", (built_f, built_h), ca.MX)):
+        xs = sym.sym("x", 3)
+        total = ca.dot(ca.DM([0.4, -2.0]), a(xs)) + 3 * b(xs)
+        gradients[name] = ca.Function(name, [xs], [ca.gradient(total, xs)])
+    for point in np.random.default_rng(2).normal(size=(10, 3)):
+        np.testing.assert_allclose(np.array(gradients["external"](point)), np.array(gradients["sx"](point)),
+                                   rtol=1e-12, atol=1e-12)
+    xs = ca.MX.sym("x", 3)
+    with pytest.raises(RuntimeError, match="cannot be calculated|has_derivative|jacobian"):
+        ca.Function("second", [xs], [ca.hessian(ca.sum1(built_f(xs)), xs)[0]])

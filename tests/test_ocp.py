@@ -24,17 +24,24 @@ def optimal(task):
 
 
 def test_compiled_stage_derivatives_match_casadi_ad(task):
-    """Oracle: the compiled, scattered values, Jacobian and Hessian equal CasADi's own AD of the
-    NLP written in MX (the lifted stage mapped over the transcription)."""
+    """Oracle: the compiled, scattered values, Jacobian and Hessian (of the dynamics and of every
+    path constraint) equal CasADi's own AD of the NLP written in MX (the lifted stage and the path
+    constraints mapped over the transcription)."""
     small = task.variant(optimal={"intervals_per_phase": 4})
     problem = problem_for(small)
     move = [m for m in problem.schedule() if isinstance(m, ocp.Move)][1]
     built = ocp.build_ocp(problem, move, [0.4, 0.8, 0.4])
     tr = built.transcription
     w, objective = tr.variables(), built.objective.total(tr)
-    g_rest = ca.vertcat(*[g for _, g, _, _ in ocp.constraints.stacked(tr, built.constraints)])
-    g, jac_g, hess_lag = derivative_functions(w, objective, g_rest, [nominal_dynamics(tr)])
-    g_ad = ca.vertcat(tr.dynamics(), g_rest)
+    blocks = []   # the path constraints in MX, node by node
+    for block in built.constraints:
+        nodes = list(block.nodes)
+        torque = ca.DM.zeros(tr.robot.n, len(nodes)) if block.torque is ocp.TorqueAt.NONE else \
+            tr.U[:, [k - (block.torque is ocp.TorqueAt.END) for k in nodes]]
+        blocks.append(ca.vec(block.g.map(len(nodes))(tr.X[:, nodes], torque)))
+    g, jac_g, hess_lag = derivative_functions(w, objective, ca.MX(0, 1),
+                                              [nominal_dynamics(tr), *ocp.constraints.path_groups(tr, built.constraints)])
+    g_ad = ca.vertcat(tr.dynamics(), *blocks)
     rng = np.random.default_rng(3)
     x = rng.normal(size=w.shape[0]) * 0.3
     x[:3] = [0.4, 0.8, 0.4]

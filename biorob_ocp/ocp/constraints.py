@@ -3,7 +3,8 @@
 A :class:`PathConstraint` is ``lower <= g(x_k, u) <= upper`` at a set of nodes k, where ``u`` is
 the torque of the interval that starts at k (``TorqueAt.START``), ends at k (``TorqueAt.END``), or
 none (``TorqueAt.NONE``). Every solver consumes the same blocks: the full-space layouts (IPOPT,
-SQP) stack them over the nodes, FATROP's stage-wise layout puts each node's rows in its stage.
+SQP) take them as :class:`StageGroup` s with compiled derivatives (:func:`path_groups`), FATROP's
+stage-wise layout puts each node's rows in its stage.
 
 :class:`Bounds` holds the box bounds of every variable as arrays that a user may edit before the
 solve (a per-joint limit, a free end motor angle, a tighter motor speed).
@@ -11,6 +12,7 @@ solve (a per-joint limit, a free end motor angle, a tighter motor speed).
 
 from __future__ import annotations
 
+import hashlib
 import re
 from dataclasses import dataclass
 from enum import Enum
@@ -20,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ..drive import DriveLimits
-from .dynamics import MODEL_STAGE, MODEL_STATE
+from .dynamics import MODEL_STAGE, MODEL_STATE, StageDerivatives, derivatives_of_all
 from .transcription import Transcription, Values
 
 
@@ -82,24 +84,64 @@ def drive_constraints(tr: Transcription, drive: DriveLimits) -> list[PathConstra
                             -drive.deflection, drive.deflection, range(N + 1))]
 
 
-def stacked(tr: Transcription, blocks: list[PathConstraint], states: ca.MX | None = None, label: str = ""
-            ) -> list[tuple[str, ca.MX, np.ndarray, np.ndarray]]:
-    """The blocks on the full-space variables: ``(name, g, lower, upper)``, g stacked node by node;
-    on ``states`` (a model plant's, named ``label``) instead of the nominal ``X`` if given."""
-    states = tr.X if states is None else states
-    out = []
-    zero = ca.DM.zeros(tr.robot.n, 1)
+@dataclass(frozen=True)
+class StageGroup:
+    """``lower <= c(z_k, p_k) - w[next_k] <= upper`` for every interval k, with ``c`` compiled
+    (:class:`~.dynamics.StageDerivatives`): ``index`` (N, size of z) says where z sits in the decision
+    vector and ``scale`` (N, size of z) its factor (``1 / N_p`` for ``h = T_p / N_p``); ``next``
+    (N, m) the variables subtracted from the first m rows of c (continuity), or None; ``params``
+    (N, size of p); ``lower``/``upper`` (N * size of c,)."""
+
+    name: str
+    derivatives: StageDerivatives
+    index: np.ndarray
+    scale: np.ndarray
+    next: np.ndarray | None
+    params: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+_NODE_DERIVATIVES: dict[str, StageDerivatives] = {}   # a path constraint's, by its function's content
+
+
+def node_derivatives(blocks: list[PathConstraint]) -> list[StageDerivatives]:
+    """The compiled derivatives of each block's ``g`` in ``z = (x_k, u)`` (``x_k`` alone for
+    ``TorqueAt.NONE``): blocks of equal functions share them, and those not built before in this
+    process are built together (:func:`~.dynamics.derivatives_of_all`; small functions, so a first
+    build evaluates them in the virtual machine while they compile in the background)."""
+    n = blocks[0].g.size1_in(1) if blocks else 0
+    x, u, p = ca.SX.sym("x", 4 * n), ca.SX.sym("u", n), ca.SX.sym("p", 0)
+    keys, fresh = [], {}
     for block in blocks:
+        z = x if block.torque is TorqueAt.NONE else ca.vertcat(x, u)
+        c = block.g(x, ca.DM.zeros(n) if block.torque is TorqueAt.NONE else u)
+        key = hashlib.sha256(ca.Function("node", [z], [c]).serialize().encode()).hexdigest()[:16]
+        keys.append(key)
+        if key not in _NODE_DERIVATIVES:
+            fresh[key] = (f"node_{key}", z, p, c)
+    _NODE_DERIVATIVES.update(zip(fresh, derivatives_of_all(list(fresh.values()), interpreted_first=True)))
+    return [_NODE_DERIVATIVES[key] for key in keys]
+
+
+def path_groups(tr: Transcription, blocks: list[PathConstraint], states: np.ndarray | None = None, label: str = ""
+                ) -> list[StageGroup]:
+    """The path-constraint blocks as stage groups: each block's rows node by node, its function's
+    derivatives compiled (:func:`node_derivatives`); on ``states`` (where a model plant's q, dq,
+    theta, dtheta sit in the decision vector, (4n, N+1)) instead of the nominal ``X`` if given,
+    named with ``label`` before the block's name."""
+    at = tr.unpack(np.arange(tr.variables().shape[0]))
+    states = at.X if states is None else states
+    groups = []
+    for block, d in zip(blocks, node_derivatives(blocks)):
         nodes = np.array(block.nodes, dtype=int)
-        if block.torque is TorqueAt.START:
-            torque = tr.U[:, nodes.tolist()]
-        elif block.torque is TorqueAt.END:
-            torque = tr.U[:, (nodes - 1).tolist()]
-        else:
-            torque = ca.repmat(zero, 1, nodes.size)
-        g = ca.vec(block.g.map(nodes.size)(states[:, nodes.tolist()], torque))
-        out.append((label + block.name, g, np.tile(block.lower, nodes.size), np.tile(block.upper, nodes.size)))
-    return out
+        index = states[:, nodes].T
+        if block.torque is not TorqueAt.NONE:
+            index = np.hstack([index, at.U[:, nodes - (block.torque is TorqueAt.END)].T])
+        index = index.astype(int)
+        groups.append(StageGroup(label + block.name, d, index, np.ones(index.shape), None, np.zeros((nodes.size, 0)),
+                                 np.tile(block.lower, nodes.size), np.tile(block.upper, nodes.size)))
+    return groups
 
 
 @dataclass

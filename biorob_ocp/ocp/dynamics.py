@@ -16,7 +16,7 @@ from functools import cached_property, lru_cache
 import casadi as ca
 import numpy as np
 
-from ..compile import compiled_together
+from ..compile import Derivatives, Library, compiled_libraries, compiled_together
 from ..model import RobotModel
 from ..symbolic import rk4
 
@@ -86,21 +86,42 @@ QUICK_BUILD = ("-O0",)   # a first build's flags: the stage Hessian in 2.2 s ins
 
 def derivatives_of(name: str, z: ca.SX, p: ca.SX, c: ca.SX) -> StageDerivatives:
     """:class:`StageDerivatives` of ``c(z, p)`` (SX expressions), compiled."""
-    lam = ca.SX.sym("lam", c.shape[0])
-    jac = ca.jacobian(c, z)
-    hess = ca.triu(ca.hessian(ca.dot(lam, c), z)[0])
-    # the value stays a CasADi Function: the NLP's constraint Function must be differentiable
-    jacobian, hessian = compiled_together([ca.Function(f"{name}_jacobian", [z, p], [jac]),
-                                           ca.Function(f"{name}_hessian", [z, p, lam], [hess])], quick=QUICK_BUILD)
-    return StageDerivatives(ca.Function(f"{name}_value", [z, p], [c]), jacobian, hessian, jac.sparsity(),
-                            hess.sparsity(), c.shape[0])
+    return derivatives_of_all([(name, z, p, c)])[0]
+
+
+def derivatives_of_all(functions: list[tuple[str, ca.SX, ca.SX, ca.SX]], interpreted_first: bool = False
+                       ) -> list[StageDerivatives]:
+    """:func:`derivatives_of` for several ``(name, z, p, c)`` (distinct names), built together: the
+    values (each with its reverse sweep, which CasADi asks of an NLP's constraints), the
+    Jacobians and the Hessians in three libraries compiled side by side; ``interpreted_first``:
+    a first build evaluates them in CasADi's virtual machine and compiles them in the background
+    (:class:`~biorob_ocp.compile.Library`)."""
+    if not functions:
+        return []
+    values, jacobians, hessians, sizes = [], [], [], []
+    for name, z, p, c in functions:
+        lam = ca.SX.sym("lam", c.shape[0])
+        jac = ca.jacobian(c, z)
+        hess = ca.triu(ca.hessian(ca.dot(lam, c), z)[0])
+        values.append(ca.Function(f"{name}_value", [z, p], [c]))
+        jacobians.append(ca.Function(f"{name}_jacobian", [z, p], [jac]))
+        hessians.append(ca.Function(f"{name}_hessian", [z, p, lam], [hess]))
+        sizes.append((jac.sparsity(), hess.sparsity(), c.shape[0]))
+    # the Hessians first: the slowest compile starts first
+    built_hessians, built_values, built_jacobians = compiled_libraries(
+        [Library(tuple(hessians), interpreted_first=interpreted_first),
+         Library(tuple(values), Derivatives.REVERSE, interpreted_first),
+         Library(tuple(jacobians), interpreted_first=interpreted_first)], quick=QUICK_BUILD)
+    return [StageDerivatives(value, jacobian, hessian, *size)
+            for value, jacobian, hessian, size in zip(built_values, built_jacobians, built_hessians, sizes)]
 
 
 @lru_cache(maxsize=8)
 def compiled_stage(robot: RobotModel, substeps: int) -> ca.Function:
     """:func:`lifted_rk4_stage` compiled with its first and second derivatives (one library):
     CasADi's AD of an expression that calls it, per stage, runs compiled code."""
-    return compiled_together([lifted_rk4_stage(robot, substeps)], quick=QUICK_BUILD, derivatives=True)[0]
+    return compiled_together([lifted_rk4_stage(robot, substeps)], quick=QUICK_BUILD,
+                             derivatives=Derivatives.SECOND_ORDER)[0]
 
 
 @lru_cache(maxsize=8)

@@ -14,7 +14,7 @@ from enum import Enum
 import casadi as ca
 import numpy as np
 
-from .constraints import Bounds, PathConstraint
+from .constraints import Bounds, PathConstraint, StageGroup
 from .objectives import Objective
 from .transcription import Phase, Transcription, Values
 
@@ -33,24 +33,6 @@ class OCP:
     groups: list[StageGroup] = field(default_factory=list)
     """Compiled interval functions beyond the nominal dynamics (a model plant's dynamics and drive
     rows): full-space solvers only."""
-
-
-@dataclass(frozen=True)
-class StageGroup:
-    """``lower <= c(z_k, p_k) - w[next_k] <= upper`` for every interval k, with ``c`` compiled
-    (:class:`~.dynamics.StageDerivatives`): ``index`` (N, size of z) says where z sits in the decision
-    vector and ``scale`` (N, size of z) its factor (``1 / N_p`` for ``h = T_p / N_p``); ``next``
-    (N, m) the variables subtracted from the first m rows of c (continuity), or None; ``params``
-    (N, size of p); ``lower``/``upper`` (N * size of c,)."""
-
-    name: str
-    derivatives: object
-    index: np.ndarray
-    scale: np.ndarray
-    next: np.ndarray | None
-    params: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
 
 
 class SolveStatus(Enum):

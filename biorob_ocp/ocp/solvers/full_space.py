@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..constraints import stacked
+from ..constraints import StageGroup, path_groups
 from ..dynamics import stage_derivatives
-from ..problem import OCP, Solution, SolveStatus, StageGroup
+from ..problem import OCP, Solution, SolveStatus
 from ..transcription import Transcription
 
 DYNAMICS = "dynamics (continuity and link residual)"
@@ -54,8 +54,8 @@ class FullSpaceNLP:
     @staticmethod
     def of(problem: OCP) -> FullSpaceNLP:
         tr = problem.transcription
-        rest = stacked(tr, problem.constraints) + list(problem.coupled)
-        groups = [nominal_dynamics(tr), *problem.groups]
+        rest = list(problem.coupled)
+        groups = [nominal_dynamics(tr), *path_groups(tr, problem.constraints), *problem.groups]
         lbg = np.concatenate([*[grp.lower for grp in groups], *[lo for _, _, lo, _ in rest]])
         ubg = np.concatenate([*[grp.upper for grp in groups], *[hi for _, _, _, hi in rest]])
         lbx, ubx = problem.bounds.flat(tr)
@@ -189,17 +189,18 @@ def derivative_functions(w: ca.MX, f: ca.MX, g_rest: ca.MX, groups: list[StageGr
             weights = np.concatenate([weights, -np.ones(N * m)])
             sources = np.concatenate([sources, np.full(N * m, stage_count)])
         sparsity, gather = _scatter((rows_group, nw), rows, cols, weights, sources, stage_count + 1)
-        J_parts.append(ca.MX(sparsity, ca.mtimes(gather, ca.vertcat(d.jacobian.map(N)(Z, P).nz[:], 1))))
+        J_parts.append(ca.MX(sparsity, ca.mtimes(gather, ca.vertcat(ca.vec(d.jacobian.map(N)(Z, P).nz[:]), 1))))
         g_parts.append(values)
-        # Hessian of the Lagrangian: stage blocks (upper triangle in w)
-        hr, hc = (np.array(v) for v in d.hessian_sparsity.get_triplet())
-        k = np.repeat(np.arange(N), len(hr))
-        a, b = index[k, np.tile(hr, N)], index[k, np.tile(hc, N)]
-        h_weights = scale[k, np.tile(hr, N)] * scale[k, np.tile(hc, N)]
-        h_sparsity, h_gather = _scatter((nw, nw), np.minimum(a, b), np.maximum(a, b), h_weights,
-                                        np.arange(N * len(hr)), N * len(hr))
-        stage_hess = d.hessian.map(N)(Z, P, ca.reshape(lam_g[offset:offset + rows_group], d.size_c, N))
-        H = H + ca.MX(h_sparsity, ca.mtimes(h_gather, stage_hess.nz[:]))
+        # Hessian of the Lagrangian: stage blocks (upper triangle in w); none for linear rows
+        hr, hc = (np.array(v, dtype=int) for v in d.hessian_sparsity.get_triplet())
+        if hr.size:
+            k = np.repeat(np.arange(N), len(hr))
+            a, b = index[k, np.tile(hr, N)], index[k, np.tile(hc, N)]
+            h_weights = scale[k, np.tile(hr, N)] * scale[k, np.tile(hc, N)]
+            h_sparsity, h_gather = _scatter((nw, nw), np.minimum(a, b), np.maximum(a, b), h_weights,
+                                            np.arange(N * len(hr)), N * len(hr))
+            stage_hess = d.hessian.map(N)(Z, P, ca.reshape(lam_g[offset:offset + rows_group], d.size_c, N))
+            H = H + ca.MX(h_sparsity, ca.mtimes(h_gather, ca.vec(stage_hess.nz[:])))
         offset += rows_group
     g = ca.vertcat(*g_parts, g_rest)
     J = ca.vertcat(*J_parts, ca.jacobian(g_rest, w))
