@@ -48,10 +48,10 @@ class Derivatives(Enum):
 
 @dataclass(frozen=True, eq=False)
 class Library:
-    """Functions compiled into one shared library, with their ``derivatives``; with
-    ``interpreted_first``, a first build (quick flags given, the library missing) takes the
-    Functions as they are (CasADi's virtual machine, the same values to the bit for plain
-    arithmetic) and leaves the whole build to the background."""
+    """Functions compiled into one shared library, with their ``derivatives``. With
+    ``interpreted_first``, a run that does not find the library takes the Functions as they are
+    (CasADi's virtual machine: the same values to the bit, measured) and leaves the build to the
+    background: for small Functions, which are not worth a first run's wait."""
 
     functions: tuple[ca.Function, ...]
     derivatives: Derivatives = Derivatives.NONE
@@ -81,6 +81,12 @@ def compiled(function: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Fun
     return compiled_together([function], flags)[0]
 
 
+def compiled_in_background(function: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
+    """``function`` compiled if its library is cached, else itself while the library builds in the
+    background (:class:`Library` ``interpreted_first``)."""
+    return compiled_libraries([Library((function,), interpreted_first=True)], flags)[0][0]
+
+
 def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-O1",),
                       quick: tuple[str, ...] | None = None, derivatives: Derivatives = Derivatives.NONE
                       ) -> list[ca.Function]:
@@ -96,17 +102,15 @@ def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1"
 
     ``quick``: where the ``flags`` library is missing, build with ``quick`` now (unless that one
     is cached) and, once that is built, with ``flags`` in the background (detached, at low
-    priority) for the runs after this one.
+    priority) for the runs after this one; a library ``interpreted_first`` is built in the
+    background only, whatever ``quick`` says.
     """
     cc = compiler()
     if cc is None:
         return [list(lib.functions) for lib in libraries]
     wanted = [lib.path(flags) for lib in libraries]
-    now = wanted     # what this run loads: the library wanted, else the quick one, else none (interpreted)
-    if quick is not None and not all(path.exists() for path in wanted):
-        now = [path if path.exists() else None if lib.interpreted_first else lib.path(quick)
-               for lib, path in zip(libraries, wanted)]
-        later, flags = flags, quick
+    now = [_for_this_run(lib, path, quick) for lib, path in zip(libraries, wanted)]
+    building = flags if quick is None else quick
     missing = [(lib, path) for lib, path in zip(libraries, now) if path is not None and not path.exists()]
     if missing:
         names = ", ".join(lib.functions[0].name() for lib, _ in missing)
@@ -117,19 +121,28 @@ def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1"
             for library, path in missing:
                 source = _source(library.contents(), Path(tmp))
                 built = Path(tmp) / path.name
-                jobs.append((subprocess.Popen(_compile_command(cc, flags, source, built), stdout=subprocess.DEVNULL,
+                jobs.append((subprocess.Popen(_compile_command(cc, building, source, built), stdout=subprocess.DEVNULL,
                                               stderr=subprocess.PIPE), built, path))
             for process, built, path in jobs:
                 _, errors = process.communicate()
                 if process.returncode:
                     raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
                 os.replace(built, path)  # atomic: a concurrent run sees a whole library or none
-    if now is not wanted:   # after the quick build, not beside it: on 2 cores it took a core from it
-        for library, path in zip(libraries, wanted):
-            if not path.exists():
-                _build_in_background(cc, library.contents(), later, path)
+    for library, path in zip(libraries, wanted):   # after the quick build, not beside it: on 2 cores it
+        if not path.exists():                        # took a core from it
+            _build_in_background(cc, library.contents(), flags, path)
     return [list(lib.functions) if path is None else [ca.external(f.name(), str(path)) for f in lib.functions]
             for lib, path in zip(libraries, now)]
+
+
+def _for_this_run(library: Library, wanted: Path, quick: tuple[str, ...] | None) -> Path | None:
+    """The library a run loads: the one ``wanted`` if cached; else none (``interpreted_first``: the
+    Functions as they are); else the ``quick`` one, or without quick flags the one wanted, built now."""
+    if wanted.exists():
+        return wanted
+    if library.interpreted_first:
+        return None
+    return wanted if quick is None else library.path(quick)
 
 
 def _compile_command(cc: str, flags: tuple[str, ...], source: Path, library: Path) -> list[str]:

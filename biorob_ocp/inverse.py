@@ -16,6 +16,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from .compile import compiled_in_background
 from .model import RobotModel
 from .trajectory import JointTrajectory
 
@@ -33,7 +34,8 @@ class MotorReference:
 
 @lru_cache(maxsize=8)
 def motor_reference_function(robot: RobotModel, steady_state: bool = False) -> ca.Function:
-    """``(q, dq, ddq, d3q, d4q, payload, dpayload, ddpayload) -> (theta, dtheta, ddtheta, tau_e, tau_m)``."""
+    """``(q, dq, ddq, d3q, d4q, payload, dpayload, ddpayload) -> (theta, dtheta, ddtheta, tau_e, tau_m)``,
+    compiled (:func:`~biorob_ocp.compile.compiled_in_background`)."""
     n, sym = robot.n, robot.symbolic
     jet = [ca.SX.sym(name, n) for name in ("q", "dq", "ddq", "d3q", "d4q")]
     pjet = [ca.SX.sym(name) for name in ("payload", "dpayload", "ddpayload")]
@@ -56,9 +58,10 @@ def motor_reference_function(robot: RobotModel, steady_state: bool = False) -> c
     dtheta = rate(theta, 3)
     ddtheta = rate(dtheta, 4)
     tau_m = ca.DM(robot.motor_inertia) * ddtheta + ca.DM(robot.motor_damping) * dtheta + tau_e
-    return ca.Function("motor_reference", [*jet, *pjet], [theta, dtheta, ddtheta, tau_e, tau_m],
-                       ["q", "dq", "ddq", "d3q", "d4q", "payload", "dpayload", "ddpayload"],
-                       ["theta", "dtheta", "ddtheta", "tau_e", "tau_m"])
+    return compiled_in_background(ca.Function(
+        "motor_reference_steady" if steady_state else "motor_reference", [*jet, *pjet],
+        [theta, dtheta, ddtheta, tau_e, tau_m], ["q", "dq", "ddq", "d3q", "d4q", "payload", "dpayload", "ddpayload"],
+        ["theta", "dtheta", "ddtheta", "tau_e", "tau_m"]))
 
 
 def motor_reference(robot: RobotModel, traj: JointTrajectory, steady_state: bool = False) -> MotorReference:

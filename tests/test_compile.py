@@ -57,8 +57,8 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path
 
 def test_an_interpreted_first_build_compiles_only_in_the_background(tmp_path, monkeypatch):
     """With ``interpreted_first`` a first build returns the Function itself (nothing compiled
-    now, nothing announced); its -O1 library appears by itself, the next call loads it, and both
-    give the same values to the bit."""
+    now, not even with quick flags; nothing announced); its -O1 library appears by itself, the
+    next call loads it, and both give the same values to the bit."""
     import time
 
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
@@ -75,7 +75,7 @@ def test_an_interpreted_first_build_compiles_only_in_the_background(tmp_path, mo
     deadline = time.time() + 120
     while not library.path(("-O1",)).exists() and time.time() < deadline:
         time.sleep(0.2)
-    (loaded,), = cache.compiled_libraries([library], ("-O1",), quick=("-O0",))
+    loaded = cache.compiled_in_background(f)
     assert loaded.class_name() == "External"
     for point in np.random.default_rng(4).normal(size=(20, 3)):
         for a, b in zip(first.call([point]), loaded.call([point])):

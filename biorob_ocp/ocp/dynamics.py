@@ -16,7 +16,7 @@ from functools import cached_property, lru_cache
 import casadi as ca
 import numpy as np
 
-from ..compile import Derivatives, Library, compiled_libraries, compiled_together
+from ..compile import Derivatives, Library, compiled_in_background, compiled_libraries, compiled_together
 from ..model import RobotModel
 from ..symbolic import rk4
 
@@ -137,12 +137,14 @@ def stage_derivatives(robot: RobotModel, substeps: int) -> StageDerivatives:
 
 @lru_cache(maxsize=8)
 def rk4_integrator(robot: RobotModel, substeps: int) -> ca.Function:
-    """``(x, u, h, payload) -> x_next``: plain RK4 on the explicit ODE (verification, output)."""
+    """``(x, u, h, payload) -> x_next``: plain RK4 on the explicit ODE (verification, output),
+    compiled (:func:`~biorob_ocp.compile.compiled_in_background`)."""
     n = robot.n
     x, u, h, payload = ca.SX.sym("x", 4 * n), ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("payload")
     ode, zero = robot.symbolic.ode, ca.DM.zeros(n)
     state = rk4(lambda s: ode(s, u, zero, payload), x, h, substeps)
-    return ca.Function("rk4", [x, u, h, payload], [state], ["x", "u", "h", "payload"], ["x_next"])
+    return compiled_in_background(ca.Function(f"rk4_{substeps}", [x, u, h, payload], [state],
+                                              ["x", "u", "h", "payload"], ["x_next"]))
 
 
 MODEL_STEP_S = 0.02     # a model plant's longest step [s] at the guess's durations (model_substeps)

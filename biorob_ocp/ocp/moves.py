@@ -14,9 +14,11 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Protocol
 
+import casadi as ca
 import numpy as np
 
 from ..cluster import Cluster
+from ..compile import compiled_in_background
 from ..errors import InfeasibleError
 from ..inverse import MotorReference, motor_reference
 from ..model import RobotModel
@@ -259,10 +261,16 @@ def sample_hold(robot: RobotModel, hold: Hold, t0: float, dt: float):
     return t, np.column_stack([jets[0], jets[1], ref.theta, ref.dtheta]), ref.tau_m, payload[0]
 
 
+@lru_cache(maxsize=8)
+def _ode(robot: RobotModel) -> ca.Function:
+    """The explicit ODE, compiled (:func:`~biorob_ocp.compile.compiled_in_background`)."""
+    return compiled_in_background(robot.symbolic.ode)
+
+
 def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTrajectory, MotorReference]:
     """JointTrajectory and MotorReference from integrated states (accelerations from the ODE)."""
     n = robot.n
-    ode = robot.symbolic.ode.map(len(t))
+    ode = _ode(robot).map(len(t))
     xdot = np.array(ode(x.T, u.T, np.zeros((n, len(t))), payload[None, :])).T
     q, dq, theta, dtheta = x[:, :n], x[:, n:2 * n], x[:, 2 * n:3 * n], x[:, 3 * n:]
     derivatives = np.full((5, len(t), n), np.nan)  # third and fourth derivatives: not part of an OCP plan
