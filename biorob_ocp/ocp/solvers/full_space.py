@@ -1,5 +1,5 @@
 """The OCP as one NLP over the whole decision vector (IPOPT's and SQP's layout), with the
-dynamics rows differentiated by the compiled stage derivatives.
+dynamics and the path constraints evaluated and differentiated by compiled stage functions.
 
 ``min f(w)  s.t.  lbg <= g(w) <= ubg,  lbx <= w <= ubx`` with ``g = (dynamics, path constraints)``.
 
@@ -161,10 +161,11 @@ def derivative_functions(w: ca.MX, f: ca.MX, g_rest: ca.MX, groups: list[StageGr
     """``g`` and the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f, lam_g) -> triu(H)``
     for the NLP whose constraints are ``(groups' rows, g_rest)``.
 
-    The groups' rows (the dynamics: the bulk of the problem) take their values and derivatives
-    from compiled :class:`~..dynamics.StageDerivatives`, scattered into the NLP by constant sparse
-    maps (chain rule through each interval's ``z``); the remaining constraints and the objective
-    are differentiated by CasADi.
+    The groups' rows (the dynamics and the path constraints: all but a multi-model problem's
+    coupled rows) take their values and derivatives from compiled
+    :class:`~..dynamics.StageDerivatives`, scattered into the NLP by constant sparse maps (chain
+    rule through each interval's ``z``); the remaining constraints and the objective are
+    differentiated by CasADi.
     """
     nw = w.shape[0]
     rows_all = sum(grp.index.shape[0] * grp.derivatives.size_c for grp in groups)
