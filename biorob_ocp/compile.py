@@ -4,10 +4,12 @@ The cache key is a hash of the serialized Function, so a changed model or settin
 Cache folder: ``$BIOROB_OCP_CACHE``, else ``~/.cache/biorob-ocp``. Without a C compiler the
 Function is returned as it is (CasADi's virtual machine: slower, same results).
 
-A first build need not wait for the optimizer: :func:`compiled_together` with ``quick`` flags
+A first build need not wait for the optimizer: :func:`compiled_libraries` with ``quick`` flags
 builds those (fast to compile, slower to run) for this run and leaves the optimized build to a
-background compiler, whose library later runs load. IEEE arithmetic is the same at every level
-(no fast-math, no FMA contraction on the default target): the same results either way.
+background compiler, whose library later runs load; a small Function need not wait at all
+(:func:`compiled_in_background`: the virtual machine until its library is there). IEEE
+arithmetic is the same at every level (no fast-math, no FMA contraction on the default target):
+the same results either way.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ def compiler() -> str | None:
 class Derivatives(Enum):
     """What a library holds besides its Functions: their derivatives, under the names CasADi's AD
     looks up in an external library (``jac_f``, ``adj1_f``, ``jac_adj1_f``), so that AD through the
-    external stays compiled."""
+    external stays compiled. The value marks the library's cache key."""
 
     NONE = ""
     REVERSE = " reverse"            # adj1_f: a reverse sweep (an NLP's multipliers need one of g)

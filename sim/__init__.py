@@ -1,7 +1,6 @@
 """Closed-loop elastic-joint simulation with the paper's controller (installed as ``biorob_ocp.sim``)."""
 
 from .controller import ControlReference, control_reference, gain_schedule, joint_models, lqr_gains
-from .kinematics import tip_positions
 from .metrics import simulation_metrics
 from .output import simulation_columns, write_simulation
 from .scenarios import PRESETS, external_torque, get_scenario, plant_factors, scenario_names
@@ -23,6 +22,5 @@ __all__ = [
     "simulate",
     "simulation_columns",
     "simulation_metrics",
-    "tip_positions",
     "write_simulation",
 ]

@@ -20,7 +20,6 @@ from biorob_ocp.files import PlannedMotion
 from biorob_ocp.symbolic import rk4
 
 from .controller import KINDS, ControlReference, control_reference, feedback_torque, observer_compensation
-from .kinematics import tip_positions
 from .scenarios import external_torque, plant_factors
 
 
@@ -188,7 +187,7 @@ def tracking(robot: RobotModel, motion: PlannedMotion, settings) -> Tracking:
     ref = control_reference(robot, on_grid, settings)
     setpoints = np.column_stack([ref.q, ref.dq, ref.theta, ref.dtheta, ref.feedforward,
                                  ref.gains.transpose(0, 2, 1).reshape(len(ref.q), -1), on_grid.payload])
-    return Tracking(on_grid, ref, setpoints, tip_positions(robot, ref.q))
+    return Tracking(on_grid, ref, setpoints, robot.tip_positions(ref.q))
 
 
 def simulate(robot: RobotModel, motion: PlannedMotion | Tracking, settings, scenario, divergence_margin: float = 0.5,
@@ -224,7 +223,7 @@ def simulate(robot: RobotModel, motion: PlannedMotion | Tracking, settings, scen
     keep = slice(0, stop)
     return Simulation(motion.t[keep], x[keep], outputs[keep, :n], outputs[keep, n:2 * n], tau_ext[keep],
                       payload[keep], reference, why, outputs[keep, 2 * n:3 * n], outputs[keep, 4 * n:6 * n],
-                      outputs[keep, 3 * n:4 * n], motion.payload[keep], tip_positions(robot, x[keep, :n]),
+                      outputs[keep, 3 * n:4 * n], motion.payload[keep], robot.tip_positions(x[keep, :n]),
                       prepared.tip[keep])
 
 

@@ -19,7 +19,6 @@ from biorob_ocp.progress import announcing
 from biorob_ocp.robustness import sample_plants
 from biorob_ocp.task import load_task
 from biorob_ocp.sim.simulator import simulate, tracking
-from biorob_ocp.sim import tip_positions
 from biorob_ocp.verification import judged_window, rest_windows, verify_on_plant
 from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
 
@@ -216,7 +215,7 @@ def test_the_settling_rows_predict_where_an_arriving_model_plant_moves_its_tip(s
         x = step(reference, reference, x, u, h, params)[0].full().ravel()
         q.append(x[:n])
     q = np.array(q)[np.rint(times / h).astype(int)]
-    moved = tip_positions(task.robot, q) - tip_positions(task.robot, rest[None, :n])
+    moved = task.robot.tip_positions(q) - task.robot.tip_positions(rest[None, :n])
     assert np.abs(predicted).max() > 1e-5         # the offset moves the tip by tens of microns
     np.testing.assert_allclose(moved, predicted, atol=0.01 * np.abs(predicted).max())
 

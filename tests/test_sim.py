@@ -9,7 +9,7 @@ import pytest
 from biorob_ocp.config import SimulationSettings
 from biorob_ocp.planner import Method, plan
 from biorob_ocp.files import PlannedMotion, trajectory_columns, write_csv
-from biorob_ocp.sim import (closed_loop_step, get_scenario, simulate, simulation_metrics, tip_positions)
+from biorob_ocp.sim import closed_loop_step, get_scenario, simulate, simulation_metrics
 from biorob_ocp.compile import ROWS_PER_CALL
 from biorob_ocp.sim.controller import lqr_gains
 from biorob_ocp.sim.simulator import rollout
@@ -300,7 +300,7 @@ def test_plant_ode_equals_the_aba_of_a_perturbed_robot(robot, rng):
 def test_the_compiled_tip_map_equals_pinocchio_forward_kinematics(robot, rng, count):
     """Across the chunk boundary (the last chunk is padded), each row is the tip of its own angles."""
     q = rng.uniform(robot.q_lower, robot.q_upper, (count, robot.n))
-    tips = tip_positions(robot, q)
+    tips = robot.tip_positions(q)
     rows = rng.choice(count, size=min(count, 50), replace=False)
     expected = np.array([robot.tip_position(q[k]) for k in rows])
     assert tips.shape == (count, 3)
