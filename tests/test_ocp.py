@@ -273,3 +273,24 @@ def test_fatrop_and_ipopt_find_the_same_minimum_time(task):
         assert result.status.value == "optimal"
         durations[solver] = result.trajectory.duration
     assert durations["fatrop"] == pytest.approx(durations["ipopt"], rel=2e-3)
+
+
+def test_casadis_own_ad_of_the_nlp_reaches_the_compiled_optimum(task):
+    """The benchmarks' baseline, CasADi differentiating the NLP itself (``compiled_derivatives=False``:
+    g through the SX values, since the compiled ones carry only their reverse sweep), solves a move
+    to the optimum of the compiled derivatives."""
+    small = task.variant(optimal={"intervals_per_phase": 6})
+    problem, guess = problem_for(small), plan(small, Method.RUCKIG)
+    schedule = problem.schedule()
+    windows = ocp.moves.phase_windows(schedule, guess.trajectory, sum(small.config.retiming.time_constants),
+                                      small.config.sample_time)[:2]
+    built = ocp.build_ocp(problem, schedule[0], [b - a for a, b in windows])
+    start = built.transcription.pack(ocp.guess_from_trajectory(built.transcription, guess.trajectory, guess.motor,
+                                                               windows))
+    cfg = small.config.optimal
+    compiled, own = (ocp.solve(built, start, options=ocp.SolverOptions(cfg.max_iterations, cfg.tolerance,
+                                                                       compiled_derivatives=flag))
+                     for flag in (True, False))
+    assert compiled.status is own.status is ocp.SolveStatus.OPTIMAL
+    np.testing.assert_allclose(own.T, compiled.T, rtol=1e-6)
+    np.testing.assert_allclose(own.X, compiled.X, atol=1e-5)

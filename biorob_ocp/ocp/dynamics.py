@@ -62,8 +62,9 @@ class StageDerivatives:
     variables z and parameters p.
 
     ``value(z, p) -> c``, ``jacobian(z, p) -> dc/dz`` and ``hessian(z, p, lam) -> triu(d^2 (lam . c)
-    / dz^2)``: the derivatives C code compiled once and cached on disk (:mod:`biorob_ocp.compile`);
-    the sparsity patterns are those of the outputs.
+    / dz^2)``: C code compiled once and cached on disk (:mod:`biorob_ocp.compile`); the sparsity
+    patterns are those of the outputs; ``symbolic`` the value as CasADi's own SX Function, which
+    its AD differentiates (the compiled value carries its reverse sweep only).
     """
 
     value: ca.Function
@@ -72,6 +73,7 @@ class StageDerivatives:
     jacobian_sparsity: ca.Sparsity
     hessian_sparsity: ca.Sparsity
     size_c: int
+    symbolic: ca.Function
 
     @cached_property
     def key(self) -> str:
@@ -112,8 +114,9 @@ def derivatives_of_all(functions: list[tuple[str, ca.SX, ca.SX, ca.SX]], interpr
         [Library(tuple(hessians), interpreted_first=interpreted_first),
          Library(tuple(values), Derivatives.REVERSE, interpreted_first),
          Library(tuple(jacobians), interpreted_first=interpreted_first)], quick=QUICK_BUILD)
-    return [StageDerivatives(value, jacobian, hessian, *size)
-            for value, jacobian, hessian, size in zip(built_values, built_jacobians, built_hessians, sizes)]
+    return [StageDerivatives(value, jacobian, hessian, *size, symbolic)
+            for value, jacobian, hessian, size, symbolic in zip(built_values, built_jacobians, built_hessians, sizes,
+                                                                values)]
 
 
 @lru_cache(maxsize=8)

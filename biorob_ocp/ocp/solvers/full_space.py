@@ -30,11 +30,14 @@ KEPT_STRUCTURES = 8     # NLPs kept for re-use in a process (the default task ha
 class NLPFunctions:
     """``w``, ``f``, ``g`` (MX), the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f,
     lam_g) -> triu(H)``, and the named row blocks of g: what problems of one structure share; and
-    the solvers built on them, by their settings (they live as long as the functions)."""
+    the solvers built on them, by their settings (they live as long as the functions).
+    ``g_symbolic`` is g through the stage groups' SX values, for CasADi to differentiate itself
+    (:class:`~.options.SolverOptions` ``compiled_derivatives=False``, a benchmark's baseline)."""
 
     w: ca.MX
     f: ca.MX
     g: ca.MX
+    g_symbolic: ca.MX
     jac_g: ca.Function
     hess_lag: ca.Function
     blocks: tuple[tuple[str, int], ...]     # (name, rows), in the order of g
@@ -105,9 +108,11 @@ def nlp_functions(problem: OCP, groups: list[StageGroup], rest) -> NLPFunctions:
         return _KEPT[key]
     tr = problem.transcription
     w, f = tr.variables(), problem.objective.total(tr)
-    g, jac_g, hess_lag = derivative_functions(w, f, ca.vertcat(*[g for _, g, _, _ in rest]), groups)
+    g_rest = ca.vertcat(*[g for _, g, _, _ in rest])
+    g, jac_g, hess_lag = derivative_functions(w, f, g_rest, groups)
+    g_symbolic = ca.vertcat(*[_group_rows(w, grp, grp.derivatives.symbolic)[2] for grp in groups], g_rest)
     blocks = (*[(grp.name, grp.lower.size) for grp in groups], *[(name, g_.shape[0]) for name, g_, _, _ in rest])
-    functions = NLPFunctions(w, f, g, jac_g, hess_lag, blocks)
+    functions = NLPFunctions(w, f, g, g_symbolic, jac_g, hess_lag, blocks)
     if key is not None:
         _KEPT[key] = functions
         if len(_KEPT) > KEPT_STRUCTURES:
@@ -135,12 +140,12 @@ def nominal_dynamics(tr: Transcription) -> StageGroup:
     return StageGroup(DYNAMICS, d, index, scale, next_state, tr.payloads()[:, None], np.zeros(rows), np.zeros(rows))
 
 
-def _group_rows(w: ca.MX, group: StageGroup):
-    """Each interval's z and p, and the group's rows ``c(z, p) - w[next]`` (MX, compiled values)."""
+def _group_rows(w: ca.MX, group: StageGroup, value: ca.Function):
+    """Each interval's z and p, and the group's rows ``c(z, p) - w[next]`` (MX) with c = ``value``."""
     d, N = group.derivatives, group.index.shape[0]
     Z = _gather(w, group.index, group.scale)
     P = ca.DM(group.params.T)
-    values = d.value.map(N)(Z, P)
+    values = value.map(N)(Z, P)
     if group.next is not None:
         m = group.next.shape[1]
         shift = ca.vertcat(_gather(w, group.next, np.ones(group.next.shape)), ca.DM.zeros(d.size_c - m, N))
@@ -174,7 +179,7 @@ def derivative_functions(w: ca.MX, f: ca.MX, g_rest: ca.MX, groups: list[StageGr
     for group in groups:
         d, index, scale = group.derivatives, group.index, group.scale
         N = index.shape[0]
-        Z, P, values = _group_rows(w, group)
+        Z, P, values = _group_rows(w, group, d.value)
         rows_group = N * d.size_c
         # Jacobian: stage entries, then -1 for the continuity targets
         jr, jc = (np.array(v) for v in d.jacobian_sparsity.get_triplet())

@@ -77,4 +77,5 @@ def ipopt_solver(functions: NLPFunctions, settings: dict, compiled: bool) -> ca.
     with the functions, so that a re-plan that shares them with an earlier problem solves with the
     same solver (each solve starts afresh from its arguments: nothing of the one before carries over)."""
     extra = {"jac_g": functions.jac_g, "hess_lag": functions.hess_lag} if compiled else {}
-    return ca.nlpsol("ocp", "ipopt", {"x": functions.w, "f": functions.f, "g": functions.g}, settings | extra)
+    g = functions.g if compiled else functions.g_symbolic
+    return ca.nlpsol("ocp", "ipopt", {"x": functions.w, "f": functions.f, "g": g}, settings | extra)
