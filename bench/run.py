@@ -169,14 +169,8 @@ def bench_ocp(repeats: int) -> None:
     print(f"  min-effort (fixed durations): IPOPT {t_ipopt:.2f} s ({r_ipopt.iterations} it, objective "
           f"{r_ipopt.objective:.6f}) vs SQP-OSQP {t_sqp:.2f} s ({r_sqp.iterations} it, objective "
           f"{r_sqp.objective:.6f}); IPOPT/SQP solve time ratio {t_ipopt / t_sqp:.2f}")
-    problem = problem_for(task)
     guess = plan(task, Method.RUCKIG)
-    schedule = problem.schedule()
-    windows = ocp.moves.phase_windows(schedule, guess.trajectory, sum(task.config.retiming.time_constants),
-                                      task.config.sample_time)[:2]
-    built = ocp.build_ocp(problem, schedule[0], [b - a for a, b in windows])
-    start = built.transcription.pack(ocp.guess_from_trajectory(built.transcription, guess.trajectory, guess.motor,
-                                                               windows))
+    built, start = ocp.moves.first_move(problem_for(task), guess.trajectory, guess.motor)
     timings = {}
     for compiled in (True, False):
         options = ocp.SolverOptions(cfg.max_iterations, cfg.tolerance, compiled_derivatives=compiled)

@@ -280,13 +280,8 @@ def test_casadis_own_ad_of_the_nlp_reaches_the_compiled_optimum(task):
     g through the SX values, since the compiled ones carry only their reverse sweep), solves a move
     to the optimum of the compiled derivatives."""
     small = task.variant(optimal={"intervals_per_phase": 6})
-    problem, guess = problem_for(small), plan(small, Method.RUCKIG)
-    schedule = problem.schedule()
-    windows = ocp.moves.phase_windows(schedule, guess.trajectory, sum(small.config.retiming.time_constants),
-                                      small.config.sample_time)[:2]
-    built = ocp.build_ocp(problem, schedule[0], [b - a for a, b in windows])
-    start = built.transcription.pack(ocp.guess_from_trajectory(built.transcription, guess.trajectory, guess.motor,
-                                                               windows))
+    guess = plan(small, Method.RUCKIG)
+    built, start = ocp.moves.first_move(problem_for(small), guess.trajectory, guess.motor)
     cfg = small.config.optimal
     compiled, own = (ocp.solve(built, start, options=ocp.SolverOptions(cfg.max_iterations, cfg.tolerance,
                                                                        compiled_derivatives=flag))

@@ -175,6 +175,18 @@ def phase_windows(schedule: tuple[Move | Hold, ...], trajectory: JointTrajectory
     return windows
 
 
+def first_move(problem: Problem, trajectory: JointTrajectory, motor: MotorReference) -> tuple[OCP, np.ndarray]:
+    """The OCP of the first move of ``problem``'s schedule on a planned motion's phase windows (the
+    retiming filters' lag taken off, as :func:`solve_problem` does), and its start: the motion in
+    the transcription's layout. A move alone, for benchmarks and tests."""
+    task, schedule = problem.task, problem.schedule()
+    move = schedule[0]
+    windows = phase_windows(schedule, trajectory, sum(task.config.retiming.time_constants),
+                            task.config.sample_time)[:len(move.segments)]
+    built = build_ocp(problem, move, [b - a for a, b in windows])
+    return built, built.transcription.pack(guess_from_trajectory(built.transcription, trajectory, motor, windows))
+
+
 def stretched(plan: OptimalPlan, schedule: tuple[Move | Hold, ...], factor: float, robot: RobotModel
               ) -> tuple[JointTrajectory, MotorReference]:
     """``plan`` with every move slowed down ``factor`` times along the same path (holds kept), and
