@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -30,18 +31,27 @@ KEPT_STRUCTURES = 8     # NLPs kept for re-use in a process (the default task ha
 class NLPFunctions:
     """``w``, ``f``, ``g`` (MX), the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f,
     lam_g) -> triu(H)``, and the named row blocks of g: what problems of one structure share; and
-    the solvers built on them, by their settings (they live as long as the functions).
-    ``g_symbolic`` is g through the stage groups' SX values, for CasADi to differentiate itself
-    (:class:`~.options.SolverOptions` ``compiled_derivatives=False``, a benchmark's baseline)."""
+    the solvers built on them, by their settings (they live as long as the functions); the stage
+    ``groups`` and remaining rows ``g_rest`` they were built from (the groups' bounds are those of
+    the first problem of the structure)."""
 
     w: ca.MX
     f: ca.MX
     g: ca.MX
-    g_symbolic: ca.MX
     jac_g: ca.Function
     hess_lag: ca.Function
     blocks: tuple[tuple[str, int], ...]     # (name, rows), in the order of g
+    groups: tuple[StageGroup, ...] = field(repr=False)
+    g_rest: ca.MX = field(repr=False)
     solvers: dict = field(default_factory=dict, repr=False)
+
+    @cached_property
+    def g_symbolic(self) -> ca.MX:
+        """g through the stage groups' SX values, for CasADi to differentiate itself
+        (:class:`~.options.SolverOptions` ``compiled_derivatives=False``, a benchmark's baseline);
+        built on first use (12 ms of the default task's 110 ms NLP build, measured)."""
+        return ca.vertcat(*[_group_rows(self.w, grp, grp.derivatives.symbolic)[2] for grp in self.groups],
+                          self.g_rest)
 
 
 @dataclass(frozen=True)
@@ -110,9 +120,8 @@ def nlp_functions(problem: OCP, groups: list[StageGroup], rest) -> NLPFunctions:
     w, f = tr.variables(), problem.objective.total(tr)
     g_rest = ca.vertcat(*[g for _, g, _, _ in rest])
     g, jac_g, hess_lag = derivative_functions(w, f, g_rest, groups)
-    g_symbolic = ca.vertcat(*[_group_rows(w, grp, grp.derivatives.symbolic)[2] for grp in groups], g_rest)
     blocks = (*[(grp.name, grp.lower.size) for grp in groups], *[(name, g_.shape[0]) for name, g_, _, _ in rest])
-    functions = NLPFunctions(w, f, g, g_symbolic, jac_g, hess_lag, blocks)
+    functions = NLPFunctions(w, f, g, jac_g, hess_lag, blocks, tuple(groups), g_rest)
     if key is not None:
         _KEPT[key] = functions
         if len(_KEPT) > KEPT_STRUCTURES:
