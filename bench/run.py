@@ -249,9 +249,12 @@ def bench_robust(repeats: int) -> None:
 
 
 FIRST_BUILD = """
+import atexit
 import sys
+from biorob_ocp.compile import build_pending
 from biorob_ocp.planner import Method, plan
 from biorob_ocp.task import load_task
+atexit.unregister(build_pending)   # its optimized libraries would compile beside the next figures, for nothing
 print(plan(load_task(sys.argv[1]), Method.OPTIMAL, verified=False).report.build_time_s)
 """
 
@@ -290,7 +293,7 @@ def bench_goals(repeats: int) -> None:
          lambda: plan(default, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
         ("warm re-plan, place moved 3 cm (plan time) [s]", 0.38, 0.1,
          lambda: plan(moved, Method.OPTIMAL, warm_start=first, verified=False).plan_time_s, repeats),
-        ("first build with an empty cache [s]", 16.0, 3.0, _first_build_s, 1),
+        ("first build with an empty cache [s]", 16.0, 3.0, _first_build_s, 3),
         ("closed loop, default controller, set-up shared [x real time]", 600.0, 1500.0,
          lambda: simulated / median_time(lambda: simulate(default.robot, prepared, settings, get_scenario("nominal")),
                                          1), repeats),

@@ -38,8 +38,12 @@ class Cluster:
                               "it out for a local cluster") from None
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
         if self.client is not None:
+            if exc_type is None:   # the workers' optimized libraries, before they close (compile.build_pending)
+                from .compile import build_pending
+
+                self.client.run(build_pending)
             self.client.close()
         if self.cluster is not None:
             self.cluster.close()

@@ -7,13 +7,16 @@ Function is returned as it is (CasADi's virtual machine: slower, same results).
 A first build need not wait for the optimizer: :func:`compiled_libraries` with ``quick`` flags
 builds those (fast to compile, slower to run) for this run and leaves the optimized build to a
 background compiler, whose library later runs load; a small Function need not wait at all
-(:func:`compiled_in_background`: the virtual machine until its library is there). IEEE
-arithmetic is the same at every level (no fast-math, no FMA contraction on the default target):
-the same results either way.
+(:func:`compiled_in_background`: the virtual machine until its library is there). The
+background builds start when the process exits (:func:`build_pending`; a Dask worker's when it
+closes): a compiler beside a solve slowed the solve 2x on this 2-core machine, though at the
+lowest priority. IEEE arithmetic is the same at every level (no fast-math, no FMA contraction on
+the default target): the same results either way.
 """
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import os
 import shutil
@@ -21,7 +24,7 @@ import subprocess
 import tempfile
 from dataclasses import dataclass
 from enum import Enum
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import casadi as ca
@@ -70,10 +73,14 @@ class Library:
                     [function.jacobian(), reverse, reverse.jacobian()]
         return out
 
+    @cached_property
+    def _serialized(self) -> str:
+        return "".join(f.serialize() for f in self.functions)
+
     def path(self, flags: tuple[str, ...]) -> Path:
         """The cached library built with ``flags``, named after its first Function and keyed by a
         hash of its Functions, its derivatives and the flags."""
-        text = "".join(f.serialize() for f in self.functions) + " ".join(flags) + self.derivatives.value
+        text = self._serialized + " ".join(flags) + self.derivatives.value
         return cache_dir() / f"{self.functions[0].name()}_{hashlib.sha256(text.encode()).hexdigest()[:20]}.so"
 
 
@@ -103,9 +110,9 @@ def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1"
     time is the slowest one's).
 
     ``quick``: where the ``flags`` library is missing, build with ``quick`` now (unless that one
-    is cached) and, once that is built, with ``flags`` in the background (detached, at low
-    priority) for the runs after this one; a library ``interpreted_first`` is built in the
-    background only, whatever ``quick`` says.
+    is cached) and with ``flags`` in the background (:func:`build_pending`) for the runs after
+    this one; a library ``interpreted_first`` is built in the background only, whatever
+    ``quick`` says.
     """
     cc = compiler()
     if cc is None:
@@ -113,26 +120,29 @@ def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1"
     wanted = [lib.path(flags) for lib in libraries]
     now = [_for_this_run(lib, path, quick) for lib, path in zip(libraries, wanted)]
     building = flags if quick is None else quick
-    missing = [(lib, path) for lib, path in zip(libraries, now) if path is not None and not path.exists()]
+    missing = [(lib, path, optimized) for lib, path, optimized in zip(libraries, now, wanted)
+               if path is not None and not path.exists()]
     if missing:
-        names = ", ".join(lib.functions[0].name() for lib, _ in missing)
+        names = ", ".join(lib.functions[0].name() for lib, _, _ in missing)
         announce(f"compiling {names} (first run; cached after)")
         cache_dir().mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory() as tmp:
             jobs = []
-            for library, path in missing:
+            for library, path, optimized in missing:
                 source = _source(library.contents(), Path(tmp))
                 built = Path(tmp) / path.name
                 jobs.append((subprocess.Popen(_compile_command(cc, building, source, built), stdout=subprocess.DEVNULL,
                                               stderr=subprocess.PIPE), built, path))
+                if path != optimized:    # a quick build: the background build's source, generated once
+                    _keep(source, _pending_source(optimized))
             for process, built, path in jobs:
                 _, errors = process.communicate()
                 if process.returncode:
                     raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
                 os.replace(built, path)  # atomic: a concurrent run sees a whole library or none
-    for library, path in zip(libraries, wanted):   # after the quick build, not beside it: on 2 cores it
-        if not path.exists():                        # took a core from it
-            _build_in_background(cc, library.contents(), flags, path)
+    for library, path in zip(libraries, wanted):
+        if not path.exists():
+            _PENDING[path] = (cc, library, flags)
     return [list(lib.functions) if path is None else [ca.external(f.name(), str(path)) for f in lib.functions]
             for lib, path in zip(libraries, now)]
 
@@ -163,31 +173,66 @@ def _source(functions: list[ca.Function], folder: Path) -> Path:
 
 
 BUILDING_S = 600.0   # a background build marked longer ago than this is taken as dead
+_PENDING: dict[Path, tuple[str, Library, tuple[str, ...]]] = {}   # library -> (compiler, what, flags)
 
 
-def _build_in_background(cc: str, functions: list[ca.Function], flags: tuple[str, ...], library: Path) -> None:
-    """Compile ``functions`` with ``flags`` into ``library`` by a detached shell (it outlives this
-    process); one build per library at a time (a marker folder while it runs)."""
+def build_pending() -> None:
+    """Start the background builds this process has left: one detached shell (it outlives this
+    process) compiles them one after another at the lowest priority. Runs when the process exits;
+    a long-lived process (a planning service) may call it when it is idle."""
+    commands = []
+    while _PENDING:
+        library, (cc, what, flags) = _PENDING.popitem()
+        if not library.exists():
+            commands += _background_command(cc, what, flags, library)
+    if commands:
+        # no file descriptor of this process's (a caller waiting on its pipes would wait for the compile)
+        subprocess.run(["sh", "-c", f"({'; '.join(commands)}) >/dev/null 2>&1 &"], check=True,
+                       stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       start_new_session=True)
+
+
+atexit.register(build_pending)
+
+
+def _pending_source(library: Path) -> Path:
+    """Where a quick build leaves the C source of the optimized ``library`` for its background build."""
+    return library.with_suffix(".c")
+
+
+def _keep(source: Path, target: Path) -> None:
+    """A copy of ``source`` at ``target``, whole or not at all (concurrent runs)."""
+    part = target.with_name(f"{target.name}.{os.getpid()}")
+    shutil.copyfile(source, part)
+    os.replace(part, target)
+
+
+def _background_command(cc: str, what: Library, flags: tuple[str, ...], library: Path) -> list[str]:
+    """The shell command that compiles ``what`` with ``flags`` into ``library``, none if another
+    run is building it (one build per library at a time: a marker folder while it runs). The
+    source is the one a quick build left, else generated now."""
     import shlex
     import time
 
     building = library.with_suffix(".building")
     if building.exists() and time.time() - building.stat().st_mtime < BUILDING_S:
-        return
+        return []
     shutil.rmtree(building, ignore_errors=True)
     try:
         building.mkdir(parents=True)
     except FileExistsError:   # another run has just started it
-        return
-    source = _source(functions, building)
+        return []
+    source = building / f"{what.functions[0].name()}.c"
+    try:
+        os.replace(_pending_source(library), source)
+    except FileNotFoundError:
+        _source(what.contents(), building)
     built = building / library.name
-    polite = ["nice", "-n", "19"] if shutil.which("nice") else []   # never slower for the run that started it
-    command = " ".join(shlex.quote(part) for part in polite + _compile_command(cc, flags, source, built))
-    script = f"({command} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; rm -rf {shlex.quote(str(building))}) " \
-             ">/dev/null 2>&1 &"
-    # no file descriptor of this process's (a caller waiting on its pipes would wait for the compile)
-    subprocess.run(["sh", "-c", script], check=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL, start_new_session=True)
+    polite = ["nice", "-n", "19"] if shutil.which("nice") else []
+    compile_ = " ".join(shlex.quote(part) for part in polite + _compile_command(cc, flags, source, built))
+    marker = shlex.quote(str(building))   # touched as its compile starts: the ones before it may take long
+    return [f"touch {marker} && {compile_} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; "
+            f"rm -rf {marker}"]
 
 
 ROWS_PER_CALL = 2048   # rows per call of :func:`over_rows`'s compiled map

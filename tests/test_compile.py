@@ -1,6 +1,8 @@
 """The derivative cache: a Function compiled once to C, loaded from disk after, the same values
 either way, and the compile step named while it runs."""
 
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -27,28 +29,51 @@ def test_a_function_compiles_once_says_so_and_evaluates_as_casadi(tmp_path, monk
         np.testing.assert_allclose(np.array(g(point)).ravel(), np.array(f(point)).ravel(), rtol=1e-14)
 
 
-def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path, monkeypatch):
-    """The first call builds at -O0 and returns it at once; -O1 appears in the cache by itself and
+QUICK_PROBE = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from biorob_ocp import compile as cache
+from test_compile import _quick_probe
+f = _quick_probe()
+quick, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
+optimized = cache.Library((f,)).path(("-O1",))
+print(cache.Library((f,)).path(("-O0",)).exists(), optimized.exists(), optimized.with_suffix(".c").exists(),
+      any(optimized.parent.glob("*.building")))
+"""
+
+
+def _quick_probe() -> ca.Function:
+    x = ca.SX.sym("x", 4)
+    return ca.Function("quick_probe", [x], [ca.exp(-x) * ca.cos(3 * x) / (1 + ca.sumsqr(x)), ca.mtimes(x.T, x) ** 1.5])
+
+
+def test_a_quick_first_build_leaves_the_optimized_one_to_the_background_at_exit(tmp_path, monkeypatch):
+    """A process's first call builds at -O0 and returns it at once, and nothing else compiles
+    while the process runs; when it exits, -O1 is built from the source the quick build left;
     the calls after load it; both give bit-identical results."""
+    import subprocess
+    import sys
     import time
 
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
     if cache.compiler() is None:
         pytest.skip("no C compiler: nothing is built")
-    x = ca.SX.sym("x", 4)
-    f = ca.Function("quick_probe", [x], [ca.exp(-x) * ca.cos(3 * x) / (1 + ca.sumsqr(x)), ca.mtimes(x.T, x) ** 1.5])
-    quick, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
+    run = subprocess.run([sys.executable, "-c", QUICK_PROBE, str(Path(__file__).parent)], capture_output=True, text=True, check=True)
+    # while it ran: the quick library, its optimized one's source; no optimized one, no build under way
+    assert run.stdout.split() == ["True", "False", "True", "False"]
+    f = _quick_probe()
     optimized = cache.Library((f,)).path(("-O1",))
-    assert cache.Library((f,)).path(("-O0",)).exists()
     deadline = time.time() + 120
     while not optimized.exists() and time.time() < deadline:
         time.sleep(0.2)
     assert optimized.exists(), "the background build did not finish"
-    assert not list(tmp_path.glob("*.building"))                 # it cleaned up after itself
+    assert not list(tmp_path.glob("*.building")) and not list(tmp_path.glob("*.c"))  # cleaned up after itself
     heard = []
     with announcing(heard.append):
         loaded, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
-    assert heard == []                                            # nothing compiled: -O1 loaded
+        quick, = cache.compiled_together([f], ("-O0",))
+    assert heard == []                                            # nothing compiled: both loaded
+    assert loaded.class_name() == quick.class_name() == "External"
     rng = np.random.default_rng(0)
     for point in rng.normal(size=(20, 4)):
         for a, b in zip(quick.call([point]), loaded.call([point])):
@@ -57,11 +82,12 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background(tmp_path
 
 def test_an_interpreted_first_build_compiles_only_in_the_background(tmp_path, monkeypatch):
     """With ``interpreted_first`` a first build returns the Function itself (nothing compiled
-    now, not even with quick flags; nothing announced); its -O1 library appears by itself, the
-    next call loads it, and both give the same values to the bit."""
+    now, not even with quick flags; nothing announced); its -O1 library is built by
+    ``build_pending`` (at exit), the next call loads it, and both give the same values to the bit."""
     import time
 
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
+    monkeypatch.setattr(cache, "_PENDING", {})    # this test's builds only
     if cache.compiler() is None:
         pytest.skip("no C compiler: nothing is built")
     x = ca.SX.sym("x", 3)
@@ -72,6 +98,8 @@ def test_an_interpreted_first_build_compiles_only_in_the_background(tmp_path, mo
         (first,), = cache.compiled_libraries([library], ("-O1",), quick=("-O0",))
     assert heard == [] and first.class_name() == "SXFunction"
     assert not cache.Library((f,)).path(("-O0",)).exists()
+    assert not list(tmp_path.iterdir())                           # nothing built or under way until
+    cache.build_pending()                                         # the process exits, or this
     deadline = time.time() + 120
     while not library.path(("-O1",)).exists() and time.time() < deadline:
         time.sleep(0.2)
