@@ -43,7 +43,10 @@ class Cluster:
             if exc_type is None:   # the workers' optimized libraries, before they close (compile.build_pending)
                 from .compile import build_pending
 
-                self.client.run(build_pending)
+                try:
+                    self.client.run(build_pending)
+                except Exception:   # best effort: a worker gone; a later run builds what it left
+                    pass
             self.client.close()
         if self.cluster is not None:
             self.cluster.close()

@@ -80,6 +80,43 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background_at_exit(
             assert np.array_equal(np.array(a), np.array(b))       # bit for bit
 
 
+def _quick_build_here() -> str:
+    """A quick build of the probe where this runs (a Dask worker that will not exit, as on a
+    cluster that outlives the client: no atexit hook): the -O1 library's path."""
+    import atexit
+
+    atexit.unregister(cache.build_pending)
+    f = _quick_probe()
+    cache.compiled_together([f], ("-O1",), quick=("-O0",))
+    return str(cache.Library((f,)).path(("-O1",)))
+
+
+def test_a_dask_workers_background_builds_start_when_the_client_closes(tmp_path, monkeypatch):
+    """A quick build on a Dask worker leaves -O1 to the background, and the worker starts it when
+    the client closes, even if the worker itself lives on (a real cluster's)."""
+    import sys
+    import time
+
+    import cloudpickle
+
+    from biorob_ocp.cluster import Cluster
+
+    monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))    # the workers inherit it
+    if cache.compiler() is None:
+        pytest.skip("no C compiler: nothing is built")
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # the workers cannot import this file
+    try:
+        with Cluster() as cluster:
+            optimized = Path(cluster.client.submit(_quick_build_here, pure=False).result())
+            assert not optimized.exists() and optimized.with_suffix(".c").exists()   # left for later
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    deadline = time.time() + 120
+    while not optimized.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    assert optimized.exists(), "the worker did not start its background build"
+
+
 def test_an_interpreted_first_build_compiles_only_in_the_background(tmp_path, monkeypatch):
     """With ``interpreted_first`` a first build returns the Function itself (nothing compiled
     now, not even with quick flags; nothing announced); its -O1 library is built by
