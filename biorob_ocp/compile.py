@@ -219,8 +219,8 @@ def _background_command(cc: str, what: Library, flags: tuple[str, ...], library:
         return []
     shutil.rmtree(building, ignore_errors=True)
     try:
-        building.mkdir(parents=True)
-    except FileExistsError:   # another run has just started it
+        building.mkdir()
+    except (FileExistsError, FileNotFoundError):   # another run has just started it; the cache folder is gone
         return []
     source = building / f"{what.functions[0].name()}.c"
     try:
