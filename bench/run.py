@@ -255,13 +255,15 @@ from biorob_ocp.compile import build_pending
 from biorob_ocp.planner import Method, plan
 from biorob_ocp.task import load_task
 atexit.unregister(build_pending)   # its optimized libraries would compile beside the next figures, for nothing
-print(plan(load_task(sys.argv[1]), Method.OPTIMAL, verified=False).report.build_time_s)
+planned = plan(load_task(sys.argv[1]), Method.OPTIMAL, verified=False)
+print(planned.report.build_time_s, planned.plan_time_s)
 """
 
 
-def _first_build_s() -> float:
+def _first_run_s() -> tuple[float, float]:
     """``plan --method optimal`` on the default task in a fresh process with an empty cache: its
-    build time [s] (the C compile of the derivatives, and the solver's set-up)."""
+    build time (the C compile of the derivatives, and the solver's set-up) and its plan time
+    (build, solve and the rest) [s]."""
     import os
     import subprocess
     import sys
@@ -270,7 +272,8 @@ def _first_build_s() -> float:
     with tempfile.TemporaryDirectory() as cache:
         out = subprocess.run([sys.executable, "-c", FIRST_BUILD, str(TASK)], capture_output=True, text=True,
                              check=True, env={**os.environ, "BIOROB_OCP_CACHE": cache})
-    return float(out.stdout.split()[-1])
+    build, planned = out.stdout.split()[-2:]
+    return float(build), float(planned)
 
 
 def bench_goals(repeats: int) -> None:
@@ -286,6 +289,8 @@ def bench_goals(repeats: int) -> None:
     prepared = tracking(default.robot, motion, settings)     # the controller's set-up, once per plan
     simulate(default.robot, prepared, settings, get_scenario("nominal"))   # compile (or load) the closed loop
     robust = p2p.variant(optimal={"intervals_per_phase": 40, "drive_margin": 0.9, "robust": {"models": 3}})
+    first_runs = [_first_run_s() for _ in range(3)]
+    builds = iter([build for build, _ in first_runs])
     figures = [
         ("point-to-point, 200 intervals, cold solve [s]", 2.5, 0.3,
          lambda: plan(p2p, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
@@ -293,7 +298,7 @@ def bench_goals(repeats: int) -> None:
          lambda: plan(default, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
         ("warm re-plan, place moved 3 cm (plan time) [s]", 0.38, 0.1,
          lambda: plan(moved, Method.OPTIMAL, warm_start=first, verified=False).plan_time_s, repeats),
-        ("first build with an empty cache [s]", 16.0, 3.0, _first_build_s, 3),
+        ("first build with an empty cache [s]", 16.0, 3.0, lambda: next(builds), len(first_runs)),
         ("closed loop, default controller, set-up shared [x real time]", 600.0, 1500.0,
          lambda: simulated / median_time(lambda: simulate(default.robot, prepared, settings, get_scenario("nominal")),
                                          1), repeats),
@@ -306,6 +311,8 @@ def bench_goals(repeats: int) -> None:
         value = float(np.median([measure() for _ in range(count)]))
         met = value >= goal if "real time" in name else value <= goal
         print(f"  {name:<58} {today:>11.3g} {value:>10.3g} {goal:>8.3g}  {'yes' if met else 'no'}")
+    print(f"  (the same first runs' plan time, build and solve and the rest: "
+          f"{np.median([planned for _, planned in first_runs]):.2f} s)")
 
 
 BENCHES = {"goals": bench_goals, "timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point,
