@@ -290,7 +290,6 @@ def bench_goals(repeats: int) -> None:
     simulate(default.robot, prepared, settings, get_scenario("nominal"))   # compile (or load) the closed loop
     robust = p2p.variant(optimal={"intervals_per_phase": 40, "drive_margin": 0.9, "robust": {"models": 3}})
     first_runs = [_first_run_s() for _ in range(3)]
-    builds = iter([build for build, _ in first_runs])
     figures = [
         ("point-to-point, 200 intervals, cold solve [s]", 2.5, 0.3,
          lambda: plan(p2p, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
@@ -298,7 +297,8 @@ def bench_goals(repeats: int) -> None:
          lambda: plan(default, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
         ("warm re-plan, place moved 3 cm (plan time) [s]", 0.38, 0.1,
          lambda: plan(moved, Method.OPTIMAL, warm_start=first, verified=False).plan_time_s, repeats),
-        ("first build with an empty cache [s]", 16.0, 3.0, lambda: next(builds), len(first_runs)),
+        ("first build with an empty cache [s]", 16.0, 3.0,
+         lambda: float(np.median([build for build, _ in first_runs])), 1),
         ("closed loop, default controller, set-up shared [x real time]", 600.0, 1500.0,
          lambda: simulated / median_time(lambda: simulate(default.robot, prepared, settings, get_scenario("nominal")),
                                          1), repeats),

@@ -58,7 +58,8 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background_at_exit(
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
     if cache.compiler() is None:
         pytest.skip("no C compiler: nothing is built")
-    run = subprocess.run([sys.executable, "-c", QUICK_PROBE, str(Path(__file__).parent)], capture_output=True, text=True, check=True)
+    run = subprocess.run([sys.executable, "-c", QUICK_PROBE, str(Path(__file__).parent)], capture_output=True,
+                         text=True, check=True)
     # while it ran: the quick library, its optimized one's source; no optimized one, no build under way
     assert run.stdout.split() == ["True", "False", "True", "False"]
     f = _quick_probe()
