@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 
 from .errors import ConfigError
+from .native import KEEP_FREED_MEMORY_ENVIRONMENT
 
 SERIAL = "serial"
 
@@ -23,11 +24,15 @@ class Cluster:
     def __enter__(self) -> Cluster:
         if self.scheduler == SERIAL:
             return self
+        import dask
         from dask.distributed import Client, LocalCluster
 
         if self.scheduler is None:
-            self.cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                        dashboard_address=":0", silence_logs=50)
+            # the workers keep the memory their solvers free (native.keep_freed_memory), from their start
+            environment = dask.config.get("distributed.nanny.pre-spawn-environ") | KEEP_FREED_MEMORY_ENVIRONMENT
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": environment}):
+                self.cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                            dashboard_address=":0", silence_logs=50)
             self.client = Client(self.cluster)
             return self
         try:

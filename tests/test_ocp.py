@@ -2,6 +2,10 @@
 verification in the simulator, warm start, infeasibility."""
 
 import json
+import os
+import platform
+import subprocess
+import sys
 
 import casadi as ca
 import numpy as np
@@ -289,3 +293,67 @@ def test_casadis_own_ad_of_the_nlp_reaches_the_compiled_optimum(task):
     assert compiled.status is own.status is ocp.SolveStatus.OPTIMAL
     np.testing.assert_allclose(own.T, compiled.T, rtol=1e-6)
     np.testing.assert_allclose(own.X, compiled.X, atol=1e-5)
+
+
+
+def faults_of_freed_blocks() -> int:
+    """Page faults of three 200 MB blocks allocated (as MUMPS allocates its work arrays), written and
+    freed one after another, after a first such block: about 146 000 when each is a fresh mapping."""
+    import ctypes
+    import resource
+
+    libc = ctypes.CDLL(None)
+    libc.malloc.restype, libc.free.argtypes = ctypes.c_void_p, [ctypes.c_void_p]
+
+    def cycle():
+        block = libc.malloc(200_000_000)
+        ctypes.memset(block, 1, 200_000_000)
+        libc.free(block)
+
+    cycle()
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(3):
+        cycle()
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+FREED_MEMORY_PROBE = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from test_ocp import faults_of_freed_blocks
+from biorob_ocp.native import keep_freed_memory
+
+print(faults_of_freed_blocks(), keep_freed_memory(), faults_of_freed_blocks())
+"""
+
+FRESH_MAPPINGS = 3 * 200_000_000 // 4096    # the faults of three fresh 200 MB blocks
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's malloc only")
+def test_large_blocks_freed_by_a_solver_stay_with_the_process():
+    """After ``keep_freed_memory`` (every solve calls it) a large freed block stays mapped for the
+    next factorization, where before each block was a fresh mapping (a fresh process: the setting
+    is global; without the settings a local cluster's start leaves in this process's environment)."""
+    environment = {key: value for key, value in os.environ.items() if not key.startswith("MALLOC_")}
+    run = subprocess.run([sys.executable, "-c", FREED_MEMORY_PROBE, str(ROOT / "tests")], capture_output=True,
+                         text=True, check=True, env=environment)
+    before, applied, after = run.stdout.split()
+    assert applied == "True"
+    assert int(before) > 0.9 * FRESH_MAPPINGS and int(after) < 0.05 * FRESH_MAPPINGS
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's malloc only")
+def test_a_local_clusters_workers_keep_freed_memory_from_their_start():
+    """A local cluster's worker runs its tasks in a thread that predates any solve; it keeps freed
+    blocks because it started with the settings (``KEEP_FREED_MEMORY_ENVIRONMENT``)."""
+    import cloudpickle
+
+    from biorob_ocp.cluster import Cluster
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # the workers cannot import this file
+    try:
+        with Cluster() as cluster:
+            faults = cluster.client.submit(faults_of_freed_blocks, pure=False).result()
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    assert faults < 0.05 * FRESH_MAPPINGS

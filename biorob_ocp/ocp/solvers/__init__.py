@@ -18,7 +18,7 @@ import numpy as np
 
 from ... import interrupts
 from ...names import ObjectiveKind, SolverName
-from ...native import captured_stderr
+from ...native import captured_stderr, keep_freed_memory
 from ..problem import OCP, Solution, SolveStatus
 from .fatrop import solve_fatrop
 from .ipopt import solve_ipopt
@@ -61,6 +61,7 @@ def solve(problem: OCP, guess: np.ndarray, solver: SolverName = SolverName.IPOPT
         raise ValueError(f"{solver.value} does not solve {problem.objective.kind.value}: {entry.why_not}")
     if problem.coupled and not entry.full_space:
         raise ValueError(f"{solver.value} takes stage-wise constraints only; use ipopt")
+    keep_freed_memory()
     # CasADi turns a Ctrl-C inside the solver into a solver error (IPOPT: NonIpopt_Exception_Thrown)
     # that must not read as a failed solve
     with interrupts.watched(), captured_stderr() as printed:
