@@ -64,8 +64,8 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background_at_exit(
     assert run.stdout.split() == ["True", "False", "True", "False"]
     f = _quick_probe()
     optimized = cache.Library((f,)).path(("-O1",))
-    deadline = time.time() + 120
-    while not optimized.exists() and time.time() < deadline:
+    deadline = time.time() + 120   # the build ends when its marker is gone (it goes just after the library lands)
+    while (not optimized.exists() or list(tmp_path.glob("*.building"))) and time.time() < deadline:
         time.sleep(0.2)
     assert optimized.exists(), "the background build did not finish"
     assert not list(tmp_path.glob("*.building")) and not list(tmp_path.glob("*.c"))  # cleaned up after itself
