@@ -4,6 +4,7 @@ verification in the simulator, warm start, infeasibility."""
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 
@@ -295,12 +296,10 @@ def test_casadis_own_ad_of_the_nlp_reaches_the_compiled_optimum(task):
     np.testing.assert_allclose(own.X, compiled.X, atol=1e-5)
 
 
-
 def faults_of_freed_blocks() -> int:
     """Page faults of three 200 MB blocks allocated (as MUMPS allocates its work arrays), written and
     freed one after another, after a first such block: about 146 000 when each is a fresh mapping."""
     import ctypes
-    import resource
 
     libc = ctypes.CDLL(None)
     libc.malloc.restype, libc.free.argtypes = ctypes.c_void_p, [ctypes.c_void_p]
@@ -326,7 +325,7 @@ from biorob_ocp.native import keep_freed_memory
 print(faults_of_freed_blocks(), keep_freed_memory(), faults_of_freed_blocks())
 """
 
-FRESH_MAPPINGS = 3 * 200_000_000 // 4096    # the faults of three fresh 200 MB blocks
+FRESH_MAPPINGS = 3 * 200_000_000 // resource.getpagesize()    # the faults of three fresh 200 MB blocks
 
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's malloc only")
