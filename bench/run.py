@@ -10,13 +10,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
-
-from biorob_ocp.planner import Method, plan
 from biorob_ocp.sim import get_scenario, simulate
 from biorob_ocp.sim.controller import KINDS
 from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout, tracking
-from biorob_ocp.task import load_task
+from scipy.integrate import solve_ivp
+
+from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.planning.planner import Method
+from biorob_ocp.task.definition import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "configs" / "pick_place.yaml"
@@ -127,9 +128,10 @@ def _median_report(runs, key):
 
 
 def bench_ocp(repeats: int) -> None:
+    from biorob_ocp.problems import problem_for
+
     from biorob_ocp import ocp
     from biorob_ocp.ocp.solvers import full_space
-    from biorob_ocp.problems import problem_for
 
     task = load_task(TASK)
     cfg = task.config.optimal
@@ -203,8 +205,10 @@ def bench_robustness(repeats: int) -> None:
     """Monte-Carlo wall time: serial against the local Dask cluster (one worker per core), same plants."""
     import os
 
-    from biorob_ocp.robustness import SamplePool, evaluate, sample_plants
-    from biorob_ocp.planner import plan_summary
+    from biorob_ocp.sim.scenarios import sample_plants
+
+    from biorob_ocp.planning.planner import plan_summary
+    from biorob_ocp.verification.monte_carlo import SamplePool, evaluate
 
     task = load_task(TASK)
     planned = plan(task, Method.RUCKIG)

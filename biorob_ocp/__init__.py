@@ -17,12 +17,13 @@ from importlib import import_module
 # noise): set before CasADi loads its solver plugins; the same arithmetic on every run.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from .errors import BiorobError, ConfigError, ExitCode, InfeasibleError
-from .names import Method, ObjectiveKind, SolverName
+from biorob_ocp.common.errors import BiorobError, ConfigError, ExitCode, InfeasibleError
+from biorob_ocp.common.names import Method, ObjectiveKind, SolverName
 
-_LAZY = {"load_task": ".task", "plan": ".planner", "simulate": ".verification", "check": ".verification",
-         "compare": ".comparison", "RobotModel": ".model", "load_robot": ".model", "robot_from_config": ".model",
-         "CubicSpring": ".springs", "TableSpring": ".springs"}
+_LAZY = {"load_task": ".task", "plan": ".pipeline.handover", "simulate": ".verification.checks",
+         "check": ".pipeline.check", "compare": ".pipeline.compare", "robustness": ".pipeline.robustness",
+         "RobotModel": ".robot", "load_robot": ".robot", "robot_from_config": ".robot",
+         "CubicSpring": ".robot.springs", "TableSpring": ".robot.springs"}
 
 
 def __getattr__(name: str):
@@ -36,5 +37,5 @@ def __getattr__(name: str):
 __all__ = [
     "BiorobError", "ConfigError", "CubicSpring", "ExitCode", "InfeasibleError", "Method", "ObjectiveKind",
     "RobotModel", "SolverName", "TableSpring", "check", "compare", "load_robot", "load_task", "plan",
-    "robot_from_config", "simulate",
+    "robot_from_config", "robustness", "simulate",
 ]

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from . import interrupts
+from biorob_ocp.common import interrupts
 
 interrupts.exit_on_ctrl_c()  # while the command loads; main() takes over
 
@@ -12,8 +12,8 @@ import sys  # noqa: E402
 from enum import Enum  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from .errors import BiorobError, ConfigError, ExitCode  # noqa: E402
-from .names import DEFAULT_METHODS, Method, options  # noqa: E402
+from biorob_ocp.common.errors import BiorobError, ConfigError, ExitCode  # noqa: E402
+from biorob_ocp.common.names import DEFAULT_METHODS, Method, options  # noqa: E402
 
 
 def _pose(text: str):
@@ -37,8 +37,8 @@ def parse_name(enum: type[Enum], value: str, option: str):
 def _cmd_model(args) -> int:
     import numpy as np
 
-    from .model import load_robot
-    from .robot_summary import format_summary
+    from biorob_ocp.robot.loading import load_robot
+    from biorob_ocp.robot.summary import format_summary
 
     robot = load_robot(args.config)
     q = np.zeros(robot.n) if args.pose is None else args.pose
@@ -51,9 +51,9 @@ def _cmd_model(args) -> int:
 
 
 def _cmd_urdf(args) -> int:
-    from .files import write_text_atomic
-    from .model import load_robot
-    from .urdf import robot_urdf
+    from biorob_ocp.common.files import write_text_atomic
+    from biorob_ocp.robot.loading import load_robot
+    from biorob_ocp.robot.urdf import robot_urdf
 
     robot = load_robot(args.config)
     if args.payload < 0:
@@ -64,8 +64,8 @@ def _cmd_urdf(args) -> int:
 
 
 def _cmd_animate(args) -> int:
-    from .animation import animate, figure_html
-    from .files import write_text_atomic
+    from biorob_ocp.common.files import write_text_atomic
+    from biorob_ocp.viewing.animation import animate, figure_html
 
     html = figure_html(animate(args.folder, args.task))
     write_text_atomic(Path(args.out), html)
@@ -74,8 +74,8 @@ def _cmd_animate(args) -> int:
 
 
 def _cmd_experiment(args) -> int:
-    from .experiment import design_experiment, write_experiment
-    from .model import load_robot
+    from biorob_ocp.identification.experiment import design_experiment, write_experiment
+    from biorob_ocp.robot.loading import load_robot
 
     robot = load_robot(args.config)
     experiment = design_experiment(robot, args.payload, args.seed)
@@ -88,9 +88,9 @@ def _cmd_experiment(args) -> int:
 def _cmd_identify(args) -> int:
     import yaml
 
-    from .files import atomic_directory, write_json, write_text_atomic
-    from .identification import fitted_config, identify, read_log, report, report_markdown
-    from .model import load_robot
+    from biorob_ocp.common.files import atomic_directory, write_json, write_text_atomic
+    from biorob_ocp.identification.fit import fitted_config, identify, read_log, report, report_markdown
+    from biorob_ocp.robot.loading import load_robot
 
     prior = load_robot(args.config)
     logs = [read_log(path, prior.n) for path in args.logs]
@@ -109,8 +109,9 @@ def _cmd_identify(args) -> int:
 
 
 def _cmd_plan(args) -> int:
-    from .planner import plan, write_plan
-    from .task import load_task
+    from biorob_ocp.pipeline.handover import plan
+    from biorob_ocp.planning.planner import write_plan
+    from biorob_ocp.task.definition import load_task
 
     method = parse_name(Method, args.method, "--method")
     task = load_task(args.config)
@@ -122,11 +123,11 @@ def _cmd_plan(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from .files import read_trajectory_csv
-    from .planner import plan
-    from .sim import write_simulation
-    from .task import load_task
-    from .verification import check_scenarios, scenario_label, simulate
+    from biorob_ocp.common.files import read_trajectory_csv
+    from biorob_ocp.pipeline.handover import plan
+    from biorob_ocp.sim import write_simulation
+    from biorob_ocp.task.definition import load_task
+    from biorob_ocp.verification.checks import check_scenarios, scenario_label, simulate
 
     method = parse_name(Method, args.method, "--method")
     task = load_task(args.config)
@@ -145,8 +146,8 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from .task import load_task
-    from .verification import check
+    from biorob_ocp.pipeline.check import check
+    from biorob_ocp.task.definition import load_task
 
     methods = _methods(args, [Method.OPTIMAL])
     task = load_task(args.config)
@@ -168,10 +169,8 @@ def _methods(args, default) -> list[Method]:
 
 
 def _cmd_compare(args) -> int:
-    from .comparison import compare
-    from .task import load_task
-
-    from .comparison import FastestSearch
+    from biorob_ocp.pipeline.compare import FastestSearch, compare
+    from biorob_ocp.task.definition import load_task
 
     methods = _methods(args, DEFAULT_METHODS)
     task = load_task(args.config)
@@ -185,8 +184,8 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_robustness(args) -> int:
-    from .robustness import robustness
-    from .task import load_task
+    from biorob_ocp.pipeline.robustness import robustness
+    from biorob_ocp.task.definition import load_task
 
     methods = _methods(args, DEFAULT_METHODS)
     task = load_task(args.config)

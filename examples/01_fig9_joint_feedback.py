@@ -7,10 +7,11 @@ plots the shoulder's tracking and the tip error. Writes out/examples/fig9_joint_
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
-
-from biorob_ocp.planner import Method, plan
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
-from biorob_ocp.task import load_task
+
+from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.planning.planner import Method
+from biorob_ocp.task.definition import load_task
 
 
 def main():

@@ -4,12 +4,12 @@ A problem lists its schedule of rest-to-rest moves and holds, its own path const
 objective (:class:`biorob_ocp.ocp.Problem`); :func:`biorob_ocp.ocp.solve_problem` does the rest.
 """
 
-from biorob_ocp.task import Task, TaskKind
+from biorob_ocp.problems.base import RestToRestProblem
+from biorob_ocp.problems.multi_model import MultiModel
+from biorob_ocp.problems.pick_place import PickPlace
+from biorob_ocp.problems.point_to_point import PointToPoint
 
-from .base import RestToRestProblem
-from .multi_model import MultiModel
-from .pick_place import PickPlace
-from .point_to_point import PointToPoint
+from biorob_ocp.task.definition import Task, TaskKind
 
 PROBLEMS: dict[TaskKind, type[RestToRestProblem]] = {TaskKind.PICK_PLACE: PickPlace,
                                                     TaskKind.POINT_TO_POINT: PointToPoint}

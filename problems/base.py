@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from biorob_ocp.ocp import OCP, Hold, Move, Objective, PathConstraint, Transcription, Values, path_constraint
-from biorob_ocp.task import SegmentKind, Task
+from biorob_ocp.task.definition import SegmentKind, Task
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,10 @@ class RestToRestProblem:
     def model_substeps(self, guess_durations: list[float]) -> int:
         """Integration steps per interval of the model plants (multi-model problems)."""
         return 1
+
+    def model_sizes(self) -> tuple[int, int]:
+        """No model plants: no rows."""
+        return 0, 0
 
     def complete(self, ocp: OCP, move: Move) -> None:
         """Add what the blocks above do not say (a multi-model problem: its model plants)."""

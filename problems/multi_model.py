@@ -2,7 +2,7 @@
 plants, the nominal one and K-1 model plants from the task's uncertainty set.
 
 Each model plant follows the reference under the controller (the simulator's control law, gains,
-integral action and disturbance observer, :func:`biorob_ocp.ocp.dynamics.closed_loop_rates`),
+integral action and disturbance observer, :func:`biorob_ocp.sim.closed_loop.closed_loop_rates`),
 integrated inside every shooting interval with its own L-stable Radau IIA steps (``model_substeps``,
 at most ``MODEL_STEP_S`` each); its gains are scheduled along ``paths`` (the planner iterates them
 to the plan's own path, as the simulator schedules them). On every plant: the motor torque, voltage and
@@ -23,27 +23,31 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from biorob_ocp.problems.base import RestToRestProblem
+from biorob_ocp.problems.model_plants import (
+    MODEL_DRIVE_Z,
+    MODEL_STAGE,
+    MODEL_STEP_S,
+    MODEL_STEP_Z,
+    closed_loop_derivatives,
+    closed_loop_jacobian,
+    closed_loop_model_step,
+)
+from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameters
+from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
+from biorob_ocp.sim.scenarios import plant_factors, sample_plants
+from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
 from scipy.linalg import expm
 
-from biorob_ocp.config import Damping, ScenarioConfig, UncertaintySet
-from biorob_ocp.drive import DriveLimits
-from biorob_ocp.errors import ConfigError, InfeasibleError
-from biorob_ocp.files import PlannedMotion
-from biorob_ocp.names import ModelSelection
+from biorob_ocp.common.config import Damping, ScenarioConfig, UncertaintySet
+from biorob_ocp.common.errors import ConfigError, InfeasibleError
+from biorob_ocp.common.files import PlannedMotion
+from biorob_ocp.common.names import ModelSelection
 from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
-from biorob_ocp.ocp.moves import phase_windows
 from biorob_ocp.ocp.constraints import StageGroup, path_groups
-from biorob_ocp.ocp.dynamics import (MODEL_DRIVE_Z, MODEL_STAGE, MODEL_STATE, MODEL_STEP_S, MODEL_STEP_Z,
-                                     closed_loop_derivatives, closed_loop_jacobian, closed_loop_model_step,
-                                     model_parameters)
-from biorob_ocp.robustness import sample_plants
-from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
-from biorob_ocp.sim.scenarios import plant_factors
-from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
-from biorob_ocp.task import Task
-
-from .base import RestToRestProblem
-
+from biorob_ocp.ocp.moves import phase_windows
+from biorob_ocp.robot.drive import DriveLimits
+from biorob_ocp.task.definition import Task
 
 FACTORS = ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_factor", "motor_constant_factor")
 REACH = 2 / np.sqrt(3)   # a sensitive model's offset along its unit direction (see plant_at): two standard
@@ -349,6 +353,11 @@ class MultiModel(RestToRestProblem):
         longest = max(guess_durations) / self.task.config.optimal.intervals_per_phase
         return int(np.ceil(longest / MODEL_STEP_S))
 
+    def model_sizes(self) -> tuple[int, int]:
+        """A model plant's state rows (the arm and its controller) and a Radau step's stage rows."""
+        n = self.task.robot.n
+        return CLOSED_LOOP_STATE * n, MODEL_STAGE * n
+
     def model_guess(self, tr: Transcription, move: Move, nominal: Values
                     ) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
         """Each model plant simulated under the controller along the nominal guess (its reference
@@ -360,7 +369,7 @@ class MultiModel(RestToRestProblem):
         out = []
         for plant in self.plants:
             params = self._params(tr, plant, gains)
-            X, A = np.zeros((MODEL_STATE * n, N * S + 1)), np.zeros((MODEL_STAGE * n, N * S))
+            X, A = np.zeros((CLOSED_LOOP_STATE * n, N * S + 1)), np.zeros((MODEL_STAGE * n, N * S))
             X[:, 0] = self._rest(move.x_start[:n], move.payload, plant)
             for r in range(N * S):
                 k = r // S
@@ -384,11 +393,11 @@ class MultiModel(RestToRestProblem):
         return self._damping.bound
 
     def _params(self, tr: Transcription, plant: ScenarioConfig, gains: np.ndarray) -> np.ndarray:
-        """The model steps' parameters (N S_m, p, :func:`~biorob_ocp.ocp.dynamics.model_parameters`)
+        """The model steps' parameters (N S_m, p, :func:`~biorob_ocp.sim.closed_loop.closed_loop_parameters`)
         with the move's ``gains`` (:meth:`_move_gains`), each step's place in its interval."""
         N, S = tr.intervals, tr.model_substeps
         payloads = np.repeat(tr.payloads(), S)
-        return model_parameters(payloads, plant.payload_factor * payloads, plant_factors(self.task.robot, plant),
+        return closed_loop_parameters(payloads, plant.payload_factor * payloads, plant_factors(self.task.robot, plant),
                                 np.repeat(gains, S, axis=0), self._observer_gain, self._bound, np.tile(np.arange(S) / S, N),
                                 1.0 / S)
 
@@ -461,9 +470,9 @@ class MultiModel(RestToRestProblem):
 
     def _linearised(self, q: np.ndarray, payload: float, plant: ScenarioConfig, rest: np.ndarray) -> np.ndarray:
         """The plant's closed loop linearised at its held ``rest`` at q (6n, 6n [1/s],
-        :func:`~biorob_ocp.ocp.dynamics.closed_loop_jacobian`)."""
+        :func:`~biorob_ocp.problems.model_plants.closed_loop_jacobian`)."""
         robot, zero = self.task.robot, np.zeros(self.task.robot.n)
-        params = model_parameters(payload, payload * plant.payload_factor, plant_factors(robot, plant),
+        params = closed_loop_parameters(payload, payload * plant.payload_factor, plant_factors(robot, plant),
                                   self._gains(q[None, :], payload), self._observer_gain, self._bound)[0]
         reference = np.concatenate([q, zero, robot.equilibrium_motor_angles(q, payload), zero])
         return np.array(closed_loop_jacobian(robot)(reference, rest, zero, robot.static_torque(q, payload), params))

@@ -19,11 +19,10 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+from biorob_ocp.problems.base import RestToRestProblem
 
 from biorob_ocp.ocp import Move, PathConstraint, Transcription, path_constraint
-from biorob_ocp.task import SegmentKind
-
-from .base import RestToRestProblem
+from biorob_ocp.task.definition import SegmentKind
 
 
 class PickPlace(RestToRestProblem):

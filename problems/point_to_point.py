@@ -4,9 +4,9 @@ table where the task has one; the drive limits and the joint range hold everywhe
 
 from __future__ import annotations
 
-from biorob_ocp.ocp import Move, PathConstraint, Transcription
+from biorob_ocp.problems.base import RestToRestProblem
 
-from .base import RestToRestProblem
+from biorob_ocp.ocp import Move, PathConstraint, Transcription
 
 
 class PointToPoint(RestToRestProblem):

@@ -1,10 +1,10 @@
 """Closed-loop elastic-joint simulation with the paper's controller (installed as ``biorob_ocp.sim``)."""
 
-from .controller import ControlReference, control_reference, gain_schedule, joint_models, lqr_gains
-from .metrics import simulation_metrics
-from .output import simulation_columns, write_simulation
-from .scenarios import PRESETS, external_torque, get_scenario, plant_factors, scenario_names
-from .simulator import Simulation, closed_loop_step, simulate
+from biorob_ocp.sim.controller import ControlReference, control_reference, gain_schedule, joint_models, lqr_gains
+from biorob_ocp.sim.metrics import simulation_metrics
+from biorob_ocp.sim.output import simulation_columns, write_simulation
+from biorob_ocp.sim.scenarios import PRESETS, external_torque, get_scenario, plant_factors, scenario_names
+from biorob_ocp.sim.simulator import Simulation, closed_loop_step, simulate
 
 __all__ = [
     "PRESETS",

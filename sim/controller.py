@@ -33,9 +33,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from biorob_ocp.config import Damping, LqrWeights
-from biorob_ocp.inverse import motor_reference_function
-from biorob_ocp.model import RobotModel
+from biorob_ocp.common.config import Damping, LqrWeights
+from biorob_ocp.robot.inverse import motor_reference_function
+from biorob_ocp.robot.model import RobotModel
 
 KINDS = 5   # gains per joint and kind of error: (integral of q, q, dq, theta, dtheta)
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from biorob_ocp.sim.simulator import Simulation
 
-from biorob_ocp.model import RobotModel
-
-from .simulator import Simulation
+from biorob_ocp.robot.model import RobotModel
 
 REST_MIN = 0.1      # [s] shortest stretch of still reference that counts as a rest
 STILL = 1e-4        # [rad/s] reference joint speed below which the reference stands still

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from biorob_ocp.sim.simulator import Simulation
 
-from biorob_ocp.files import atomic_directory, write_csv, write_json
-
-from .simulator import Simulation
+from biorob_ocp.common.files import atomic_directory, write_csv, write_json
 
 
 def simulation_columns(n: int) -> list[str]:

@@ -1,5 +1,6 @@
 """Simulation scenarios (paper Fig. 11): disturbances on the plant, model errors the controller
-does not know about."""
+does not know about, and plants drawn from a task's uncertainty set (for the robust plan and the
+robustness check alike)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,9 @@ import dataclasses
 
 import numpy as np
 
-from biorob_ocp.config import ScenarioConfig, TorquePulse, load_config
-from biorob_ocp.errors import ConfigError
-from biorob_ocp.model import RobotModel
+from biorob_ocp.common.config import ScenarioConfig, TorquePulse, UncertaintySet, load_config
+from biorob_ocp.common.errors import ConfigError
+from biorob_ocp.robot.model import RobotModel
 
 PRESETS: dict[str, ScenarioConfig] = {
     "nominal": ScenarioConfig(),
@@ -79,3 +80,23 @@ def external_torque(scenario: ScenarioConfig, t: np.ndarray, n: int) -> np.ndarr
             raise ConfigError("scenario", "pulses.joint", f"no joint {pulse.joint}", f"use joints 1..{n}")
         out[(t >= pulse.start) & (t < pulse.end), pulse.joint - 1] += pulse.torque
     return out
+
+
+def sample_plants(uncertainty: UncertaintySet, n: int, samples: int, seed: int) -> list[ScenarioConfig]:
+    """``samples`` plants drawn uniformly from the set (link masses and springs per joint), each
+    with its own encoder-noise seed; the same seed gives the same plants."""
+    rng = np.random.default_rng(seed)
+    plants = []
+    for i in range(samples):
+        def draw(name, size=None):
+            lo, hi = uncertainty.range(name)
+            return rng.uniform(lo, hi, size)
+
+        plants.append(ScenarioConfig(
+            payload_factor=float(draw("payload_factor")),
+            link_mass_factor={j + 1: float(f) for j, f in enumerate(draw("link_mass_factor", n))},
+            friction_factor=float(draw("friction_factor")),
+            stiffness_factor={j + 1: float(f) for j, f in enumerate(draw("stiffness_factor", n))},
+            motor_constant_factor=float(draw("motor_constant_factor")),
+            encoder_noise_rad=uncertainty.encoder_noise_rad, seed=int(rng.integers(2**31))))
+    return plants

@@ -13,15 +13,14 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameters, closed_loop_rest
+from biorob_ocp.sim.controller import KINDS, ControlReference, control_reference, feedback_torque, observer_compensation
+from biorob_ocp.sim.scenarios import external_torque, plant_factors
 
-from biorob_ocp.compile import compiled
-from biorob_ocp.model import RobotModel
-from biorob_ocp.files import PlannedMotion
-from biorob_ocp.symbolic import rk4
-
-from .controller import KINDS, ControlReference, control_reference, feedback_torque, observer_compensation
-from .scenarios import external_torque, plant_factors
-
+from biorob_ocp.common.compile import compiled
+from biorob_ocp.common.files import PlannedMotion
+from biorob_ocp.robot.model import RobotModel
+from biorob_ocp.robot.symbolic import rk4
 
 SETPOINTS = 15   # the controller's tracked values per joint: q, dq, theta, dtheta, feed-forward, 10 gains
 
@@ -135,13 +134,11 @@ def held_rest(robot: RobotModel, plant: RobotModel, q: np.ndarray, theta: np.nda
               ) -> np.ndarray:
     """The plant held at rest at q by the controller (reference at rest at (q, theta), the nominal
     holding torque as feed-forward, ``gains`` (n, 10), the damping's ``bound`` [Nm]): its state,
-    integral and observer estimate (6n, :func:`biorob_ocp.ocp.dynamics.closed_loop_rest`), from
+    integral and observer estimate (6n, :func:`~biorob_ocp.sim.closed_loop.closed_loop_rest`), from
     its static rest."""
-    from biorob_ocp.ocp.dynamics import MODEL_STATE, closed_loop_rest, model_parameters
-
     zero = np.zeros(robot.n)
-    params = model_parameters(planned_payload, payload, factors, gains[None], observer_gain, bound)[0]
-    guess = np.concatenate([rest_state(plant, q, payload, factors), np.zeros((MODEL_STATE - 4) * robot.n)])
+    params = closed_loop_parameters(planned_payload, payload, factors, gains[None], observer_gain, bound)[0]
+    guess = np.concatenate([rest_state(plant, q, payload, factors), np.zeros((CLOSED_LOOP_STATE - 4) * robot.n)])
     held = closed_loop_rest(robot, None if plant is robot else plant)(
         np.concatenate([q, zero, theta, zero]), robot.static_torque(q, planned_payload), params, guess)
     return held.full().ravel()

@@ -60,7 +60,7 @@ def robot():
 
 @pytest.fixture(scope="session")
 def task():
-    from biorob_ocp.task import load_task
+    from biorob_ocp.task.definition import load_task
 
     return load_task(TASK)
 
@@ -81,7 +81,7 @@ def random_state(robot, rng, spread=1.0):
 
 def rk4(f, x, dt, steps):
     """Fixed-step RK4 of ``xdot = f(x)``; returns the trajectory, shape (steps + 1, len(x))."""
-    from biorob_ocp.symbolic import rk4 as rk4_step
+    from biorob_ocp.robot.symbolic import rk4 as rk4_step
 
     out = [x]
     for _ in range(steps):

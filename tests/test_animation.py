@@ -8,9 +8,9 @@ import shutil
 
 import numpy as np
 import pytest
-
-from biorob_ocp.animation import UrdfArm
 from conftest import ROOT, one_error_line, run_cli
+
+from biorob_ocp.viewing.animation import UrdfArm
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # .ci/run installs Chromium and sets this: there the browser test must run, never skip
@@ -89,7 +89,7 @@ def test_animation_plays_in_headless_chromium(compared, tmp_path):
 def test_animate_reads_what_simulate_and_plan_wrote(tmp_path):
     """A simulate folder gives the plan (its reference) with the closed loop as a ghost; a plan
     folder the plan alone; a simulate folder names no task, so --task is asked for."""
-    from biorob_ocp.animation import animate
+    from biorob_ocp.viewing.animation import animate
 
     planar = ROOT / "configs" / "planar_pick_place.yaml"
     assert run_cli("simulate", planar, "--method", "ruckig", "--out", tmp_path / "sim").returncode == 0

@@ -5,8 +5,8 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-
-from conftest import run_cli as _run_cli, ROOT, TASK
+from conftest import ROOT, TASK
+from conftest import run_cli as _run_cli
 
 
 def run_quiet(*args):

@@ -2,9 +2,7 @@
 
 
 import pytest
-
 from conftest import ROBOT_CONFIG, run_cli
-
 
 
 def test_model_summary_prints_every_joint():

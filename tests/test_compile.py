@@ -7,8 +7,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from biorob_ocp import compile as cache
-from biorob_ocp.progress import announcing
+from biorob_ocp.common import compile as cache
+from biorob_ocp.common.progress import announcing
 
 
 def test_a_function_compiles_once_says_so_and_evaluates_as_casadi(tmp_path, monkeypatch):
@@ -100,7 +100,7 @@ def test_a_dask_workers_background_builds_start_when_the_client_closes(tmp_path,
 
     import cloudpickle
 
-    from biorob_ocp.cluster import Cluster
+    from biorob_ocp.common.cluster import Cluster
 
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))    # the workers inherit it
     if cache.compiler() is None:

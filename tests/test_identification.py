@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 import yaml
+from biorob_ocp.sim.scenarios import perturbed_robot
+from conftest import ROBOT_CONFIG, one_error_line, run_cli
 
 from biorob_ocp import load_robot
-from biorob_ocp.identification import _first_moments, _scales, identifiable_basis
-from biorob_ocp.sim.scenarios import perturbed_robot
-from biorob_ocp.config import ScenarioConfig
-from conftest import ROBOT_CONFIG, one_error_line, run_cli
+from biorob_ocp.common.config import ScenarioConfig
+from biorob_ocp.identification.fit import _first_moments, _scales, identifiable_basis
 
 PLANT = {"link_mass_factor": {1: 1.1, 2: 0.87, 3: 1.15, 4: 0.88},
          "stiffness_factor": {1: 0.9, 2: 1.12, 3: 0.86, 4: 1.15}, "payload_factor": 1.3}
@@ -127,9 +127,9 @@ def test_a_plan_with_the_fitted_robot_verifies_where_the_priors_fails(identified
     point on the perturbed arm; planned (and controlled) with the fitted robot and its payload, it
     verifies there. The plant is the truth in both runs, apart from either model."""
     from biorob_ocp import Method, plan
-    from biorob_ocp.planner import plan_summary
-    from biorob_ocp.task import task_from_config
-    from biorob_ocp.verification import verify_on_plant
+    from biorob_ocp.planning.planner import plan_summary
+    from biorob_ocp.task.definition import task_from_config
+    from biorob_ocp.verification.checks import verify_on_plant
 
     root, data = identified
     plant = {k: v for k, v in PLANT.items() if k != "payload_factor"}
@@ -152,7 +152,7 @@ def test_a_plan_with_the_fitted_robot_verifies_where_the_priors_fails(identified
 def test_the_payload_held_by_exact_static_spring_torques_is_recovered(robot):
     """Spring torques that hold 0.37 kg still at 2 500 poses (Pinocchio's gravity; more poses than
     one compiled call takes): the estimate is 0.37 kg to round-off."""
-    from biorob_ocp.identification import payload_from_statics
+    from biorob_ocp.identification.fit import payload_from_statics
 
     q = np.random.default_rng(3).uniform(robot.q_lower, robot.q_upper, (2500, robot.n))
     tau_e = robot.spring_torque_from_link_torque(np.array([robot.gravity(qk, 0.37) for qk in q]))

@@ -6,9 +6,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
+from conftest import ROBOT_CONFIG, random_state, rk4
 
 from biorob_ocp import CubicSpring, TableSpring, load_robot
-from conftest import ROBOT_CONFIG, random_state, rk4
 
 RAW = yaml.safe_load(ROBOT_CONFIG.read_text())
 

@@ -12,15 +12,15 @@ import casadi as ca
 import numpy as np
 import pytest
 import yaml
+from biorob_ocp.problems import problem_for
+from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
+from conftest import ROOT, TASK, plan_optimal_variant, run_cli
 
 from biorob_ocp import ocp
 from biorob_ocp.ocp.solvers.full_space import derivative_functions, nominal_dynamics
-from biorob_ocp.planner import Method, plan, reference_peaks
-from biorob_ocp.problems import problem_for
-from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
-from biorob_ocp.task import SegmentKind, load_task
-from conftest import ROOT, TASK, plan_optimal_variant, run_cli
-
+from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.planning.planner import Method, reference_peaks
+from biorob_ocp.task.definition import SegmentKind, load_task
 
 
 @pytest.fixture(scope="module")
@@ -214,7 +214,7 @@ def test_moves_solved_side_by_side_on_a_dask_cluster_equal_the_serial_solve(task
     serial solve's plan exactly, and the solves did run there."""
     from dask.distributed import get_task_stream
 
-    from biorob_ocp.cluster import Cluster
+    from biorob_ocp.common.cluster import Cluster
     from biorob_ocp.ocp.moves import solve_problem
 
     problem = problem_for(task)
@@ -347,7 +347,7 @@ def test_a_local_clusters_workers_keep_freed_memory_from_their_start():
     blocks because it started with the settings (``KEEP_FREED_MEMORY_ENVIRONMENT``)."""
     import cloudpickle
 
-    from biorob_ocp.cluster import Cluster
+    from biorob_ocp.common.cluster import Cluster
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])   # the workers cannot import this file
     try:

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 import yaml
+from biorob_ocp.problems import PointToPoint, problem_for
+from conftest import ROOT, run_cli, run_cli_on_variant
 
 from biorob_ocp import Method, load_task, plan
 from biorob_ocp.ocp import Move, build_ocp
-from biorob_ocp.problems import PointToPoint, problem_for
-from conftest import ROOT, run_cli, run_cli_on_variant
 
 P2P = ROOT / "configs" / "point_to_point.yaml"
 

@@ -10,10 +10,10 @@ import time
 from pathlib import Path
 
 import pytest
-
-from biorob_ocp import interrupts
-from biorob_ocp.files import atomic_directory
 from conftest import ROOT, TASK, run_cli
+
+from biorob_ocp.common import interrupts
+from biorob_ocp.common.files import atomic_directory
 
 COMMAND = Path(sys.executable).parent / "biorob-ocp"
 MEASURED = {"plan_time_s", "solve_time_s", "build_time_s"}

@@ -4,11 +4,12 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from biorob_ocp.planner import Method, plan
-from biorob_ocp.path_timing import joint_limits
-from biorob_ocp.task import SegmentKind, load_task
 from conftest import ROOT, run_cli
+
+from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.planning.planner import Method
+from biorob_ocp.task.definition import SegmentKind, load_task
+from biorob_ocp.timing.path_timing import joint_limits
 
 TASKS = ["pick_place.yaml", "long_transfer.yaml", "heavy_payload.yaml"]
 

@@ -8,19 +8,20 @@ import casadi as ca
 import numpy as np
 import pytest
 import yaml
+from biorob_ocp.problems import MultiModel, problem_for
+from biorob_ocp.problems.model_plants import closed_loop_jacobian, closed_loop_model_step
+from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
+from biorob_ocp.sim.scenarios import sample_plants
+from biorob_ocp.sim.simulator import simulate, tracking
+from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
 
 from biorob_ocp import ocp
-from biorob_ocp.config import ScenarioConfig
-from biorob_ocp.ocp.dynamics import closed_loop_jacobian, closed_loop_model_step
-from biorob_ocp.planner import GAIN_ROUNDS, Method, plan, plan_summary
-from biorob_ocp.problems import MultiModel, problem_for
-from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
-from biorob_ocp.progress import announcing
-from biorob_ocp.robustness import sample_plants
-from biorob_ocp.task import load_task
-from biorob_ocp.sim.simulator import simulate, tracking
-from biorob_ocp.verification import judged_window, rest_windows, verify_on_plant
-from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
+from biorob_ocp.common.config import ScenarioConfig
+from biorob_ocp.common.progress import announcing
+from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.planning.planner import GAIN_ROUNDS, Method, plan_summary
+from biorob_ocp.task.definition import load_task
+from biorob_ocp.verification.checks import judged_window, rest_windows, verify_on_plant
 
 P2P = ROOT / "configs" / "point_to_point.yaml"
 HEAVY_SOFT = ScenarioConfig(payload_factor=1.2, link_mass_factor={1: 1.1, 2: 0.9, 3: 1.1, 4: 1.0},
@@ -408,7 +409,7 @@ def test_the_moves_of_a_multi_model_problem_build_and_solve_alike_on_dask_worker
     """The default task's three moves with model plants, their gains and drive back-off along the
     nominal optimum, three IPOPT iterations each: built again and solved on a local cluster's
     workers, they stop where the serial solve stops."""
-    from biorob_ocp.cluster import Cluster
+    from biorob_ocp.common.cluster import Cluster
     from biorob_ocp.ocp.moves import OptimalControlFailure, solve_problem
 
     task = load_task(TASK).variant(optimal={"robust": {"models": 3, "selection": "random"}})
@@ -454,7 +455,7 @@ def test_the_default_controller_removes_a_gravity_model_error_within_the_dwell()
     disturbance observer) lands the filtered-cubic plan within the waypoint tolerance at the grasp
     and the release (judged at the end of the first quarter of each dwell); the paper's controller
     (proportional only) leaves a static error far outside it."""
-    from biorob_ocp.config import ScenarioConfig as Plant
+    from biorob_ocp.common.config import ScenarioConfig as Plant
 
     heavy = Plant(payload_factor=1.2, link_mass_factor={j: 1.1 for j in range(1, 5)})
     task = load_task(ROOT / "configs" / "pick_place.yaml")

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from biorob_ocp.sim.scenarios import sample_plants
+from conftest import ROOT, TASK, run_cli, run_cli_on_variant
 
 from biorob_ocp import Method, plan, simulate
-from biorob_ocp.config import UncertaintySet
-from biorob_ocp.robustness import sample_plants
-from conftest import ROOT, TASK, run_cli, run_cli_on_variant
+from biorob_ocp.common.config import UncertaintySet
 
 DASK = Path(sys.executable).with_name("dask")
 
@@ -126,8 +126,8 @@ def test_monte_carlo_on_a_dask_cluster_equals_the_serial_run(tmp_path, dask_sche
 def test_one_cluster_runs_the_same_plan_again_with_the_serial_results(task, dask_scheduler):
     """Two runs of the same task on one cluster (as ``compare --fastest`` may ask): each equals the
     serial run (the second one used to fail: "lost dependencies")."""
-    from biorob_ocp.planner import plan_summary
-    from biorob_ocp.robustness import SamplePool
+    from biorob_ocp.planning.planner import plan_summary
+    from biorob_ocp.verification.monte_carlo import SamplePool
 
     planned = plan(task, Method.RUCKIG)
     plans = {Method.RUCKIG: (planned.motion, plan_summary(task, planned))}
@@ -166,7 +166,7 @@ def test_an_unreachable_scheduler_is_exit_2_naming_it(tmp_path):
 
 
 def test_bisection_finds_the_fastest_accepted_speed(task):
-    from biorob_ocp.comparison import KNOBS, fastest
+    from biorob_ocp.pipeline.compare import KNOBS, fastest
 
     tried = []
 
@@ -184,7 +184,7 @@ def test_bisection_finds_the_fastest_accepted_speed(task):
 
 
 def test_compare_fastest_reports_honest_times(tmp_path, task):
-    from biorob_ocp.comparison import FastestSearch, compare
+    from biorob_ocp.pipeline.compare import FastestSearch, compare
 
     result = compare(task, tmp_path / "out", methods=[Method.RUCKIG],
                      fastest=FastestSearch(samples=4, seed=1, scheduler="serial"))
@@ -199,7 +199,7 @@ def test_compare_fastest_reports_honest_times(tmp_path, task):
 def test_a_plan_already_in_the_folder_is_reused_and_one_of_another_config_is_not(task, tmp_path):
     """``--out``: a second run (other samples, another seed) takes the plan from the folder, as
     long as the same config made it (its ``config_hash``)."""
-    from biorob_ocp.robustness import robustness
+    from biorob_ocp.pipeline.robustness import robustness
 
     out = tmp_path / "out"
     robustness(task, out, [Method.RUCKIG], samples=2, scheduler="serial")

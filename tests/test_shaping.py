@@ -6,7 +6,7 @@ import pytest
 from scipy.signal import lsim
 
 from biorob_ocp import Method, plan, simulate
-from biorob_ocp.shaping import BAND, BOUND, Mode, first_mode, residual_vibration, zvd
+from biorob_ocp.timing.shaping import BAND, BOUND, Mode, first_mode, residual_vibration, zvd
 
 
 def oscillator_residual(shaper, mode, dt=1e-4):

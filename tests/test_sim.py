@@ -5,15 +5,16 @@ import json
 
 import numpy as np
 import pytest
-
-from biorob_ocp.config import SimulationSettings
-from biorob_ocp.planner import Method, plan
-from biorob_ocp.files import PlannedMotion, trajectory_columns, write_csv
 from biorob_ocp.sim import closed_loop_step, get_scenario, simulate, simulation_metrics
-from biorob_ocp.compile import ROWS_PER_CALL
 from biorob_ocp.sim.controller import lqr_gains
 from biorob_ocp.sim.simulator import rollout
 from conftest import TASK, random_state, run_cli
+
+from biorob_ocp.common.compile import ROWS_PER_CALL
+from biorob_ocp.common.config import SimulationSettings
+from biorob_ocp.common.files import PlannedMotion, trajectory_columns, write_csv
+from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.planning.planner import Method
 
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
 SETPOINT_COLUMNS, RUN_COLUMNS = 61, 25   # the step's inputs r and p; p ends with the 10 plant factors and
@@ -121,10 +122,11 @@ def test_the_bounded_damping_survives_a_push_the_damped_gains_alone_do_not(robot
 def test_the_damping_lands_the_minimum_time_plan_on_a_heavier_payload(task):
     """The nominal min-time plan with the payload 20 % heavier than planned: the damped controller
     releases within the waypoint tolerance, the base gains alone miss it."""
-    from biorob_ocp.config import ScenarioConfig
-    from biorob_ocp.planner import plan_summary
-    from biorob_ocp.robustness import evaluate
     from biorob_ocp.sim.simulator import tracking
+
+    from biorob_ocp.common.config import ScenarioConfig
+    from biorob_ocp.planning.planner import plan_summary
+    from biorob_ocp.verification.monte_carlo import evaluate
 
     optimal = plan(task, Method.OPTIMAL, verified=False)
     tolerance = task.config.verification.waypoint_tolerance_mm
@@ -279,7 +281,7 @@ def test_the_divergence_check_finds_the_first_bad_step(robot):
 def test_plant_ode_equals_the_aba_of_a_perturbed_robot(robot, rng):
     """Oracle: the simulator's parametrised plant (one compiled step for every sampled plant)
     against Pinocchio's ABA on a robot whose masses, springs and frictions were changed."""
-    from biorob_ocp.springs import CubicSpring
+    from biorob_ocp.robot.springs import CubicSpring
 
     mass, stiffness, friction = rng.uniform(0.7, 1.3, 4), rng.uniform(0.8, 1.2, 4), rng.uniform(0.5, 2.0)
     springs = tuple(CubicSpring(s.k1 * f, s.k3 * f) for s, f in zip(robot.springs, stiffness))

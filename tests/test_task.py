@@ -4,14 +4,13 @@ import json
 
 import numpy as np
 import pytest
-
-from biorob_ocp.inverse import motor_reference
-from biorob_ocp.kinematics import DifferentialIK, solve_ik
-from biorob_ocp.task import SegmentKind
-from biorob_ocp.filtered_cubic import filtered_cubic, knots_from_speed_rule, piecewise_cubic
-from biorob_ocp.trajectory import filter_derivatives
 from conftest import TASK, run_cli, run_cli_on_variant
 
+from biorob_ocp.robot.inverse import motor_reference
+from biorob_ocp.task.definition import SegmentKind
+from biorob_ocp.task.kinematics import DifferentialIK, solve_ik
+from biorob_ocp.timing.filtered_cubic import filtered_cubic, knots_from_speed_rule, piecewise_cubic
+from biorob_ocp.timing.filters import filter_derivatives
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
+from conftest import ROBOT_CONFIG, ROOT, one_error_line, random_state, run_cli
 
 from biorob_ocp import load_robot
-from biorob_ocp.urdf import NAMESPACE, robot_urdf
-from conftest import ROBOT_CONFIG, ROOT, one_error_line, random_state, run_cli
+from biorob_ocp.robot.urdf import NAMESPACE, robot_urdf
 
 PLANAR = ROOT / "configs" / "robots" / "planar_sea3.yaml"
 PLANAR_URDF = PLANAR.with_suffix(".urdf")

@@ -11,14 +11,23 @@
   re-integration guard, and :func:`solve_problem` for a problem of ``problems/``.
 """
 
-from .constraints import Bounds, PathConstraint, TorqueAt, drive_constraints, path_constraint
-from .dynamics import lifted_rk4_stage, rk4_integrator, stage_derivatives
-from .moves import (Hold, Move, OptimalControlFailure, OptimalPlan, Problem, build_ocp, guess_from_trajectory,
-                    reintegration_error, solve_problem)
-from .objectives import Objective
-from .problem import OCP, Solution, SolveStatus
-from .solvers import SOLVERS, SolverOptions, solve
-from .transcription import Phase, Transcription, Values
+from biorob_ocp.ocp.constraints import Bounds, PathConstraint, TorqueAt, drive_constraints, path_constraint
+from biorob_ocp.ocp.dynamics import lifted_rk4_stage, rk4_integrator, stage_derivatives
+from biorob_ocp.ocp.moves import (
+    Hold,
+    Move,
+    OptimalControlFailure,
+    OptimalPlan,
+    Problem,
+    build_ocp,
+    guess_from_trajectory,
+    reintegration_error,
+    solve_problem,
+)
+from biorob_ocp.ocp.objectives import Objective
+from biorob_ocp.ocp.problem import OCP, Solution, SolveStatus
+from biorob_ocp.ocp.solvers import SOLVERS, SolverOptions, solve
+from biorob_ocp.ocp.transcription import Phase, Transcription, Values
 
 __all__ = [
     "OCP", "SOLVERS", "Bounds", "Hold", "Move", "Objective", "OptimalControlFailure", "OptimalPlan", "PathConstraint",

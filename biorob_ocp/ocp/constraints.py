@@ -21,9 +21,9 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from ..drive import DriveLimits
-from .dynamics import MODEL_STAGE, MODEL_STATE, StageDerivatives, derivatives_of_all
-from .transcription import Transcription, Values
+from biorob_ocp.ocp.dynamics import StageDerivatives, derivatives_of_all
+from biorob_ocp.ocp.transcription import Transcription, Values
+from biorob_ocp.robot.drive import DriveLimits
 
 
 class TorqueAt(Enum):
@@ -165,10 +165,10 @@ class Bounds:
         a = np.full((tr.accelerations_per_interval, N), np.inf)
         # model plants: joint range and motor rate; their rests are the problem's to fix
         steps = N * tr.model_substeps
-        controller = np.full((MODEL_STATE - 4) * n, np.inf)   # its integral and observer: free
+        controller = np.full(max(tr.model_state_size - 4 * n, 0), np.inf)   # its controller's states: free
         m_lo, m_hi = (np.tile(np.concatenate([b[:, 1], sign * controller])[:, None], (1, steps + 1))
                       for b, sign in ((x_lo, -1), (x_hi, 1)))
-        m_a = np.full((MODEL_STAGE * n, steps), np.inf)
+        m_a = np.full((tr.model_stage_size, steps), np.inf)
         return Bounds(Values(np.array([p.duration_bounds[0] for p in tr.phases]), x_lo, -u, -a,
                              tuple((m_lo.copy(), -m_a) for _ in range(tr.models))),
                       Values(np.array([p.duration_bounds[1] for p in tr.phases]), x_hi, u, a,

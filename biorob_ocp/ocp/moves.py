@@ -17,20 +17,20 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from ..cluster import Cluster
-from ..compile import compiled_in_background
-from ..errors import InfeasibleError
-from ..inverse import MotorReference, motor_reference
-from ..model import RobotModel
-from ..names import ObjectiveKind
-from ..task import Segment, Task
-from ..trajectory import JointTrajectory, Visit, payload_schedule, sample_count
-from .constraints import Bounds, PathConstraint, drive_constraints
-from .dynamics import rk4_integrator
-from .objectives import Objective
-from .problem import OCP, Solution, SolveStatus
-from .solvers import SOLVERS, SolverOptions, solve
-from .transcription import Phase, Transcription, Values
+from biorob_ocp.common.cluster import Cluster
+from biorob_ocp.common.compile import compiled_in_background
+from biorob_ocp.common.errors import ConfigError, InfeasibleError
+from biorob_ocp.common.names import ObjectiveKind, options
+from biorob_ocp.ocp.constraints import Bounds, PathConstraint, drive_constraints
+from biorob_ocp.ocp.dynamics import rk4_integrator
+from biorob_ocp.ocp.objectives import Objective
+from biorob_ocp.ocp.problem import OCP, Solution, SolveStatus
+from biorob_ocp.ocp.solvers import SOLVERS, SolverOptions, solve
+from biorob_ocp.ocp.transcription import Phase, Transcription, Values
+from biorob_ocp.robot.inverse import MotorReference, motor_reference
+from biorob_ocp.robot.model import RobotModel
+from biorob_ocp.robot.trajectory import JointTrajectory, Visit, payload_schedule, sample_count
+from biorob_ocp.task.definition import Segment, Task
 
 STAGE_FRACTIONS = np.array([0.0, 0.5, 0.5, 1.0])  # RK4 stage times within a substep
 
@@ -56,7 +56,8 @@ class Hold:
 class Problem(Protocol):
     """What a problem provides (``problems/``): its task, the schedule of moves and holds, the
     task's own path constraints on a move's transcription, and each move's objective; a
-    multi-model problem also its number of model plants, their steps per interval, their constraints
+    multi-model problem also its number of model plants, their steps per interval, the rows of a
+    plant's state and of a step's stage variables (``model_sizes``), their constraints
     (``complete``) and their initial guess."""
 
     task: Task
@@ -69,6 +70,8 @@ class Problem(Protocol):
     def objective(self, move: Move) -> Objective: ...
 
     def model_substeps(self, guess_durations: list[float]) -> int: ...
+
+    def model_sizes(self) -> tuple[int, int]: ...
 
     def complete(self, ocp: OCP, move: Move) -> None: ...
 
@@ -102,7 +105,7 @@ class OptimalControlFailure(InfeasibleError):
 
 # ----------------------------------------------------------------------------- building
 def transcription(task: Task, move: Move, guess_durations: list[float], models: int = 0,
-                  model_substeps: int = 1) -> Transcription:
+                  model_substeps: int = 1, model_sizes: tuple[int, int] = (0, 0)) -> Transcription:
     """The move's transcription; phase durations free around the guess [s] (fixed for min-effort)."""
     cfg = task.config.optimal
     fixed = cfg.objective is ObjectiveKind.MIN_EFFORT
@@ -111,12 +114,13 @@ def transcription(task: Task, move: Move, guess_durations: list[float], models: 
         length = guess * cfg.effort_duration_factor
         bounds = (length, length) if fixed else (0.05, 10.0 * guess + 1.0)
         phases.append(Phase(seg.name, cfg.intervals_per_phase, move.payload, bounds))
-    return Transcription(task.robot, tuple(phases), cfg.substeps, models, model_substeps)
+    return Transcription(task.robot, tuple(phases), cfg.substeps, models, model_substeps, *model_sizes)
 
 
 def move_transcription(problem: Problem, move: Move, guess_durations: list[float]) -> Transcription:
     """The transcription of one move of ``problem`` (its model plants included)."""
-    return transcription(problem.task, move, guess_durations, problem.models, problem.model_substeps(guess_durations))
+    return transcription(problem.task, move, guess_durations, problem.models, problem.model_substeps(guess_durations),
+                         problem.model_sizes())
 
 
 def build_ocp(problem: Problem, move: Move, guess_durations: list[float]) -> OCP:
@@ -428,8 +432,6 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
 def check_solver(task: Task, robust: bool = False) -> None:
     """The task's solver must solve the task's objective (and, for a multi-model problem, take
     its coupled constraints): a config error otherwise."""
-    from ..errors import ConfigError
-    from ..names import options
 
     cfg = task.config.optimal
     entry = SOLVERS[cfg.solver]

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..config import OptimalSettings
-from ..names import ObjectiveKind
-from .transcription import Transcription
+from biorob_ocp.common.config import OptimalSettings
+from biorob_ocp.common.names import ObjectiveKind
+from biorob_ocp.ocp.transcription import Transcription
 
 
 @dataclass(frozen=True)

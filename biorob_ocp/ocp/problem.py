@@ -14,9 +14,9 @@ from enum import Enum
 import casadi as ca
 import numpy as np
 
-from .constraints import Bounds, PathConstraint, StageGroup
-from .objectives import Objective
-from .transcription import Phase, Transcription, Values
+from biorob_ocp.ocp.constraints import Bounds, PathConstraint, StageGroup
+from biorob_ocp.ocp.objectives import Objective
+from biorob_ocp.ocp.transcription import Phase, Transcription, Values
 
 
 @dataclass

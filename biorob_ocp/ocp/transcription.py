@@ -3,10 +3,10 @@ decision vector that every solver, guess and warm start uses.
 
 ``X`` (4n, N+1) node states, ``U`` (n, N) torques held over each interval, ``A`` link
 accelerations at the RK stages (4 n substeps, N), ``T`` the phase durations (P,); a multi-model
-problem adds each model plant's states ``XM[k]`` (6n, N S_m + 1: the plant and its controller's
-integral and observer, :data:`~.dynamics.MODEL_STATE`) at ``model_substeps`` S_m steps
-per interval and its steps' stage variables ``AM[k]`` (``MODEL_STAGE`` n, N S_m: the state at the
-first Radau stage, the link accelerations at both). The decision
+problem adds each model plant's states ``XM[k]`` (``model_state_size``, N S_m + 1; the first 4n
+rows are the arm's state, the rest its controller's) at ``model_substeps`` S_m steps per interval
+and its steps' stage variables ``AM[k]`` (``model_stage_size``, N S_m); the problem says what
+they mean (``problems/model_plants.py``). The decision
 vector is ``w = (T, vec X, vec U, vec A, vec XM[0], vec AM[0], ...)`` (column-major):
 :meth:`Transcription.pack` and
 :meth:`Transcription.unpack` are the only places that know it.
@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..model import RobotModel
-from .dynamics import MODEL_STAGE, MODEL_STATE, lifted_rk4_stage
+from biorob_ocp.ocp.dynamics import lifted_rk4_stage
+from biorob_ocp.robot.model import RobotModel
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,8 @@ class Transcription:
     substeps: int
     models: int = 0
     model_substeps: int = 1
+    model_state_size: int = 0   # rows of a model plant's state (the arm's 4n first)
+    model_stage_size: int = 0   # rows of a model plant step's stage variables
     X: ca.MX = field(init=False)
     U: ca.MX = field(init=False)
     A: ca.MX = field(init=False)
@@ -68,8 +70,8 @@ class Transcription:
         self.A = ca.MX.sym("A", self.accelerations_per_interval, N)
         self.T = ca.MX.sym("T", len(self.phases))
         M = N * self.model_substeps
-        self.XM = tuple(ca.MX.sym(f"XM{k}", MODEL_STATE * n, M + 1) for k in range(self.models))
-        self.AM = tuple(ca.MX.sym(f"AM{k}", MODEL_STAGE * n, M) for k in range(self.models))
+        self.XM = tuple(ca.MX.sym(f"XM{k}", self.model_state_size, M + 1) for k in range(self.models))
+        self.AM = tuple(ca.MX.sym(f"AM{k}", self.model_stage_size, M) for k in range(self.models))
 
     @property
     def intervals(self) -> int:
@@ -115,10 +117,10 @@ class Transcription:
     def unpack(self, w: np.ndarray) -> Values:
         n, N, P, na = self.robot.n, self.intervals, len(self.phases), self.accelerations_per_interval
         M = N * self.model_substeps
-        m = MODEL_STATE * n
-        cut = np.cumsum([P, 4 * n * (N + 1), n * N, na * N] + [m * (M + 1), MODEL_STAGE * n * M] * self.models)
+        m, stage = self.model_state_size, self.model_stage_size
+        cut = np.cumsum([P, 4 * n * (N + 1), n * N, na * N] + [m * (M + 1), stage * M] * self.models)
         models = tuple((w[cut[3 + 2 * k]:cut[4 + 2 * k]].reshape(m, M + 1, order="F"),
-                        w[cut[4 + 2 * k]:cut[5 + 2 * k]].reshape(MODEL_STAGE * n, M, order="F")) for k in range(self.models))
+                        w[cut[4 + 2 * k]:cut[5 + 2 * k]].reshape(stage, M, order="F")) for k in range(self.models))
         return Values(w[:P], w[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
                       w[cut[1]:cut[2]].reshape(n, N, order="F"), w[cut[2]:cut[3]].reshape(na, N, order="F"), models)
 

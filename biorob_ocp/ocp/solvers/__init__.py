@@ -16,14 +16,14 @@ from typing import Callable
 
 import numpy as np
 
-from ... import interrupts
-from ...names import ObjectiveKind, SolverName
-from ...native import captured_stderr, keep_freed_memory
-from ..problem import OCP, Solution, SolveStatus
-from .fatrop import solve_fatrop
-from .ipopt import solve_ipopt
-from .options import SolverOptions
-from .sqp import solve_sqp
+from biorob_ocp.common import interrupts
+from biorob_ocp.common.names import ObjectiveKind, SolverName
+from biorob_ocp.common.native import captured_stderr, keep_freed_memory
+from biorob_ocp.ocp.problem import OCP, Solution, SolveStatus
+from biorob_ocp.ocp.solvers.fatrop import solve_fatrop
+from biorob_ocp.ocp.solvers.ipopt import solve_ipopt
+from biorob_ocp.ocp.solvers.options import SolverOptions
+from biorob_ocp.ocp.solvers.sqp import solve_sqp
 
 
 @dataclass(frozen=True)

@@ -17,11 +17,11 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..constraints import TorqueAt
-from ..dynamics import compiled_stage
-from ..problem import OCP, Solution, SolveStatus
-from ..transcription import Values
-from .options import SolverOptions
+from biorob_ocp.ocp.constraints import TorqueAt
+from biorob_ocp.ocp.dynamics import compiled_stage
+from biorob_ocp.ocp.problem import OCP, Solution, SolveStatus
+from biorob_ocp.ocp.solvers.options import SolverOptions
+from biorob_ocp.ocp.transcription import Values
 
 
 def _bounded(opti: ca.Opti, expression, lower: np.ndarray, upper: np.ndarray) -> None:

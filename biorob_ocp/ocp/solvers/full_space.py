@@ -18,10 +18,10 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from ..constraints import StageGroup, path_groups
-from ..dynamics import stage_derivatives
-from ..problem import OCP, Solution, SolveStatus
-from ..transcription import Transcription
+from biorob_ocp.ocp.constraints import StageGroup, path_groups
+from biorob_ocp.ocp.dynamics import stage_derivatives
+from biorob_ocp.ocp.problem import OCP, Solution, SolveStatus
+from biorob_ocp.ocp.transcription import Transcription
 
 DYNAMICS = "dynamics (continuity and link residual)"
 KEPT_STRUCTURES = 8     # NLPs kept for re-use in a process (the default task has 3 moves)

@@ -7,9 +7,9 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..problem import OCP, Solution, SolveStatus
-from .full_space import FullSpaceNLP, NLPFunctions
-from .options import SolverOptions
+from biorob_ocp.ocp.problem import OCP, Solution, SolveStatus
+from biorob_ocp.ocp.solvers.full_space import FullSpaceNLP, NLPFunctions
+from biorob_ocp.ocp.solvers.options import SolverOptions
 
 
 def status_of(stats: dict) -> SolveStatus:

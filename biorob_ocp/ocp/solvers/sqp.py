@@ -9,10 +9,10 @@ import casadi as ca
 import numpy as np
 from scipy import sparse
 
-from ..problem import OCP, Solution, SolveStatus
-from . import sqp_algorithm
-from .full_space import FullSpaceNLP
-from .options import SolverOptions
+from biorob_ocp.ocp.problem import OCP, Solution, SolveStatus
+from biorob_ocp.ocp.solvers import sqp_algorithm
+from biorob_ocp.ocp.solvers.full_space import FullSpaceNLP
+from biorob_ocp.ocp.solvers.options import SolverOptions
 
 STATUS = {"solved": SolveStatus.OPTIMAL, "max_iterations": SolveStatus.MAX_ITERATIONS,
           "infeasible": SolveStatus.INFEASIBLE}

@@ -28,7 +28,7 @@ import numpy as np
 import osqp
 from scipy import sparse
 
-from ...native import captured_stderr
+from biorob_ocp.common.native import captured_stderr
 
 log = logging.getLogger(__name__)
 _SOLVED = ("solved", "solved inaccurate")

@@ -1,0 +1,57 @@
+"""Where independent jobs run: a Dask cluster (an embedded ``LocalCluster`` by default, or the
+scheduler at an address), or this process."""
+
+from __future__ import annotations
+
+import os
+
+from biorob_ocp.common.compile import build_pending
+from biorob_ocp.common.errors import ConfigError
+from biorob_ocp.common.native import KEEP_FREED_MEMORY_ENVIRONMENT
+
+SERIAL = "serial"
+
+
+class Cluster:
+    """A Dask client for as long as the ``with`` block: ``scheduler`` ``None`` (an embedded
+    ``LocalCluster``, one single-threaded worker process per core), a Dask scheduler address, or
+    ``"serial"`` (no client: this process). ``source``: the (file, field) that gave the address,
+    named in the error when nothing answers there."""
+
+    def __init__(self, scheduler: str | None = None, source: tuple[str, str] = ("--scheduler", "scheduler")):
+        self.scheduler, self.source = scheduler, source
+        self.client = self.cluster = None
+
+    def __enter__(self) -> Cluster:
+        if self.scheduler == SERIAL:
+            return self
+        import dask
+        from dask.distributed import Client, LocalCluster
+
+        if self.scheduler is None:
+            # the workers keep the memory their solvers free (native.keep_freed_memory), from their start
+            environment = dask.config.get("distributed.nanny.pre-spawn-environ") | KEEP_FREED_MEMORY_ENVIRONMENT
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": environment}):
+                self.cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                            dashboard_address=":0", silence_logs=50)
+            self.client = Client(self.cluster)
+            return self
+        try:
+            self.client = Client(self.scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(*self.source, f"no Dask scheduler answers at {self.scheduler} "
+                              f"({type(exc).__name__})", "start one (dask scheduler; dask worker ADDRESS) or leave "
+                              "it out for a local cluster") from None
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        if self.client is not None:
+            if exc_type is None:   # the workers' optimized libraries, before they close (compile.build_pending)
+
+                try:
+                    self.client.run(build_pending)
+                except Exception:   # best effort: a worker gone; a later run builds what it left
+                    pass
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()

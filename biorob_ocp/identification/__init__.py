@@ -1,0 +1,1 @@
+"""Identifying the arm from its logs, and designing the experiment that makes the logs."""

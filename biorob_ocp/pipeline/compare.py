@@ -1,0 +1,294 @@
+"""The comparison of every method on one task (``biorob-ocp compare``): table, JSON and plots."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from biorob_ocp.common.errors import InfeasibleError
+from biorob_ocp.common.files import atomic_directory, write_json
+from biorob_ocp.common.names import DEFAULT_METHODS, Method
+from biorob_ocp.pipeline.check import run_methods
+from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.planning.planner import plan_summary
+from biorob_ocp.sim.scenarios import sample_plants
+from biorob_ocp.task.definition import Task
+from biorob_ocp.verification.checks import Run, check_scenarios, rest_windows, simulate
+from biorob_ocp.verification.monte_carlo import SamplePool
+from biorob_ocp.viewing.report import write_report
+
+COMPARED = ("duration_s", "rms_joint_error_rad", "max_joint_error_rad", "max_tip_error_mm",
+            "residual_oscillation_mm", "settle_time_s", "peak_motor_torque_nm", "peak_voltage_v",
+            "peak_current_a", "electrical_energy_j", "constraints_passed", "plan_time_s")
+
+
+def comparison(runs: list[Run]) -> dict:
+    """``comparison.json``: per method, the figures of its run (the first scenario)."""
+    methods = {}
+    for run in runs:
+        if run.method in methods:
+            continue
+        m = run.metrics
+        methods[run.method] = {
+            **{k: m[k] for k in COMPARED if k in m},
+            "duration_s": run.summary["duration_s"],
+            "arrival_s": run.metrics["arrival_s"],
+            "plan_time_s": run.summary["plan_time_s"],
+            "constraints_passed": run.passed,
+            "scenario": run.scenario,
+            "status": run.summary["status"],
+        }
+    return {"methods": methods}
+
+
+def comparison_markdown(data: dict) -> str:
+    """The table a person reads, one row per method."""
+    columns = [("duration [s]", "duration_s", "{:.3f}"), ("RMS err [rad]", "rms_joint_error_rad", "{:.4f}"),
+               ("max tip err [mm]", "max_tip_error_mm", "{:.2f}"),
+               ("residual osc. [mm]", "residual_oscillation_mm", "{:.3f}"), ("settle [s]", "settle_time_s", "{:.3f}"),
+               ("peak torque [Nm]", "peak_motor_torque_nm", "{:.2f}"), ("peak voltage [V]", "peak_voltage_v", "{:.1f}"),
+               ("peak current [A]", "peak_current_a", "{:.2f}"), ("energy [J]", "electrical_energy_j", "{:.1f}"),
+               ("limits hold", "constraints_passed", "{}"), ("plan time [s]", "plan_time_s", "{:.2f}"),
+               ("arrived [s]", "arrival_s", "{:.3f}")]
+    if any("fastest_verified_s" in row for row in data["methods"].values()):
+        columns += [("fastest verified [s]", "fastest_verified_s", "{:.3f}"),
+                    ("fastest robust [s]", "fastest_robust_s", "{:.3f}")]
+    lines = ["| method | " + " | ".join(c[0] for c in columns) + " |",
+             "|---|" + "---:|" * len(columns)]
+    for name, row in data["methods"].items():
+        cells = []
+        for _, key, fmt in columns:
+            value = row.get(key)
+            cells.append("n/a" if value is None or (isinstance(value, float) and not np.isfinite(value))
+                         else ("yes" if value is True else "no" if value is False else fmt.format(value)))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    scenario = next(iter(data["methods"].values()))["scenario"] if data["methods"] else ""
+    return f"Scenario: {scenario}\n\n" + "\n".join(lines) + "\n"
+
+
+def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
+    """PNG plots: joint and motor trajectories, tip path (3-D and top view), torque against its
+    limit, tracking error, residual oscillation at place."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    robot = task.robot
+    first = {}
+    for run in runs:
+        first.setdefault(run.method, run)
+    paths = []
+
+    def save(fig, name):
+        path = folder / name
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        paths.append(path)
+
+    fig, axes = plt.subplots(robot.n, 2, figsize=(12, 2.2 * robot.n), sharex=True)
+    for name, run in first.items():
+        for j in range(robot.n):
+            axes[j, 0].plot(run.sim.t, run.sim.q[:, j], label=name)
+            axes[j, 1].plot(run.sim.t, run.sim.x[:, 2 * robot.n + j], label=name)
+            axes[j, 0].set_ylabel(f"q{j + 1} [rad]")
+            axes[j, 1].set_ylabel(f"theta{j + 1} [rad]")
+    axes[0, 0].legend(fontsize=7)
+    axes[-1, 0].set_xlabel("time [s]")
+    axes[-1, 1].set_xlabel("time [s]")
+    fig.suptitle("Joint (left) and motor (right) angles in closed loop")
+    save(fig, "trajectories.png")
+
+    fig = plt.figure(figsize=(12, 5))
+    ax3d = fig.add_subplot(1, 2, 1, projection="3d")
+    top = fig.add_subplot(1, 2, 2)
+    for name, run in first.items():
+        tips = run.sim.tip
+        ax3d.plot(tips[:, 0], tips[:, 1], tips[:, 2], label=name)
+        top.plot(tips[:, 0], tips[:, 1], label=name)
+    for w in task.targets:
+        p = task.waypoints[w].position
+        ax3d.scatter(*p, marker="x", color="k")
+        top.scatter(p[0], p[1], marker="x", color="k")
+        top.annotate(w, p[:2])
+    ax3d.set_xlabel("x [m]")
+    ax3d.set_ylabel("y [m]")
+    ax3d.set_zlabel("z [m]")
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    top.set_aspect("equal")
+    top.legend(fontsize=7)
+    fig.suptitle("Tip path (3-D and top view)")
+    save(fig, "tip_path.png")
+
+    fig, axes = plt.subplots(robot.n, 1, figsize=(10, 2 * robot.n), sharex=True)
+    for name, run in first.items():
+        for j in range(robot.n):
+            axes[j].plot(run.sim.t, run.sim.tau_m[:, j], label=name)
+    for j in range(robot.n):
+        for sign in (1, -1):
+            axes[j].axhline(sign * robot.max_torque, color="r", ls="--", lw=0.8)
+        axes[j].set_ylabel(f"tau_m{j + 1} [Nm]")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle("Applied motor torque against its limit")
+    save(fig, "torque.png")
+
+    fig, (ax_err, ax_osc) = plt.subplots(1, 2, figsize=(12, 4))
+    target = task.targets[-1]
+    for name, run in first.items():
+        ax_err.semilogy(run.sim.t, 1e3 * np.linalg.norm(run.sim.tip - run.sim.reference_tip, axis=1) + 1e-6,
+                        label=name)
+        t0, t1 = rest_windows(task, run.summary, run.sim.t[-1])[target]
+        window = (run.sim.t >= t0) & (run.sim.t <= t1)
+        offset = 1e3 * (run.sim.tip[window] - task.waypoints[target].position)
+        ax_osc.plot(run.sim.t[window] - t0, np.linalg.norm(offset, axis=1), label=name)
+    ax_err.set_xlabel("time [s]")
+    ax_err.set_ylabel("tip tracking error [mm]")
+    ax_osc.set_xlabel(f"time since arrival at {target} [s]")
+    ax_osc.set_ylabel(f"tip distance from {target} [mm]")
+    for ax in (ax_err, ax_osc):
+        ax.grid(True)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"Tracking error and residual oscillation at {target}")
+    save(fig, "tracking_and_residual.png")
+    return paths
+
+
+def write_comparison(task: Task, runs: list[Run], folder: Path, extra: dict | None = None) -> dict:
+    data = comparison(runs)
+    for method, figures in (extra or {}).items():
+        data["methods"][method].update(figures)
+    write_json(folder / "comparison.json", data)
+    (folder / "comparison.md").write_text(comparison_markdown(data))
+    write_plots(task, runs, folder)
+    return data
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The outcome of :func:`compare`: every run, and ``comparison.json``'s content."""
+
+    runs: tuple[Run, ...]
+    data: dict
+
+    @property
+    def markdown(self) -> str:
+        return comparison_markdown(self.data)
+
+
+@dataclass(frozen=True)
+class FastestSearch:
+    """``compare --fastest``: the plants that judge robustness and where they run."""
+
+    samples: int = 64
+    seed: int = 0
+    scheduler: str | None = None
+
+
+def compare(task: Task, out: Path, scenario: str | None = None, methods: list[Method] = DEFAULT_METHODS,
+            progress: bool = False, fastest: FastestSearch | None = None) -> Comparison:
+    """Plan, simulate and verify every method in one scenario (default: the task's); writes
+    ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots, ``report.html``) all or nothing. With
+    ``fastest``, each method's row gains ``fastest_verified_s`` and ``fastest_robust_s``."""
+    scenarios = check_scenarios(task, [scenario] if scenario else None)
+    out = Path(out)
+    with atomic_directory(out) as tmp:
+        runs = run_methods(task, list(methods), scenarios, tmp, previous=out if out.is_dir() else None,
+                           progress=progress)
+        extra = None if fastest is None else fastest_figures(task, list(methods), fastest.samples, fastest.seed,
+                                                             fastest.scheduler, progress)
+        data = write_comparison(task, runs, tmp, extra)
+        write_report(tmp, task, f"Comparison of the methods: {task.path.name}", comparison_markdown(data))
+    return Comparison(tuple(runs), data)
+
+
+# ----------------------------------------------------------------------------- the fair comparison
+FILTER_SETTLING = 6.0   # the filtered cubic is offered dwells longer by this many times its filters' lag
+
+
+@dataclass(frozen=True)
+class SpeedKnob:
+    """A method's speed knob and the range searched: the time scale of the speed rule
+    (filtered-cubic) or of the joint limits (ruckig, toppra, shaped), or the drive margin (optimal,
+    robust)."""
+
+    method: Method
+    lower: float
+    upper: float
+
+    def task_at(self, task: Task, speed: float) -> Task:
+        if self.method in (Method.OPTIMAL, Method.ROBUST):
+            return task.variant(optimal={"drive_margin": speed})
+        if self.method is Method.FILTERED_CUBIC:
+            rule, dwell = task.config.speed_rule, task.config.dwell
+            settle = FILTER_SETTLING * sum(task.config.filtered_cubic.time_constants)   # the rest its filters need
+            return task.variant(speed_rule={"line_speed": rule.line_speed * speed, "joint_speed": rule.joint_speed
+                                            * speed, "min_time": rule.min_time / speed},
+                                dwell={"pick": dwell.pick + settle, "place": dwell.place + settle})
+        return task.variant(retiming={"speed_scale": speed})
+
+
+KNOBS = {Method.FILTERED_CUBIC: SpeedKnob(Method.FILTERED_CUBIC, 0.25, 4.0),
+         Method.RUCKIG: SpeedKnob(Method.RUCKIG, 0.25, 4.0), Method.TOPPRA: SpeedKnob(Method.TOPPRA, 0.25, 4.0),
+         Method.SHAPED: SpeedKnob(Method.SHAPED, 0.25, 4.0),
+         Method.OPTIMAL: SpeedKnob(Method.OPTIMAL, 0.7, 1.0),   # below ~0.65 the default task cannot be held
+         Method.ROBUST: SpeedKnob(Method.ROBUST, 0.7, 1.0)}
+
+
+def fastest(task: Task, method: Method, accept, steps: int = 7) -> float | None:
+    """The honest task time [s] (until the arm has truly arrived) of the fastest plan on the
+    method's knob that ``accept(task) -> (accepted, arrival_s)`` accepts: bisection in log speed,
+    assuming slower plans are accepted more easily; None where even the slowest is not."""
+
+    knob = KNOBS[method]
+
+    def trial(speed):
+        try:
+            return accept(knob.task_at(task, speed))
+        except InfeasibleError:
+            return False, None
+
+    ok, time_s = trial(knob.upper)
+    if ok:
+        return time_s
+    ok, best = trial(knob.lower)
+    if not ok:
+        return None
+    lo, hi = np.log(knob.lower), np.log(knob.upper)
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        ok, time_s = trial(float(np.exp(mid)))
+        if ok:
+            lo, best = mid, time_s
+        else:
+            hi = mid
+    return best
+
+
+def fastest_figures(task: Task, methods: list[Method], samples: int, seed: int, scheduler: str | None,
+                    progress: bool = False) -> dict[str, dict[str, float | None]]:
+    """Per method, ``fastest_verified_s`` (the fastest plan that verifies on the nominal plant) and
+    ``fastest_robust_s`` (the fastest that meets ``required_pass_rate`` on ``samples`` plants drawn
+    with ``seed``), as honest task times."""
+
+    plants = sample_plants(task.config.uncertainty, task.robot.n, samples, seed)
+    required = task.config.verification.required_pass_rate
+    out = {}
+    with SamplePool(scheduler, progress) as pool:
+        def verified(variant: Task):
+            run = simulate(variant, plan(variant, method))
+            return run.passed, run.metrics["arrival_s"]
+
+        def robust(variant: Task):
+            planned = plan(variant, method)
+            nominal = simulate(variant, planned)
+            results = pool.run(variant, {method: (planned.motion, plan_summary(variant, planned))}, plants)[method]
+            return sum(r.passed for r in results) >= required * len(results), nominal.metrics["arrival_s"]
+
+        for method in methods:
+            out[method.value] = {"fastest_verified_s": fastest(task, method, verified),
+                                 "fastest_robust_s": fastest(task, method, robust)}
+    return out

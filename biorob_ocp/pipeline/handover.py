@@ -1,0 +1,49 @@
+"""A plan handed over: planned, then checked in closed loop on the nominal model before anyone
+gets it (a step above both the planner and the verifier)."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from biorob_ocp.common.config import ScenarioConfig
+from biorob_ocp.common.errors import InfeasibleError
+from biorob_ocp.common.names import Method
+from biorob_ocp.planning.planner import Plan, make_plan, plan_summary
+from biorob_ocp.task.definition import Task
+from biorob_ocp.verification.checks import verify_on_plant
+
+MARGIN_STEPS = (1.0, 0.95, 0.9)   # an optimal plan's drive margin times these, until it verifies
+
+
+def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None, verified: bool = True) -> Plan:
+    """Plan ``task`` with ``method`` (:func:`~biorob_ocp.planning.planner.make_plan`).
+
+    An optimal or robust plan is handed over only if it passes ``check`` on the nominal model
+    (``verified``): it is simulated in closed loop and, where a limit is broken, planned again
+    within a tighter share of the limits (``MARGIN_STEPS`` on ``optimal.drive_margin``), warm
+    started from the plan before. ``plan_time_s`` counts every attempt and its check.
+
+    Raises
+    ------
+    ConfigError  a solver that does not solve the configured objective.
+    InfeasibleError  the path cannot be held or timed within the limits, the OCP has no solution, or
+                     no margin gives a plan that verifies (the violated check is named).
+    """
+    if not verified or method not in (Method.OPTIMAL, Method.ROBUST):
+        return make_plan(task, method, warm_start)
+    start = time.perf_counter()
+    margin = task.config.optimal.drive_margin
+    for factor in MARGIN_STEPS:
+        attempt = task if factor == 1.0 else task.variant(optimal={"drive_margin": margin * factor})
+        planned = make_plan(attempt, method, warm_start)
+        run = verify_on_plant(task, planned.motion, plan_summary(task, planned), ScenarioConfig())
+        if run.passed:
+            return dataclasses.replace(planned, plan_time_s=time.perf_counter() - start)
+        warm_start = planned
+    worst = next(c for c in run.checks if not c.passed)
+    joint = "" if worst.joint is None else f" joint {worst.joint}"
+    raise InfeasibleError(f"{worst.name}{joint}", f"the {method.value} plan breaks it in closed loop on the nominal "
+                          f"model ({worst.max:.4g} > {worst.limit:.4g} {worst.unit}) at drive margins "
+                          f"{', '.join(f'{margin * f:.3g}' for f in MARGIN_STEPS)}; lower optimal.drive_margin, "
+                          "or plan with another method")
