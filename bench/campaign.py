@@ -45,8 +45,10 @@ def random_task(seed: int) -> dict:
     raw = yaml.safe_load(TASK.read_text())
     raw["robot"] = str(ROBOT)
     for name in ("pick", "place"):
-        raw[name] = {"position": [rng.uniform(0.25, 0.55), rng.uniform(-0.35, 0.35), rng.uniform(0.02, 0.15)],
-                     "pitch": -math.pi / 2}
+        raw[name] = {
+            "position": [rng.uniform(0.25, 0.55), rng.uniform(-0.35, 0.35), rng.uniform(0.02, 0.15)],
+            "pitch": -math.pi / 2,
+        }
     raw["payload_kg"] = rng.uniform(0.0, 1.0)
     return raw
 
@@ -55,8 +57,12 @@ def run_task(seed: int) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "task.yaml"
         path.write_text(yaml.safe_dump(random_task(seed)))
-        result = subprocess.run([COMMAND, "check", str(path), "--method", "optimal", "--out", f"{tmp}/out", "--quiet"],
-                                capture_output=True, text=True, timeout=1800)
+        result = subprocess.run(
+            [COMMAND, "check", str(path), "--method", "optimal", "--out", f"{tmp}/out", "--quiet"],
+            capture_output=True,
+            text=True,
+            timeout=1800,
+        )
     if result.returncode == 0:
         return "verified"
     if result.returncode in (2, 3) and _clean_error(result.stderr, needs_fix=False):
@@ -99,8 +105,12 @@ def run_config(seed: int) -> tuple[str, str]:
         (Path(tmp) / "robot.yaml").write_text(yaml.safe_dump(robot))
         task["robot"] = "robot.yaml"
         (Path(tmp) / "task.yaml").write_text(yaml.safe_dump(task))
-        result = subprocess.run([COMMAND, "plan", f"{tmp}/task.yaml", "--method", "ruckig", "--out", f"{tmp}/out"],
-                                capture_output=True, text=True, timeout=600)
+        result = subprocess.run(
+            [COMMAND, "plan", f"{tmp}/task.yaml", "--method", "ruckig", "--out", f"{tmp}/out"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
     if result.returncode == 0:
         return "accepted", where
     if result.returncode in (2, 3) and _clean_error(result.stderr, needs_fix=True):
@@ -124,8 +134,10 @@ def main() -> int:
     if cluster is not None:
         cluster.close()
     print(f"random tasks ({args.tasks}): " + ", ".join(f"{k} {v}" for k, v in sorted(Counter(tasks).items())))
-    print(f"malformed configs ({args.configs}): "
-          + ", ".join(f"{k} {v}" for k, v in sorted(Counter(o for o, _ in configs).items())))
+    print(
+        f"malformed configs ({args.configs}): "
+        + ", ".join(f"{k} {v}" for k, v in sorted(Counter(o for o, _ in configs).items()))
+    )
     for outcome, where in configs:
         if outcome == "broken":
             print(f"  broken: {where}")

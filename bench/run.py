@@ -1,26 +1,42 @@
 """Benchmarks, measured side by side in one run; medians of repeats and their ratios.
 
-    python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust] [--repeats 5]
+python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust] [--repeats 5]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import datetime
+import io
+import os
+import platform
+import subprocess
+import sys
+import tempfile
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
-from biorob_ocp.sim import get_scenario, simulate
-from biorob_ocp.sim.controller import KINDS
-from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout, tracking
+import yaml
 from scipy.integrate import solve_ivp
 
+from biorob_ocp import ocp
+from biorob_ocp.ocp.solvers import full_space
 from biorob_ocp.pipeline.handover import plan
-from biorob_ocp.planning.planner import Method
+from biorob_ocp.planning.planner import Method, plan_summary
+from biorob_ocp.problems import problem_for
+from biorob_ocp.sim import get_scenario, simulate
+from biorob_ocp.sim.controller import KINDS
+from biorob_ocp.sim.scenarios import sample_plants
+from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout, tracking
 from biorob_ocp.task.definition import load_task
+from biorob_ocp.verification.monte_carlo import SamplePool, evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "configs" / "pick_place.yaml"
+RESULTS = ROOT / "bench" / "results.md"
 
 
 def median_time(fn, repeats: int) -> float:
@@ -37,16 +53,27 @@ def scipy_reference_rollout(robot, sim, steps: int, dt: float, bound: float) -> 
     ref = sim.reference
     n = robot.n
     x = sim.x[0].copy()
-    previous = np.concatenate([x[:n], x[2 * n:3 * n]])
+    previous = np.concatenate([x[:n], x[2 * n : 3 * n]])
     out = [x]
     for k in range(steps):
-        measured = np.concatenate([x[:n], x[2 * n:3 * n]])
+        measured = np.concatenate([x[:n], x[2 * n : 3 * n]])
         rates = (measured - previous) / dt
-        error = np.stack([np.zeros(n), ref.q[k] - measured[:n], ref.dq[k] - rates[:n], ref.theta[k] - measured[n:],
-                          ref.dtheta[k] - rates[n:]], axis=1)
-        command = (ref.feedforward[k] + np.sum(ref.gains[k, :, :KINDS] * error, axis=1)
-                   + bound * np.tanh(np.sum(ref.gains[k, :, KINDS:] * error, axis=1) / max(bound, 1e-12)))
-        lower, upper = robot.drive_limits(1.0).torque_range(x[3 * n:])
+        error = np.stack(
+            [
+                np.zeros(n),
+                ref.q[k] - measured[:n],
+                ref.dq[k] - rates[:n],
+                ref.theta[k] - measured[n:],
+                ref.dtheta[k] - rates[n:],
+            ],
+            axis=1,
+        )
+        command = (
+            ref.feedforward[k]
+            + np.sum(ref.gains[k, :, :KINDS] * error, axis=1)
+            + bound * np.tanh(np.sum(ref.gains[k, :, KINDS:] * error, axis=1) / max(bound, 1e-12))
+        )
+        lower, upper = robot.drive_limits(1.0).torque_range(x[3 * n :])
         tau = np.clip(command, lower, upper)
         ext, payload = sim.tau_ext[k], sim.payload[k]
         x = solve_ivp(lambda _, y: robot.xdot(y, tau, ext, payload), (0.0, dt), x, rtol=1e-8, atol=1e-10).y[:, -1]
@@ -69,11 +96,18 @@ def bench_sim(repeats: int) -> None:
     simulated = grid.t[-1] - grid.t[0]
     step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution)
     n = robot.n
-    s0 = np.concatenate([sim.x[0], sim.x[0, :n], sim.x[0, 2 * n:3 * n], np.zeros(2 * n)])
+    s0 = np.concatenate([sim.x[0], sim.x[0, :n], sim.x[0, 2 * n : 3 * n], np.zeros(2 * n)])
     setpoints = tracking(robot, motion, settings).setpoints
     steps = len(setpoints)
-    run = np.column_stack([sim.tau_ext, sim.payload, np.zeros((steps, 2 * n + 1)), np.ones((steps, 2 * n + 2)),
-                           np.full(steps, settings.damping.bound)])
+    run = np.column_stack(
+        [
+            sim.tau_ext,
+            sim.payload,
+            np.zeros((steps, 2 * n + 1)),
+            np.ones((steps, 2 * n + 2)),
+            np.full(steps, settings.damping.bound),
+        ]
+    )
     t_roll = median_time(lambda: rollout(step, s0, setpoints, run), repeats)
     t_full = median_time(lambda: simulate(robot, motion, settings, scenario), repeats)
     robust_settings = default.config.simulation
@@ -90,12 +124,16 @@ def bench_sim(repeats: int) -> None:
     print(f"sim: {simulated:.2f} s of motion at {settings.rate_hz:.0f} Hz, {settings.substeps} RK4 substeps")
     print(f"  compiled rollout         {t_roll * 1e3:8.1f} ms   real-time factor {simulated / t_roll:7.0f}x")
     print(f"  simulate() incl. set-up  {t_full * 1e3:8.1f} ms   real-time factor {simulated / t_full:7.0f}x")
-    print(f"  default controller (integral, observer): simulate() {t_robust * 1e3:.1f} ms, real-time factor "
-          f"{simulated / t_robust:.0f}x ({t_robust / t_full:.2f}x the paper's); with the set-up shared by the "
-          f"runs of one plan (as robustness does) {t_shared * 1e3:.1f} ms, {simulated / t_shared:.0f}x")
-    print(f"  scipy solve_ivp loop     {per_step_ref * 1e6:8.1f} us/step (1 s horizon), compiled "
-          f"{per_step_roll * 1e6:.2f} us/step: ratio {per_step_ref / per_step_roll:.0f}x; "
-          f"states agree to {agreement:.1e}")
+    print(
+        f"  default controller (integral, observer): simulate() {t_robust * 1e3:.1f} ms, real-time factor "
+        f"{simulated / t_robust:.0f}x ({t_robust / t_full:.2f}x the paper's); with the set-up shared by the "
+        f"runs of one plan (as robustness does) {t_shared * 1e3:.1f} ms, {simulated / t_shared:.0f}x"
+    )
+    print(
+        f"  scipy solve_ivp loop     {per_step_ref * 1e6:8.1f} us/step (1 s horizon), compiled "
+        f"{per_step_roll * 1e6:.2f} us/step: ratio {per_step_ref / per_step_roll:.0f}x; "
+        f"states agree to {agreement:.1e}"
+    )
 
 
 def bench_timing(repeats: int) -> None:
@@ -106,12 +144,13 @@ def bench_timing(repeats: int) -> None:
         result = plan(task, method)
         elapsed = median_time(lambda: plan(task, method), repeats)
         base = base or elapsed
-        print(f"  {method.value:<15} {elapsed * 1e3:8.1f} ms  ({elapsed / base:4.2f}x filtered-cubic)  "
-              f"duration {result.trajectory.duration:6.3f} s")
+        print(
+            f"  {method.value:<15} {elapsed * 1e3:8.1f} ms  ({elapsed / base:4.2f}x filtered-cubic)  "
+            f"duration {result.trajectory.duration:6.3f} s"
+        )
 
 
 def _moved_place(task):
-    import yaml
 
     raw = yaml.safe_load(TASK.read_text())
     raw["place"]["position"] = [0.45, 0.28, 0.05]
@@ -128,49 +167,59 @@ def _median_report(runs, key):
 
 
 def bench_ocp(repeats: int) -> None:
-    from biorob_ocp.problems import problem_for
-
-    from biorob_ocp import ocp
-    from biorob_ocp.ocp.solvers import full_space
 
     task = load_task(TASK)
     cfg = task.config.optimal
-    print("ocp: default pick-and-place, IPOPT (MUMPS), one core; solve = the solver's run, build = derivatives "
-          "and solver set-up")
+    print(
+        "ocp: default pick-and-place, IPOPT (MUMPS), one core; solve = the solver's run, build = derivatives "
+        "and solver set-up"
+    )
     results = [plan(task, Method.OPTIMAL) for _ in range(repeats)]
     first = results[0]
-    print(f"  cold: solve {_median_report(results, 'solve_time_s'):.2f} s, build {first.report.build_time_s:.2f} s "
-          f"(then {_median_report(results[1:] or results, 'build_time_s'):.2f} s: the NLP is reused), "
-          f"{first.report.iterations} iterations, {first.report.intervals} intervals, plan incl. guess "
-          f"{float(np.median([r.plan_time_s for r in results])):.2f} s, motion {first.trajectory.duration:.3f} s")
+    print(
+        f"  cold: solve {_median_report(results, 'solve_time_s'):.2f} s, build {first.report.build_time_s:.2f} s "
+        f"(then {_median_report(results[1:] or results, 'build_time_s'):.2f} s: the NLP is reused), "
+        f"{first.report.iterations} iterations, {first.report.intervals} intervals, plan incl. guess "
+        f"{float(np.median([r.plan_time_s for r in results])):.2f} s, motion {first.trajectory.duration:.3f} s"
+    )
     moved = _moved_place(task)
     warm = [plan(moved, Method.OPTIMAL, warm_start=first) for _ in range(repeats)]
-    print(f"  warm start (place moved by 3 cm): solve {_median_report(warm, 'solve_time_s'):.2f} s, "
-          f"{warm[0].report.iterations} iterations")
+    print(
+        f"  warm start (place moved by 3 cm): solve {_median_report(warm, 'solve_time_s'):.2f} s, "
+        f"{warm[0].report.iterations} iterations"
+    )
     replans = {"reused": [], "built again": []}
-    for _ in range(repeats):      # alternating: the NLP kept from the plans before, or built again
+    for _ in range(repeats):  # alternating: the NLP kept from the plans before, or built again
         for how, runs in replans.items():
             if how == "built again":
                 full_space._KEPT.clear()
             runs.append(plan(moved, Method.OPTIMAL, warm_start=first, verified=False))
     (reused, rebuilt) = (float(np.median([r.plan_time_s for r in runs])) for runs in replans.values())
-    print(f"  warm re-plan, plan time: NLP reused {reused:.3f} s (build "
-          f"{_median_report(replans['reused'], 'build_time_s'):.3f} s), built again {rebuilt:.3f} s (build "
-          f"{_median_report(replans['built again'], 'build_time_s'):.3f} s): ratio {rebuilt / reused:.2f}")
+    print(
+        f"  warm re-plan, plan time: NLP reused {reused:.3f} s (build "
+        f"{_median_report(replans['reused'], 'build_time_s'):.3f} s), built again {rebuilt:.3f} s (build "
+        f"{_median_report(replans['built again'], 'build_time_s'):.3f} s): ratio {rebuilt / reused:.2f}"
+    )
     fatrop = plan(task.variant(optimal={"solver": "fatrop"}), Method.OPTIMAL)  # one run: it takes ~7 s
-    print(f"  FATROP on the same problem: solve {fatrop.report.solve_time_s:.2f} s, build "
-          f"{fatrop.report.build_time_s:.2f} s, {fatrop.report.iterations} iterations, motion "
-          f"{fatrop.trajectory.duration:.3f} s; IPOPT/FATROP solve time ratio "
-          f"{_median_report(results, 'solve_time_s') / fatrop.report.solve_time_s:.2f}")
+    print(
+        f"  FATROP on the same problem: solve {fatrop.report.solve_time_s:.2f} s, build "
+        f"{fatrop.report.build_time_s:.2f} s, {fatrop.report.iterations} iterations, motion "
+        f"{fatrop.trajectory.duration:.3f} s; IPOPT/FATROP solve time ratio "
+        f"{_median_report(results, 'solve_time_s') / fatrop.report.solve_time_s:.2f}"
+    )
     effort = {}
     for solver in ("ipopt", "sqp"):
-        runs = [plan(task.variant(optimal={"solver": solver, "objective": "min-effort"}), Method.OPTIMAL)
-                for _ in range(max(1, repeats // 2))]
+        runs = [
+            plan(task.variant(optimal={"solver": solver, "objective": "min-effort"}), Method.OPTIMAL)
+            for _ in range(max(1, repeats // 2))
+        ]
         effort[solver] = (_median_report(runs, "solve_time_s"), runs[0].report)
     (t_ipopt, r_ipopt), (t_sqp, r_sqp) = effort["ipopt"], effort["sqp"]
-    print(f"  min-effort (fixed durations): IPOPT {t_ipopt:.2f} s ({r_ipopt.iterations} it, objective "
-          f"{r_ipopt.objective:.6f}) vs SQP-OSQP {t_sqp:.2f} s ({r_sqp.iterations} it, objective "
-          f"{r_sqp.objective:.6f}); IPOPT/SQP solve time ratio {t_ipopt / t_sqp:.2f}")
+    print(
+        f"  min-effort (fixed durations): IPOPT {t_ipopt:.2f} s ({r_ipopt.iterations} it, objective "
+        f"{r_ipopt.objective:.6f}) vs SQP-OSQP {t_sqp:.2f} s ({r_sqp.iterations} it, objective "
+        f"{r_sqp.objective:.6f}); IPOPT/SQP solve time ratio {t_ipopt / t_sqp:.2f}"
+    )
     guess = plan(task, Method.RUCKIG)
     built, start = ocp.moves.first_move(problem_for(task), guess.trajectory, guess.motor)
     timings = {}
@@ -179,8 +228,10 @@ def bench_ocp(repeats: int) -> None:
         sols = [ocp.solve(built, start, options=options) for _ in range(repeats)]
         timings[compiled] = (float(np.median([s.solve_time_s for s in sols])), sols[0].iterations)
     (fast, it_fast), (slow, it_slow) = timings[True], timings[False]
-    print(f"  move 1, compiled stage derivatives {fast:.2f} s ({it_fast} it) vs CasADi AD {slow:.2f} s "
-          f"({it_slow} it): {slow / fast:.1f}x")
+    print(
+        f"  move 1, compiled stage derivatives {fast:.2f} s ({it_fast} it) vs CasADi AD {slow:.2f} s "
+        f"({it_slow} it): {slow / fast:.1f}x"
+    )
 
 
 def bench_point_to_point(repeats: int) -> None:
@@ -188,68 +239,90 @@ def bench_point_to_point(repeats: int) -> None:
     task = load_task(ROOT / "configs" / "point_to_point.yaml")
     print("point-to-point: configs/point_to_point.yaml, 200 intervals, one phase; medians")
     rows = {}
-    for solver, objective, count in (("ipopt", "min-time", repeats), ("fatrop", "min-time", 1),
-                                     ("ipopt", "min-effort", repeats), ("sqp", "min-effort", max(1, repeats // 2))):
+    for solver, objective, count in (
+        ("ipopt", "min-time", repeats),
+        ("fatrop", "min-time", 1),
+        ("ipopt", "min-effort", repeats),
+        ("sqp", "min-effort", max(1, repeats // 2)),
+    ):
         variant = task.variant(optimal={"solver": solver, "objective": objective})
         runs = [plan(variant, Method.OPTIMAL) for _ in range(count)]
         rows[solver, objective] = runs
-        print(f"  {solver:<6} {objective:<10} solve {_median_report(runs, 'solve_time_s'):6.2f} s, build "
-              f"{_median_report(runs, 'build_time_s'):5.2f} s, {runs[0].report.iterations:4d} it, duration "
-              f"{runs[0].trajectory.duration:.4f} s, objective {runs[0].report.objective:.6f}")
+        print(
+            f"  {solver:<6} {objective:<10} solve {_median_report(runs, 'solve_time_s'):6.2f} s, build "
+            f"{_median_report(runs, 'build_time_s'):5.2f} s, {runs[0].report.iterations:4d} it, duration "
+            f"{runs[0].trajectory.duration:.4f} s, objective {runs[0].report.objective:.6f}"
+        )
     ipopt, fatrop = rows["ipopt", "min-time"], rows["fatrop", "min-time"]
-    print(f"  IPOPT/FATROP solve time ratio {_median_report(ipopt, 'solve_time_s') / _median_report(fatrop, 'solve_time_s'):.2f}, "
-          f"IPOPT/SQP (min-effort) {_median_report(rows['ipopt', 'min-effort'], 'solve_time_s') / _median_report(rows['sqp', 'min-effort'], 'solve_time_s'):.2f}")
+    sqp_ratio = _median_report(rows["ipopt", "min-effort"], "solve_time_s") / _median_report(
+        rows["sqp", "min-effort"], "solve_time_s"
+    )
+    fatrop_ratio = _median_report(ipopt, "solve_time_s") / _median_report(fatrop, "solve_time_s")
+    print(f"  IPOPT/FATROP solve time ratio {fatrop_ratio:.2f}, IPOPT/SQP (min-effort) {sqp_ratio:.2f}")
 
 
 def bench_robustness(repeats: int) -> None:
     """Monte-Carlo wall time: serial against the local Dask cluster (one worker per core), same plants."""
-    import os
-
-    from biorob_ocp.sim.scenarios import sample_plants
-
-    from biorob_ocp.planning.planner import plan_summary
-    from biorob_ocp.verification.monte_carlo import SamplePool, evaluate
 
     task = load_task(TASK)
     planned = plan(task, Method.RUCKIG)
     plans = {Method.RUCKIG: (planned.motion, plan_summary(task, planned))}
     plants = sample_plants(task.config.uncertainty, task.robot.n, 256, seed=0)
+
     def run(scheduler):
         with SamplePool(scheduler) as pool:
             pool.run(task, plans, plants)
 
     with SamplePool("serial") as pool:
-        pool.run(task, plans, plants[:8])   # compile (or load) the closed loop once
+        pool.run(task, plans, plants[:8])  # compile (or load) the closed loop once
     prepared = tracking(task.robot, planned.motion, task.config.simulation)
-    sample = median_time(lambda: evaluate(task, planned.motion, prepared, plans[Method.RUCKIG][1],
-                                          list(enumerate(plants[:16]))), repeats) / 16
-    loop = median_time(lambda: [simulate(task.robot, prepared, task.config.simulation, p) for p in plants[:16]],
-                       repeats) / 16
+    sample = (
+        median_time(
+            lambda: evaluate(task, planned.motion, prepared, plans[Method.RUCKIG][1], list(enumerate(plants[:16]))),
+            repeats,
+        )
+        / 16
+    )
+    loop = (
+        median_time(lambda: [simulate(task.robot, prepared, task.config.simulation, p) for p in plants[:16]], repeats)
+        / 16
+    )
     serial = median_time(lambda: run("serial"), max(1, repeats // 2))
     local = median_time(lambda: run(None), max(1, repeats // 2))
-    print(f"robustness: a sample (simulate and verify one plant) {sample * 1e3:.1f} ms, of which the closed loop "
-          f"{loop * 1e3:.1f} ms")
-    print(f"  256 plants x ruckig, {os.cpu_count()} cores: serial {serial:.1f} s, local Dask cluster "
-          f"{local:.1f} s (incl. its start); serial/Dask wall-time ratio {serial / local:.2f}")
+    print(
+        f"robustness: a sample (simulate and verify one plant) {sample * 1e3:.1f} ms, of which the closed loop "
+        f"{loop * 1e3:.1f} ms"
+    )
+    print(
+        f"  256 plants x ruckig, {os.cpu_count()} cores: serial {serial:.1f} s, local Dask cluster "
+        f"{local:.1f} s (incl. its start); serial/Dask wall-time ratio {serial / local:.2f}"
+    )
 
 
 def bench_robust(repeats: int) -> None:
     """The multi-model OCP against the nominal one on the point-to-point move at 40 intervals
     (the robust plans issue's K = 3 and K = 5), the OCP alone (no closed-loop verification)."""
     task = load_task(ROOT / "configs" / "point_to_point.yaml").variant(
-        optimal={"intervals_per_phase": 40, "drive_margin": 0.9})
+        optimal={"intervals_per_phase": 40, "drive_margin": 0.9}
+    )
     print("robust OCP: configs/point_to_point.yaml at 40 intervals, drive margin 0.9; medians")
     nominal = [plan(task, Method.OPTIMAL, verified=False) for _ in range(repeats)]
     base = _median_report(nominal, "solve_time_s")
-    print(f"  nominal     solve {base:6.2f} s, {nominal[0].report.iterations:4d} it, duration "
-          f"{nominal[0].trajectory.duration:.4f} s")
+    print(
+        f"  nominal     solve {base:6.2f} s, {nominal[0].report.iterations:4d} it, duration "
+        f"{nominal[0].trajectory.duration:.4f} s"
+    )
     for models in (3, 5):
-        runs = [plan(task.variant(optimal={"robust": {"models": models}}), Method.ROBUST, verified=False)
-                for _ in range(max(1, repeats // 5))]
+        runs = [
+            plan(task.variant(optimal={"robust": {"models": models}}), Method.ROBUST, verified=False)
+            for _ in range(max(1, repeats // 5))
+        ]
         solve = _median_report(runs, "solve_time_s")
-        print(f"  K = {models}       solve {solve:6.2f} s, {runs[0].report.iterations:4d} it, duration "
-              f"{runs[0].trajectory.duration:.4f} s; solve-time ratio to nominal {solve / base:.0f}, duration "
-              f"{runs[0].trajectory.duration / nominal[0].trajectory.duration:.2f}x")
+        print(
+            f"  K = {models}       solve {solve:6.2f} s, {runs[0].report.iterations:4d} it, duration "
+            f"{runs[0].trajectory.duration:.4f} s; solve-time ratio to nominal {solve / base:.0f}, duration "
+            f"{runs[0].trajectory.duration / nominal[0].trajectory.duration:.2f}x"
+        )
 
 
 FIRST_BUILD = """
@@ -268,14 +341,14 @@ def _first_run_s() -> tuple[float, float]:
     """``plan --method optimal`` on the default task in a fresh process with an empty cache: its
     build time (the C compile of the derivatives, and the solver's set-up) and its plan time
     (build, solve and the rest) [s]."""
-    import os
-    import subprocess
-    import sys
-    import tempfile
-
     with tempfile.TemporaryDirectory() as cache:
-        out = subprocess.run([sys.executable, "-c", FIRST_BUILD, str(TASK)], capture_output=True, text=True,
-                             check=True, env={**os.environ, "BIOROB_OCP_CACHE": cache})
+        out = subprocess.run(
+            [sys.executable, "-c", FIRST_BUILD, str(TASK)],
+            capture_output=True,
+            text=True,
+            check=True,
+            env={**os.environ, "BIOROB_OCP_CACHE": cache},
+        )
     build, planned = out.stdout.split()[-2:]
     return float(build), float(planned)
 
@@ -290,24 +363,55 @@ def bench_goals(repeats: int) -> None:
     motion = plan(default, Method.FILTERED_CUBIC).motion
     settings = default.config.simulation
     simulated = motion.t[-1] - motion.t[0] + settings.hold_time
-    prepared = tracking(default.robot, motion, settings)     # the controller's set-up, once per plan
-    simulate(default.robot, prepared, settings, get_scenario("nominal"))   # compile (or load) the closed loop
+    prepared = tracking(default.robot, motion, settings)  # the controller's set-up, once per plan
+    simulate(default.robot, prepared, settings, get_scenario("nominal"))  # compile (or load) the closed loop
     robust = p2p.variant(optimal={"intervals_per_phase": 40, "drive_margin": 0.9, "robust": {"models": 3}})
     first_runs = [_first_run_s() for _ in range(3)]
     figures = [
-        ("point-to-point, 200 intervals, cold solve [s]", 2.5, 0.3,
-         lambda: plan(p2p, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
-        ("default pick-and-place, cold solve [s]", 1.1, 0.4,
-         lambda: plan(default, Method.OPTIMAL, verified=False).report.solve_time_s, repeats),
-        ("warm re-plan, place moved 3 cm (plan time) [s]", 0.38, 0.1,
-         lambda: plan(moved, Method.OPTIMAL, warm_start=first, verified=False).plan_time_s, repeats),
-        ("first build with an empty cache [s]", 16.0, 3.0,
-         lambda: float(np.median([build for build, _ in first_runs])), 1),
-        ("closed loop, default controller, set-up shared [x real time]", 600.0, 1500.0,
-         lambda: simulated / median_time(lambda: simulate(default.robot, prepared, settings, get_scenario("nominal")),
-                                         1), repeats),
-        ("robust OCP, 3 models (point-to-point, 40 intervals) [s]", float("nan"), 3.0,
-         lambda: plan(robust, Method.ROBUST, verified=False).report.solve_time_s, 1),
+        (
+            "point-to-point, 200 intervals, cold solve [s]",
+            2.5,
+            0.3,
+            lambda: plan(p2p, Method.OPTIMAL, verified=False).report.solve_time_s,
+            repeats,
+        ),
+        (
+            "default pick-and-place, cold solve [s]",
+            1.1,
+            0.4,
+            lambda: plan(default, Method.OPTIMAL, verified=False).report.solve_time_s,
+            repeats,
+        ),
+        (
+            "warm re-plan, place moved 3 cm (plan time) [s]",
+            0.38,
+            0.1,
+            lambda: plan(moved, Method.OPTIMAL, warm_start=first, verified=False).plan_time_s,
+            repeats,
+        ),
+        (
+            "first build with an empty cache [s]",
+            16.0,
+            3.0,
+            lambda: float(np.median([build for build, _ in first_runs])),
+            1,
+        ),
+        (
+            "closed loop, default controller, set-up shared [x real time]",
+            600.0,
+            1500.0,
+            lambda: (
+                simulated / median_time(lambda: simulate(default.robot, prepared, settings, get_scenario("nominal")), 1)
+            ),
+            repeats,
+        ),
+        (
+            "robust OCP, 3 models (point-to-point, 40 intervals) [s]",
+            float("nan"),
+            3.0,
+            lambda: plan(robust, Method.ROBUST, verified=False).report.solve_time_s,
+            1,
+        ),
     ]
     print("goals (the solver-speed issue): measured on this machine, medians")
     print(f"  {'figure':<58} {'issue today':>11} {'measured':>10} {'goal':>8}  met")
@@ -315,21 +419,73 @@ def bench_goals(repeats: int) -> None:
         value = float(np.median([measure() for _ in range(count)]))
         met = value >= goal if "real time" in name else value <= goal
         print(f"  {name:<58} {today:>11.3g} {value:>10.3g} {goal:>8.3g}  {'yes' if met else 'no'}")
-    print(f"  (the same first runs' plan time, build and solve and the rest: "
-          f"{np.median([planned for _, planned in first_runs]):.2f} s)")
+    print(
+        f"  (the same first runs' plan time, build and solve and the rest: "
+        f"{np.median([planned for _, planned in first_runs]):.2f} s)"
+    )
 
 
-BENCHES = {"goals": bench_goals, "timing": bench_timing, "sim": bench_sim, "ocp": bench_ocp, "p2p": bench_point_to_point,
-           "robustness": bench_robustness, "robust": bench_robust}
+BENCHES = {
+    "goals": bench_goals,
+    "timing": bench_timing,
+    "sim": bench_sim,
+    "ocp": bench_ocp,
+    "p2p": bench_point_to_point,
+    "robustness": bench_robustness,
+    "robust": bench_robust,
+}
+
+
+class Tee(io.TextIOBase):
+    """What the benches print, to the terminal and kept for ``bench/results.md``."""
+
+    def __init__(self, terminal):
+        self.terminal, self.kept = terminal, io.StringIO()
+
+    def write(self, text: str) -> int:
+        self.terminal.write(text)
+        return self.kept.write(text)
+
+    def flush(self) -> None:
+        self.terminal.flush()
+
+
+def machine() -> str:
+    """The machine the figures are of: CPU, cores, Python and the solver stack's versions."""
+    cpu = (
+        next(
+            (
+                line.split(":", 1)[1].strip()
+                for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")
+            ),
+            platform.processor(),
+        )
+        if Path("/proc/cpuinfo").exists()
+        else ""
+    )
+    packages = ", ".join(f"{name} {version(name)}" for name in ("biorob-ocp", "casadi", "pin", "numpy", "dask"))
+    return f"{cpu}, {os.cpu_count()} cores; Python {platform.python_version()}; {packages}"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--only", default=",".join(BENCHES), help="comma-separated: " + ", ".join(BENCHES))
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--results", type=Path, default=RESULTS, help=f"where the figures go (default {RESULTS})")
     args = parser.parse_args()
-    for name in args.only.split(","):
-        BENCHES[name](args.repeats)
+    names = args.only.split(",")
+    tee = Tee(sys.stdout)
+    started = datetime.datetime.now(datetime.UTC)
+    with contextlib.redirect_stdout(tee):
+        for name in names:
+            BENCHES[name](args.repeats)
+    header = (
+        f"Measured {started:%Y-%m-%d %H:%M} UTC by `python bench/run.py --only {args.only} --repeats "
+        f"{args.repeats}` on: {machine()}."
+    )
+    args.results.write_text(f"{header}\n\n```text\n{tee.kept.getvalue().rstrip()}\n```\n")
+    print(f"results -> {args.results}")
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ The library API that the ``biorob-ocp`` command wraps::
 
 import os
 from importlib import import_module
+from importlib.metadata import version
 
 # One BLAS thread (measured on 2 cores: the robust OCP's IPOPT run took 42 s with OpenBLAS's default
 # threads, most of it spinning in the kernel, and 33 s with one; the nominal ones the same within
@@ -20,10 +21,21 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from biorob_ocp.common.errors import BiorobError, ConfigError, ExitCode, InfeasibleError
 from biorob_ocp.common.names import Method, ObjectiveKind, SolverName
 
-_LAZY = {"load_task": ".task", "plan": ".pipeline.handover", "simulate": ".verification.checks",
-         "check": ".pipeline.check", "compare": ".pipeline.compare", "robustness": ".pipeline.robustness",
-         "RobotModel": ".robot", "load_robot": ".robot", "robot_from_config": ".robot",
-         "CubicSpring": ".robot.springs", "TableSpring": ".robot.springs"}
+__version__ = version("biorob-ocp")
+
+_LAZY = {
+    "load_task": ".task",
+    "plan": ".pipeline.handover",
+    "simulate": ".verification.checks",
+    "check": ".pipeline.check",
+    "compare": ".pipeline.compare",
+    "robustness": ".pipeline.robustness",
+    "RobotModel": ".robot",
+    "load_robot": ".robot",
+    "robot_from_config": ".robot",
+    "CubicSpring": ".robot.springs",
+    "TableSpring": ".robot.springs",
+}
 
 
 def __getattr__(name: str):
@@ -35,7 +47,22 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "BiorobError", "ConfigError", "CubicSpring", "ExitCode", "InfeasibleError", "Method", "ObjectiveKind",
-    "RobotModel", "SolverName", "TableSpring", "check", "compare", "load_robot", "load_task", "plan",
-    "robot_from_config", "robustness", "simulate",
+    "BiorobError",
+    "ConfigError",
+    "CubicSpring",
+    "ExitCode",
+    "InfeasibleError",
+    "Method",
+    "ObjectiveKind",
+    "RobotModel",
+    "SolverName",
+    "TableSpring",
+    "check",
+    "compare",
+    "load_robot",
+    "load_task",
+    "plan",
+    "robot_from_config",
+    "robustness",
+    "simulate",
 ]

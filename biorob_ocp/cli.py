@@ -10,6 +10,7 @@ interrupts.exit_on_ctrl_c()  # while the command loads; main() takes over
 import argparse  # noqa: E402
 import sys  # noqa: E402
 from enum import Enum  # noqa: E402
+from importlib.metadata import version  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from biorob_ocp.common.errors import BiorobError, ConfigError, ExitCode  # noqa: E402
@@ -30,8 +31,9 @@ def parse_name(enum: type[Enum], value: str, option: str):
     try:
         return enum(value)
     except ValueError:
-        raise ConfigError(option, option.lstrip("-"), f"unknown name '{value}'", f"use one of: {options(enum)}") \
-            from None
+        raise ConfigError(
+            option, option.lstrip("-"), f"unknown name '{value}'", f"use one of: {options(enum)}"
+        ) from None
 
 
 def _cmd_model(args) -> int:
@@ -43,8 +45,9 @@ def _cmd_model(args) -> int:
     robot = load_robot(args.config)
     q = np.zeros(robot.n) if args.pose is None else args.pose
     if q.shape != (robot.n,):
-        raise ConfigError("--pose", "pose", f"expected {robot.n} joint angles, got {q.size}",
-                          "give one angle per joint")
+        raise ConfigError(
+            "--pose", "pose", f"expected {robot.n} joint angles, got {q.size}", "give one angle per joint"
+        )
     payload = robot.default_payload if args.payload is None else args.payload
     print(format_summary(robot, q, payload))
     return ExitCode.OK
@@ -80,8 +83,10 @@ def _cmd_experiment(args) -> int:
     robot = load_robot(args.config)
     experiment = design_experiment(robot, args.payload, args.seed)
     target = write_experiment(experiment, Path(args.config), Path(args.out))
-    print(f"experiment: {len(experiment.poses)} poses (condition number {experiment.condition_number:.1f}), "
-          f"test payload {experiment.test_payload:g} kg, {experiment.duration:.1f} s -> {target}")
+    print(
+        f"experiment: {len(experiment.poses)} poses (condition number {experiment.condition_number:.1f}), "
+        f"test payload {experiment.test_payload:g} kg, {experiment.duration:.1f} s -> {target}"
+    )
     return ExitCode.OK
 
 
@@ -96,8 +101,9 @@ def _cmd_identify(args) -> int:
     logs = [read_log(path, prior.n) for path in args.logs]
     ident = identify(prior, logs)
     out = Path(args.out)
-    write_text_atomic(out, "# identified by biorob-ocp identify\n" + yaml.safe_dump(fitted_config(Path(args.config),
-                                                                                                   ident, out)))
+    write_text_atomic(
+        out, "# identified by biorob-ocp identify\n" + yaml.safe_dump(fitted_config(Path(args.config), ident, out))
+    )
     data = report(ident)
     if args.report:
         with atomic_directory(Path(args.report)) as tmp:
@@ -117,8 +123,10 @@ def _cmd_plan(args) -> int:
     task = load_task(args.config)
     result = plan(task, method)
     target = write_plan(task, result, args.out)
-    print(f"{result.method.value}: {result.status.value}, duration {result.trajectory.duration:.3f} s, "
-          f"planned in {result.plan_time_s:.2f} s -> {target}")
+    print(
+        f"{result.method.value}: {result.status.value}, duration {result.trajectory.duration:.3f} s, "
+        f"planned in {result.plan_time_s:.2f} s -> {target}"
+    )
     return ExitCode.OK
 
 
@@ -136,12 +144,16 @@ def _cmd_simulate(args) -> int:
     run = simulate(task, planned, scenario)
     target = write_simulation(run.sim, run.metrics, Path(args.out) / run.method / scenario_label(scenario))
     if run.sim.diverged:
-        print(f"error: simulation diverged at t = {run.sim.t[-1]:.3f} s: {run.sim.diverged}; partial result in "
-              f"{target}", file=sys.stderr)
+        print(
+            f"error: simulation diverged at t = {run.sim.t[-1]:.3f} s: {run.sim.diverged}; partial result in {target}",
+            file=sys.stderr,
+        )
         return ExitCode.LIMIT_VIOLATED
     m = run.metrics
-    print(f"{run.method} / {scenario}: max joint error {m['max_joint_error_rad']:.4f} rad, max tip error "
-          f"{m['max_tip_error_mm']:.1f} mm, residual oscillation {m['residual_oscillation_mm']:.2f} mm -> {target}")
+    print(
+        f"{run.method} / {scenario}: max joint error {m['max_joint_error_rad']:.4f} rad, max tip error "
+        f"{m['max_tip_error_mm']:.1f} mm, residual oscillation {m['residual_oscillation_mm']:.2f} mm -> {target}"
+    )
     return ExitCode.OK
 
 
@@ -151,13 +163,20 @@ def _cmd_check(args) -> int:
 
     methods = _methods(args, [Method.OPTIMAL])
     task = load_task(args.config)
-    result = check(task, Path(args.out), methods, args.scenario, args.junit and Path(args.junit),
-                   progress=not args.quiet)
+    result = check(
+        task, Path(args.out), methods, args.scenario, args.junit and Path(args.junit), progress=not args.quiet
+    )
     for run in result.runs:
         failed = [c for c in run.checks if not c.passed]
-        verdict = "all limits hold" if not failed else "violated: " + ", ".join(
-            f"{c.name}{'' if c.joint is None else f' joint {c.joint}'} ({c.max:.4g} > {c.limit:.4g} {c.unit})"
-            for c in failed[:4])
+        verdict = (
+            "all limits hold"
+            if not failed
+            else "violated: "
+            + ", ".join(
+                f"{c.name}{'' if c.joint is None else f' joint {c.joint}'} ({c.max:.4g} > {c.limit:.4g} {c.unit})"
+                for c in failed[:4]
+            )
+        )
         print(f"{run.method} / {run.scenario}: {len(run.checks)} constraints, {verdict}")
     print(f"verification: {'passed' if result.passed else 'FAILED'} -> {Path(args.out) / 'verification.json'}")
     return ExitCode.OK if result.passed else ExitCode.LIMIT_VIOLATED
@@ -189,8 +208,7 @@ def _cmd_robustness(args) -> int:
 
     methods = _methods(args, DEFAULT_METHODS)
     task = load_task(args.config)
-    result = robustness(task, Path(args.out), methods, args.samples, args.seed, args.scheduler,
-                        progress=not args.quiet)
+    result = robustness(task, Path(args.out), methods, args.samples, args.seed, args.scheduler, progress=not args.quiet)
     print(result.markdown)
     print(f"robustness: {'passed' if result.passed else 'FAILED'} -> {Path(args.out) / 'robustness.json'}")
     print(f"report -> {Path(args.out) / 'report.html'}")
@@ -199,6 +217,7 @@ def _cmd_robustness(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="biorob-ocp", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version('biorob-ocp')}")
     sub = parser.add_subparsers(dest="command", required=True)
     methods = f"one of: {options(Method)}"
 
@@ -228,24 +247,30 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--out", default="out", help="output folder (default: out)")
     simulate.set_defaults(run=_cmd_simulate)
 
-    animating = sub.add_parser("animate", help="a 3-D animation of the plans (and simulations) in a folder, "
-                               "one self-contained HTML file")
+    animating = sub.add_parser(
+        "animate", help="a 3-D animation of the plans (and simulations) in a folder, one self-contained HTML file"
+    )
     animating.add_argument("folder", help="what plan, simulate, check or compare wrote (--out)")
     animating.add_argument("--out", required=True, help="the HTML file to write")
     animating.add_argument("--task", help="the task config; default: the one the plans name")
     animating.set_defaults(run=_cmd_animate)
 
-    experiment = sub.add_parser("experiment", help="design an identification experiment: DIR/experiment/"
-                                "trajectory.csv (rests at spread poses, a dynamic excitation), task.yaml")
+    experiment = sub.add_parser(
+        "experiment",
+        help="design an identification experiment: DIR/experiment/"
+        "trajectory.csv (rests at spread poses, a dynamic excitation), task.yaml",
+    )
     experiment.add_argument("config", help="robot config (YAML)")
     experiment.add_argument("--out", required=True, help="output folder")
-    experiment.add_argument("--payload", type=float, help="test payload [kg] held in the second half; "
-                            "default: the robot's default_payload")
+    experiment.add_argument(
+        "--payload", type=float, help="test payload [kg] held in the second half; default: the robot's default_payload"
+    )
     experiment.add_argument("--seed", type=int, default=0, help="seed of the candidate poses (default 0)")
     experiment.set_defaults(run=_cmd_experiment)
 
-    identifying = sub.add_parser("identify", help="fit springs, gravity, payload and friction to logs; "
-                                 "write a complete robot config")
+    identifying = sub.add_parser(
+        "identify", help="fit springs, gravity, payload and friction to logs; write a complete robot config"
+    )
     identifying.add_argument("config", help="the prior robot config (YAML)")
     identifying.add_argument("logs", nargs="+", help="logs with the columns t, q1.., theta1.., tau_m1.., payload_kg")
     identifying.add_argument("--out", required=True, help="the fitted robot config to write (YAML)")
@@ -267,18 +292,33 @@ def build_parser() -> argparse.ArgumentParser:
     comparing = batch("compare", "all methods on one task: comparison.json/.md and plots", _cmd_compare)
     comparing.add_argument("--scenario", help="default: the task's scenario")
     comparing.add_argument("--method", action="append", help=f"repeatable, {methods}; default: all but robust")
-    comparing.add_argument("--fastest", action="store_true", help="also find each method's fastest plan that "
-                           "verifies (nominal) and that meets the required pass rate (bisection on its speed knob)")
-    comparing.add_argument("--samples", type=int, default=64, help="--fastest: plants per robustness trial (default 64)")
+    comparing.add_argument(
+        "--fastest",
+        action="store_true",
+        help="also find each method's fastest plan that "
+        "verifies (nominal) and that meets the required pass rate (bisection on its speed knob)",
+    )
+    comparing.add_argument(
+        "--samples", type=int, default=64, help="--fastest: plants per robustness trial (default 64)"
+    )
     comparing.add_argument("--seed", type=int, default=0, help="--fastest: seed of the plants (default 0)")
-    comparing.add_argument("--scheduler", help="--fastest: a Dask scheduler address, or 'serial' (default: local cluster)")
-    robust = batch("robustness", "every method on N plants from the task's uncertainty set (Monte-Carlo on Dask); "
-                   "exit 1 if one misses verification.required_pass_rate", _cmd_robustness)
+    comparing.add_argument(
+        "--scheduler", help="--fastest: a Dask scheduler address, or 'serial' (default: local cluster)"
+    )
+    robust = batch(
+        "robustness",
+        "every method on N plants from the task's uncertainty set (Monte-Carlo on Dask); "
+        "exit 1 if one misses verification.required_pass_rate",
+        _cmd_robustness,
+    )
     robust.add_argument("--method", action="append", help=f"repeatable, {methods}; default: all but robust")
     robust.add_argument("--samples", type=int, default=256, help="plants drawn from the set (default: 256)")
     robust.add_argument("--seed", type=int, default=0, help="seed of the plants (default: 0)")
-    robust.add_argument("--scheduler", help="a Dask scheduler address, e.g. tcp://10.0.0.5:8786; default: a local "
-                                            "cluster, one worker per core; 'serial': in this process")
+    robust.add_argument(
+        "--scheduler",
+        help="a Dask scheduler address, e.g. tcp://10.0.0.5:8786; default: a local "
+        "cluster, one worker per core; 'serial': in this process",
+    )
     return parser
 
 
@@ -293,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
             if not interrupts.interrupted():
                 print(f"error: {exc}", file=sys.stderr)
                 return int(exc.exit_code)
-        except Exception:   # after a Ctrl-C: whatever CasADi made of it (e.g. a RuntimeError)
+        except Exception:  # after a Ctrl-C: whatever CasADi made of it (e.g. a RuntimeError)
             if not interrupts.interrupted():
                 raise
     print("interrupted", file=sys.stderr)

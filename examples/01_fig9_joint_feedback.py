@@ -7,10 +7,10 @@ plots the shoulder's tracking and the tip error. Writes out/examples/fig9_joint_
 import matplotlib.pyplot as plt
 import numpy as np
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
-from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 
 from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import Method
+from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from biorob_ocp.task.definition import load_task
 
 
@@ -25,8 +25,10 @@ def main():
         tip_error = 1e3 * np.linalg.norm(sim.tip - sim.reference_tip, axis=1)
         ax_q.plot(sim.t, sim.q[:, 1], label=f"q2, {controller}")
         ax_tip.plot(sim.t, tip_error, label=controller)
-        print(f"{controller:>10}: max tip error {metrics['max_tip_error_mm']:.1f} mm, residual oscillation "
-              f"{metrics['residual_oscillation_mm']:.2f} mm, settle {metrics['settle_time_s']:.2f} s")
+        print(
+            f"{controller:>10}: max tip error {metrics['max_tip_error_mm']:.1f} mm, residual oscillation "
+            f"{metrics['residual_oscillation_mm']:.2f} mm, settle {metrics['settle_time_s']:.2f} s"
+        )
     ax_q.plot(sim.t, sim.reference.q[: len(sim.t), 1], "k--", label="q2 desired")
     ax_q.set_ylabel("shoulder angle [rad]")
     ax_tip.set_ylabel("tip error [mm]")

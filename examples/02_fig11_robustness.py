@@ -6,10 +6,10 @@ Writes out/examples/fig11_robustness.png.
 
 import matplotlib.pyplot as plt
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
-from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 
 from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import Method
+from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from biorob_ocp.task.definition import load_task
 
 
@@ -23,17 +23,21 @@ def main():
         sim = simulate(task.robot, motion, settings, get_scenario(scenario))
         metrics = simulation_metrics(task.robot, sim, settings.settle_tolerance_mm)
         for j in range(task.robot.n):
-            line, = ax.plot(sim.t, sim.q[:, j], label=f"q{j + 1} {scenario}")
+            (line,) = ax.plot(sim.t, sim.q[:, j], label=f"q{j + 1} {scenario}")
             ax.plot(nominal.t, nominal.reference.q[: len(nominal.t), j], "--", color=line.get_color(), lw=0.8)
         for pulse in get_scenario(scenario).pulses:
             ax.axvspan(pulse.start, pulse.end, color="grey", alpha=0.3)
         ax.set_ylabel("joint angle [rad]")
-        ax.set_title(f"{scenario}: max joint error {metrics['max_joint_error_rad']:.3f} rad, "
-                     f"overshoot {metrics['overshoot_rad']:.3f} rad")
+        ax.set_title(
+            f"{scenario}: max joint error {metrics['max_joint_error_rad']:.3f} rad, "
+            f"overshoot {metrics['overshoot_rad']:.3f} rad"
+        )
         ax.grid(True)
         ax.legend(ncol=4, fontsize=7)
-        print(f"{scenario:>12}: max joint error {metrics['max_joint_error_rad']:.3f} rad, max tip error "
-              f"{metrics['max_tip_error_mm']:.1f} mm, overshoot {metrics['overshoot_rad']:.3f} rad")
+        print(
+            f"{scenario:>12}: max joint error {metrics['max_joint_error_rad']:.3f} rad, max tip error "
+            f"{metrics['max_tip_error_mm']:.1f} mm, overshoot {metrics['overshoot_rad']:.3f} rad"
+        )
     axes[-1].set_xlabel("time [s]")
     path = output_dir() / "fig11_robustness.png"
     fig.savefig(path, dpi=120, bbox_inches="tight")

@@ -15,7 +15,13 @@ def output_dir() -> Path:
     out.mkdir(parents=True, exist_ok=True)
     return out
 
+
 # The paper's controller (Fig. 7): eq 15 set-point, gravity compensation, no torque feed-forward,
 # no integral action, no disturbance observer, no extra damping
-PAPER_CONTROLLER = {"setpoint": "steady-state", "feedforward": False, "observer_hz": 0.0,
-                    "lqr": {"integral": 0.0}, "damping": {"bound": 0.0}}
+PAPER_CONTROLLER = {
+    "setpoint": "steady-state",
+    "feedforward": False,
+    "observer_hz": 0.0,
+    "lqr": {"integral": 0.0},
+    "damping": {"bound": 0.0},
+}

@@ -8,11 +8,12 @@ from biorob_ocp.problems.base import RestToRestProblem
 from biorob_ocp.problems.multi_model import MultiModel
 from biorob_ocp.problems.pick_place import PickPlace
 from biorob_ocp.problems.point_to_point import PointToPoint
-
 from biorob_ocp.task.definition import Task, TaskKind
 
-PROBLEMS: dict[TaskKind, type[RestToRestProblem]] = {TaskKind.PICK_PLACE: PickPlace,
-                                                    TaskKind.POINT_TO_POINT: PointToPoint}
+PROBLEMS: dict[TaskKind, type[RestToRestProblem]] = {
+    TaskKind.PICK_PLACE: PickPlace,
+    TaskKind.POINT_TO_POINT: PointToPoint,
+}
 
 
 def problem_for(task: Task) -> RestToRestProblem:

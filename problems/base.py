@@ -21,7 +21,7 @@ class RestToRestProblem:
     """Moves between the full rests of the task's path (its dwells, its ends)."""
 
     task: Task
-    models = 0      # model plants beside the nominal one (multi-model problems)
+    models = 0  # model plants beside the nominal one (multi-model problems)
 
     def schedule(self) -> tuple[Move | Hold, ...]:
         robot, out, current = self.task.robot, [], []
@@ -60,12 +60,17 @@ class RestToRestProblem:
     def complete(self, ocp: OCP, move: Move) -> None:
         """Add what the blocks above do not say (a multi-model problem: its model plants)."""
 
-    def model_guess(self, tr: Transcription, move: Move, nominal: Values
-                    ) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    def model_guess(self, tr: Transcription, move: Move, nominal: Values) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
         return ()
 
     def above_table(self, name: str, nodes) -> PathConstraint:
         """The tip ``optimal.table_clearance`` above the table at ``nodes``."""
         robot, cfg = self.task.robot, self.task.config
-        return path_constraint(f"tip above the table ({name})", robot.n, lambda x, u: robot.symbolic.tip(x[:robot.n])[2],
-                               cfg.table + cfg.optimal.table_clearance, np.inf, nodes)
+        return path_constraint(
+            f"tip above the table ({name})",
+            robot.n,
+            lambda x, u: robot.symbolic.tip(x[: robot.n])[2],
+            cfg.table + cfg.optimal.table_clearance,
+            np.inf,
+            nodes,
+        )

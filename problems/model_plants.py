@@ -9,12 +9,12 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameter_count, closed_loop_rates
 
 from biorob_ocp.ocp.dynamics import StageDerivatives, derivatives_of
 from biorob_ocp.robot.model import RobotModel
+from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameter_count, closed_loop_rates
 
-MODEL_STEP_S = 0.02     # a model plant's longest step [s] at the guess's durations (model_substeps)
+MODEL_STEP_S = 0.02  # a model plant's longest step [s] at the guess's durations (model_substeps)
 
 
 def hermite_reference(x0, x1, h, tau, n: int):
@@ -26,8 +26,12 @@ def hermite_reference(x0, x1, h, tau, n: int):
     d00, d10, d01, d11 = (6 * s**2 - 6 * s) / h, 3 * s**2 - 4 * s + 1, (-6 * s**2 + 6 * s) / h, 3 * s**2 - 2 * s
     parts = []
     for pos, rate in ((slice(0, n), slice(n, 2 * n)), (slice(2 * n, 3 * n), slice(3 * n, 4 * n))):
-        parts.append((h00 * x0[pos] + h10 * h * x0[rate] + h01 * x1[pos] + h11 * h * x1[rate],
-                      d00 * x0[pos] + d10 * x0[rate] + d01 * x1[pos] + d11 * x1[rate]))
+        parts.append(
+            (
+                h00 * x0[pos] + h10 * h * x0[rate] + h01 * x1[pos] + h11 * h * x1[rate],
+                d00 * x0[pos] + d10 * x0[rate] + d01 * x1[pos] + d11 * x1[rate],
+            )
+        )
     (q, dq), (theta, dtheta) = parts
     return ca.vertcat(q, dq, theta, dtheta)
 
@@ -37,18 +41,23 @@ def closed_loop_jacobian(robot: RobotModel) -> ca.Function:
     """:func:`closed_loop_rates` linearised in the model plant's state: ``(x_ref, x, a, u, p) -> A``
     (6n, 6n), d xdot / d x with the link accelerations ``a`` tied to the state by the residual."""
     n, rates = robot.n, closed_loop_rates(robot)
-    x_ref, x, a, u = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", CLOSED_LOOP_STATE * n), ca.SX.sym("a", n), ca.SX.sym("u", n)
+    x_ref, x, a, u = (
+        ca.SX.sym("x_ref", 4 * n),
+        ca.SX.sym("x", CLOSED_LOOP_STATE * n),
+        ca.SX.sym("a", n),
+        ca.SX.sym("u", n),
+    )
     p = ca.SX.sym("p", closed_loop_parameter_count(n))
     xdot, residual, _ = rates(x_ref, x, a, u, p)
     slope = ca.jacobian(xdot, x) - ca.jacobian(xdot, a) @ ca.solve(ca.jacobian(residual, a), ca.jacobian(residual, x))
     return ca.Function("closed_loop_jacobian", [x_ref, x, a, u, p], [slope], ["x_ref", "x", "a", "u", "p"], ["A"])
 
 
-RADAU_NODES = (1 / 3, 1.0)                         # Radau IIA, two stages: order 3 and L-stable, so that the
+RADAU_NODES = (1 / 3, 1.0)  # Radau IIA, two stages: order 3 and L-stable, so that the
 RADAU_WEIGHTS = ((5 / 12, -1 / 12), (3 / 4, 1 / 4))  # closed loop's fast, well-damped poles (the damping's and the
-                                                     # observer's, up to ~450 rad/s) decay in one step of any length
-MODEL_STAGE = CLOSED_LOOP_STATE + len(RADAU_NODES)   # a model step's stage variables per joint: the state at its
-                                                # first stage, the link accelerations at both stages
+# observer's, up to ~450 rad/s) decay in one step of any length
+MODEL_STAGE = CLOSED_LOOP_STATE + len(RADAU_NODES)  # a model step's stage variables per joint: the state at its
+# first stage, the link accelerations at both stages
 
 
 @lru_cache(maxsize=8)
@@ -69,7 +78,7 @@ def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
     x, stage, x_next = ca.SX.sym("x", m), ca.SX.sym("stage", MODEL_STAGE * n), ca.SX.sym("x_next", m)
     u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", closed_loop_parameter_count(n))
     s0, ds = p[-2], p[-1]
-    states, accelerations = (stage[:m], x_next), (stage[m:m + n], stage[m + n:])
+    states, accelerations = (stage[:m], x_next), (stage[m : m + n], stage[m + n :])
     slopes, residuals = [], []
     for node, state, accel in zip(RADAU_NODES, states, accelerations):
         xdot, residual, _ = rates(hermite_reference(x_ref0, x_ref1, h, (s0 + node * ds) * h, n), state, accel, u, p)
@@ -77,24 +86,41 @@ def closed_loop_model(robot: RobotModel) -> tuple[ca.Function, ca.Function]:
         residuals.append(residual)
     step = ds * h
     implied = [x + step * sum(w * k for w, k in zip(row, slopes)) for row in RADAU_WEIGHTS]
-    interval = ca.Function("closed_loop_model", [x_ref0, x_ref1, x, stage, x_next, u, h, p],
-                           [implied[1], ca.vertcat(states[0] - implied[0], *residuals)],
-                           ["x_ref0", "x_ref1", "x", "stage", "x_next", "u", "h", "p"], ["implied", "residual"])
-    torque = ca.Function("closed_loop_torque", [x_ref0, x, u, p], [rates(x_ref0, x, ca.DM.zeros(n), u, p)[2]],
-                         ["x_ref", "x", "u", "p"], ["applied"])
+    interval = ca.Function(
+        "closed_loop_model",
+        [x_ref0, x_ref1, x, stage, x_next, u, h, p],
+        [implied[1], ca.vertcat(states[0] - implied[0], *residuals)],
+        ["x_ref0", "x_ref1", "x", "stage", "x_next", "u", "h", "p"],
+        ["implied", "residual"],
+    )
+    torque = ca.Function(
+        "closed_loop_torque",
+        [x_ref0, x, u, p],
+        [rates(x_ref0, x, ca.DM.zeros(n), u, p)[2]],
+        ["x_ref", "x", "u", "p"],
+        ["applied"],
+    )
     return interval, torque
 
 
-MODEL_STEP_Z = ("x_ref0", "x_ref1", "x", "stage", "x_next", "u", "h")   # a model step's z, in order
-MODEL_DRIVE_Z = ("x_ref", "x", "u")                                       # its drive rows' z
+MODEL_STEP_Z = ("x_ref0", "x_ref1", "x", "stage", "x_next", "u", "h")  # a model step's z, in order
+MODEL_DRIVE_Z = ("x_ref", "x", "u")  # its drive rows' z
 
 
 def model_input_sizes(n: int) -> dict[str, int]:
     """The size of each part of :func:`closed_loop_derivatives`' inputs (``MODEL_STEP_Z``,
     ``MODEL_DRIVE_Z``)."""
     m = CLOSED_LOOP_STATE * n
-    return {"x_ref0": 4 * n, "x_ref1": 4 * n, "x_ref": 4 * n, "x": m, "stage": MODEL_STAGE * n, "x_next": m, "u": n,
-            "h": 1}
+    return {
+        "x_ref0": 4 * n,
+        "x_ref1": 4 * n,
+        "x_ref": 4 * n,
+        "x": m,
+        "stage": MODEL_STAGE * n,
+        "x_next": m,
+        "u": n,
+        "h": 1,
+    }
 
 
 @lru_cache(maxsize=8)
@@ -109,9 +135,11 @@ def closed_loop_derivatives(robot: RobotModel) -> tuple[StageDerivatives, StageD
     xr, xd, ud = ca.vertsplit(drive_z, np.cumsum([0] + [sizes[name] for name in MODEL_DRIVE_Z]).tolist())
     applied = torque(xr, xd, ud, p)
     c = p[2 * n + 3]
-    volts = robot.drive_limits(1.0).voltage_of(applied / c, c * xd[3 * n:4 * n])
-    return (derivatives_of("model_step", z, p, ca.vertcat(*interval(*parts, p))),
-            derivatives_of("model_drive", drive_z, p, ca.vertcat(applied, volts)))
+    volts = robot.drive_limits(1.0).voltage_of(applied / c, c * xd[3 * n : 4 * n])
+    return (
+        derivatives_of("model_step", z, p, ca.vertcat(*interval(*parts, p))),
+        derivatives_of("model_drive", drive_z, p, ca.vertcat(applied, volts)),
+    )
 
 
 @lru_cache(maxsize=8)
@@ -120,15 +148,19 @@ def closed_loop_model_step(robot: RobotModel) -> ca.Function:
     (x_next, stage)``, the step's implicit equations solved by Newton's method from the state held."""
     interval, _ = closed_loop_model(robot)
     n, m = robot.n, CLOSED_LOOP_STATE * robot.n
-    unknown = ca.SX.sym("unknown", MODEL_STAGE * n + m)      # stage, x_next
+    unknown = ca.SX.sym("unknown", MODEL_STAGE * n + m)  # stage, x_next
     x_ref0, x_ref1, x = ca.SX.sym("x_ref0", 4 * n), ca.SX.sym("x_ref1", 4 * n), ca.SX.sym("x", m)
     u, h, p = ca.SX.sym("u", n), ca.SX.sym("h"), ca.SX.sym("p", closed_loop_parameter_count(n))
     rest = ca.vertcat(x_ref0, x_ref1, x, u, h, p)
-    stage, x_next = unknown[:MODEL_STAGE * n], unknown[MODEL_STAGE * n:]
+    stage, x_next = unknown[: MODEL_STAGE * n], unknown[MODEL_STAGE * n :]
     implied, residual = interval(x_ref0, x_ref1, x, stage, x_next, u, h, p)
     equations = ca.Function("r", [unknown, rest], [ca.vertcat(implied - x_next, residual)])
     solve = ca.rootfinder("closed_loop_step", "newton", equations, {"abstol": 1e-9, "max_iter": 30})
     solved = solve(ca.vertcat(x, ca.DM.zeros(len(RADAU_NODES) * n), x), rest)
-    return ca.Function("closed_loop_model_step", [x_ref0, x_ref1, x, u, h, p],
-                       [solved[MODEL_STAGE * n:], solved[:MODEL_STAGE * n]],
-                       ["x_ref0", "x_ref1", "x", "u", "h", "p"], ["x_next", "stage"])
+    return ca.Function(
+        "closed_loop_model_step",
+        [x_ref0, x_ref1, x, u, h, p],
+        [solved[MODEL_STAGE * n :], solved[: MODEL_STAGE * n]],
+        ["x_ref0", "x_ref1", "x", "u", "h", "p"],
+        ["x_next", "stage"],
+    )

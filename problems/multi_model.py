@@ -23,6 +23,15 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import expm
+
+from biorob_ocp.common.config import Damping, ScenarioConfig, UncertaintySet
+from biorob_ocp.common.errors import ConfigError, InfeasibleError
+from biorob_ocp.common.files import PlannedMotion
+from biorob_ocp.common.names import ModelSelection
+from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
+from biorob_ocp.ocp.constraints import StageGroup, path_groups
+from biorob_ocp.ocp.moves import phase_windows
 from biorob_ocp.problems.base import RestToRestProblem
 from biorob_ocp.problems.model_plants import (
     MODEL_DRIVE_Z,
@@ -33,35 +42,29 @@ from biorob_ocp.problems.model_plants import (
     closed_loop_jacobian,
     closed_loop_model_step,
 )
+from biorob_ocp.robot.drive import DriveLimits
 from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameters
 from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
 from biorob_ocp.sim.scenarios import plant_factors, sample_plants
 from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
-from scipy.linalg import expm
-
-from biorob_ocp.common.config import Damping, ScenarioConfig, UncertaintySet
-from biorob_ocp.common.errors import ConfigError, InfeasibleError
-from biorob_ocp.common.files import PlannedMotion
-from biorob_ocp.common.names import ModelSelection
-from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
-from biorob_ocp.ocp.constraints import StageGroup, path_groups
-from biorob_ocp.ocp.moves import phase_windows
-from biorob_ocp.robot.drive import DriveLimits
 from biorob_ocp.task.definition import Task
 
 FACTORS = ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_factor", "motor_constant_factor")
-REACH = 2 / np.sqrt(3)   # a sensitive model's offset along its unit direction (see plant_at): two standard
-                         # deviations of a uniform draw's projection on it
-STEP = 0.5               # the offset of the central differences that find the directions
-SETTLE_SAMPLE_S = 0.01   # the judged windows' sampling in the models' settling rows [s] (the fastest spring
-                         # mode, 43 rad/s, rings with a period of 0.15 s)
+REACH = 2 / np.sqrt(3)  # a sensitive model's offset along its unit direction (see plant_at): two standard
+# deviations of a uniform draw's projection on it
+STEP = 0.5  # the offset of the central differences that find the directions
+SETTLE_SAMPLE_S = 0.01  # the judged windows' sampling in the models' settling rows [s] (the fastest spring
+# mode, 43 rad/s, rings with a period of 0.15 s)
 
 
 def offset_factors(n: int) -> tuple[str, ...]:
     """The factor of each entry of an offset (3 + 2n): payload, friction, motor constant, the link
     masses, the springs."""
-    return ("payload_factor", "friction_factor", "motor_constant_factor") + ("link_mass_factor",) * n \
+    return (
+        ("payload_factor", "friction_factor", "motor_constant_factor")
+        + ("link_mass_factor",) * n
         + ("stiffness_factor",) * n
+    )
 
 
 def plant_at(uncertainty: UncertaintySet, n: int, offset: np.ndarray) -> ScenarioConfig:
@@ -72,13 +75,18 @@ def plant_at(uncertainty: UncertaintySet, n: int, offset: np.ndarray) -> Scenari
         lo, hi = uncertainty.range(name)
         nominal = min(max(1.0, lo), hi)
         factors.append(float(nominal + d * ((hi - nominal) if d > 0 else (nominal - lo))))
-    return ScenarioConfig(payload_factor=factors[0], friction_factor=factors[1], motor_constant_factor=factors[2],
-                          link_mass_factor={j + 1: factors[3 + j] for j in range(n)},
-                          stiffness_factor={j + 1: factors[3 + n + j] for j in range(n)})
+    return ScenarioConfig(
+        payload_factor=factors[0],
+        friction_factor=factors[1],
+        motor_constant_factor=factors[2],
+        link_mass_factor={j + 1: factors[3 + j] for j in range(n)},
+        stiffness_factor={j + 1: factors[3 + n + j] for j in range(n)},
+    )
 
 
-def central_differences(task: Task, motion: PlannedMotion, quantity, step: float
-                        ) -> tuple[np.ndarray, list[np.ndarray]]:
+def central_differences(
+    task: Task, motion: PlannedMotion, quantity, step: float
+) -> tuple[np.ndarray, list[np.ndarray]]:
     """``quantity(simulation)`` differentiated by each of :func:`plant_at`'s offsets, by central
     differences of ``step`` on the closed-loop simulation along ``motion`` (2 x (3 + 2n) runs):
     the simulation's times [s] and one derivative per offset."""
@@ -86,7 +94,9 @@ def central_differences(task: Task, motion: PlannedMotion, quantity, step: float
     prepared = tracking(robot, motion, settings)
     derivatives = []
     for e in np.eye(len(offset_factors(robot.n))):
-        plus, minus = (simulate(robot, prepared, settings, plant_at(band, robot.n, side * step * e)) for side in (1, -1))
+        plus, minus = (
+            simulate(robot, prepared, settings, plant_at(band, robot.n, side * step * e)) for side in (1, -1)
+        )
         derivatives.append((quantity(plus) - quantity(minus)) / (2 * step))
     return plus.t, derivatives
 
@@ -96,6 +106,7 @@ def sensitive_directions(task: Task, motion: PlannedMotion, count: int) -> np.nd
     task's set move the tip most while ``motion`` rests at its end under the controller: the leading
     right singular vectors of the tip's path there (relative to where it settles), by central
     differences (``STEP``) on the closed-loop simulation."""
+
     def settling(sim) -> np.ndarray:
         tip = sim.tip[sim.t >= motion.t[-1]]
         return (tip - tip[-1]).ravel()
@@ -130,29 +141,36 @@ class DriveBackOff:
 
     @staticmethod
     def along(task: Task, schedule, trajectory, motor, sigmas: float) -> DriveBackOff:
-        """Along a :class:`~biorob_ocp.trajectory.JointTrajectory` of ``schedule`` and its
-        :class:`~biorob_ocp.trajectory.MotorReference`."""
+        """Along a :class:`~biorob_ocp.robot.trajectory.JointTrajectory` of ``schedule`` and its
+        :class:`~biorob_ocp.robot.inverse.MotorReference`."""
         n = task.robot.n
 
         def drive(sim):
-            return np.column_stack([sim.x[:, 3 * n:4 * n], sim.tau_m, sim.q])
+            return np.column_stack([sim.x[:, 3 * n : 4 * n], sim.tau_m, sim.q])
 
         t, sigma = spread(task, PlannedMotion.of(trajectory, motor), drive)
         windows = tuple(phase_windows(schedule, trajectory, 0.0, task.config.sample_time))
-        return DriveBackOff(t, *(sigmas * sigma[:, i * n:(i + 1) * n] for i in range(3)), windows)
+        return DriveBackOff(t, *(sigmas * sigma[:, i * n : (i + 1) * n] for i in range(3)), windows)
 
     def on(self, tr: Transcription, first_segment: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The back-off at the nodes (rate and angle, (n, N + 1)) and over the intervals (torque,
         (n, N)) of a move's transcription whose phases are the plan's segments from
         ``first_segment`` on, each phase's intervals spread evenly over its segment: the largest
         over each interval's samples (and the one either side)."""
-        edges = np.concatenate([[self.windows[first_segment][0]]] + [
-            np.linspace(*self.windows[first_segment + j], phase.intervals + 1)[1:] for j, phase in enumerate(tr.phases)])
+        edges = np.concatenate(
+            [[self.windows[first_segment][0]]]
+            + [
+                np.linspace(*self.windows[first_segment + j], phase.intervals + 1)[1:]
+                for j, phase in enumerate(tr.phases)
+            ]
+        )
         index = np.searchsorted(self.t, edges)
         last = self.t.size - 1
 
         def peaks(values):
-            return np.array([values[max(a - 1, 0):min(b + 1, last) + 1].max(axis=0) for a, b in zip(index[:-1], index[1:])]).T
+            return np.array(
+                [values[max(a - 1, 0) : min(b + 1, last) + 1].max(axis=0) for a, b in zip(index[:-1], index[1:])]
+            ).T
 
         def at_nodes(values):
             over = peaks(values)
@@ -174,31 +192,40 @@ class DriveBackOff:
         larger, matched at the same shares of each segment: a round's plan is kept clear of the
         spread of every plan before it too."""
         there = self.same_shares(earlier, self.t)
-        return dataclasses.replace(self, **{kind: np.maximum(getattr(self, kind), earlier.at(kind, there))
-                                            for kind in ("rate", "torque", "angle")})
+        return dataclasses.replace(
+            self,
+            **{kind: np.maximum(getattr(self, kind), earlier.at(kind, there)) for kind in ("rate", "torque", "angle")},
+        )
 
     def change(self, other: DriveBackOff, limits: DriveLimits, joint_range: np.ndarray) -> float:
         """The largest change from ``other``'s back-off relative to its limit (the angles' to the
         ``joint_range`` [rad], (n,)), compared at the same shares of each segment."""
         times = np.concatenate([np.linspace(a, z, 64) for a, z in self.windows])
         there = self.same_shares(other, times)
-        return float(max(np.max(np.abs(self.at(kind, times) - other.at(kind, there)) / scale)
-                         for kind, scale in (("rate", limits.rate), ("torque", limits.torque), ("angle", joint_range))))
+        return float(
+            max(
+                np.max(np.abs(self.at(kind, times) - other.at(kind, there)) / scale)
+                for kind, scale in (("rate", limits.rate), ("torque", limits.torque), ("angle", joint_range))
+            )
+        )
 
 
-def model_plants(uncertainty: UncertaintySet, n: int, count: int, seed: int, directions: np.ndarray = ()
-                 ) -> list[ScenarioConfig]:
+def model_plants(
+    uncertainty: UncertaintySet, n: int, count: int, seed: int, directions: np.ndarray = ()
+) -> list[ScenarioConfig]:
     """``count`` plants: the set's two binding corners, then pairs at ``REACH`` either way along
     ``directions`` (unit offsets, :func:`plant_at`), then draws."""
     lo, hi = ({name: uncertainty.range(name)[i] for name in FACTORS} for i in (0, 1))
 
     def corner(heavy: bool) -> ScenarioConfig:
         big, small = (hi, lo) if heavy else (lo, hi)
-        return ScenarioConfig(payload_factor=big["payload_factor"],
-                              link_mass_factor={j + 1: big["link_mass_factor"] for j in range(n)},
-                              friction_factor=big["friction_factor"],
-                              stiffness_factor={j + 1: small["stiffness_factor"] for j in range(n)},
-                              motor_constant_factor=small["motor_constant_factor"])
+        return ScenarioConfig(
+            payload_factor=big["payload_factor"],
+            link_mass_factor={j + 1: big["link_mass_factor"] for j in range(n)},
+            friction_factor=big["friction_factor"],
+            stiffness_factor={j + 1: small["stiffness_factor"] for j in range(n)},
+            motor_constant_factor=small["motor_constant_factor"],
+        )
 
     along = [plant_at(uncertainty, n, side * REACH * d) for d in directions for side in (1, -1)]
     chosen = [corner(True), corner(False), *along]
@@ -217,9 +244,9 @@ class MultiModel(RestToRestProblem):
     base: RestToRestProblem = None
     plants: tuple[ScenarioConfig, ...] = ()
     paths: tuple[np.ndarray, ...] = ()
-    back_off: DriveBackOff | None = None   # the nominal's drive back-off (``optimal.robust.drive_back_off``)
-    damped: bool = True   # the models' controller with the simulator's damping; False: its base gains alone
-                          # (a continuation step, see :meth:`on_base_gains`)
+    back_off: DriveBackOff | None = None  # the nominal's drive back-off (``optimal.robust.drive_back_off``)
+    damped: bool = True  # the models' controller with the simulator's damping; False: its base gains alone
+    # (a continuation step, see :meth:`on_base_gains`)
 
     @staticmethod
     def of(base: RestToRestProblem, seed_plan: PlannedMotion | None = None) -> MultiModel:
@@ -229,12 +256,16 @@ class MultiModel(RestToRestProblem):
         task = base.task
         cfg, band, n = task.config.optimal.robust, task.config.uncertainty, task.robot.n
         if all(band.range(name) == (1.0, 1.0) for name in FACTORS):
-            raise ConfigError(str(task.path), "uncertainty", "the set holds the nominal plant only, so a robust plan "
-                              "is the optimal one", "give the ranges the plant may lie in (see README)")
+            raise ConfigError(
+                str(task.path),
+                "uncertainty",
+                "the set holds the nominal plant only, so a robust plan is the optimal one",
+                "give the ranges the plant may lie in (see README)",
+            )
         count, directions = cfg.models - 1, ()
         if cfg.selection is ModelSelection.SENSITIVE and count > 2:
             if seed_plan is None:
-                count = 2     # the corners: the others once the seed plan is known
+                count = 2  # the corners: the others once the seed plan is known
             else:
                 directions = sensitive_directions(task, seed_plan, (count - 1) // 2)
         problem = MultiModel(task, base, tuple(model_plants(band, n, count, cfg.seed, directions)))
@@ -263,12 +294,14 @@ class MultiModel(RestToRestProblem):
         covering this problem's (:meth:`DriveBackOff.covering`)."""
         sigmas, back_off = self.task.config.optimal.robust.drive_back_off, None
         if sigmas > 0:
-            back_off = DriveBackOff.along(self.task, self.schedule(), *(guess or (solved.trajectory, solved.motor)),
-                                          sigmas)
+            back_off = DriveBackOff.along(
+                self.task, self.schedule(), *(guess or (solved.trajectory, solved.motor)), sigmas
+            )
             if self.back_off is not None:
                 back_off = back_off.covering(self.back_off)
-        return dataclasses.replace(self, paths=tuple(s.values.X[:self.task.robot.n] for s in solved.solutions),
-                                   back_off=back_off)
+        return dataclasses.replace(
+            self, paths=tuple(s.values.X[: self.task.robot.n] for s in solved.solutions), back_off=back_off
+        )
 
     def back_off_change(self, rescheduled: MultiModel) -> float:
         """How far ``rescheduled``'s back-off is from this one's, relative to the limits and the
@@ -276,8 +309,9 @@ class MultiModel(RestToRestProblem):
         if self.back_off is None or rescheduled.back_off is None:
             return 0.0
         robot = self.task.robot
-        return rescheduled.back_off.change(self.back_off, robot.drive_limits(self.task.config.optimal.drive_margin),
-                                           robot.q_upper - robot.q_lower)
+        return rescheduled.back_off.change(
+            self.back_off, robot.drive_limits(self.task.config.optimal.drive_margin), robot.q_upper - robot.q_lower
+        )
 
     def gain_change(self, solved) -> float:
         """How far the models' gains are from the simulator's along ``solved``'s paths: the largest
@@ -288,8 +322,8 @@ class MultiModel(RestToRestProblem):
         for move, solution in zip(moves, solved.solutions):
             intervals = solution.values.U.shape[1]
             used, actual = (problem._node_gains(move, intervals) for problem in (self, rescheduled))
-            scale = np.abs(actual).max(axis=0)    # (n, 10): a joint's gain of one kind over the move
-            used_kinds = scale > 0                # (no integral gain: that kind is not used)
+            scale = np.abs(actual).max(axis=0)  # (n, 10): a joint's gain of one kind over the move
+            used_kinds = scale > 0  # (no integral gain: that kind is not used)
             change = max(change, float((np.abs(actual - used).max(axis=0)[used_kinds] / scale[used_kinds]).max()))
         return change
 
@@ -299,7 +333,8 @@ class MultiModel(RestToRestProblem):
 
         Raises
         ------
-        InfeasibleError  naming the model, the limit, the joint and the rest.
+        ~biorob_ocp.InfeasibleError
+            naming the model, the limit, the joint and the rest.
         """
         robot, n = self.task.robot, self.task.robot.n
         share = self.task.config.optimal.drive_margin
@@ -308,18 +343,20 @@ class MultiModel(RestToRestProblem):
                 for k, plant in enumerate(self.plants):
                     rest = self._static_rest(x[:n], move.payload, plant)
                     factors = plant_factors(robot, plant)
-                    deflection = robot.deflection(rest[:n], rest[2 * n:3 * n])
-                    torque = robot.spring_torque(deflection) * factors[n:2 * n] / factors[2 * n + 1]
+                    deflection = robot.deflection(rest[:n], rest[2 * n : 3 * n])
+                    torque = robot.spring_torque(deflection) * factors[n : 2 * n] / factors[2 * n + 1]
                     for name, value, limit, unit in (
-                            ("motor torque", np.abs(torque), np.full(n, share * robot.max_torque), "Nm"),
-                            ("spring deflection", np.abs(deflection), np.asarray(robot.max_deflection), "rad")):
+                        ("motor torque", np.abs(torque), np.full(n, share * robot.max_torque), "Nm"),
+                        ("spring deflection", np.abs(deflection), np.asarray(robot.max_deflection), "rad"),
+                    ):
                         j = int(np.argmax(value - limit))
                         if value[j] > limit[j]:
                             raise InfeasibleError(
                                 f"model {k + 1}: {name} joint {j + 1} ({robot.joint_names[j]})",
                                 f"holding still at '{end}' with {move.payload * plant.payload_factor:.2f} kg "
                                 f"needs {value[j]:.3g} {unit}, above {limit[j]:.3g} {unit}; "
-                                "narrow the uncertainty set or lighten the payload")
+                                "narrow the uncertainty set or lighten the payload",
+                            )
 
     @property
     def models(self) -> int:
@@ -343,9 +380,18 @@ class MultiModel(RestToRestProblem):
         """The plant held at the reference's rest at q by the controller, its integral and
         observer included (6n, :func:`~biorob_ocp.sim.simulator.held_rest`)."""
         robot = self.task.robot
-        return held_rest(robot, robot, q, robot.equilibrium_motor_angles(q, payload), payload,
-                         payload * plant.payload_factor, plant_factors(robot, plant),
-                         self._gains(q[None, :], payload)[0], self._observer_gain, self._bound)
+        return held_rest(
+            robot,
+            robot,
+            q,
+            robot.equilibrium_motor_angles(q, payload),
+            payload,
+            payload * plant.payload_factor,
+            plant_factors(robot, plant),
+            self._gains(q[None, :], payload)[0],
+            self._observer_gain,
+            self._bound,
+        )
 
     def model_substeps(self, guess_durations: list[float]) -> int:
         """Radau steps per interval for the model plants: at most ``MODEL_STEP_S`` each at the
@@ -358,8 +404,7 @@ class MultiModel(RestToRestProblem):
         n = self.task.robot.n
         return CLOSED_LOOP_STATE * n, MODEL_STAGE * n
 
-    def model_guess(self, tr: Transcription, move: Move, nominal: Values
-                    ) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    def model_guess(self, tr: Transcription, move: Move, nominal: Values) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
         """Each model plant simulated under the controller along the nominal guess (its reference
         and feed-forward), from its own rest: a guess that meets the model dynamics exactly."""
         n, N, S = self.task.robot.n, tr.intervals, tr.model_substeps
@@ -373,7 +418,9 @@ class MultiModel(RestToRestProblem):
             X[:, 0] = self._rest(move.x_start[:n], move.payload, plant)
             for r in range(N * S):
                 k = r // S
-                x_next, stage = step(nominal.X[:, k], nominal.X[:, k + 1], X[:, r], nominal.U[:, k], lengths[k], params[r])
+                x_next, stage = step(
+                    nominal.X[:, k], nominal.X[:, k + 1], X[:, r], nominal.U[:, k], lengths[k], params[r]
+                )
                 X[:, r + 1], A[:, r] = x_next.full().ravel(), stage.full().ravel()
             out.append((X, A))
         return tuple(out)
@@ -397,15 +444,29 @@ class MultiModel(RestToRestProblem):
         with the move's ``gains`` (:meth:`_move_gains`), each step's place in its interval."""
         N, S = tr.intervals, tr.model_substeps
         payloads = np.repeat(tr.payloads(), S)
-        return closed_loop_parameters(payloads, plant.payload_factor * payloads, plant_factors(self.task.robot, plant),
-                                np.repeat(gains, S, axis=0), self._observer_gain, self._bound, np.tile(np.arange(S) / S, N),
-                                1.0 / S)
+        return closed_loop_parameters(
+            payloads,
+            plant.payload_factor * payloads,
+            plant_factors(self.task.robot, plant),
+            np.repeat(gains, S, axis=0),
+            self._observer_gain,
+            self._bound,
+            np.tile(np.arange(S) / S, N),
+            1.0 / S,
+        )
 
     def _gains(self, q_path: np.ndarray, payload: float) -> np.ndarray:
         """The controller's gains at the joint angles ``q_path`` (m, n): (m, n, 10)."""
         settings = self.task.config.simulation
-        return gain_schedule(self.task.robot, q_path, np.full(len(q_path), payload), settings.lqr, self._damping,
-                             settings.controller == "motor-only", 1)
+        return gain_schedule(
+            self.task.robot,
+            q_path,
+            np.full(len(q_path), payload),
+            settings.lqr,
+            self._damping,
+            settings.controller == "motor-only",
+            1,
+        )
 
     def _move_gains(self, tr: Transcription, move: Move) -> np.ndarray:
         """The controller's gains over each of the move's intervals: at its first node (N, n, 10)."""
@@ -433,19 +494,28 @@ class MultiModel(RestToRestProblem):
         integral and the observer what moves a spring by ``rest_tolerance`` (free with no integral
         gain)."""
         n, tolerance = self.task.robot.n, self.task.config.optimal.robust.rest_tolerance
-        spring = tolerance * np.asarray(self.task.robot.stiffness_at_rest)   # [Nm]
+        spring = tolerance * np.asarray(self.task.robot.stiffness_at_rest)  # [Nm]
         integral_gain = np.abs(small_signal_gains(self._gains(q[None, :], payload)[0])[:, 0])
         with np.errstate(divide="ignore"):
             integral = np.where(integral_gain > 0, spring / integral_gain, np.inf)
-        return np.concatenate([np.full(n, tolerance), np.full(n, 10 * tolerance), np.full(n, tolerance),
-                               np.full(n, 10 * tolerance), integral, spring])
+        return np.concatenate(
+            [
+                np.full(n, tolerance),
+                np.full(n, 10 * tolerance),
+                np.full(n, tolerance),
+                np.full(n, 10 * tolerance),
+                integral,
+                spring,
+            ]
+        )
 
-    def _settling(self, end: ca.MX, move: Move, plant: ScenarioConfig, label: str
-                  ) -> list[tuple[str, ca.MX, np.ndarray, np.ndarray]]:
+    def _settling(
+        self, end: ca.MX, move: Move, plant: ScenarioConfig, label: str
+    ) -> list[tuple[str, ca.MX, np.ndarray, np.ndarray]]:
         """A model plant where the check judges it after ``move``: its state at the arrival
         (``end``, 6n), carried on by the closed loop linearised at its held rest there, keeps its tip
         within ``optimal.robust.settle_share`` of the check's tolerance over the window judged
-        (:meth:`~biorob_ocp.task.Task.judged_after_arrival`, every ``SETTLE_SAMPLE_S``) and, where
+        (:meth:`~biorob_ocp.task.definition.Task.judged_after_arrival`, every ``SETTLE_SAMPLE_S``) and, where
         a dwell follows, is back within :meth:`_rest_band` when the next move starts."""
         task, robot, n = self.task, self.task.robot, self.task.robot.n
         q, name = move.x_end[:n], move.segments[-1].end
@@ -456,24 +526,45 @@ class MultiModel(RestToRestProblem):
         tip = robot.tip_jacobian(q)[:3]
         rows = np.vstack([tip @ expm(slope * t)[:n] for t in times])
         check = task.config.verification
-        reach = task.config.optimal.robust.settle_share * 1e-3 * min(check.residual_oscillation_mm / 2,
-                                                                   check.waypoint_tolerance_mm / np.sqrt(3))
+        reach = (
+            task.config.optimal.robust.settle_share
+            * 1e-3
+            * min(check.residual_oscillation_mm / 2, check.waypoint_tolerance_mm / np.sqrt(3))
+        )
         offset = end - rest
-        out = [(label + f"tip settled at '{name}'", ca.mtimes(ca.DM(rows), offset), np.full(rows.shape[0], -reach),
-                np.full(rows.shape[0], reach))]
+        out = [
+            (
+                label + f"tip settled at '{name}'",
+                ca.mtimes(ca.DM(rows), offset),
+                np.full(rows.shape[0], -reach),
+                np.full(rows.shape[0], reach),
+            )
+        ]
         dwell = task.rest_after(name)
         if dwell is not None:
             band = self._rest_band(q, move.payload)
-            out.append((label + f"at rest after the dwell at '{name}'", ca.mtimes(ca.DM(expm(slope * dwell)), offset),
-                        -band, band))
+            out.append(
+                (
+                    label + f"at rest after the dwell at '{name}'",
+                    ca.mtimes(ca.DM(expm(slope * dwell)), offset),
+                    -band,
+                    band,
+                )
+            )
         return out
 
     def _linearised(self, q: np.ndarray, payload: float, plant: ScenarioConfig, rest: np.ndarray) -> np.ndarray:
         """The plant's closed loop linearised at its held ``rest`` at q (6n, 6n [1/s],
         :func:`~biorob_ocp.problems.model_plants.closed_loop_jacobian`)."""
         robot, zero = self.task.robot, np.zeros(self.task.robot.n)
-        params = closed_loop_parameters(payload, payload * plant.payload_factor, plant_factors(robot, plant),
-                                  self._gains(q[None, :], payload), self._observer_gain, self._bound)[0]
+        params = closed_loop_parameters(
+            payload,
+            payload * plant.payload_factor,
+            plant_factors(robot, plant),
+            self._gains(q[None, :], payload),
+            self._observer_gain,
+            self._bound,
+        )[0]
         reference = np.concatenate([q, zero, robot.equilibrium_motor_angles(q, payload), zero])
         return np.array(closed_loop_jacobian(robot)(reference, rest, zero, robot.static_torque(q, payload), params))
 
@@ -487,8 +578,10 @@ class MultiModel(RestToRestProblem):
         lower, upper = ocp.bounds.lower, ocp.bounds.upper
         free = lower.X < upper.X
         rests = np.column_stack([move.x_start[:n], move.x_end[:n]])
-        for rows, by, inner_lo, inner_hi in ((slice(3 * n, None), rate, 0.0, 0.0),
-                                             (slice(0, n), angle, rests.min(axis=1)[:, None], rests.max(axis=1)[:, None])):
+        for rows, by, inner_lo, inner_hi in (
+            (slice(3 * n, None), rate, 0.0, 0.0),
+            (slice(0, n), angle, rests.min(axis=1)[:, None], rests.max(axis=1)[:, None]),
+        ):
             lower.X[rows] = np.where(free[rows], np.minimum(lower.X[rows] + by, inner_lo), lower.X[rows])
             upper.X[rows] = np.where(free[rows], np.maximum(upper.X[rows] - by, inner_hi), upper.X[rows])
         lower.U[:] = np.minimum(lower.U + torque, 0.0)
@@ -515,20 +608,48 @@ class MultiModel(RestToRestProblem):
             label = f"model {k + 1}: "
             XM, AM = (m.astype(int) for m in at.models[k])
             params = self._params(tr, plant, gains)
-            step = {"x_ref0": at.X[:, interval].T, "x_ref1": at.X[:, interval + 1].T, "x": XM[:, :-1].T, "stage": AM.T,
-                    "x_next": XM[:, 1:].T, "u": at.U[:, interval].T, "h": at.T[owner][:, None]}
+            step = {
+                "x_ref0": at.X[:, interval].T,
+                "x_ref1": at.X[:, interval + 1].T,
+                "x": XM[:, :-1].T,
+                "stage": AM.T,
+                "x_next": XM[:, 1:].T,
+                "u": at.U[:, interval].T,
+                "h": at.T[owner][:, None],
+            }
             index = np.hstack([step[name] for name in MODEL_STEP_Z]).astype(int)
-            scale = np.hstack([1.0 / counts[owner][:, None] if name == "h" else np.ones(step[name].shape)
-                               for name in MODEL_STEP_Z])   # each phase's duration shared by its intervals
+            scale = np.hstack(
+                [1.0 / counts[owner][:, None] if name == "h" else np.ones(step[name].shape) for name in MODEL_STEP_Z]
+            )  # each phase's duration shared by its intervals
             rows = N * S * dynamics.size_c
-            ocp.groups.append(StageGroup(label + "dynamics under the controller", dynamics, index, scale,
-                                         XM[:, 1:].T, params, np.zeros(rows), np.zeros(rows)))
+            ocp.groups.append(
+                StageGroup(
+                    label + "dynamics under the controller",
+                    dynamics,
+                    index,
+                    scale,
+                    XM[:, 1:].T,
+                    params,
+                    np.zeros(rows),
+                    np.zeros(rows),
+                )
+            )
             for end, node, ref in (("start", nodes[:-1], at.X[:, :-1]), ("end", nodes[1:], at.X[:, 1:])):
                 drive_at = {"x_ref": ref.T, "x": XM[:, node].T, "u": at.U.T}
                 z = np.hstack([drive_at[name] for name in MODEL_DRIVE_Z]).astype(int)
-                ocp.groups.append(StageGroup(label + f"motor torque and voltage (interval {end})", drive_rows, z,
-                                             np.ones(z.shape), None, params[::S], -limits, limits))
-            ocp.groups += path_groups(tr, task_blocks, XM[:4 * n, nodes], label)
-            start = self._rest(move.x_start[:n], move.payload, plant)    # held at rest by the controller
+                ocp.groups.append(
+                    StageGroup(
+                        label + f"motor torque and voltage (interval {end})",
+                        drive_rows,
+                        z,
+                        np.ones(z.shape),
+                        None,
+                        params[::S],
+                        -limits,
+                        limits,
+                    )
+                )
+            ocp.groups += path_groups(tr, task_blocks, XM[: 4 * n, nodes], label)
+            start = self._rest(move.x_start[:n], move.payload, plant)  # held at rest by the controller
             ocp.bounds.lower.models[k][0][:, 0] = ocp.bounds.upper.models[k][0][:, 0] = start
             ocp.coupled += self._settling(tr.XM[k][:, -1], move, plant, label)

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-from biorob_ocp.problems.base import RestToRestProblem
 
 from biorob_ocp.ocp import Move, PathConstraint, Transcription, path_constraint
+from biorob_ocp.problems.base import RestToRestProblem
 from biorob_ocp.task.definition import SegmentKind
 
 
@@ -36,16 +36,34 @@ class PickPlace(RestToRestProblem):
             if seg.kind is SegmentKind.LINE:
                 low, high = sorted([task.waypoints[seg.start].position[2], end.position[2]])
                 tol = cfg.corridor_tolerance
-                out += [path_constraint(f"straight corridor ({seg.name})", n, lambda x, u: tip(x[:n])[:2],
-                                        end.position[:2] - tol, end.position[:2] + tol, nodes),
-                        path_constraint(f"corridor height ({seg.name})", n, lambda x, u: tip(x[:n])[2],
-                                        low - tol, high + tol, nodes),
-                        path_constraint(f"gripper pitch ({seg.name})", n, lambda x, u: pitch(x[:n]),
-                                        end.pitch - cfg.pitch_tolerance, end.pitch + cfg.pitch_tolerance, nodes)]
+                out += [
+                    path_constraint(
+                        f"straight corridor ({seg.name})",
+                        n,
+                        lambda x, u: tip(x[:n])[:2],
+                        end.position[:2] - tol,
+                        end.position[:2] + tol,
+                        nodes,
+                    ),
+                    path_constraint(
+                        f"corridor height ({seg.name})", n, lambda x, u: tip(x[:n])[2], low - tol, high + tol, nodes
+                    ),
+                    path_constraint(
+                        f"gripper pitch ({seg.name})",
+                        n,
+                        lambda x, u: pitch(x[:n]),
+                        end.pitch - cfg.pitch_tolerance,
+                        end.pitch + cfg.pitch_tolerance,
+                        nodes,
+                    ),
+                ]
             else:
                 out.append(self.above_table(seg.name, nodes))
             if i < len(move.segments) - 1:
                 at = np.append(end.position, end.pitch)
-                out.append(path_constraint(f"tip at {seg.end}", n, lambda x, u: ca.vertcat(tip(x[:n]), pitch(x[:n])),
-                                           at, at, [nodes[-1]]))
+                out.append(
+                    path_constraint(
+                        f"tip at {seg.end}", n, lambda x, u: ca.vertcat(tip(x[:n]), pitch(x[:n])), at, at, [nodes[-1]]
+                    )
+                )
         return out

@@ -4,9 +4,8 @@ table where the task has one; the drive limits and the joint range hold everywhe
 
 from __future__ import annotations
 
-from biorob_ocp.problems.base import RestToRestProblem
-
 from biorob_ocp.ocp import Move, PathConstraint, Transcription
+from biorob_ocp.problems.base import RestToRestProblem
 
 
 class PointToPoint(RestToRestProblem):

@@ -18,8 +18,8 @@ from biorob_ocp.robot.model import RobotModel
 
 from .controller import feedback_torque, observer_compensation
 
-CLOSED_LOOP_STATE = 6   # a controlled plant's states per joint: q, dq, theta, dtheta, the integral of the q error, the
-                  # disturbance observer's estimate [Nm]
+CLOSED_LOOP_STATE = 6  # a controlled plant's states per joint: q, dq, theta, dtheta, the integral of the q error, the
+# disturbance observer's estimate [Nm]
 
 
 def closed_loop_parameter_count(n: int) -> int:
@@ -29,16 +29,26 @@ def closed_loop_parameter_count(n: int) -> int:
     return 2 + 2 * n + 2 + 10 * n + 2 + 2
 
 
-def closed_loop_parameters(payload, plant_payload, factors: np.ndarray, gains: np.ndarray, observer_gain: float,
-                     bound: float, s0=0.0, ds=1.0) -> np.ndarray:
+def closed_loop_parameters(
+    payload, plant_payload, factors: np.ndarray, gains: np.ndarray, observer_gain: float, bound: float, s0=0.0, ds=1.0
+) -> np.ndarray:
     """The parameters of :func:`closed_loop_parameter_count`'s layout, one row per step (m, p): payloads
     [kg] (m,), plant factors (2n + 2,), gains (m, n, 10), observer gain [1/s], the damping's bound
     [Nm], the step's place."""
     payload = np.atleast_1d(np.asarray(payload, dtype=float))
     m = payload.size
-    return np.column_stack([payload, np.broadcast_to(plant_payload, (m,)), np.tile(factors, (m, 1)),
-                            np.asarray(gains).transpose(0, 2, 1).reshape(m, -1), np.full(m, observer_gain),
-                            np.full(m, bound), np.broadcast_to(s0, (m,)), np.broadcast_to(ds, (m,))])
+    return np.column_stack(
+        [
+            payload,
+            np.broadcast_to(plant_payload, (m,)),
+            np.tile(factors, (m, 1)),
+            np.asarray(gains).transpose(0, 2, 1).reshape(m, -1),
+            np.full(m, observer_gain),
+            np.full(m, bound),
+            np.broadcast_to(s0, (m,)),
+            np.broadcast_to(ds, (m,)),
+        ]
+    )
 
 
 @lru_cache(maxsize=8)
@@ -63,29 +73,47 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
     (the plan keeps a margin to them), the encoders' sampling.
     """
     n, sym, plant = robot.n, robot.symbolic, plant or robot
-    x_ref, x, a, u = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("x", CLOSED_LOOP_STATE * n), ca.SX.sym("a", n), ca.SX.sym("u", n)
+    x_ref, x, a, u = (
+        ca.SX.sym("x_ref", 4 * n),
+        ca.SX.sym("x", CLOSED_LOOP_STATE * n),
+        ca.SX.sym("a", n),
+        ca.SX.sym("u", n),
+    )
     p = ca.SX.sym("p", closed_loop_parameter_count(n))
-    payload, plant_payload, factors, gains = p[0], p[1], p[2:2 * n + 4], ca.reshape(p[2 * n + 4:12 * n + 4], n, 10)
+    payload, plant_payload, factors, gains = p[0], p[1], p[2 : 2 * n + 4], ca.reshape(p[2 * n + 4 : 12 * n + 4], n, 10)
     observer_gain, bound = p[12 * n + 4], p[12 * n + 5]
-    mass, stiffness, friction, motor_constant = factors[:n], factors[n:2 * n], factors[2 * n], factors[2 * n + 1]
-    q, dq, th, dth, integral, estimate = (x[i * n:(i + 1) * n] for i in range(CLOSED_LOOP_STATE))
-    q_d, dq_d, th_d, dth_d = (x_ref[i * n:(i + 1) * n] for i in range(4))
+    mass, stiffness, friction, motor_constant = factors[:n], factors[n : 2 * n], factors[2 * n], factors[2 * n + 1]
+    q, dq, th, dth, integral, estimate = (x[i * n : (i + 1) * n] for i in range(CLOSED_LOOP_STATE))
+    q_d, dq_d, th_d, dth_d = (x_ref[i * n : (i + 1) * n] for i in range(4))
     coupling = ca.DM(robot.coupling)
     coupled_t = ca.DM.eye(n) + coupling.T
-    joint_friction, motor_inertia, motor_damping = (ca.DM(v) for v in (plant.joint_friction, plant.motor_inertia,
-                                                                       plant.motor_damping))
+    joint_friction, motor_inertia, motor_damping = (
+        ca.DM(v) for v in (plant.joint_friction, plant.motor_inertia, plant.motor_damping)
+    )
     th_d, extra = observer_compensation(robot, q_d, th_d, estimate)
     error = ca.horzcat(integral, q_d - q, dq_d - dq, th_d - th, dth_d - dth)
     applied = motor_constant * feedback_torque(u + extra, gains, error, bound)
     nominal_spring = sym.spring_torque(th - q - coupling @ q)
     tau_e = stiffness * plant.symbolic.spring_torque(th - q - coupling @ q)
-    residual = (plant.symbolic.plant_rnea(q, dq, a, plant_payload, mass) + friction * joint_friction * dq
-                - coupled_t @ tau_e)
+    residual = (
+        plant.symbolic.plant_rnea(q, dq, a, plant_payload, mass) + friction * joint_friction * dq - coupled_t @ tau_e
+    )
     disturbance = sym.rnea(q, dq, a, payload) + ca.DM(robot.joint_friction) * dq - coupled_t @ nominal_spring
-    xdot = ca.vertcat(dq, a, dth, (applied - friction * motor_damping * dth - tau_e) / motor_inertia, q_d - q,
-                      observer_gain * (disturbance - estimate))
-    return ca.Function("closed_loop_rates", [x_ref, x, a, u, p], [xdot, residual, applied],
-                       ["x_ref", "x", "a", "u", "p"], ["xdot", "residual", "applied"])
+    xdot = ca.vertcat(
+        dq,
+        a,
+        dth,
+        (applied - friction * motor_damping * dth - tau_e) / motor_inertia,
+        q_d - q,
+        observer_gain * (disturbance - estimate),
+    )
+    return ca.Function(
+        "closed_loop_rates",
+        [x_ref, x, a, u, p],
+        [xdot, residual, applied],
+        ["x_ref", "x", "a", "u", "p"],
+        ["xdot", "residual", "applied"],
+    )
 
 
 @lru_cache(maxsize=8)
@@ -99,18 +127,30 @@ def closed_loop_rest(robot: RobotModel, plant: RobotModel | None = None) -> ca.F
     no integral gain, is zero. ``plant`` as :func:`closed_loop_rates`.
     """
     n, rates = robot.n, closed_loop_rates(robot, plant)
-    z = ca.SX.sym("z", 4 * n)   # q, theta, integral, estimate
+    z = ca.SX.sym("z", 4 * n)  # q, theta, integral, estimate
     x_ref, u, p = ca.SX.sym("x_ref", 4 * n), ca.SX.sym("u", n), ca.SX.sym("p", closed_loop_parameter_count(n))
     zero = ca.DM.zeros(n)
-    x = ca.vertcat(z[:n], zero, z[n:2 * n], zero, z[2 * n:])
+    x = ca.vertcat(z[:n], zero, z[n : 2 * n], zero, z[2 * n :])
     xdot, residual, _ = rates(x_ref, x, zero, u, p)
-    integral_gain = ca.reshape(p[2 * n + 4:12 * n + 4], n, 10)[:, 0]
-    balance = ca.vertcat(residual, xdot[3 * n:4 * n], ca.if_else(integral_gain != 0, xdot[4 * n:5 * n], z[2 * n:3 * n]),
-                         ca.if_else(p[12 * n + 4] != 0, xdot[5 * n:], z[3 * n:]))
-    solve = ca.rootfinder("closed_loop_rest", "newton", ca.Function("b", [z, ca.vertcat(x_ref, u, p)], [balance]),
-                          {"abstol": 1e-11, "max_iter": 50})
+    integral_gain = ca.reshape(p[2 * n + 4 : 12 * n + 4], n, 10)[:, 0]
+    balance = ca.vertcat(
+        residual,
+        xdot[3 * n : 4 * n],
+        ca.if_else(integral_gain != 0, xdot[4 * n : 5 * n], z[2 * n : 3 * n]),
+        ca.if_else(p[12 * n + 4] != 0, xdot[5 * n :], z[3 * n :]),
+    )
+    solve = ca.rootfinder(
+        "closed_loop_rest",
+        "newton",
+        ca.Function("b", [z, ca.vertcat(x_ref, u, p)], [balance]),
+        {"abstol": 1e-11, "max_iter": 50},
+    )
     guess = ca.SX.sym("guess", CLOSED_LOOP_STATE * n)
-    held = solve(ca.vertcat(guess[:n], guess[2 * n:3 * n], guess[4 * n:]), ca.vertcat(x_ref, u, p))
-    return ca.Function("closed_loop_rest", [x_ref, u, p, guess],
-                       [ca.vertcat(held[:n], zero, held[n:2 * n], zero, held[2 * n:])], ["x_ref", "u", "p", "guess"],
-                       ["x"])
+    held = solve(ca.vertcat(guess[:n], guess[2 * n : 3 * n], guess[4 * n :]), ca.vertcat(x_ref, u, p))
+    return ca.Function(
+        "closed_loop_rest",
+        [x_ref, u, p, guess],
+        [ca.vertcat(held[:n], zero, held[n : 2 * n], zero, held[2 * n :])],
+        ["x_ref", "u", "p", "guess"],
+        ["x"],
+    )

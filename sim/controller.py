@@ -19,7 +19,7 @@ to the elbow and shoulder, and gains designed for ``M_ii`` go unstable), spring 
 The reduced controller (Fig. 9a) feeds back the motor only: its gains come from LQR on the motor
 with the link held at its set-point.
 
-Beyond the paper, on by default: extra link damping (:class:`~biorob_ocp.config.Damping`), the
+Beyond the paper, on by default: extra link damping (:class:`~biorob_ocp.common.config.Damping`), the
 LQR gains with a heavier link-velocity weight, of which only a bounded torque beyond the base
 gains' is applied (:func:`feedback_torque`): small errors meet the damped gains, large ones the
 base loop. The damped gains alone damp what an off-model plant excites far better, but a 5 Nm
@@ -37,7 +37,7 @@ from biorob_ocp.common.config import Damping, LqrWeights
 from biorob_ocp.robot.inverse import motor_reference_function
 from biorob_ocp.robot.model import RobotModel
 
-KINDS = 5   # gains per joint and kind of error: (integral of q, q, dq, theta, dtheta)
+KINDS = 5  # gains per joint and kind of error: (integral of q, q, dq, theta, dtheta)
 
 
 def lqr_gains(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
@@ -52,8 +52,7 @@ def lqr_gains(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarr
     values, vectors = np.linalg.eig(hamiltonian)
     stable = np.argsort(values.real, axis=1)[:, :m]
     basis = np.take_along_axis(vectors, stable[:, None, :], axis=2)
-    p = np.real(np.linalg.solve(basis[:, :m].transpose(0, 2, 1), basis[:, m:].transpose(0, 2, 1))
-                .transpose(0, 2, 1))
+    p = np.real(np.linalg.solve(basis[:, :m].transpose(0, 2, 1), basis[:, m:].transpose(0, 2, 1)).transpose(0, 2, 1))
     return (b.transpose(0, 2, 1) @ p)[:, 0] / r
 
 
@@ -68,8 +67,12 @@ def joint_models(m, k, motor_inertia, d, d_m, motor_only: bool, integral: bool):
         a = np.stack([np.stack([zero, one], -1), np.stack([-k / motor_inertia, -d_m / motor_inertia], -1)], 1)
         b = np.stack([zero, 1 / motor_inertia], -1)[:, :, None]
         return a, b
-    rows = [[zero, one, zero, zero], [-k / m, -d / m, k / m, zero], [zero, zero, zero, one],
-            [k / motor_inertia, zero, -k / motor_inertia, -d_m / motor_inertia]]
+    rows = [
+        [zero, one, zero, zero],
+        [-k / m, -d / m, k / m, zero],
+        [zero, zero, zero, one],
+        [k / motor_inertia, zero, -k / motor_inertia, -d_m / motor_inertia],
+    ]
     inputs = [zero, zero, zero, 1 / motor_inertia]
     if integral:
         rows = [[zero, one, zero, zero, zero]] + [[zero, *row] for row in rows]
@@ -81,7 +84,7 @@ def joint_models(m, k, motor_inertia, d, d_m, motor_only: bool, integral: bool):
 def feedback_torque(feedforward, gains, error, bound):
     """The control law (one definition for the simulator and the multi-model OCP): the
     feed-forward, each joint's gains times its errors, and the damping's extra gains times them,
-    saturated smoothly at ``bound`` [Nm] (:class:`~biorob_ocp.config.Damping`):
+    saturated smoothly at ``bound`` [Nm] (:class:`~biorob_ocp.common.config.Damping`):
     ``u_j = ff_j + sum_i K_ji e_ji + b tanh(sum_i D_ji e_ji / b)``; gains (n, 10) = (K, D), errors
     (n, 5), on (integral of q, q, dq, theta, dtheta); CasADi. Smooth, so that the OCP's model
     plants and the rests' Newton solve see derivatives everywhere (a clip left one rest of 64
@@ -102,8 +105,15 @@ def observer_compensation(robot: RobotModel, q_d, theta_d, estimate):
     return theta_d + robot.symbolic.spring_deflection(spring + extra) - deflection, extra
 
 
-def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weights: LqrWeights, damping: Damping,
-                  motor_only: bool, every: int) -> np.ndarray:
+def gain_schedule(
+    robot: RobotModel,
+    q_d: np.ndarray,
+    payload: np.ndarray,
+    weights: LqrWeights,
+    damping: Damping,
+    motor_only: bool,
+    every: int,
+) -> np.ndarray:
     """The gains along the reference, recomputed every ``every`` samples and interpolated in
     between, shape (N, n, 10): the LQR gains of ``weights`` on the errors of (integral of q, q,
     dq, theta, dtheta), then the extra of the LQR gains with ``damping.dq`` over them (zero
@@ -117,18 +127,26 @@ def gain_schedule(robot: RobotModel, q_d: np.ndarray, payload: np.ndarray, weigh
     damped = damping.bound > 0 and not motor_only
     first = 3 if motor_only else 1 - integral
     for j, spring in enumerate(robot.springs):
-        a, b = joint_models(inertia[:, j], spring.stiffness(deflection[:, j]),
-                            np.full(index.size, robot.motor_inertia[j]), np.full(index.size, robot.joint_friction[j]),
-                            np.full(index.size, robot.motor_damping[j]), motor_only, integral)
+        a, b = joint_models(
+            inertia[:, j],
+            spring.stiffness(deflection[:, j]),
+            np.full(index.size, robot.motor_inertia[j]),
+            np.full(index.size, robot.joint_friction[j]),
+            np.full(index.size, robot.motor_damping[j]),
+            motor_only,
+            integral,
+        )
         base = lqr_gains(a, b, _weight_matrix(weights, weights.dq, motor_only, integral), weights.torque)
         gains[:, j, first:KINDS] = base
         if damped:
-            gains[:, j, KINDS + first:] = lqr_gains(a, b, _weight_matrix(weights, damping.dq, motor_only, integral),
-                                                    weights.torque) - base
+            gains[:, j, KINDS + first :] = (
+                lqr_gains(a, b, _weight_matrix(weights, damping.dq, motor_only, integral), weights.torque) - base
+            )
     samples = np.arange(len(q_d))
     flat = gains.reshape(index.size, -1)
     return np.column_stack([np.interp(samples, index, flat[:, c]) for c in range(flat.shape[1])]).reshape(
-        len(q_d), robot.n, 2 * KINDS)
+        len(q_d), robot.n, 2 * KINDS
+    )
 
 
 def small_signal_gains(gains: np.ndarray) -> np.ndarray:
@@ -139,8 +157,11 @@ def small_signal_gains(gains: np.ndarray) -> np.ndarray:
 
 def _weight_matrix(weights: LqrWeights, dq: float, motor_only: bool, integral: bool) -> np.ndarray:
     """The LQR state weights of ``weights`` with the link-velocity weight ``dq``."""
-    return np.diag([weights.theta, weights.dtheta] if motor_only else
-                   [weights.integral] * integral + [weights.q, dq, weights.theta, weights.dtheta])
+    return np.diag(
+        [weights.theta, weights.dtheta]
+        if motor_only
+        else [weights.integral] * integral + [weights.q, dq, weights.theta, weights.dtheta]
+    )
 
 
 @dataclass(frozen=True)
@@ -151,8 +172,8 @@ class ControlReference:
     dq: np.ndarray
     theta: np.ndarray
     dtheta: np.ndarray
-    feedforward: np.ndarray     # torque added to the feedback [Nm]
-    gains: np.ndarray           # (N, n, 10): :func:`gain_schedule`'s
+    feedforward: np.ndarray  # torque added to the feedback [Nm]
+    gains: np.ndarray  # (N, n, 10): :func:`gain_schedule`'s
 
 
 def control_reference(robot: RobotModel, motion, settings) -> ControlReference:
@@ -165,12 +186,24 @@ def control_reference(robot: RobotModel, motion, settings) -> ControlReference:
     """
     count, zero = motion.t.size, np.zeros((robot.n, motion.t.size))
     steady = motor_reference_function(robot, steady_state=True).map(count)
-    theta_ss, dtheta_ss, _, tau_e, _ = (np.array(v).T for v in steady(
-        motion.q.T, motion.dq.T, zero, zero, zero, motion.payload[None, :], np.zeros((1, count)), np.zeros((1, count))))
+    theta_ss, dtheta_ss, _, tau_e, _ = (
+        np.array(v).T
+        for v in steady(
+            motion.q.T,
+            motion.dq.T,
+            zero,
+            zero,
+            zero,
+            motion.payload[None, :],
+            np.zeros((1, count)),
+            np.zeros((1, count)),
+        )
+    )
     full = settings.setpoint == "full"
     theta, dtheta = (motion.theta, motion.dtheta) if full else (theta_ss, dtheta_ss)
     feedforward = motion.tau_m if settings.feedforward else tau_e
     every = max(1, int(round(settings.gain_update * settings.rate_hz)))
-    gains = gain_schedule(robot, motion.q, motion.payload, settings.lqr, settings.damping,
-                          settings.controller == "motor-only", every)
+    gains = gain_schedule(
+        robot, motion.q, motion.payload, settings.lqr, settings.damping, settings.controller == "motor-only", every
+    )
     return ControlReference(motion.q, motion.dq, theta, dtheta, feedforward, gains)

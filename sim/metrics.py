@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from biorob_ocp.sim.simulator import Simulation
 
 from biorob_ocp.robot.model import RobotModel
+from biorob_ocp.sim.simulator import Simulation
 
-REST_MIN = 0.1      # [s] shortest stretch of still reference that counts as a rest
-STILL = 1e-4        # [rad/s] reference joint speed below which the reference stands still
+REST_MIN = 0.1  # [s] shortest stretch of still reference that counts as a rest
+STILL = 1e-4  # [rad/s] reference joint speed below which the reference stands still
 
 
 @dataclass(frozen=True)
@@ -44,8 +44,12 @@ def _peak_to_peak_mm(points: np.ndarray) -> float:
     return float(1e3 * np.ptp(points, axis=0).max()) if len(points) else 0.0
 
 
-def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: float,
-                       windows: dict[str, tuple[float, float]] | None = None) -> dict:
+def simulation_metrics(
+    robot: RobotModel,
+    sim: Simulation,
+    settle_tolerance_mm: float,
+    windows: dict[str, tuple[float, float]] | None = None,
+) -> dict:
     """RMS/max joint error, tip error, overshoot, residual oscillation, settle time, drive peaks,
     saturation share and electrical energy of a run.
 
@@ -58,10 +62,10 @@ def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: 
     error = sim.q - q_d
     tip, tip_d = sim.tip, sim.reference_tip
     tip_error = 1e3 * np.linalg.norm(tip - tip_d, axis=1)
-    dtheta = sim.x[:, 3 * n:]
+    dtheta = sim.x[:, 3 * n :]
     current = robot.motor_current(sim.tau_m)
     voltage = robot.motor_voltage(sim.tau_m, dtheta)
-    deflection = robot.deflection(sim.q, sim.x[:, 2 * n:3 * n])
+    deflection = robot.deflection(sim.q, sim.x[:, 2 * n : 3 * n])
     saturated = np.any(np.abs(sim.tau_cmd - sim.tau_m) > 1e-9, axis=1)
 
     phases = rests(sim, dt)
@@ -69,9 +73,10 @@ def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: 
     for rest in phases:
         before = max(rest.start - int(0.2 / dt), 0)
         direction = np.sign(q_d[rest.start] - q_d[before])
-        beyond = direction * (sim.q[rest.start:rest.end] - q_d[rest.start])
+        beyond = direction * (sim.q[rest.start : rest.end] - q_d[rest.start])
         overshoot = max(overshoot, float(np.max(beyond, initial=0.0)))
     if windows is not None:
+
         def window(name):
             if name not in windows:
                 return None
@@ -85,7 +90,7 @@ def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: 
         place = place_rest(sim, phases)
     settle = float("nan")
     if final is not None:
-        outside = np.flatnonzero(tip_error[final.start:] > settle_tolerance_mm)
+        outside = np.flatnonzero(tip_error[final.start :] > settle_tolerance_mm)
         settle = 0.0 if outside.size == 0 else float((outside[-1] + 1) * dt)
         if outside.size and outside[-1] == count - final.start - 1:
             settle = float("inf")  # never settled within the simulated hold
@@ -97,8 +102,8 @@ def simulation_metrics(robot: RobotModel, sim: Simulation, settle_tolerance_mm: 
         "max_joint_error_per_joint_rad": np.abs(error).max(axis=0),
         "max_tip_error_mm": float(tip_error.max()),
         "overshoot_rad": overshoot,
-        "residual_oscillation_mm": _peak_to_peak_mm(tip[final.start:]) if final else float("nan"),
-        "residual_oscillation_place_mm": _peak_to_peak_mm(tip[place.start:place.end]) if place else float("nan"),
+        "residual_oscillation_mm": _peak_to_peak_mm(tip[final.start :]) if final else float("nan"),
+        "residual_oscillation_place_mm": _peak_to_peak_mm(tip[place.start : place.end]) if place else float("nan"),
         "settle_time_s": settle,
         "peak_motor_torque_nm": float(np.abs(sim.tau_m).max()),
         "peak_voltage_v": float(np.abs(voltage).max()),

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from biorob_ocp.sim.simulator import Simulation
 
 from biorob_ocp.common.files import atomic_directory, write_csv, write_json
+from biorob_ocp.sim.simulator import Simulation
 
 
 def simulation_columns(n: int) -> list[str]:
@@ -23,8 +23,9 @@ def simulation_columns(n: int) -> list[str]:
 
 def simulation_table(sim: Simulation) -> np.ndarray:
     count = len(sim.t)
-    return np.column_stack([sim.t, sim.x, sim.tau_m, sim.tau_ext, sim.payload,
-                            sim.reference.q[:count], sim.reference.theta[:count]])
+    return np.column_stack(
+        [sim.t, sim.x, sim.tau_m, sim.tau_ext, sim.payload, sim.reference.q[:count], sim.reference.theta[:count]]
+    )
 
 
 def log_columns(n: int) -> list[str]:

@@ -13,21 +13,27 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameters, closed_loop_rest
-from biorob_ocp.sim.controller import KINDS, ControlReference, control_reference, feedback_torque, observer_compensation
-from biorob_ocp.sim.scenarios import external_torque, plant_factors
 
 from biorob_ocp.common.compile import compiled
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.symbolic import rk4
+from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameters, closed_loop_rest
+from biorob_ocp.sim.controller import KINDS, ControlReference, control_reference, feedback_torque, observer_compensation
+from biorob_ocp.sim.scenarios import external_torque, plant_factors
 
-SETPOINTS = 15   # the controller's tracked values per joint: q, dq, theta, dtheta, feed-forward, 10 gains
+SETPOINTS = 15  # the controller's tracked values per joint: q, dq, theta, dtheta, feed-forward, 10 gains
 
 
 @lru_cache(maxsize=16)
-def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: float, observer: bool = False,
-                     plant: RobotModel | None = None) -> ca.Function:
+def closed_loop_step(
+    robot: RobotModel,
+    dt: float,
+    substeps: int,
+    resolution: float,
+    observer: bool = False,
+    plant: RobotModel | None = None,
+) -> ca.Function:
     """``(s, r, p) -> (s_next, y)`` for one control period of the controller on ``robot`` and the
     plant ``plant`` (default: ``robot``) times its factors.
 
@@ -54,14 +60,14 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
     n = robot.n
     sym = robot.symbolic
     s, r, p = ca.SX.sym("s", 8 * n), ca.SX.sym("r", SETPOINTS * n + 1), ca.SX.sym("p", 5 * n + 5)
-    x, previous, integral, momentum_integral = s[:4 * n], s[4 * n:6 * n], s[6 * n:7 * n], s[7 * n:]
-    q_d, dq_d, th_d, dth_d, ff = (r[i * n:(i + 1) * n] for i in range(5))
-    gains = ca.reshape(r[5 * n:15 * n], n, 2 * KINDS)   # row j: joint j's gains (column-major)
+    x, previous, integral, momentum_integral = s[: 4 * n], s[4 * n : 6 * n], s[6 * n : 7 * n], s[7 * n :]
+    q_d, dq_d, th_d, dth_d, ff = (r[i * n : (i + 1) * n] for i in range(5))
+    gains = ca.reshape(r[5 * n : 15 * n], n, 2 * KINDS)  # row j: joint j's gains (column-major)
     planned_payload = r[15 * n]
-    tau_ext, payload, noise, observer_gain = p[:n], p[n], p[n + 1:3 * n + 1], p[3 * n + 1]
-    factors, motor_constant, bound = p[3 * n + 2:5 * n + 3], p[5 * n + 3], p[5 * n + 4]
+    tau_ext, payload, noise, observer_gain = p[:n], p[n], p[n + 1 : 3 * n + 1], p[3 * n + 1]
+    factors, motor_constant, bound = p[3 * n + 2 : 5 * n + 3], p[5 * n + 3], p[5 * n + 4]
 
-    measured = ca.vertcat(x[:n], x[2 * n:3 * n]) + noise
+    measured = ca.vertcat(x[:n], x[2 * n : 3 * n]) + noise
     if resolution > 0:
         measured = ca.floor(measured / resolution + 0.5) * resolution
     rates = (measured - previous) / dt
@@ -72,14 +78,20 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
         momentum, coriolis_t = sym.momentum(q_m, dq_m, planned_payload)
         disturbance = observer_gain * (momentum - momentum_integral)
         tau_spring = sym.spring_torque(measured[n:] - q_m - coupling @ q_m)
-        momentum_rate = (tau_spring + coupling.T @ tau_spring - sym.gravity(q_m, planned_payload)
-                         - ca.DM(robot.joint_friction) * dq_m + coriolis_t + disturbance)
+        momentum_rate = (
+            tau_spring
+            + coupling.T @ tau_spring
+            - sym.gravity(q_m, planned_payload)
+            - ca.DM(robot.joint_friction) * dq_m
+            + coriolis_t
+            + disturbance
+        )
         momentum_integral = momentum_integral + dt * momentum_rate
         th_d, extra = observer_compensation(robot, q_d, th_d, disturbance)
         ff = ff + extra
     error = ca.horzcat(integral, q_d - q_m, dq_d - dq_m, th_d - measured[n:], dth_d - rates[n:])
     command = feedback_torque(ff, gains, error, bound)
-    lower, upper = robot.drive_limits(1.0).torque_range(motor_constant * x[3 * n:])
+    lower, upper = robot.drive_limits(1.0).torque_range(motor_constant * x[3 * n :])
     delivered = ca.fmin(ca.fmax(command, lower), upper)
     saturated = ca.fabs(delivered - command) > 0
     integral = integral + ca.if_else(saturated, 0, dt * (q_d - q_m))
@@ -87,9 +99,16 @@ def closed_loop_step(robot: RobotModel, dt: float, substeps: int, resolution: fl
 
     plant_ode = (plant or robot).symbolic.plant_ode
     x = rk4(lambda state: plant_ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
-    return ca.Function("closed_loop_step", [s, r, p], [ca.vertcat(x, measured, integral, momentum_integral),
-                                                       ca.vertcat(applied, command, disturbance, delivered, measured)],
-                       ["s", "r", "p"], ["s_next", "y"])
+    return ca.Function(
+        "closed_loop_step",
+        [s, r, p],
+        [
+            ca.vertcat(x, measured, integral, momentum_integral),
+            ca.vertcat(applied, command, disturbance, delivered, measured),
+        ],
+        ["s", "r", "p"],
+        ["s_next", "y"],
+    )
 
 
 @dataclass(frozen=True)
@@ -100,20 +119,20 @@ class Simulation:
     ``diverged`` names why the run stopped early (NaN, a joint far past its limit), else "".
     """
 
-    t: np.ndarray               # (N,) [s]
-    x: np.ndarray               # (N, 4n)
-    tau_m: np.ndarray           # applied [Nm]
-    tau_cmd: np.ndarray         # commanded, before saturation [Nm]
+    t: np.ndarray  # (N,) [s]
+    x: np.ndarray  # (N, 4n)
+    tau_m: np.ndarray  # applied [Nm]
+    tau_cmd: np.ndarray  # commanded, before saturation [Nm]
     tau_ext: np.ndarray
-    payload: np.ndarray         # (N,) plant payload [kg]
+    payload: np.ndarray  # (N,) plant payload [kg]
     reference: ControlReference
     diverged: str = ""
-    disturbance: np.ndarray | None = None   # the observer's estimate of the link disturbance [Nm]
-    measured: np.ndarray | None = None      # (N, 2n) encoder readings of q and theta [rad]
+    disturbance: np.ndarray | None = None  # the observer's estimate of the link disturbance [Nm]
+    measured: np.ndarray | None = None  # (N, 2n) encoder readings of q and theta [rad]
     drive_torque: np.ndarray | None = None  # the drive's torque, as its current reads [Nm]
-    planned_payload: np.ndarray | None = None   # (N,) the payload the plan (and a log) assumes [kg]
-    tip: np.ndarray | None = None               # (N, 3) the tip [m] (the controller's kinematics)
-    reference_tip: np.ndarray | None = None     # (N, 3) where the reference puts the tip [m]
+    planned_payload: np.ndarray | None = None  # (N,) the payload the plan (and a log) assumes [kg]
+    tip: np.ndarray | None = None  # (N, 3) the tip [m] (the controller's kinematics)
+    reference_tip: np.ndarray | None = None  # (N, 3) where the reference puts the tip [m]
 
     @property
     def q(self):
@@ -125,13 +144,22 @@ def rest_state(robot: RobotModel, q: np.ndarray, payload: float, factors: np.nda
     (link masses times theirs)."""
     n = robot.n
     gravity = np.array(robot.symbolic.plant_gravity(q, payload, factors[:n])).ravel()
-    tau_e = robot.spring_torque_from_link_torque(gravity) / factors[n:2 * n]
+    tau_e = robot.spring_torque_from_link_torque(gravity) / factors[n : 2 * n]
     return np.concatenate([q, np.zeros(n), robot.motor_angles_from_spring_torque(q, tau_e), np.zeros(n)])
 
 
-def held_rest(robot: RobotModel, plant: RobotModel, q: np.ndarray, theta: np.ndarray, planned_payload: float,
-              payload: float, factors: np.ndarray, gains: np.ndarray, observer_gain: float, bound: float
-              ) -> np.ndarray:
+def held_rest(
+    robot: RobotModel,
+    plant: RobotModel,
+    q: np.ndarray,
+    theta: np.ndarray,
+    planned_payload: float,
+    payload: float,
+    factors: np.ndarray,
+    gains: np.ndarray,
+    observer_gain: float,
+    bound: float,
+) -> np.ndarray:
     """The plant held at rest at q by the controller (reference at rest at (q, theta), the nominal
     holding torque as feed-forward, ``gains`` (n, 10), the damping's ``bound`` [Nm]): its state,
     integral and observer estimate (6n, :func:`~biorob_ocp.sim.closed_loop.closed_loop_rest`), from
@@ -140,20 +168,39 @@ def held_rest(robot: RobotModel, plant: RobotModel, q: np.ndarray, theta: np.nda
     params = closed_loop_parameters(planned_payload, payload, factors, gains[None], observer_gain, bound)[0]
     guess = np.concatenate([rest_state(plant, q, payload, factors), np.zeros((CLOSED_LOOP_STATE - 4) * robot.n)])
     held = closed_loop_rest(robot, None if plant is robot else plant)(
-        np.concatenate([q, zero, theta, zero]), robot.static_torque(q, planned_payload), params, guess)
+        np.concatenate([q, zero, theta, zero]), robot.static_torque(q, planned_payload), params, guess
+    )
     return held.full().ravel()
 
 
-def held_start(robot: RobotModel, plant: RobotModel, reference: ControlReference, planned_payload: float,
-               payload: float, factors: np.ndarray, observer_gain: float, bound: float) -> np.ndarray:
+def held_start(
+    robot: RobotModel,
+    plant: RobotModel,
+    reference: ControlReference,
+    planned_payload: float,
+    payload: float,
+    factors: np.ndarray,
+    observer_gain: float,
+    bound: float,
+) -> np.ndarray:
     """The simulator's state (:func:`closed_loop_step`) at the reference's first point, held there
     by the controller as before a move (:func:`held_rest`)."""
     n = robot.n
-    held = held_rest(robot, plant, reference.q[0], reference.theta[0], planned_payload, payload, factors,
-                     reference.gains[0], observer_gain, bound)
-    x, integral, estimate = held[:4 * n], held[4 * n:5 * n], held[5 * n:]
-    momentum_integral = -estimate / observer_gain if observer_gain > 0 else np.zeros(n)   # r = -K_o I at rest
-    return np.concatenate([x, x[:n], x[2 * n:3 * n], integral, momentum_integral])
+    held = held_rest(
+        robot,
+        plant,
+        reference.q[0],
+        reference.theta[0],
+        planned_payload,
+        payload,
+        factors,
+        reference.gains[0],
+        observer_gain,
+        bound,
+    )
+    x, integral, estimate = held[: 4 * n], held[4 * n : 5 * n], held[5 * n :]
+    momentum_integral = -estimate / observer_gain if observer_gain > 0 else np.zeros(n)  # r = -K_o I at rest
+    return np.concatenate([x, x[:n], x[2 * n : 3 * n], integral, momentum_integral])
 
 
 def extend_with_hold(motion: PlannedMotion, hold: float, dt: float) -> PlannedMotion:
@@ -173,8 +220,8 @@ class Tracking:
 
     motion: PlannedMotion
     reference: ControlReference
-    setpoints: np.ndarray    # (N, 10n + 1): the closed loop's ``r`` at each step (:func:`closed_loop_step`)
-    tip: np.ndarray          # (N, 3) where the reference puts the tip [m]
+    setpoints: np.ndarray  # (N, 10n + 1): the closed loop's ``r`` at each step (:func:`closed_loop_step`)
+    tip: np.ndarray  # (N, 3) where the reference puts the tip [m]
 
 
 def tracking(robot: RobotModel, motion: PlannedMotion, settings) -> Tracking:
@@ -182,13 +229,28 @@ def tracking(robot: RobotModel, motion: PlannedMotion, settings) -> Tracking:
     shared by every plant it is simulated on."""
     on_grid = extend_with_hold(motion, settings.hold_time, 1.0 / settings.rate_hz)
     ref = control_reference(robot, on_grid, settings)
-    setpoints = np.column_stack([ref.q, ref.dq, ref.theta, ref.dtheta, ref.feedforward,
-                                 ref.gains.transpose(0, 2, 1).reshape(len(ref.q), -1), on_grid.payload])
+    setpoints = np.column_stack(
+        [
+            ref.q,
+            ref.dq,
+            ref.theta,
+            ref.dtheta,
+            ref.feedforward,
+            ref.gains.transpose(0, 2, 1).reshape(len(ref.q), -1),
+            on_grid.payload,
+        ]
+    )
     return Tracking(on_grid, ref, setpoints, robot.tip_positions(ref.q))
 
 
-def simulate(robot: RobotModel, motion: PlannedMotion | Tracking, settings, scenario, divergence_margin: float = 0.5,
-             plant: RobotModel | None = None) -> Simulation:
+def simulate(
+    robot: RobotModel,
+    motion: PlannedMotion | Tracking,
+    settings,
+    scenario,
+    divergence_margin: float = 0.5,
+    plant: RobotModel | None = None,
+) -> Simulation:
     """Run the closed loop along ``motion`` (or its :func:`tracking`, set up once for many runs)
     in ``scenario`` (see :mod:`sim.scenarios`).
 
@@ -209,19 +271,33 @@ def simulate(robot: RobotModel, motion: PlannedMotion | Tracking, settings, scen
     noise = rng.normal(0.0, noise_std, (steps, 2 * n)) if noise_std > 0 else np.zeros((steps, 2 * n))
     observer_gain = 2 * np.pi * settings.observer_hz
     bound = settings.damping.bound
-    run = np.column_stack([tau_ext, payload, noise, np.full(steps, observer_gain), np.tile(factors, (steps, 1)),
-                           np.full(steps, bound)])
+    run = np.column_stack(
+        [tau_ext, payload, noise, np.full(steps, observer_gain), np.tile(factors, (steps, 1)), np.full(steps, bound)]
+    )
     s0 = held_start(robot, plant, reference, motion.payload[0], payload[0], factors, observer_gain, bound)
-    step = closed_loop_step(robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0,
-                            None if plant is robot else plant)
+    step = closed_loop_step(
+        robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0, None if plant is robot else plant
+    )
     states, outputs = rollout(step, s0, prepared.setpoints, run)
-    x = states[:, :4 * n]
+    x = states[:, : 4 * n]
     stop, why = _divergence(robot, x, divergence_margin)
     keep = slice(0, stop)
-    return Simulation(motion.t[keep], x[keep], outputs[keep, :n], outputs[keep, n:2 * n], tau_ext[keep],
-                      payload[keep], reference, why, outputs[keep, 2 * n:3 * n], outputs[keep, 4 * n:6 * n],
-                      outputs[keep, 3 * n:4 * n], motion.payload[keep], robot.tip_positions(x[keep, :n]),
-                      prepared.tip[keep])
+    return Simulation(
+        motion.t[keep],
+        x[keep],
+        outputs[keep, :n],
+        outputs[keep, n : 2 * n],
+        tau_ext[keep],
+        payload[keep],
+        reference,
+        why,
+        outputs[keep, 2 * n : 3 * n],
+        outputs[keep, 4 * n : 6 * n],
+        outputs[keep, 3 * n : 4 * n],
+        motion.payload[keep],
+        robot.tip_positions(x[keep, :n]),
+        prepared.tip[keep],
+    )
 
 
 CHUNK = 1000  # control steps per compiled rollout call
@@ -253,9 +329,13 @@ def rollout(step: ca.Function, s0: np.ndarray, *inputs: np.ndarray) -> tuple[np.
         rows, count = slice(first, first + CHUNK), min(CHUNK, steps - first)
         start = np.array(states[first])
         buffer.set_arg(0, memoryview(start))
-        if count == CHUNK:   # read and written in place
-            chunk_inputs, chunk_states, chunk_outputs = [a[rows] for a in inputs], states[first + 1:][:CHUNK], outputs[rows]
-        else:                # the last rows, padded by repeating the last one, through scratch arrays
+        if count == CHUNK:  # read and written in place
+            chunk_inputs, chunk_states, chunk_outputs = (
+                [a[rows] for a in inputs],
+                states[first + 1 :][:CHUNK],
+                outputs[rows],
+            )
+        else:  # the last rows, padded by repeating the last one, through scratch arrays
             chunk_inputs = [np.vstack([a[rows], np.repeat(a[-1:], CHUNK - count, axis=0)]) for a in inputs]
             chunk_states, chunk_outputs = np.empty((CHUNK, s0.size)), np.empty((CHUNK, outputs.shape[1]))
         for i, a in enumerate(chunk_inputs, start=1):
@@ -264,7 +344,7 @@ def rollout(step: ca.Function, s0: np.ndarray, *inputs: np.ndarray) -> tuple[np.
         buffer.set_res(1, memoryview(chunk_outputs))
         evaluate()
         if count < CHUNK:
-            states[first + 1:] = chunk_states[:count]
+            states[first + 1 :] = chunk_states[:count]
             outputs[first:] = chunk_outputs[:count]
     return states[:steps], outputs
 
@@ -275,9 +355,9 @@ def _divergence(robot: RobotModel, x: np.ndarray, margin: float) -> tuple[int, s
     q = x[:, :n]
     centre, half_range = (robot.q_upper + robot.q_lower) / 2, (robot.q_upper - robot.q_lower) / 2 + margin
     with np.errstate(invalid="ignore"):
-        distance = np.abs(q - centre) / half_range   # > 1: past a limit by more than the margin
+        distance = np.abs(q - centre) / half_range  # > 1: past a limit by more than the margin
         if np.isfinite(x).all() and np.max(distance) <= 1.0:
-            return len(x), ""   # the common case, by whole-array reductions (0.34 ms instead of 0.75)
+            return len(x), ""  # the common case, by whole-array reductions (0.34 ms instead of 0.75)
         past = distance > 1.0
     bad_value = ~np.all(np.isfinite(x), axis=1)
     bad = bad_value | past.any(axis=1)
@@ -287,5 +367,7 @@ def _divergence(robot: RobotModel, x: np.ndarray, margin: float) -> tuple[int, s
     if bad_value[i]:
         return i, f"the state is not finite at step {i}"
     j = int(np.argmax(past[i]))
-    return i, (f"joint {j + 1} reached {q[i, j]:.2f} rad at step {i}, more than {margin} rad past its "
-               f"limits [{robot.q_lower[j]:.2f}, {robot.q_upper[j]:.2f}]")
+    return i, (
+        f"joint {j + 1} reached {q[i, j]:.2f} rad at step {i}, more than {margin} rad past its "
+        f"limits [{robot.q_lower[j]:.2f}, {robot.q_upper[j]:.2f}]"
+    )

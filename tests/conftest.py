@@ -1,5 +1,8 @@
-"""Shared fixtures: the reference BioRob model and a seeded random generator."""
+"""Shared fixtures: the reference BioRob model, the default task, a seeded random generator, and
+the command line run in this process or in its own."""
 
+import contextlib
+import io
 import subprocess
 import sys
 from pathlib import Path
@@ -8,16 +11,30 @@ import numpy as np
 import pytest
 
 from biorob_ocp import load_robot
+from biorob_ocp.cli import main
+from biorob_ocp.robot.symbolic import rk4 as rk4_step
+from biorob_ocp.task.definition import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT_CONFIG = ROOT / "configs" / "robots" / "biorob_x4.yaml"
 TASK = ROOT / "configs" / "pick_place.yaml"
 
 
-def run_cli(*args):
-    """Run ``biorob-ocp`` in a subprocess from the repository root."""
-    return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=ROOT)
+def run_cli(*args, process: bool = False) -> subprocess.CompletedProcess:
+    """``biorob-ocp ARGS`` from the repository root: its exit code and what it printed. In this
+    process by default (``biorob_ocp.cli.main``, what the entry point calls; Python's output
+    captured), or with ``process`` in a fresh interpreter, where what C libraries print and what
+    happens at exit count too."""
+    argv = [str(a) for a in args]
+    if process:
+        return subprocess.run([sys.executable, "-m", "biorob_ocp.cli", *argv], capture_output=True, text=True, cwd=ROOT)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.chdir(ROOT), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse: --help, --version, a usage error
+            code = exc.code if isinstance(exc.code, int) else 1
+    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
 
 
 def one_error_line(result) -> str:
@@ -60,8 +77,6 @@ def robot():
 
 @pytest.fixture(scope="session")
 def task():
-    from biorob_ocp.task.definition import load_task
-
     return load_task(TASK)
 
 
@@ -81,8 +96,6 @@ def random_state(robot, rng, spread=1.0):
 
 def rk4(f, x, dt, steps):
     """Fixed-step RK4 of ``xdot = f(x)``; returns the trajectory, shape (steps + 1, len(x))."""
-    from biorob_ocp.robot.symbolic import rk4 as rk4_step
-
     out = [x]
     for _ in range(steps):
         out.append(rk4_step(f, out[-1], dt))

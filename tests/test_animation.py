@@ -59,13 +59,15 @@ def test_animation_plays_in_headless_chromium(compared, tmp_path):
     assert result.returncode == 0, result.stderr
     errors = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"])  # WebGL without a GPU
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM, args=["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+        )  # WebGL without a GPU
         page = browser.new_page(viewport={"width": 1100, "height": 760})
         page.on("pageerror", lambda e: errors.append(f"pageerror: {e}"))
         page.on("console", lambda m: errors.append(f"console: {m.text}") if m.type == "error" else None)
-        page.on("request", lambda r: errors.append(f"fetched {r.url}") if not r.url.startswith(("file:", "data:"))
-                else None)
+        page.on(
+            "request", lambda r: errors.append(f"fetched {r.url}") if not r.url.startswith(("file:", "data:")) else None
+        )
         page.goto(page_file.as_uri())
         page.wait_for_selector("#animation canvas", timeout=60_000)
         names = page.evaluate("() => document.getElementById('animation')._transitionData._frames.map(f => f.name)")
@@ -74,8 +76,11 @@ def test_animation_plays_in_headless_chromium(compared, tmp_path):
         scene = dict(box, height=box["height"] * 0.8)  # the 3-D scene, above the timeline's widgets
         shots = []
         for name in (names[0], names[len(names) // 3]):
-            page.evaluate("(n) => Plotly.animate('animation', [n], {frame: {duration: 0, redraw: true}, "
-                          "transition: {duration: 0}, mode: 'immediate'})", name)
+            page.evaluate(
+                "(n) => Plotly.animate('animation', [n], {frame: {duration: 0, redraw: true}, "
+                "transition: {duration: 0}, mode: 'immediate'})",
+                name,
+            )
             page.wait_for_timeout(1000)
             shots.append(_picture(page.screenshot(clip=scene)))
         browser.close()
@@ -102,6 +107,8 @@ def test_animate_reads_what_simulate_and_plan_wrote(tmp_path):
     assert names == ["ruckig", "ruckig simulated"]
     assert [trace["name"] for trace in planned["frames"][-1]["data"]] == ["ruckig"]
     # the ghost is the closed loop: near the plan [m], not equal to it
-    gap = max(np.abs(np.subtract(*[np.array([t["x"], t["y"], t["z"]]) for t in frame["data"]])).max()
-              for frame in simulated["frames"])
+    gap = max(
+        np.abs(np.subtract(*[np.array([t["x"], t["y"], t["z"]]) for t in frame["data"]])).max()
+        for frame in simulated["frames"]
+    )
     assert 0 < gap < 0.02

@@ -17,9 +17,20 @@ def test_compare_writes_the_contract(compared):
     out, result = compared
     data = json.loads((out / "comparison.json").read_text())
     assert list(data["methods"]) == ["filtered-cubic", "ruckig", "toppra", "shaped", "optimal"]
-    keys = {"duration_s", "rms_joint_error_rad", "max_joint_error_rad", "max_tip_error_mm",
-            "residual_oscillation_mm", "settle_time_s", "peak_motor_torque_nm", "peak_voltage_v",
-            "peak_current_a", "electrical_energy_j", "constraints_passed", "plan_time_s"}
+    keys = {
+        "duration_s",
+        "rms_joint_error_rad",
+        "max_joint_error_rad",
+        "max_tip_error_mm",
+        "residual_oscillation_mm",
+        "settle_time_s",
+        "peak_motor_torque_nm",
+        "peak_voltage_v",
+        "peak_current_a",
+        "electrical_energy_j",
+        "constraints_passed",
+        "plan_time_s",
+    }
     for row in data["methods"].values():
         assert keys <= set(row)
     for png in ("trajectories.png", "tip_path.png", "torque.png", "tracking_and_residual.png"):
@@ -90,13 +101,16 @@ def test_check_passes_the_optimal_plan_and_writes_junit(tmp_path):
 
 
 def test_check_exits_1_on_a_baseline_timed_too_fast(tmp_path):
-    text = TASK.read_text().replace("speed_rule: {line_speed: 0.12, joint_speed: 0.9, min_time: 0.4}",
-                                    "speed_rule: {line_speed: 1.5, joint_speed: 6.0, min_time: 0.05}")
+    text = TASK.read_text().replace(
+        "speed_rule: {line_speed: 0.12, joint_speed: 0.9, min_time: 0.4}",
+        "speed_rule: {line_speed: 1.5, joint_speed: 6.0, min_time: 0.05}",
+    )
     fast = ROOT / "configs" / f".fast_{tmp_path.name}.yaml"
     fast.write_text(text)
     try:
-        result = run_quiet("check", fast, "--out", tmp_path / "out", "--method", "filtered-cubic",
-                         "--junit", tmp_path / "junit.xml")
+        result = run_quiet(
+            "check", fast, "--out", tmp_path / "out", "--method", "filtered-cubic", "--junit", tmp_path / "junit.xml"
+        )
     finally:
         fast.unlink()
     assert result.returncode == 1, result.stdout + result.stderr
@@ -109,10 +123,13 @@ def test_check_exits_1_on_a_baseline_timed_too_fast(tmp_path):
 
 
 @pytest.mark.parametrize("command", ["check", "compare"])
-@pytest.mark.parametrize("edit, field", [
-    (("table_height: 0.0", "table_hieght: 0.0"), "table_hieght"),
-    (("position: [0.45, 0.25, 0.05]", "position: [1.45, 0.25, 0.05]"), "place.position"),
-])
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (("table_height: 0.0", "table_hieght: 0.0"), "table_hieght"),
+        (("position: [0.45, 0.25, 0.05]", "position: [1.45, 0.25, 0.05]"), "place.position"),
+    ],
+)
 def test_bad_input_is_exit_2_and_leaves_the_folder_alone(tmp_path, command, edit, field):
     out = tmp_path / "out"
     out.mkdir()

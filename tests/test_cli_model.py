@@ -1,12 +1,11 @@
 """``biorob-ocp model``: the summary, and one-line errors with exit code 2 on bad robot configs."""
 
-
 import pytest
 from conftest import ROBOT_CONFIG, run_cli
 
 
 def test_model_summary_prints_every_joint():
-    result = run_cli("model", ROBOT_CONFIG)
+    result = run_cli("model", ROBOT_CONFIG, process=True)  # the entry point as a process
     assert result.returncode == 0, result.stderr
     for name in ("base_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch"):
         assert name in result.stdout
@@ -15,16 +14,22 @@ def test_model_summary_prints_every_joint():
     assert gravity_load == pytest.approx(8.348, abs=1e-3)  # 4.52 Nm arm + 0.5 kg at 0.78 m
 
 
-@pytest.mark.parametrize("edit, field, words", [
-    (("k1: 10.0", "kk1: 10.0"), "joints[2].spring.kk1", "did you mean 'k1'"),
-    (("mass: 0.35", "mass: -0.35"), "joints[2].link.mass", "greater than 0"),
-    (("spring: {k1: 10.0, k3: 20.0}", "spring: {k1: 0.0, k3: 0.0}"), "joints[2].spring", "no stiffness"),
-    (("spring: {k1: 10.0, k3: 20.0}", "spring: {deflection: [-1, 0, 0.5, 0.4], torque: [-1, 0, 1, 2]}"),
-     "joints[2].spring", "strictly increasing"),
-    (("lower: -2.6, upper: 2.6", "lower: 2.6, upper: -2.6"), "joints[2].limits", "must be below"),
-    (("    max_deflection: 0.6\n", ""), "joints[0].max_deflection", "required"),
-    (("over_joint: 3", "over_joint: 5"), "couplings[0]", "not a pair of joints"),
-])
+@pytest.mark.parametrize(
+    "edit, field, words",
+    [
+        (("k1: 10.0", "kk1: 10.0"), "joints[2].spring.kk1", "did you mean 'k1'"),
+        (("mass: 0.35", "mass: -0.35"), "joints[2].link.mass", "greater than 0"),
+        (("spring: {k1: 10.0, k3: 20.0}", "spring: {k1: 0.0, k3: 0.0}"), "joints[2].spring", "no stiffness"),
+        (
+            ("spring: {k1: 10.0, k3: 20.0}", "spring: {deflection: [-1, 0, 0.5, 0.4], torque: [-1, 0, 1, 2]}"),
+            "joints[2].spring",
+            "strictly increasing",
+        ),
+        (("lower: -2.6, upper: 2.6", "lower: 2.6, upper: -2.6"), "joints[2].limits", "must be below"),
+        (("    max_deflection: 0.6\n", ""), "joints[0].max_deflection", "required"),
+        (("over_joint: 3", "over_joint: 5"), "couplings[0]", "not a pair of joints"),
+    ],
+)
 def test_bad_robot_config_is_one_line_exit_2(tmp_path, edit, field, words):
     text = ROBOT_CONFIG.read_text()
     assert edit[0] in text

@@ -19,10 +19,10 @@ def test_a_function_compiles_once_says_so_and_evaluates_as_casadi(tmp_path, monk
     with announcing(heard.append):
         first = cache.compiled(f)
         again = cache.compiled(f)
-    if cache.compiler() is None:    # no C compiler: CasADi's virtual machine, nothing to announce
+    if cache.compiler() is None:  # no C compiler: CasADi's virtual machine, nothing to announce
         assert heard == []
         return
-    assert heard == ["compiling cache_probe (first run; cached after)"]    # once: the second is loaded
+    assert heard == ["compiling cache_probe (first run; cached after)"]  # once: the second is loaded
     assert len(list(tmp_path.glob("cache_probe_*.so"))) == 1
     point = np.array([0.3, -1.2, 2.0])
     for g in (first, again):
@@ -58,27 +58,28 @@ def test_a_quick_first_build_leaves_the_optimized_one_to_the_background_at_exit(
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
     if cache.compiler() is None:
         pytest.skip("no C compiler: nothing is built")
-    run = subprocess.run([sys.executable, "-c", QUICK_PROBE, str(Path(__file__).parent)], capture_output=True,
-                         text=True, check=True)
+    run = subprocess.run(
+        [sys.executable, "-c", QUICK_PROBE, str(Path(__file__).parent)], capture_output=True, text=True, check=True
+    )
     # while it ran: the quick library, its optimized one's source; no optimized one, no build under way
     assert run.stdout.split() == ["True", "False", "True", "False"]
     f = _quick_probe()
     optimized = cache.Library((f,)).path(("-O1",))
-    deadline = time.time() + 120   # the build ends when its marker is gone (it goes just after the library lands)
+    deadline = time.time() + 120  # the build ends when its marker is gone (it goes just after the library lands)
     while (not optimized.exists() or list(tmp_path.glob("*.building"))) and time.time() < deadline:
         time.sleep(0.2)
     assert optimized.exists(), "the background build did not finish"
     assert not list(tmp_path.glob("*.building")) and not list(tmp_path.glob("*.c"))  # cleaned up after itself
     heard = []
     with announcing(heard.append):
-        loaded, = cache.compiled_together([f], ("-O1",), quick=("-O0",))
-        quick, = cache.compiled_together([f], ("-O0",))
-    assert heard == []                                            # nothing compiled: both loaded
+        (loaded,) = cache.compiled_together([f], ("-O1",), quick=("-O0",))
+        (quick,) = cache.compiled_together([f], ("-O0",))
+    assert heard == []  # nothing compiled: both loaded
     assert loaded.class_name() == quick.class_name() == "External"
     rng = np.random.default_rng(0)
     for point in rng.normal(size=(20, 4)):
         for a, b in zip(quick.call([point]), loaded.call([point])):
-            assert np.array_equal(np.array(a), np.array(b))       # bit for bit
+            assert np.array_equal(np.array(a), np.array(b))  # bit for bit
 
 
 def _quick_build_here() -> str:
@@ -102,14 +103,14 @@ def test_a_dask_workers_background_builds_start_when_the_client_closes(tmp_path,
 
     from biorob_ocp.common.cluster import Cluster
 
-    monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))    # the workers inherit it
+    monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))  # the workers inherit it
     if cache.compiler() is None:
         pytest.skip("no C compiler: nothing is built")
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # the workers cannot import this file
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers cannot import this file
     try:
         with Cluster() as cluster:
             optimized = Path(cluster.client.submit(_quick_build_here, pure=False).result())
-            assert not optimized.exists() and optimized.with_suffix(".c").exists()   # left for later
+            assert not optimized.exists() and optimized.with_suffix(".c").exists()  # left for later
     finally:
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     deadline = time.time() + 120
@@ -125,7 +126,7 @@ def test_an_interpreted_first_build_compiles_only_in_the_background(tmp_path, mo
     import time
 
     monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
-    monkeypatch.setattr(cache, "_PENDING", {})    # this test's builds only
+    monkeypatch.setattr(cache, "_PENDING", {})  # this test's builds only
     if cache.compiler() is None:
         pytest.skip("no C compiler: nothing is built")
     x = ca.SX.sym("x", 3)
@@ -133,11 +134,11 @@ def test_an_interpreted_first_build_compiles_only_in_the_background(tmp_path, mo
     library = cache.Library((f,), interpreted_first=True)
     heard = []
     with announcing(heard.append):
-        (first,), = cache.compiled_libraries([library], ("-O1",), quick=("-O0",))
+        ((first,),) = cache.compiled_libraries([library], ("-O1",), quick=("-O0",))
     assert heard == [] and first.class_name() == "SXFunction"
     assert not cache.Library((f,)).path(("-O0",)).exists()
-    assert not list(tmp_path.iterdir())                           # nothing built or under way until
-    cache.build_pending()                                         # the process exits, or this
+    assert not list(tmp_path.iterdir())  # nothing built or under way until
+    cache.build_pending()  # the process exits, or this
     deadline = time.time() + 120
     while not library.path(("-O1",)).exists() and time.time() < deadline:
         time.sleep(0.2)
@@ -158,7 +159,7 @@ def test_an_external_with_derivatives_gives_casadis_first_and_second_derivatives
         pytest.skip("no C compiler: nothing is built")
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p")
     f = ca.Function("derivative_probe", [x, p], [ca.vertcat(ca.sin(x[0] * x[1]) * p, ca.exp(x[2]) * x[0] ** 3)])
-    external, = cache.compiled_together([f], ("-O0",), derivatives=cache.Derivatives.SECOND_ORDER)
+    (external,) = cache.compiled_together([f], ("-O0",), derivatives=cache.Derivatives.SECOND_ORDER)
     assert isinstance(external, ca.Function) and external.class_name() == "External"
     lam = np.array([0.7, -1.3])
     derivatives = {}
@@ -191,8 +192,9 @@ def test_one_library_holds_several_functions_and_a_reverse_sweep_through_each(tm
         total = ca.dot(ca.DM([0.4, -2.0]), a(xs)) + 3 * b(xs)
         gradients[name] = ca.Function(name, [xs], [ca.gradient(total, xs)])
     for point in np.random.default_rng(2).normal(size=(10, 3)):
-        np.testing.assert_allclose(np.array(gradients["external"](point)), np.array(gradients["sx"](point)),
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            np.array(gradients["external"](point)), np.array(gradients["sx"](point)), rtol=1e-12, atol=1e-12
+        )
     xs = ca.MX.sym("x", 3)
     with pytest.raises(RuntimeError, match="cannot be calculated|has_derivative|jacobian"):
         ca.Function("second", [xs], [ca.hessian(ca.sum1(built_f(xs)), xs)[0]])

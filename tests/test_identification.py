@@ -7,15 +7,18 @@ import json
 import numpy as np
 import pytest
 import yaml
-from biorob_ocp.sim.scenarios import perturbed_robot
 from conftest import ROBOT_CONFIG, one_error_line, run_cli
 
 from biorob_ocp import load_robot
 from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.identification.fit import _first_moments, _scales, identifiable_basis
+from biorob_ocp.sim.scenarios import perturbed_robot
 
-PLANT = {"link_mass_factor": {1: 1.1, 2: 0.87, 3: 1.15, 4: 0.88},
-         "stiffness_factor": {1: 0.9, 2: 1.12, 3: 0.86, 4: 1.15}, "payload_factor": 1.3}
+PLANT = {
+    "link_mass_factor": {1: 1.1, 2: 0.87, 3: 1.15, 4: 0.88},
+    "stiffness_factor": {1: 0.9, 2: 1.12, 3: 0.86, 4: 1.15},
+    "payload_factor": 1.3,
+}
 
 
 @pytest.fixture(scope="module")
@@ -23,11 +26,28 @@ def identified(tmp_path_factory):
     """experiment -> simulate on the perturbed plant (log.csv) -> identify, through the CLI."""
     root = tmp_path_factory.mktemp("identification")
     (root / "plant.yaml").write_text(yaml.safe_dump(PLANT))
-    steps = [("experiment", ROBOT_CONFIG, "--out", root),
-             ("simulate", root / "experiment" / "task.yaml", "--trajectory", root / "experiment" / "trajectory.csv",
-              "--scenario", root / "plant.yaml", "--out", root / "run"),
-             ("identify", ROBOT_CONFIG, root / "run" / "trajectory" / "plant" / "log.csv", "--out",
-              root / "fitted.yaml", "--report", root / "report")]
+    steps = [
+        ("experiment", ROBOT_CONFIG, "--out", root),
+        (
+            "simulate",
+            root / "experiment" / "task.yaml",
+            "--trajectory",
+            root / "experiment" / "trajectory.csv",
+            "--scenario",
+            root / "plant.yaml",
+            "--out",
+            root / "run",
+        ),
+        (
+            "identify",
+            ROBOT_CONFIG,
+            root / "run" / "trajectory" / "plant" / "log.csv",
+            "--out",
+            root / "fitted.yaml",
+            "--report",
+            root / "report",
+        ),
+    ]
     for step in steps:
         result = run_cli(*step)
         assert result.returncode == 0, result.stderr
@@ -40,7 +60,7 @@ def test_experiment_is_identifying_and_within_the_motor_limits(identified, robot
     assert len(design["poses"]) == 10 and design["condition_number"] < 20
     table = np.loadtxt(root / "experiment" / "trajectory.csv", delimiter=",", skiprows=1)
     n = robot.n
-    tau, dtheta = table[:, 1 + 4 * n:1 + 5 * n], table[:, 1 + 3 * n:1 + 4 * n]
+    tau, dtheta = table[:, 1 + 4 * n : 1 + 5 * n], table[:, 1 + 3 * n : 1 + 4 * n]
     assert np.abs(tau).max() <= robot.max_torque
     assert np.all(np.abs(robot.motor_speed(dtheta)) <= robot.max_motor_speed)
     assert np.all(np.abs(robot.motor_voltage(tau, dtheta)) <= robot.supply_voltage)
@@ -96,12 +116,15 @@ def _log_variant(root, tmp_path, edit):
     return path
 
 
-@pytest.mark.parametrize("case, expected", [
-    ("missing column", "log.csv: tau_m2: column missing; the CSV needs the columns t, q1"),
-    ("time backwards", "log.csv: t: time is not strictly increasing (row 12)"),
-    ("NaN", "log.csv: q3: not a number in row 39"),
-    ("one rest", "log.csv: rests: 1 rests do not identify the gravity parameters"),
-])
+@pytest.mark.parametrize(
+    "case, expected",
+    [
+        ("missing column", "log.csv: tau_m2: column missing; the CSV needs the columns t, q1"),
+        ("time backwards", "log.csv: t: time is not strictly increasing (row 12)"),
+        ("NaN", "log.csv: q3: not a number in row 39"),
+        ("one rest", "log.csv: rests: 1 rests do not identify the gravity parameters"),
+    ],
+)
 def test_bad_log_gets_one_line(identified, tmp_path, case, expected):
     root, _ = identified
     header_drop = lambda lines: [",".join(c for i, c in enumerate(l.split(",")) if i != 10) for l in lines]  # noqa: E731
@@ -116,8 +139,12 @@ def test_bad_log_gets_one_line(identified, tmp_path, case, expected):
         lines[38] = ",".join(cells)
         return lines
 
-    edits = {"missing column": header_drop, "time backwards": backwards, "NaN": nan,
-             "one rest": lambda lines: lines[:3500]}  # the first rest (2 s) and a move
+    edits = {
+        "missing column": header_drop,
+        "time backwards": backwards,
+        "NaN": nan,
+        "one rest": lambda lines: lines[:3500],
+    }  # the first rest (2 s) and a move
     result = run_cli("identify", ROBOT_CONFIG, _log_variant(root, tmp_path, edits[case]), "--out", tmp_path / "f.yaml")
     assert expected in one_error_line(result) and not (tmp_path / "f.yaml").exists()
 
@@ -136,13 +163,21 @@ def test_a_plan_with_the_fitted_robot_verifies_where_the_priors_fails(identified
     truth = perturbed_robot(task.robot, ScenarioConfig(**plant))
     payload = data["parameters"]["payload factor"]["value"]
     fitted = task_from_config(task.path, task.config, load_robot(root / "fitted.yaml")).variant(
-        payload_kg=task.payload * payload)
+        payload_kg=task.payload * payload
+    )
     runs = {}
-    for name, planning, factor in (("prior", task, PLANT["payload_factor"]),
-                                   ("fitted", fitted, PLANT["payload_factor"] / payload)):
+    for name, planning, factor in (
+        ("prior", task, PLANT["payload_factor"]),
+        ("fitted", fitted, PLANT["payload_factor"] / payload),
+    ):
         planned = plan(planning, Method.OPTIMAL)
-        runs[name] = verify_on_plant(planning, planned.motion, plan_summary(planning, planned),
-                                     ScenarioConfig(payload_factor=factor), plant_robot=truth)
+        runs[name] = verify_on_plant(
+            planning,
+            planned.motion,
+            plan_summary(planning, planned),
+            ScenarioConfig(payload_factor=factor),
+            plant_robot=truth,
+        )
     place = {name: next(c for c in run.checks if c.name == "waypoint accuracy (place)") for name, run in runs.items()}
     assert not place["prior"].passed and place["prior"].max > 4  # measured: 5.5 mm
     assert runs["fitted"].passed, [c for c in runs["fitted"].checks if not c.passed]
@@ -175,17 +210,33 @@ def test_a_urdf_robot_is_identified_into_a_fitted_urdf(tmp_path):
     from conftest import ROOT
 
     robot_file = ROOT / "configs" / "robots" / "planar_sea3.yaml"
-    plant = {"link_mass_factor": {1: 1.1, 2: 0.87, 3: 1.15}, "stiffness_factor": {1: 0.9, 2: 1.12, 3: 0.86},
-             "payload_factor": 1.3}
+    plant = {
+        "link_mass_factor": {1: 1.1, 2: 0.87, 3: 1.15},
+        "stiffness_factor": {1: 0.9, 2: 1.12, 3: 0.86},
+        "payload_factor": 1.3,
+    }
     (tmp_path / "plant.yaml").write_text(yaml.safe_dump(plant))
-    for step in (("experiment", robot_file, "--out", tmp_path),
-                 ("simulate", tmp_path / "experiment" / "task.yaml", "--trajectory",
-                  tmp_path / "experiment" / "trajectory.csv", "--scenario", tmp_path / "plant.yaml", "--out", tmp_path),
-                 ("identify", robot_file, tmp_path / "trajectory" / "plant" / "log.csv", "--out", tmp_path / "fitted.yaml")):
+    for step in (
+        ("experiment", robot_file, "--out", tmp_path),
+        (
+            "simulate",
+            tmp_path / "experiment" / "task.yaml",
+            "--trajectory",
+            tmp_path / "experiment" / "trajectory.csv",
+            "--scenario",
+            tmp_path / "plant.yaml",
+            "--out",
+            tmp_path,
+        ),
+        ("identify", robot_file, tmp_path / "trajectory" / "plant" / "log.csv", "--out", tmp_path / "fitted.yaml"),
+    ):
         result = run_cli(*step)
         assert result.returncode == 0, result.stderr
     assert yaml.safe_load((tmp_path / "fitted.yaml").read_text())["urdf"] == "fitted.urdf"
-    fitted, truth = load_robot(tmp_path / "fitted.yaml"), perturbed_robot(load_robot(robot_file), ScenarioConfig(**plant))
+    fitted, truth = (
+        load_robot(tmp_path / "fitted.yaml"),
+        perturbed_robot(load_robot(robot_file), ScenarioConfig(**plant)),
+    )
     for spring, true in zip(fitted.springs, truth.springs):
         assert spring.k1 == pytest.approx(true.k1, rel=0.01)  # measured: 0.1 % at most
     assert fitted.default_payload == pytest.approx(0.2 * 1.3, rel=0.01)

@@ -8,7 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDERS = {"biorob_ocp": "biorob_ocp", "sim": "biorob_ocp.sim", "problems": "biorob_ocp.problems"}
-LAZY_ALLOWED = {"biorob_ocp.cli"}   # the CLI imports a command's modules when it runs (start-up time, Ctrl-C)
+LAZY_ALLOWED = {"biorob_ocp.cli"}  # the CLI imports a command's modules when it runs (start-up time, Ctrl-C)
 
 
 def _modules() -> dict[str, Path]:
@@ -60,7 +60,7 @@ def test_no_module_imports_another_that_imports_it_back():
         state[node] = "open"
         for nxt in sorted(graph[node]):
             if state.get(nxt) == "open":
-                cycles.append(stack[stack.index(nxt):] + [nxt])
+                cycles.append(stack[stack.index(nxt) :] + [nxt])
             elif nxt not in state:
                 visit(nxt, stack + [nxt])
         state[node] = "done"
@@ -76,23 +76,47 @@ def test_no_package_import_is_hidden_in_a_function():
     assert not hidden, f"imports inside functions: {hidden}"
 
 
-@pytest.mark.parametrize("stage, forbidden", [
-    # the simulator shares the robot model, never the planner's or the OCP core's code
-    ("biorob_ocp.sim", ("biorob_ocp.ocp", "biorob_ocp.problems", "biorob_ocp.planning", "biorob_ocp.timing",
-                        "biorob_ocp.verification", "biorob_ocp.pipeline", "biorob_ocp.task")),
-    # the OCP core knows no controller and no problem
-    ("biorob_ocp.ocp", ("biorob_ocp.sim", "biorob_ocp.problems", "biorob_ocp.planning", "biorob_ocp.verification",
-                        "biorob_ocp.pipeline")),
-    # the planner does not import the verifier: handing a checked plan over is a step above both
-    ("biorob_ocp.planning", ("biorob_ocp.verification", "biorob_ocp.pipeline")),
-    ("biorob_ocp.verification", ("biorob_ocp.pipeline", "biorob_ocp.viewing")),
-    ("biorob_ocp.robot", ("biorob_ocp.task", "biorob_ocp.timing", "biorob_ocp.ocp", "biorob_ocp.sim")),
-    ("biorob_ocp.common", ("biorob_ocp.robot", "biorob_ocp.task", "biorob_ocp.ocp", "biorob_ocp.sim")),
-])
+@pytest.mark.parametrize(
+    "stage, forbidden",
+    [
+        # the simulator shares the robot model, never the planner's or the OCP core's code
+        (
+            "biorob_ocp.sim",
+            (
+                "biorob_ocp.ocp",
+                "biorob_ocp.problems",
+                "biorob_ocp.planning",
+                "biorob_ocp.timing",
+                "biorob_ocp.verification",
+                "biorob_ocp.pipeline",
+                "biorob_ocp.task",
+            ),
+        ),
+        # the OCP core knows no controller and no problem
+        (
+            "biorob_ocp.ocp",
+            (
+                "biorob_ocp.sim",
+                "biorob_ocp.problems",
+                "biorob_ocp.planning",
+                "biorob_ocp.verification",
+                "biorob_ocp.pipeline",
+            ),
+        ),
+        # the planner does not import the verifier: handing a checked plan over is a step above both
+        ("biorob_ocp.planning", ("biorob_ocp.verification", "biorob_ocp.pipeline")),
+        ("biorob_ocp.verification", ("biorob_ocp.pipeline", "biorob_ocp.viewing")),
+        ("biorob_ocp.robot", ("biorob_ocp.task", "biorob_ocp.timing", "biorob_ocp.ocp", "biorob_ocp.sim")),
+        ("biorob_ocp.common", ("biorob_ocp.robot", "biorob_ocp.task", "biorob_ocp.ocp", "biorob_ocp.sim")),
+    ],
+)
 def test_a_stage_does_not_reach_up(stage, forbidden):
     graph = _imports(lazy=False)
-    reached = {m: sorted(t for t in targets if t.startswith(forbidden))
-               for m, targets in graph.items() if m == stage or m.startswith(stage + ".")}
+    reached = {
+        m: sorted(t for t in targets if t.startswith(forbidden))
+        for m, targets in graph.items()
+        if m == stage or m.startswith(stage + ".")
+    }
     assert not any(reached.values()), {m: t for m, t in reached.items() if t}
 
 

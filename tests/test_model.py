@@ -27,16 +27,22 @@ def _urdf_from_design_table(payload):
         links.append(
             f'<link name="l{i}"><inertial><origin xyz="{com[i][0]} {com[i][1]} {com[i][2]}"/>'
             f'<mass value="{mass[i]}"/><inertia ixx="{inertia[i][0]}" iyy="{inertia[i][1]}" '
-            f'izz="{inertia[i][2]}" ixy="0" ixz="0" iyz="0"/></inertial></link>')
+            f'izz="{inertia[i][2]}" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        )
         joints.append(
             f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
             f'<origin xyz="{origin[0]} 0 {origin[2]}" rpy="{origin[3]} 0 0"/><axis xyz="0 0 1"/>'
-            f'<limit lower="-3" upper="3" effort="10" velocity="10"/></joint>')
+            f'<limit lower="-3" upper="3" effort="10" velocity="10"/></joint>'
+        )
         parent, origin = f"l{i}", (dh[i][0], 0, dh[i][2], dh[i][1])
-    links.append(f'<link name="tip"><inertial><mass value="{max(payload, 1e-12)}"/>'
-                 '<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial></link>')
-    joints.append(f'<joint name="tip_joint" type="fixed"><parent link="l3"/><child link="tip"/>'
-                  f'<origin xyz="{origin[0]} 0 0"/></joint>')
+    links.append(
+        f'<link name="tip"><inertial><mass value="{max(payload, 1e-12)}"/>'
+        '<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+    )
+    joints.append(
+        f'<joint name="tip_joint" type="fixed"><parent link="l3"/><child link="tip"/>'
+        f'<origin xyz="{origin[0]} 0 0"/></joint>'
+    )
     return f'<robot name="ref">{"".join(links)}{"".join(joints)}</robot>'
 
 
@@ -49,8 +55,7 @@ def test_model_agrees_with_independent_pinocchio_build(robot, rng, payload):
         q = rng.uniform(-1.5, 1.5, 4)
         pin.framesForwardKinematics(ref, data, q)
         np.testing.assert_allclose(robot.tip_position(q), data.oMf[tip].translation, atol=1e-12)
-        np.testing.assert_allclose(robot.gravity(q, payload), pin.computeGeneralizedGravity(ref, data, q),
-                                   atol=1e-9)
+        np.testing.assert_allclose(robot.gravity(q, payload), pin.computeGeneralizedGravity(ref, data, q), atol=1e-9)
         upper = np.triu(pin.crba(ref, data, q))
         np.testing.assert_allclose(robot.mass_matrix(q, payload), upper + np.triu(upper, 1).T, atol=1e-9)
 
@@ -75,8 +80,10 @@ def test_reflected_parameters_from_motor_side_values(robot):
     tau_m, dtheta = np.array([10.0, 5.0, -2.0, 1.0]), np.array([1.0, -2.0, 0.5, 3.0])
     current = tau_m / (robot.gear_ratio * motor["torque_constant"])
     np.testing.assert_allclose(robot.motor_current(tau_m), current)
-    np.testing.assert_allclose(robot.motor_voltage(tau_m, dtheta),
-                               motor["resistance"] * current + motor["speed_constant"] * robot.gear_ratio * dtheta)
+    np.testing.assert_allclose(
+        robot.motor_voltage(tau_m, dtheta),
+        motor["resistance"] * current + motor["speed_constant"] * robot.gear_ratio * dtheta,
+    )
 
 
 def test_coupling_shifts_joint4_equilibrium(robot):
@@ -90,10 +97,16 @@ def test_coupling_shifts_joint4_equilibrium(robot):
         assert delta[2] == pytest.approx(theta[2] - q3)
 
 
-@pytest.mark.parametrize("spring", [
-    CubicSpring(20.0, 40.0), CubicSpring(4.0, 0.0), CubicSpring(0.0, 8.0), CubicSpring(4.0, 1e-6),
-    TableSpring((-0.6, -0.3, 0.0, 0.2, 0.6), (-9.0, -3.5, 0.0, 1.5, 8.0)),
-])
+@pytest.mark.parametrize(
+    "spring",
+    [
+        CubicSpring(20.0, 40.0),
+        CubicSpring(4.0, 0.0),
+        CubicSpring(0.0, 8.0),
+        CubicSpring(4.0, 1e-6),
+        TableSpring((-0.6, -0.3, 0.0, 0.2, 0.6), (-9.0, -3.5, 0.0, 1.5, 8.0)),
+    ],
+)
 def test_spring_inverse_round_trip(spring):
     d = np.linspace(-0.9, 0.9, 1001)  # the whole deflection range and beyond
     np.testing.assert_allclose(spring.deflection(spring.torque(d)), d, atol=1e-10)
@@ -165,8 +178,10 @@ def test_tip_pitch_and_jacobian(robot, rng):
         jac, eps = robot.tip_jacobian(q), 1e-7
         for j in range(4):
             dq = np.eye(4)[j] * eps
-            fd = np.append(robot.tip_position(q + dq) - robot.tip_position(q - dq),
-                           robot.tip_pitch(q + dq) - robot.tip_pitch(q - dq)) / (2 * eps)
+            fd = np.append(
+                robot.tip_position(q + dq) - robot.tip_position(q - dq),
+                robot.tip_pitch(q + dq) - robot.tip_pitch(q - dq),
+            ) / (2 * eps)
             np.testing.assert_allclose(jac[:, j], fd, atol=1e-6)
 
 
@@ -187,6 +202,8 @@ def test_any_dh_arm_loads(tmp_path):
     path.write_text(yaml.safe_dump(cfg))
     arm = load_robot(path)
     g = 9.81
-    expected = [g * (m1 * c1 * np.cos(q[0]) + m2 * (l1 * np.cos(q[0]) + c2 * np.cos(q[0] + q[1]))),
-                g * m2 * c2 * np.cos(q[0] + q[1])]
+    expected = [
+        g * (m1 * c1 * np.cos(q[0]) + m2 * (l1 * np.cos(q[0]) + c2 * np.cos(q[0] + q[1]))),
+        g * m2 * c2 * np.cos(q[0] + q[1]),
+    ]
     np.testing.assert_allclose(arm.gravity(q), expected, rtol=1e-12)

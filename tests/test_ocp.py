@@ -12,14 +12,14 @@ import casadi as ca
 import numpy as np
 import pytest
 import yaml
-from biorob_ocp.problems import problem_for
-from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from conftest import ROOT, TASK, plan_optimal_variant, run_cli
 
 from biorob_ocp import ocp
 from biorob_ocp.ocp.solvers.full_space import derivative_functions, nominal_dynamics
 from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import Method, reference_peaks
+from biorob_ocp.problems import problem_for
+from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
 from biorob_ocp.task.definition import SegmentKind, load_task
 
 
@@ -38,14 +38,18 @@ def test_compiled_stage_derivatives_match_casadi_ad(task):
     built = ocp.build_ocp(problem, move, [0.4, 0.8, 0.4])
     tr = built.transcription
     w, objective = tr.variables(), built.objective.total(tr)
-    blocks = []   # the path constraints in MX, node by node
+    blocks = []  # the path constraints in MX, node by node
     for block in built.constraints:
         nodes = list(block.nodes)
-        torque = ca.DM.zeros(tr.robot.n, len(nodes)) if block.torque is ocp.TorqueAt.NONE else \
-            tr.U[:, [k - (block.torque is ocp.TorqueAt.END) for k in nodes]]
+        torque = (
+            ca.DM.zeros(tr.robot.n, len(nodes))
+            if block.torque is ocp.TorqueAt.NONE
+            else tr.U[:, [k - (block.torque is ocp.TorqueAt.END) for k in nodes]]
+        )
         blocks.append(ca.vec(block.g.map(len(nodes))(tr.X[:, nodes], torque)))
-    g, jac_g, hess_lag = derivative_functions(w, objective, ca.MX(0, 1),
-                                              [nominal_dynamics(tr), *ocp.constraints.path_groups(tr, built.constraints)])
+    g, jac_g, hess_lag = derivative_functions(
+        w, objective, ca.MX(0, 1), [nominal_dynamics(tr), *ocp.constraints.path_groups(tr, built.constraints)]
+    )
     g_ad = ca.vertcat(tr.dynamics(), *blocks)
     rng = np.random.default_rng(3)
     x = rng.normal(size=w.shape[0]) * 0.3
@@ -159,21 +163,20 @@ def test_a_warm_start_is_moved_onto_the_new_waypoints(task, optimal, moved_task)
         np.testing.assert_allclose(moved.X[:, -1], move.x_end, atol=1e-12)
         for phase, segment in enumerate(move.segments[:-1]):
             np.testing.assert_allclose(moved.X[:n, tr.phase_nodes(phase)[-1]], segment.samples[-1], atol=1e-12)
-        if index == 0:   # home to pick: nothing moved
+        if index == 0:  # home to pick: nothing moved
             assert np.abs(moved.X - previous.X).max() < 1e-6
         else:
             assert np.abs(moved.X[:n] - previous.X[:n]).max() > 1e-2
 
 
 def test_warm_start_from_a_moved_place_point(task, optimal, moved_task):
-    warm = plan(moved_task, Method.OPTIMAL, warm_start=optimal)   # built on the warm start's durations: no guess
+    warm = plan(moved_task, Method.OPTIMAL, warm_start=optimal)  # built on the warm start's durations: no guess
     cold = plan(moved_task, Method.OPTIMAL)
     assert warm.status.value == "optimal"
     assert warm.report.iterations < 0.5 * cold.report.iterations
-    assert abs(warm.trajectory.duration - cold.trajectory.duration) < 1e-4     # the same optimum [s]
+    assert abs(warm.trajectory.duration - cold.trajectory.duration) < 1e-4  # the same optimum [s]
     place = next(v for v in warm.trajectory.visits if v.name == "place")
     np.testing.assert_allclose(place.position, [0.45, 0.28, 0.05])
-
 
 
 def test_a_re_plan_reuses_the_nlp_and_lands_on_the_moved_waypoints(task, optimal, moved_task):
@@ -186,7 +189,7 @@ def test_a_re_plan_reuses_the_nlp_and_lands_on_the_moved_waypoints(task, optimal
     cfg, robot = task.config.optimal, task.robot
     problems = [problem_for(t) for t in (task, moved_task)]
     moves = [[m for m in p.schedule() if isinstance(m, ocp.Move)][1] for p in problems]
-    solved = optimal.solution          # the OptimalPlan
+    solved = optimal.solution  # the OptimalPlan
     durations = list(solved.guess_durations[1])
     built, moved = (ocp.build_ocp(p, m, durations) for p, m in zip(problems, moves))
     assert full_space.FullSpaceNLP.of(built).functions is full_space.FullSpaceNLP.of(moved).functions
@@ -194,9 +197,9 @@ def test_a_re_plan_reuses_the_nlp_and_lands_on_the_moved_waypoints(task, optimal
     start = moved.transcription.pack(_moved_to(robot, previous.values, moved.transcription, moves[1]))
     options = ocp.SolverOptions(cfg.max_iterations, cfg.tolerance)
     reused = ocp.solve(moved, start, options=options, multipliers=previous.multipliers)
-    above = moves[1].segments[1].end                   # where the transfer ends: above the place point
+    above = moves[1].segments[1].end  # where the transfer ends: above the place point
     node = moved.transcription.phase_nodes(1)[-1]
-    tip = np.array(robot.symbolic.tip(reused.X[:robot.n, node])).ravel()
+    tip = np.array(robot.symbolic.tip(reused.X[: robot.n, node])).ravel()
     np.testing.assert_allclose(tip, moved_task.waypoints[above].position, atol=1e-7)
     assert np.linalg.norm(tip - task.waypoints[above].position) > 0.02
     full_space._KEPT.clear()
@@ -221,7 +224,7 @@ def test_moves_solved_side_by_side_on_a_dask_cluster_equal_the_serial_solve(task
     serial = solve_problem(problem, None, None, optimal.solution)
     with Cluster(None) as cluster, get_task_stream(cluster.client) as stream:
         parallel = solve_problem(problem, None, None, optimal.solution, cluster=cluster)
-    assert sum("_solve_move" in record["key"] for record in stream.data) == 3    # one per move
+    assert sum("_solve_move" in record["key"] for record in stream.data) == 3  # one per move
     assert parallel.iterations == serial.iterations
     np.testing.assert_array_equal(parallel.trajectory.q, serial.trajectory.q)
     np.testing.assert_array_equal(parallel.motor.tau_m, serial.motor.tau_m)
@@ -237,17 +240,19 @@ def test_a_stretched_plan_keeps_its_path_holds_and_rests(task, optimal):
     moving = sum(float(sum(s.T)) for s in optimal.solution.solutions)
     held = sum(round(i.segment.duration / dt) * dt for i in schedule if isinstance(i, ocp.Hold))
     assert traj.duration == pytest.approx(held + 1.5 * moving, abs=dt)
+
     def at(trajectory, time):
         return np.array([np.interp(time, trajectory.t, q) for q in trajectory.q.T])
 
-    for new, old in zip(traj.visits, original.visits):                   # the same waypoints, in order
+    for new, old in zip(traj.visits, original.visits):  # the same waypoints, in order
         np.testing.assert_allclose(at(traj, new.time), at(original, old.time), atol=1e-4)
     assert np.abs(traj.dq).max() == pytest.approx(np.abs(original.dq).max() / 1.5, rel=1e-2)
     still = np.all(np.abs(traj.dq) < 1e-9, axis=1) & np.all(np.abs(traj.ddq) < 1e-9, axis=1)
-    assert still.sum() > 0.8 * held / dt                           # the holds, and the rests around them
+    assert still.sum() > 0.8 * held / dt  # the holds, and the rests around them
     for k in np.flatnonzero(still)[::25]:
-        np.testing.assert_allclose(motor.theta[k], task.robot.equilibrium_motor_angles(traj.q[k], traj.payload[0, k]),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            motor.theta[k], task.robot.equilibrium_motor_angles(traj.q[k], traj.payload[0, k]), atol=1e-9
+        )
 
 
 def test_plan_optimal_cli_summary(tmp_path):
@@ -274,7 +279,7 @@ def test_fatrop_and_ipopt_find_the_same_minimum_time(task):
     durations = {}
     for solver in ("ipopt", "fatrop"):
         small = task.variant(optimal={"intervals_per_phase": 10, "solver": solver})
-        result = plan(small, Method.OPTIMAL, verified=False)   # the coarse plan's closed loop is not the point
+        result = plan(small, Method.OPTIMAL, verified=False)  # the coarse plan's closed loop is not the point
         assert result.status.value == "optimal"
         durations[solver] = result.trajectory.duration
     assert durations["fatrop"] == pytest.approx(durations["ipopt"], rel=2e-3)
@@ -288,9 +293,10 @@ def test_casadis_own_ad_of_the_nlp_reaches_the_compiled_optimum(task):
     guess = plan(small, Method.RUCKIG)
     built, start = ocp.moves.first_move(problem_for(small), guess.trajectory, guess.motor)
     cfg = small.config.optimal
-    compiled, own = (ocp.solve(built, start, options=ocp.SolverOptions(cfg.max_iterations, cfg.tolerance,
-                                                                       compiled_derivatives=flag))
-                     for flag in (True, False))
+    compiled, own = (
+        ocp.solve(built, start, options=ocp.SolverOptions(cfg.max_iterations, cfg.tolerance, compiled_derivatives=flag))
+        for flag in (True, False)
+    )
     assert compiled.status is own.status is ocp.SolveStatus.OPTIMAL
     np.testing.assert_allclose(own.T, compiled.T, rtol=1e-6)
     np.testing.assert_allclose(own.X, compiled.X, atol=1e-5)
@@ -320,12 +326,12 @@ FREED_MEMORY_PROBE = """
 import sys
 sys.path.insert(0, sys.argv[1])
 from test_ocp import faults_of_freed_blocks
-from biorob_ocp.native import keep_freed_memory
+from biorob_ocp.common.native import keep_freed_memory
 
 print(faults_of_freed_blocks(), keep_freed_memory(), faults_of_freed_blocks())
 """
 
-FRESH_MAPPINGS = 3 * 200_000_000 // resource.getpagesize()    # the faults of three fresh 200 MB blocks
+FRESH_MAPPINGS = 3 * 200_000_000 // resource.getpagesize()  # the faults of three fresh 200 MB blocks
 
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's malloc only")
@@ -334,8 +340,13 @@ def test_large_blocks_freed_by_a_solver_stay_with_the_process():
     next factorization, where before each block was a fresh mapping (a fresh process: the setting
     is global; without the settings a local cluster's start leaves in this process's environment)."""
     environment = {key: value for key, value in os.environ.items() if not key.startswith("MALLOC_")}
-    run = subprocess.run([sys.executable, "-c", FREED_MEMORY_PROBE, str(ROOT / "tests")], capture_output=True,
-                         text=True, check=True, env=environment)
+    run = subprocess.run(
+        [sys.executable, "-c", FREED_MEMORY_PROBE, str(ROOT / "tests")],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=environment,
+    )
     before, applied, after = run.stdout.split()
     assert applied == "True"
     assert int(before) > 0.9 * FRESH_MAPPINGS and int(after) < 0.05 * FRESH_MAPPINGS
@@ -349,7 +360,7 @@ def test_a_local_clusters_workers_keep_freed_memory_from_their_start():
 
     from biorob_ocp.common.cluster import Cluster
 
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # the workers cannot import this file
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers cannot import this file
     try:
         with Cluster() as cluster:
             faults = cluster.client.submit(faults_of_freed_blocks, pure=False).result()

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 import yaml
-from biorob_ocp.problems import PointToPoint, problem_for
 from conftest import ROOT, run_cli, run_cli_on_variant
 
 from biorob_ocp import Method, load_task, plan
 from biorob_ocp.ocp import Move, build_ocp
+from biorob_ocp.problems import PointToPoint, problem_for
 
 P2P = ROOT / "configs" / "point_to_point.yaml"
 
@@ -52,8 +52,10 @@ def test_ipopt_fatrop_and_sqp_agree_on_the_same_problem(p2p):
         durations[solver] = result.trajectory.duration
     assert durations["fatrop"] == pytest.approx(durations["ipopt"], abs=1e-4)
     for solver in ("ipopt", "sqp"):
-        result = plan(p2p.variant(optimal={"intervals_per_phase": 40, "solver": solver, "objective": "min-effort"}),
-                      Method.OPTIMAL)
+        result = plan(
+            p2p.variant(optimal={"intervals_per_phase": 40, "solver": solver, "objective": "min-effort"}),
+            Method.OPTIMAL,
+        )
         effort[solver] = result.report.objective
     assert effort["sqp"] == pytest.approx(effort["ipopt"], rel=1e-5)
 
@@ -61,8 +63,9 @@ def test_ipopt_fatrop_and_sqp_agree_on_the_same_problem(p2p):
 def test_min_time_move_is_faster_than_toppra_and_ends_at_rest(p2p):
     optimal = plan(p2p, Method.OPTIMAL)
     assert optimal.trajectory.duration < plan(p2p, Method.TOPPRA).trajectory.duration
-    end = np.concatenate([optimal.trajectory.q[-1], optimal.trajectory.dq[-1], optimal.motor.theta[-1],
-                          optimal.motor.dtheta[-1]])
+    end = np.concatenate(
+        [optimal.trajectory.q[-1], optimal.trajectory.dq[-1], optimal.motor.theta[-1], optimal.motor.dtheta[-1]]
+    )
     np.testing.assert_allclose(end, p2p.robot.rest_state(p2p.waypoints["goal"].q, 0.5), atol=1e-6)
     assert optimal.report.reintegration_error_rad < 1e-4
     drive = p2p.robot.drive_limits(1.0)
@@ -80,14 +83,19 @@ def test_check_judges_the_goal(tmp_path):
     assert [w["name"] for w in summary["waypoints"]] == ["start", "goal"]
 
 
-@pytest.mark.parametrize("edit, field", [
-    (lambda raw: raw.update(home=[0.0, 1.2, -1.6, -1.0]), "move"),
-    (lambda raw: raw.pop("move"), "move"),
-    (lambda raw: raw["move"].update(goal=[0.6, 3.5, -1.2, -1.0]), "move.goal[1]"),
-    (lambda raw: raw["move"].update(goal=raw["move"]["start"]), "move.goal"),
-])
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda raw: raw.update(home=[0.0, 1.2, -1.6, -1.0]), "move"),
+        (lambda raw: raw.pop("move"), "move"),
+        (lambda raw: raw["move"].update(goal=[0.6, 3.5, -1.2, -1.0]), "move.goal[1]"),
+        (lambda raw: raw["move"].update(goal=raw["move"]["start"]), "move.goal"),
+    ],
+)
 def test_bad_moves_are_exit_2_naming_the_field(tmp_path, edit, field):
-    result, path = run_cli_on_variant(edited(edit), tmp_path.name, "plan", "--method", "ruckig", "--out", tmp_path / "out")
+    result, path = run_cli_on_variant(
+        edited(edit), tmp_path.name, "plan", "--method", "ruckig", "--out", tmp_path / "out"
+    )
     assert result.returncode == 2, result.stderr
     line = result.stderr.strip()
     assert line.startswith(f"error: {path}: {field}: ") and "\n" not in line and "; " in line
@@ -95,8 +103,15 @@ def test_bad_moves_are_exit_2_naming_the_field(tmp_path, edit, field):
 
 
 def test_a_move_the_motors_cannot_hold_is_infeasible_exit_3(tmp_path):
-    result, _ = run_cli_on_variant(edited(lambda raw: raw.update(payload_kg=3.0)), tmp_path.name, "plan",
-                                   "--method", "optimal", "--out", tmp_path / "out")
+    result, _ = run_cli_on_variant(
+        edited(lambda raw: raw.update(payload_kg=3.0)),
+        tmp_path.name,
+        "plan",
+        "--method",
+        "optimal",
+        "--out",
+        tmp_path / "out",
+    )
     assert result.returncode == 3
     line = result.stderr.strip()
     assert line.startswith("error: infeasible: motor torque joint ") and "Nm" in line and "\n" not in line
@@ -106,4 +121,8 @@ def test_an_unknown_method_lists_the_options():
     result = run_cli("plan", P2P, "--method", "fastest")
     assert result.returncode == 2
     line = result.stderr.strip()
-    assert "\n" not in line and "unknown name 'fastest'" in line and "filtered-cubic, ruckig, toppra, shaped, optimal" in line
+    assert (
+        "\n" not in line
+        and "unknown name 'fastest'" in line
+        and "filtered-cubic, ruckig, toppra, shaped, optimal" in line
+    )

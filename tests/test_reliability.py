@@ -25,9 +25,13 @@ def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
     out = tmp_path / "out"
     # Ctrl-C's default action in the child whoever started the tests (a background job of a
     # non-interactive shell, e.g. under nohup, inherits SIGINT ignored, and Python keeps it so)
-    process = subprocess.Popen([COMMAND, "plan", ROOT / "configs" / "point_to_point.yaml", "--method", "robust",
-                                "--out", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    process = subprocess.Popen(
+        [COMMAND, "plan", ROOT / "configs" / "point_to_point.yaml", "--method", "robust", "--out", out],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     time.sleep(delay)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=120)
@@ -46,21 +50,23 @@ def test_a_swallowed_ctrl_c_commits_nothing(tmp_path):
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1.0)
         except KeyboardInterrupt:
-            pass                      # swallowed
+            pass  # swallowed
         assert interrupts.interrupted()
         with pytest.raises(KeyboardInterrupt):
             with atomic_directory(target) as tmp:
                 (tmp / "trajectory.csv").write_text("t\n")
-    assert not interrupts.interrupted()   # outside the block
+    assert not interrupts.interrupted()  # outside the block
     assert list(tmp_path.iterdir()) == []
 
 
 def test_same_config_same_outputs(tmp_path):
     for run in ("a", "b"):
-        result = run_cli("plan", TASK, "--method", "optimal", "--out", tmp_path / run)
+        result = run_cli("plan", TASK, "--method", "optimal", "--out", tmp_path / run, process=True)
         assert result.returncode == 0, result.stderr
     a, b = (tmp_path / run / "optimal" for run in ("a", "b"))
     assert (a / "trajectory.csv").read_bytes() == (b / "trajectory.csv").read_bytes()
     first, second = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     assert {k for k in first if first[k] != second[k]} <= MEASURED
-    assert {k: v for k, v in first.items() if k not in MEASURED} == {k: v for k, v in second.items() if k not in MEASURED}
+    assert {k: v for k, v in first.items() if k not in MEASURED} == {
+        k: v for k, v in second.items() if k not in MEASURED
+    }

@@ -1,6 +1,5 @@
 """Ruckig and TOPPRA along the task's path: limits on a fine grid, durations, waypoints, errors."""
 
-
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -34,8 +33,9 @@ def _independent_motor_torque(robot, q, dq, ddq, payload):
     model, data = robot.pin_model(payload)
     link = pin.rnea(model, data, q, dq, ddq) + robot.joint_friction * dq
     coupled = np.eye(robot.n) + robot.coupling
-    return np.linalg.solve(coupled.T, link) + robot.motor_inertia * (coupled @ ddq) + \
-        robot.motor_damping * (coupled @ dq)
+    return (
+        np.linalg.solve(coupled.T, link) + robot.motor_inertia * (coupled @ ddq) + robot.motor_damping * (coupled @ dq)
+    )
 
 
 @pytest.mark.parametrize("method", [Method.RUCKIG, Method.TOPPRA])
@@ -53,8 +53,12 @@ def test_limits_hold_on_the_sample_grid(planned, method):
         if method is Method.RUCKIG:
             assert np.all(np.abs(traj.derivatives[3][window]) <= limits.jerk * (1 + 1e-6))
     if method is Method.TOPPRA:
-        torque = np.array([_independent_motor_torque(robot, traj.q[k], traj.dq[k], traj.ddq[k], traj.payload[0, k])
-                           for k in range(0, len(traj.t), 2)])
+        torque = np.array(
+            [
+                _independent_motor_torque(robot, traj.q[k], traj.dq[k], traj.ddq[k], traj.payload[0, k])
+                for k in range(0, len(traj.t), 2)
+            ]
+        )
         assert np.abs(torque).max() <= robot.max_torque * 1.01  # the smoothing filter may add a hair
 
 
@@ -90,7 +94,6 @@ def test_lines_stay_straight(planned, method):
             assert np.linalg.norm(offset - np.outer(offset @ d, d), axis=1).max() < 0.5e-3
 
 
-
 @pytest.mark.parametrize("method", ["ruckig", "toppra"])
 def test_plan_cli_ruckig_toppra(tmp_path, method):
     result = run_cli("plan", ROOT / "configs" / "pick_place.yaml", "--method", method, "--out", tmp_path)
@@ -99,10 +102,13 @@ def test_plan_cli_ruckig_toppra(tmp_path, method):
 
 
 @pytest.mark.parametrize("method", ["filtered-cubic", "ruckig", "toppra"])
-@pytest.mark.parametrize("edit, words", [
-    (("payload_kg: 0.5", "payload_kg: 2.5"), "motor torque joint 2"),
-    (("speed_rule:", "limits: {velocity: [0.0, 1.0, 1.0, 1.0]}\nspeed_rule:"), "velocity limit joint 1"),
-])
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (("payload_kg: 0.5", "payload_kg: 2.5"), "motor torque joint 2"),
+        (("speed_rule:", "limits: {velocity: [0.0, 1.0, 1.0, 1.0]}\nspeed_rule:"), "velocity limit joint 1"),
+    ],
+)
 def test_infeasible_limits_exit_3(tmp_path, method, edit, words):
     text = (ROOT / "configs" / "pick_place.yaml").read_text()
     assert edit[0] in text

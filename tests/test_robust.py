@@ -8,11 +8,6 @@ import casadi as ca
 import numpy as np
 import pytest
 import yaml
-from biorob_ocp.problems import MultiModel, problem_for
-from biorob_ocp.problems.model_plants import closed_loop_jacobian, closed_loop_model_step
-from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
-from biorob_ocp.sim.scenarios import sample_plants
-from biorob_ocp.sim.simulator import simulate, tracking
 from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
 
 from biorob_ocp import ocp
@@ -20,13 +15,22 @@ from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.progress import announcing
 from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import GAIN_ROUNDS, Method, plan_summary
+from biorob_ocp.problems import MultiModel, problem_for
+from biorob_ocp.problems.model_plants import closed_loop_jacobian, closed_loop_model_step
+from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
+from biorob_ocp.sim.scenarios import sample_plants
+from biorob_ocp.sim.simulator import simulate, tracking
 from biorob_ocp.task.definition import load_task
 from biorob_ocp.verification.checks import judged_window, rest_windows, verify_on_plant
 
 P2P = ROOT / "configs" / "point_to_point.yaml"
-HEAVY_SOFT = ScenarioConfig(payload_factor=1.2, link_mass_factor={1: 1.1, 2: 0.9, 3: 1.1, 4: 1.0},
-                            stiffness_factor={1: 0.9, 2: 0.9, 3: 1.1, 4: 0.9}, friction_factor=2.0,
-                            motor_constant_factor=0.95)
+HEAVY_SOFT = ScenarioConfig(
+    payload_factor=1.2,
+    link_mass_factor={1: 1.1, 2: 0.9, 3: 1.1, 4: 1.0},
+    stiffness_factor={1: 0.9, 2: 0.9, 3: 1.1, 4: 0.9},
+    friction_factor=2.0,
+    motor_constant_factor=0.95,
+)
 
 
 @pytest.fixture(scope="module")
@@ -57,17 +61,17 @@ def test_a_model_plant_equal_to_the_nominal_one_follows_the_nominal_plan(small_p
     problem = MultiModel(small_p2p, problem_for(small_p2p), (ScenarioConfig(),))
     move = first_move(problem)
     tr = ocp.build_ocp(problem, move, list(values.T)).transcription
-    (states, _), = problem.model_guess(tr, move, values)
+    ((states, _),) = problem.model_guess(tr, move, values)
     n = small_p2p.robot.n
-    nodes = states[:4 * n, ::tr.model_substeps]
+    nodes = states[: 4 * n, :: tr.model_substeps]
     assert tr.model_substeps >= 1 and nodes.shape == values.X.shape
-    assert np.abs(states[5 * n:]).max() < 1e-6      # the observer sees no disturbance [Nm]
+    assert np.abs(states[5 * n :]).max() < 1e-6  # the observer sees no disturbance [Nm]
     bound = 2.0 * nominal.report.reintegration_error_rad
     assert 0 < bound < 1e-3
-    assert np.abs(nodes[:n] - values.X[:n]).max() < bound                  # joint angles [rad]
+    assert np.abs(nodes[:n] - values.X[:n]).max() < bound  # joint angles [rad]
     # the motor side's faster mode carries more of the intervals' discretisation error, and the
     # damping's stiff gains answer the link's share of it there (measured 6.7x the bound; 3.4x without)
-    assert np.abs(nodes[2 * n:3 * n] - values.X[2 * n:3 * n]).max() < 8 * bound
+    assert np.abs(nodes[2 * n : 3 * n] - values.X[2 * n : 3 * n]).max() < 8 * bound
 
 
 @pytest.mark.parametrize("base_gains", [False, True])
@@ -81,8 +85,9 @@ def test_a_model_plant_predicts_the_simulator(small_p2p, base_gains):
     damping (``damping.bound: 0``)."""
     from biorob_ocp.sim.simulator import simulate
 
-    task = small_p2p.variant(optimal={"drive_margin": 0.7},
-                             simulation={"lqr": {"integral": 3e5}, "rate_hz": 10000.0, "hold_time": 0.05})
+    task = small_p2p.variant(
+        optimal={"drive_margin": 0.7}, simulation={"lqr": {"integral": 3e5}, "rate_hz": 10000.0, "hold_time": 0.05}
+    )
     nominal = plan(task, Method.OPTIMAL, verified=False)
     values, n = nominal.solution.solutions[0].values, task.robot.n
     settings = (task.variant(simulation={"damping": {"bound": 0}}) if base_gains else task).config.simulation
@@ -92,11 +97,11 @@ def test_a_model_plant_predicts_the_simulator(small_p2p, base_gains):
         problem = problem.on_base_gains() if base_gains else problem
         move = first_move(problem)
         tr = ocp.build_ocp(problem, move, list(values.T)).transcription
-        (states, _), = problem.model_guess(tr, move, values)
+        ((states, _),) = problem.model_guess(tr, move, values)
         steps = np.repeat(tr.interval_lengths(values.T), tr.model_substeps) / tr.model_substeps
         t_model = np.concatenate([[0.0], np.cumsum(steps)])
         sim = simulate(task.robot, nominal.motion, settings, plant)
-        assert np.abs(sim.tau_cmd - sim.drive_torque).max() == 0            # no saturation: the model has none
+        assert np.abs(sim.tau_cmd - sim.drive_torque).max() == 0  # no saturation: the model has none
         t = sim.t - sim.t[0]
         inside = t <= t_model[-1]
         return np.array([np.interp(t[inside], t_model, states[i]) for i in range(n)]).T, sim.x[inside, :n]
@@ -107,7 +112,7 @@ def test_a_model_plant_predicts_the_simulator(small_p2p, base_gains):
     # fast ringing modes (200-300 rad/s): measured 4.0e-3 (1.2e-3 at two steps per interval)
     assert np.abs(model_0 - sim_0).max() < 5e-3
     effect = np.abs(sim - sim_0).max()
-    assert effect > 3e-3                                                   # [rad]: the error shows
+    assert effect > 3e-3  # [rad]: the error shows
     assert np.abs((model - model_0) - (sim - sim_0)).max() < 0.05 * effect
 
 
@@ -119,7 +124,7 @@ def test_the_base_gains_step_drops_only_the_damping(small_p2p):
 
     problem = MultiModel(small_p2p, problem_for(small_p2p), (HEAVY_SOFT,))
     move = first_move(problem)
-    path = move.x_start[None, :small_p2p.robot.n]
+    path = move.x_start[None, : small_p2p.robot.n]
     damped, base = problem._gains(path, move.payload), problem.on_base_gains()._gains(path, move.payload)
     assert np.abs(damped[..., KINDS:]).max() > 0 and problem._bound > 0
     assert np.all(base[..., KINDS:] == 0) and problem.on_base_gains()._bound == 0
@@ -152,14 +157,14 @@ def test_a_model_plant_at_its_own_rest_stays_there(small_p2p, integral):
     task = small_p2p.variant(simulation={"lqr": {"integral": integral}})
     tr, reference, u, rest, params = held_model(task)
     n = task.robot.n
-    assert np.abs(rest[2 * n:3 * n] - reference[2 * n:3 * n]).max() > 1e-3   # the plant's springs sag further
+    assert np.abs(rest[2 * n : 3 * n] - reference[2 * n : 3 * n]).max() > 1e-3  # the plant's springs sag further
     static_error = np.abs(rest[:n] - reference[:n]).max()
     assert static_error < 1e-9 if integral else 1e-4 < static_error < 1e-2, static_error
-    assert np.abs(rest[5 * n:]).max() > 1e-2                                   # the observer carries it [Nm]
+    assert np.abs(rest[5 * n :]).max() > 1e-2  # the observer carries it [Nm]
     step, x = closed_loop_model_step(task.robot), rest
     for r in range(3 * tr.model_substeps):
         x = step(reference, reference, x, u, 0.5 / tr.intervals, params[r])[0].full().ravel()
-    still = np.r_[0:4 * n, 4 * n:5 * n if integral else 4 * n, 5 * n:6 * n]   # with no gain the integral drifts
+    still = np.r_[0 : 4 * n, 4 * n : 5 * n if integral else 4 * n, 5 * n : 6 * n]  # with no gain the integral drifts
     np.testing.assert_allclose(x[still], rest[still], atol=1e-9)
 
 
@@ -177,18 +182,25 @@ def test_the_model_step_grows_as_radau_iia_on_the_closed_loop_poles(small_p2p, h
     damping's fast poles lie where RK4 would diverge, and the step damps them (L-stability)."""
     tr, reference, u, rest, params = held_model(small_p2p)
     robot, params, n = small_p2p.robot, params[0], small_p2p.robot.n
-    params[-2:] = (0.0, 1.0)                       # one step over the whole interval
+    params[-2:] = (0.0, 1.0)  # one step over the whole interval
     poles = np.linalg.eigvals(closed_loop_jacobian(robot)(reference, rest, np.zeros(n), u, params).full())
     eps, step = 1e-6, closed_loop_model_step(robot)
-    columns = [(step(reference, reference, rest + eps * e, u, h, params)[0]
-                - step(reference, reference, rest - eps * e, u, h, params)[0]).full().ravel() / (2 * eps)
-               for e in np.eye(rest.size)]
+    columns = [
+        (
+            step(reference, reference, rest + eps * e, u, h, params)[0]
+            - step(reference, reference, rest - eps * e, u, h, params)[0]
+        )
+        .full()
+        .ravel()
+        / (2 * eps)
+        for e in np.eye(rest.size)
+    ]
     growth = np.linalg.eigvals(np.column_stack(columns))
     np.testing.assert_allclose(np.sort(np.abs(growth)), np.sort(np.abs(radau_growth(poles * h))), atol=1e-4)
     if h > 0.01:
         z = poles * h
-        assert np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24).max() > 10     # RK4 would diverge
-        assert np.sum(np.abs(growth) < 0.3) >= np.sum(np.abs(z) > 5) > 0       # the fast ones die out
+        assert np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24).max() > 10  # RK4 would diverge
+        assert np.sum(np.abs(growth) < 0.3) >= np.sum(np.abs(z) > 5) > 0  # the fast ones die out
 
 
 def test_the_settling_rows_predict_where_an_arriving_model_plant_moves_its_tip(small_p2p):
@@ -200,24 +212,24 @@ def test_the_settling_rows_predict_where_an_arriving_model_plant_moves_its_tip(s
     task, n = small_p2p, small_p2p.robot.n
     problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
     move, end = first_move(problem), ca.MX.sym("end", 6 * n)
-    (name, rows, lower, upper), = problem._settling(end, move, HEAVY_SOFT, "")
+    ((name, rows, lower, upper),) = problem._settling(end, move, HEAVY_SOFT, "")
     tr, reference, u, rest, params = held_model(task, at_end=True)
     np.testing.assert_allclose(rest, problem._rest(move.x_end[:n], move.payload, HEAVY_SOFT))
     assert name == "tip settled at 'goal'" and np.allclose(lower, -upper)
-    np.testing.assert_allclose(upper, 0.25e-3)     # the task's share, 0.5, of half the 1 mm peak-to-peak
-    band = problem._rest_band(move.x_end[:n], move.payload)       # (this task has no integral gain: that
-    offset = 0.1 * np.where(np.isfinite(band), band, 0.0) * np.random.default_rng(3).standard_normal(6 * n)   # is free)
+    np.testing.assert_allclose(upper, 0.25e-3)  # the task's share, 0.5, of half the 1 mm peak-to-peak
+    band = problem._rest_band(move.x_end[:n], move.payload)  # (this task has no integral gain: that
+    offset = 0.1 * np.where(np.isfinite(band), band, 0.0) * np.random.default_rng(3).standard_normal(6 * n)  # is free)
     predicted = ca.Function("rows", [end], [rows])(rest + offset).full().reshape(-1, 3)
     times = np.linspace(*task.judged_after_arrival("goal"), len(predicted))
     h, params = 5e-4, params[0]
-    params[-2:] = (0.0, 1.0)                       # each step over its whole length h
+    params[-2:] = (0.0, 1.0)  # each step over its whole length h
     step, x, q = closed_loop_model_step(task.robot), rest + offset, [(rest + offset)[:n]]
     for _ in range(int(round(times[-1] / h))):
         x = step(reference, reference, x, u, h, params)[0].full().ravel()
         q.append(x[:n])
     q = np.array(q)[np.rint(times / h).astype(int)]
     moved = task.robot.tip_positions(q) - task.robot.tip_positions(rest[None, :n])
-    assert np.abs(predicted).max() > 1e-5         # the offset moves the tip by tens of microns
+    assert np.abs(predicted).max() > 1e-5  # the offset moves the tip by tens of microns
     np.testing.assert_allclose(moved, predicted, atol=0.01 * np.abs(predicted).max())
 
 
@@ -245,8 +257,9 @@ def p2p_plans(small_p2p):
     plans, heard = {"optimal": plan(task, Method.OPTIMAL)}, []
     for sigmas in (0.0, 2.0):
         with announcing(heard.append):
-            plans[f"robust {sigmas:g}"] = plan(task.variant(optimal={"robust": {"drive_back_off": sigmas}}),
-                                               Method.ROBUST)
+            plans[f"robust {sigmas:g}"] = plan(
+                task.variant(optimal={"robust": {"drive_back_off": sigmas}}), Method.ROBUST
+            )
     return task, plans, sample_plants(task.config.uncertainty, task.robot.n, 16, 7), heard
 
 
@@ -258,7 +271,7 @@ def test_a_robust_plan_names_its_solve_rounds(p2p_plans):
     assert heard[0] == "the nominal seed" and heard.count("the nominal seed") == 2
     assert heard[1] == "robust solve on the base gains (it seeds the damped ones), 3 models"
     assert heard[2] == f"robust solve 1 (of at most {GAIN_ROUNDS}), 3 models"
-    assert len(rounds) >= 2 * 2   # both plans: the base gains and at least one damped round each
+    assert len(rounds) >= 2 * 2  # both plans: the base gains and at least one damped round each
 
 
 def unseen_runs(task, planned, plants):
@@ -270,7 +283,9 @@ def test_robust_plan_lands_on_plants_it_never_saw(p2p_plans):
     never saw: the robust plan passes more of them, for a longer move (the price of robustness)."""
     task, plans, plants, _ = p2p_plans
     optimal, robust = plans["optimal"], plans["robust 0"]
-    passed = {name: sum(run.passed for run in unseen_runs(task, plans[name], plants)) for name in ("optimal", "robust 0")}
+    passed = {
+        name: sum(run.passed for run in unseen_runs(task, plans[name], plants)) for name in ("optimal", "robust 0")
+    }
     assert robust.method is Method.ROBUST and robust.report.objective > optimal.report.objective
     assert passed["robust 0"] >= passed["optimal"] + 4, passed
 
@@ -281,7 +296,10 @@ def test_the_drive_back_off_keeps_unseen_plants_motors_within_their_limit(p2p_pl
     s; before each round's back-off covered the earlier plans' (:meth:`DriveBackOff.covering`), one
     plant reached 737.7 rad/s with it (the four rounds before that: 747 and 653 rad/s)."""
     task, plans, plants, _ = p2p_plans
-    speeds = [max(c.max for c in run.checks if c.name == "motor speed") for run in unseen_runs(task, plans["robust 2"], plants)]
+    speeds = [
+        max(c.max for c in run.checks if c.name == "motor speed")
+        for run in unseen_runs(task, plans["robust 2"], plants)
+    ]
     assert max(speeds) <= task.robot.max_motor_speed.min()
     assert plans["robust 2"].trajectory.duration <= 1.05 * plans["robust 0"].trajectory.duration
 
@@ -329,13 +347,17 @@ def test_the_linearized_spread_of_the_motor_rate_matches_monte_carlo(small_p2p):
     n, settings = task.robot.n, task.config.simulation
 
     def rate(sim):
-        return sim.x[:, 3 * n:4 * n]
+        return sim.x[:, 3 * n : 4 * n]
 
     t, sigma = spread(task, nominal.motion, rate)
     prepared = tracking(task.robot, nominal.motion, settings)
     nominal_rate = rate(simulate(task.robot, prepared, settings, plant_at(task.config.uncertainty, n, np.zeros(11))))
-    runs = np.array([rate(simulate(task.robot, prepared, settings, plant))
-                     for plant in sample_plants(task.config.uncertainty, n, 64, 3)])
+    runs = np.array(
+        [
+            rate(simulate(task.robot, prepared, settings, plant))
+            for plant in sample_plants(task.config.uncertainty, n, 64, 3)
+        ]
+    )
     peak = sigma.argmax(axis=0)
     sampled = runs.std(axis=0)[peak, np.arange(n)]
     np.testing.assert_allclose(sigma[peak, np.arange(n)], sampled, rtol=0.25)
@@ -375,12 +397,15 @@ def test_a_later_rounds_back_off_covers_the_earlier_plans_at_the_same_shares_of_
     t_new, t_old = np.linspace(0.0, 4.0, 401), np.linspace(0.0, 6.0, 601)
     new_windows, old_windows = ((0.0, 1.0), (1.0, 2.0), (3.0, 4.0)), ((0.0, 2.0), (2.0, 3.0), (4.0, 6.0))
 
-    def ramp(t, windows):   # the share of the segment t is in, plus its number
-        return np.select([(t >= a) & (t <= b) for a, b in windows], [i + (t - a) / (b - a) for i, (a, b) in
-                                                                     enumerate(windows)], np.nan)[:, None]
+    def ramp(t, windows):  # the share of the segment t is in, plus its number
+        return np.select(
+            [(t >= a) & (t <= b) for a, b in windows],
+            [i + (t - a) / (b - a) for i, (a, b) in enumerate(windows)],
+            np.nan,
+        )[:, None]
 
-    new_rate = np.where(np.isnan(ramp(t_new, new_windows)), 0.0, 0.5)   # own: a flat 0.5 while moving
-    old_rate = np.nan_to_num(ramp(t_old, old_windows))                  # earlier: 0 to 3 over its segments
+    new_rate = np.where(np.isnan(ramp(t_new, new_windows)), 0.0, 0.5)  # own: a flat 0.5 while moving
+    old_rate = np.nan_to_num(ramp(t_old, old_windows))  # earlier: 0 to 3 over its segments
     new = DriveBackOff(t_new, new_rate, new_rate, new_rate, new_windows)
     old = DriveBackOff(t_old, old_rate, old_rate, old_rate, old_windows)
     covered = new.covering(old)
@@ -391,16 +416,30 @@ def test_a_later_rounds_back_off_covers_the_earlier_plans_at_the_same_shares_of_
     assert covered.windows == new.windows and np.array_equal(covered.t, t_new)
 
 
-@pytest.mark.parametrize("extra, field", [
-    ({"optimal": {"robust": {"models": 0}}}, "optimal.robust.models"),
-    ({"optimal": {"robust": {"models": 12}}}, "optimal.robust.models"),
-    ({"optimal": {"robust": {"settle_share": 1.5}}}, "optimal.robust.settle_share"),
-    ({"uncertainty": {"payload_factor": 1.0, "link_mass_factor": 1.0, "friction_factor": 1.0,
-                      "stiffness_factor": 1.0, "motor_constant_factor": 1.0}}, "uncertainty"),
-])
+@pytest.mark.parametrize(
+    "extra, field",
+    [
+        ({"optimal": {"robust": {"models": 0}}}, "optimal.robust.models"),
+        ({"optimal": {"robust": {"models": 12}}}, "optimal.robust.models"),
+        ({"optimal": {"robust": {"settle_share": 1.5}}}, "optimal.robust.settle_share"),
+        (
+            {
+                "uncertainty": {
+                    "payload_factor": 1.0,
+                    "link_mass_factor": 1.0,
+                    "friction_factor": 1.0,
+                    "stiffness_factor": 1.0,
+                    "motor_constant_factor": 1.0,
+                }
+            },
+            "uncertainty",
+        ),
+    ],
+)
 def test_bad_robust_settings_are_refused_in_one_line(tmp_path, extra, field):
-    result, path = run_cli_on_variant(p2p_variant(extra), tmp_path.name, "plan", "--method", "robust", "--out",
-                                      tmp_path / "out")
+    result, path = run_cli_on_variant(
+        p2p_variant(extra), tmp_path.name, "plan", "--method", "robust", "--out", tmp_path / "out"
+    )
     assert one_error_line(result).startswith(f"error: {path}: {field}: ")
     assert not (tmp_path / "out").exists()
 
@@ -415,8 +454,9 @@ def test_the_moves_of_a_multi_model_problem_build_and_solve_alike_on_dask_worker
     task = load_task(TASK).variant(optimal={"robust": {"models": 3, "selection": "random"}})
     guess = plan(task, Method.RUCKIG)
     nominal = solve_problem(problem_for(task), guess.trajectory, guess.motor)
-    problem = dataclasses.replace(MultiModel.of(problem_for(task)).along(nominal),
-                                  task=task.variant(optimal={"max_iterations": 3}))
+    problem = dataclasses.replace(
+        MultiModel.of(problem_for(task)).along(nominal), task=task.variant(optimal={"max_iterations": 3})
+    )
     failures = []
     for scheduler in ("serial", None):
         with Cluster(scheduler) as cluster, pytest.raises(OptimalControlFailure) as failure:
@@ -441,8 +481,15 @@ def test_an_unreachable_scheduler_for_the_moves_is_exit_2_before_any_solve(tmp_p
 
 def test_a_model_that_cannot_hold_still_is_infeasible_by_name(tmp_path):
     """Exit 3 before any solve, naming the model, the limit and the rest."""
-    result, _ = run_cli_on_variant(p2p_variant({"uncertainty": {"stiffness_factor": [0.2, 1.0]}}), tmp_path.name,
-                                   "plan", "--method", "robust", "--out", tmp_path / "out")
+    result, _ = run_cli_on_variant(
+        p2p_variant({"uncertainty": {"stiffness_factor": [0.2, 1.0]}}),
+        tmp_path.name,
+        "plan",
+        "--method",
+        "robust",
+        "--out",
+        tmp_path / "out",
+    )
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 3 and len(lines) == 1, result.stderr
     assert lines[0].startswith("error: infeasible: model 1: spring deflection joint")

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from biorob_ocp.sim.scenarios import sample_plants
 from conftest import ROOT, TASK, run_cli, run_cli_on_variant
 
 from biorob_ocp import Method, plan, simulate
 from biorob_ocp.common.config import UncertaintySet
+from biorob_ocp.sim.scenarios import sample_plants
 
 DASK = Path(sys.executable).with_name("dask")
 
@@ -31,7 +31,7 @@ def test_plants_are_drawn_inside_the_set_and_repeat_with_the_seed():
     assert friction.min() >= 0.5 and friction.max() <= 2.0
     assert all(set(p.stiffness_factor.values()) == {1.05} for p in plants)  # a single number fixes the factor
     masses = np.array([list(p.link_mass_factor.values()) for p in plants])
-    assert masses.shape == (50, 4) and np.ptp(masses, axis=0).min() > 0.1   # independent per joint
+    assert masses.shape == (50, 4) and np.ptp(masses, axis=0).min() > 0.1  # independent per joint
 
 
 def test_a_payload_error_changes_nothing_before_the_grasp(task):
@@ -51,7 +51,7 @@ def test_a_payload_error_changes_nothing_before_the_grasp(task):
         assert accuracy(heavy, "pick") == pytest.approx(accuracy(nominal, "pick"), abs=1e-9)
         assert heavy.metrics["sag_mm"]["pick"] > nominal.metrics["sag_mm"]["pick"]
         if controller is paper:
-            assert accuracy(heavy, "place") > accuracy(nominal, "place") + 1.0   # [mm]: sags at place
+            assert accuracy(heavy, "place") > accuracy(nominal, "place") + 1.0  # [mm]: sags at place
         else:
             assert accuracy(heavy, "place") < 0.5 * task.config.verification.waypoint_tolerance_mm
 
@@ -67,11 +67,29 @@ def dask_scheduler():
     """A real ``dask scheduler`` and one ``dask worker`` on 127.0.0.1, stopped after the tests."""
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
-    scheduler = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                                  "--dashboard-address", ":0"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    worker = subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--nworkers", "1", "--host", "127.0.0.1",
-                               "--dashboard-address", ":0"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
+    scheduler = subprocess.Popen(
+        [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address", ":0"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    worker = subprocess.Popen(
+        [
+            DASK,
+            "worker",
+            address,
+            "--nthreads",
+            "1",
+            "--nworkers",
+            "1",
+            "--host",
+            "127.0.0.1",
+            "--dashboard-address",
+            ":0",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         from dask.distributed import Client
 
@@ -104,17 +122,20 @@ def test_monte_carlo_on_a_dask_cluster_equals_the_serial_run(tmp_path, dask_sche
     lo, hi = method["ci95"]
     assert lo <= method["pass_rate"] <= hi
     assert remote.returncode == (0 if method["pass_rate"] >= a["required_pass_rate"] else 1)
-    for png in ("place_error_mm.png", "residual_oscillation_mm.png", "peak_motor_speed_rad_s.png",
-                "peak_motor_torque_nm.png"):
+    for png in (
+        "place_error_mm.png",
+        "residual_oscillation_mm.png",
+        "peak_motor_speed_rad_s.png",
+        "peak_motor_torque_nm.png",
+    ):
         assert (tmp_path / "remote" / png).stat().st_size > 5000
     report = (tmp_path / "remote" / "report.html").read_text()
-    assert "<td>ruckig</td>" in report and report.count('<img alt=') == 4
+    assert "<td>ruckig</td>" in report and report.count("<img alt=") == 4
 
     # the worst plant, as a scenario file, reproduces its figures through check
     worst = method["worst_sample"]
     scenario = tmp_path / "remote" / "ruckig" / "worst_sample.yaml"
-    check = run_cli("check", TASK, "--out", tmp_path / "check", "--method", "ruckig", "--scenario", scenario,
-                    "--quiet")
+    check = run_cli("check", TASK, "--out", tmp_path / "check", "--method", "ruckig", "--scenario", scenario, "--quiet")
     verification = json.loads((tmp_path / "check" / "verification.json").read_text())
     assert check.returncode == (0 if worst["passed"] else 1)
     place = next(c for c in verification["constraints"] if c["name"] == "waypoint accuracy (place)")
@@ -139,16 +160,29 @@ def test_one_cluster_runs_the_same_plan_again_with_the_serial_results(task, dask
     assert runs[0] == runs[1] == serial
 
 
-@pytest.mark.parametrize("band, field", [
-    ({"payload_factor": [1.2, 0.8]}, "uncertainty.payload_factor"),
-    ({"friction_factor": [-0.5, 2.0]}, "uncertainty.friction_factor[0]"),
-    ({"stiffnes_factor": [0.9, 1.1]}, "uncertainty.stiffnes_factor"),
-])
+@pytest.mark.parametrize(
+    "band, field",
+    [
+        ({"payload_factor": [1.2, 0.8]}, "uncertainty.payload_factor"),
+        ({"friction_factor": [-0.5, 2.0]}, "uncertainty.friction_factor[0]"),
+        ({"stiffnes_factor": [0.9, 1.1]}, "uncertainty.stiffnes_factor"),
+    ],
+)
 def test_bad_uncertainty_sets_are_exit_2(tmp_path, band, field):
     raw = yaml.safe_load(TASK.read_text())
     raw["uncertainty"] = band
-    result, path = run_cli_on_variant(yaml.safe_dump(raw), tmp_path.name, "robustness", "--out", tmp_path / "out",
-                                      "--samples", "2", "--scheduler", "serial", "--quiet")
+    result, path = run_cli_on_variant(
+        yaml.safe_dump(raw),
+        tmp_path.name,
+        "robustness",
+        "--out",
+        tmp_path / "out",
+        "--samples",
+        "2",
+        "--scheduler",
+        "serial",
+        "--quiet",
+    )
     assert result.returncode == 2, result.stderr
     line = result.stderr.strip()
     assert line.startswith(f"error: {path}: {field}: ") and "\n" not in line
@@ -157,8 +191,19 @@ def test_bad_uncertainty_sets_are_exit_2(tmp_path, band, field):
 
 def test_an_unreachable_scheduler_is_exit_2_naming_it(tmp_path):
     address = f"tcp://127.0.0.1:{free_port()}"
-    result = run_cli("robustness", TASK, "--out", tmp_path / "out", "--method", "ruckig", "--samples", "2",
-                     "--scheduler", address, "--quiet")
+    result = run_cli(
+        "robustness",
+        TASK,
+        "--out",
+        tmp_path / "out",
+        "--method",
+        "ruckig",
+        "--samples",
+        "2",
+        "--scheduler",
+        address,
+        "--quiet",
+    )
     assert result.returncode == 2
     line = result.stderr.strip()
     assert "\n" not in line and address in line and line.startswith("error: --scheduler: scheduler: ")
@@ -173,9 +218,9 @@ def test_bisection_finds_the_fastest_accepted_speed(task):
     def accept(variant):
         speed = variant.config.retiming.speed_scale
         tried.append(speed)
-        return speed <= 1.7, 10.0 / speed   # accepted up to 1.7x; its task time falls with speed
+        return speed <= 1.7, 10.0 / speed  # accepted up to 1.7x; its task time falls with speed
 
-    assert set(KNOBS) == set(Method)   # every method has its speed knob
+    assert set(KNOBS) == set(Method)  # every method has its speed knob
     found = fastest(task, Method.RUCKIG, accept, steps=10)
     knob = KNOBS[Method.RUCKIG]
     assert found == pytest.approx(10.0 / 1.7, rel=0.01) and found >= 10.0 / 1.7
@@ -186,12 +231,13 @@ def test_bisection_finds_the_fastest_accepted_speed(task):
 def test_compare_fastest_reports_honest_times(tmp_path, task):
     from biorob_ocp.pipeline.compare import FastestSearch, compare
 
-    result = compare(task, tmp_path / "out", methods=[Method.RUCKIG],
-                     fastest=FastestSearch(samples=4, seed=1, scheduler="serial"))
+    result = compare(
+        task, tmp_path / "out", methods=[Method.RUCKIG], fastest=FastestSearch(samples=4, seed=1, scheduler="serial")
+    )
     row = json.loads((tmp_path / "out" / "comparison.json").read_text())["methods"]["ruckig"]
     assert {"fastest_verified_s", "fastest_robust_s", "arrival_s"} <= set(row)
     home = json.loads((tmp_path / "out" / "ruckig" / "summary.json").read_text())["waypoints"][-1]["time_s"]
-    assert home - 0.05 <= row["arrival_s"] < np.inf   # truly arrived: not before the plan's last waypoint
+    assert home - 0.05 <= row["arrival_s"] < np.inf  # truly arrived: not before the plan's last waypoint
     assert row["fastest_verified_s"] is not None and row["fastest_verified_s"] < row["arrival_s"]
     assert "fastest verified [s]" in result.markdown
 
@@ -205,7 +251,7 @@ def test_a_plan_already_in_the_folder_is_reused_and_one_of_another_config_is_not
     robustness(task, out, [Method.RUCKIG], samples=2, scheduler="serial")
     path = out / "ruckig" / "summary.json"
     summary = json.loads(path.read_text())
-    path.write_text(json.dumps({**summary, "plan_time_s": -1.0}))   # a mark only a reused plan carries
+    path.write_text(json.dumps({**summary, "plan_time_s": -1.0}))  # a mark only a reused plan carries
     robustness(task, out, [Method.RUCKIG], samples=3, seed=1, scheduler="serial")
     assert json.loads(path.read_text())["plan_time_s"] == -1.0
     assert json.loads((out / "robustness.json").read_text())["samples"] == 3

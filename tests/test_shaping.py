@@ -44,7 +44,7 @@ def test_zvd_residual_vibration_within_its_stated_band(damping, error):
 
 def test_an_unshaped_step_rings_and_a_mistuned_zvd_still_helps():
     mode = Mode(1.2, 0.05)
-    assert residual_vibration(zvd(Mode(1.2 * 1.4, 0.05)), mode) < 0.5   # 40 % off: still halved
+    assert residual_vibration(zvd(Mode(1.2 * 1.4, 0.05)), mode) < 0.5  # 40 % off: still halved
     assert oscillator_residual(zvd(Mode(1.2 * 1.4, 0.05)), mode) < 0.5
 
 
@@ -57,7 +57,7 @@ def test_first_mode_grows_with_a_lighter_payload(task):
 
 def test_shaped_plan_keeps_the_limits_and_straight_lines(task):
     ruckig, shaped = plan(task, Method.RUCKIG), plan(task, Method.SHAPED)
-    assert shaped.trajectory.duration > ruckig.trajectory.duration   # each segment longer by its shaper
+    assert shaped.trajectory.duration > ruckig.trajectory.duration  # each segment longer by its shaper
     run = simulate(task, shaped)
     assert run.passed, [c for c in run.checks if not c.passed]
     robot, traj = task.robot, shaped.trajectory

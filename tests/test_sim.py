@@ -5,9 +5,6 @@ import json
 
 import numpy as np
 import pytest
-from biorob_ocp.sim import closed_loop_step, get_scenario, simulate, simulation_metrics
-from biorob_ocp.sim.controller import lqr_gains
-from biorob_ocp.sim.simulator import rollout
 from conftest import TASK, random_state, run_cli
 
 from biorob_ocp.common.compile import ROWS_PER_CALL
@@ -15,13 +12,21 @@ from biorob_ocp.common.config import SimulationSettings
 from biorob_ocp.common.files import PlannedMotion, trajectory_columns, write_csv
 from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import Method
+from biorob_ocp.sim import closed_loop_step, get_scenario, simulate, simulation_metrics
+from biorob_ocp.sim.controller import lqr_gains
+from biorob_ocp.sim.simulator import rollout
 
 POSE = np.array([0.3, 0.8, -1.3, -0.9])
-SETPOINT_COLUMNS, RUN_COLUMNS = 61, 25   # the step's inputs r and p; p ends with the 10 plant factors and
-                                        # the damping's bound
+SETPOINT_COLUMNS, RUN_COLUMNS = 61, 25  # the step's inputs r and p; p ends with the 10 plant factors and
+# the damping's bound
 # the paper's controller: eq 15, gravity compensation, no integral, no disturbance observer
-PAPER = {"setpoint": "steady-state", "feedforward": False, "observer_hz": 0.0, "lqr": {"integral": 0.0},
-         "damping": {"bound": 0.0}}
+PAPER = {
+    "setpoint": "steady-state",
+    "feedforward": False,
+    "observer_hz": 0.0,
+    "lqr": {"integral": 0.0},
+    "damping": {"bound": 0.0},
+}
 
 
 def hold(robot, q, seconds, payload=0.0, dt=1e-3):
@@ -29,27 +34,41 @@ def hold(robot, q, seconds, payload=0.0, dt=1e-3):
     t = np.arange(int(seconds / dt) + 1) * dt
     count = t.size
     theta = robot.equilibrium_motor_angles(q, payload)
-    return PlannedMotion(t, np.tile(q, (count, 1)), np.zeros((count, 4)), np.tile(theta, (count, 1)),
-                         np.zeros((count, 4)), np.zeros((count, 4)), np.full(count, payload))
+    return PlannedMotion(
+        t,
+        np.tile(q, (count, 1)),
+        np.zeros((count, 4)),
+        np.tile(theta, (count, 1)),
+        np.zeros((count, 4)),
+        np.zeros((count, 4)),
+        np.full(count, payload),
+    )
 
 
 def pulse_scenario(joint, torque=3.0, start=0.2, end=0.3):
-    return get_scenario("nominal").model_copy(update={"pulses": [
-        get_scenario("disturbance").pulses[0].model_copy(update={"joint": joint, "torque": torque,
-                                                                "start": start, "end": end})]})
+    return get_scenario("nominal").model_copy(
+        update={
+            "pulses": [
+                get_scenario("disturbance")
+                .pulses[0]
+                .model_copy(update={"joint": joint, "torque": torque, "start": start, "end": end})
+            ]
+        }
+    )
 
 
 def test_energy_conserved_with_controller_and_friction_off(robot, rng):
     zero = np.zeros(4)
     # an ideal drive (no voltage limit to brake a fast rotor through its back-EMF)
-    free = dataclasses.replace(robot, joint_friction=zero, gear_friction=zero, rotor_friction=zero,
-                               supply_voltage=1e9, max_current=1e9)
+    free = dataclasses.replace(
+        robot, joint_friction=zero, gear_friction=zero, rotor_friction=zero, supply_voltage=1e9, max_current=1e9
+    )
     step = closed_loop_step(free, 1e-3, 4, 0.0)
     x0 = random_state(free, rng)
     s0 = np.concatenate([x0, x0[:4], x0[8:12], np.zeros(8)])
     setpoints = np.zeros((2000, SETPOINT_COLUMNS))  # no gains, no feed-forward
-    run = np.zeros((2000, RUN_COLUMNS))             # no external torque, no noise
-    run[:, -11:-1] = 1.0                            # the plant factors: the model itself
+    run = np.zeros((2000, RUN_COLUMNS))  # no external torque, no noise
+    run[:, -11:-1] = 1.0  # the plant factors: the model itself
     states, outputs = rollout(step, s0, setpoints, run)
     assert np.all(outputs[:, :16] == 0.0)  # torques (applied, commanded, the drive's) and disturbance
     np.testing.assert_array_equal(outputs[:, 16:], np.hstack([states[:, :4], states[:, 8:12]]))  # ideal encoders
@@ -83,11 +102,12 @@ def test_eq15_setpoint_holds_a_pose_with_zero_steady_state_error(robot):
         sim = simulate(robot, hold(robot, POSE, 10.0, payload), settings, pulse_scenario(2))
         error = np.abs(sim.q - POSE)
         assert error[300:400].max() > 1e-2  # the pulse pushed the arm away
-        assert error[-200:].max() < 1e-5    # and the controller brings it back (slowest mode ~1/s)
+        assert error[-200:].max() < 1e-5  # and the controller brings it back (slowest mode ~1/s)
 
 
 def _decay_rate(t, error, early=(0.3, 0.8), late=(1.3, 1.8)):
     """Decay rate [1/s] of the error envelope: the log-ratio of its peaks in two windows."""
+
     def peak(window):
         return np.abs(error[(t >= window[0]) & (t < window[1])]).max()
 
@@ -122,10 +142,9 @@ def test_the_bounded_damping_survives_a_push_the_damped_gains_alone_do_not(robot
 def test_the_damping_lands_the_minimum_time_plan_on_a_heavier_payload(task):
     """The nominal min-time plan with the payload 20 % heavier than planned: the damped controller
     releases within the waypoint tolerance, the base gains alone miss it."""
-    from biorob_ocp.sim.simulator import tracking
-
     from biorob_ocp.common.config import ScenarioConfig
     from biorob_ocp.planning.planner import plan_summary
+    from biorob_ocp.sim.simulator import tracking
     from biorob_ocp.verification.monte_carlo import evaluate
 
     optimal = plan(task, Method.OPTIMAL, verified=False)
@@ -134,8 +153,9 @@ def test_the_damping_lands_the_minimum_time_plan_on_a_heavier_payload(task):
     for bound in (5.0, 0.0):
         variant = task.variant(simulation={"damping": {"bound": bound}})
         prepared = tracking(variant.robot, optimal.motion, variant.config.simulation)
-        [result] = evaluate(variant, optimal.motion, prepared, plan_summary(variant, optimal),
-                            [(0, ScenarioConfig(payload_factor=1.2))])
+        [result] = evaluate(
+            variant, optimal.motion, prepared, plan_summary(variant, optimal), [(0, ScenarioConfig(payload_factor=1.2))]
+        )
         errors[bound] = result.figures["place_error_mm"]
     assert errors[5.0] < tolerance < errors[0.0]
 
@@ -180,7 +200,6 @@ def test_batched_lqr_matches_scipy(rng):
         np.testing.assert_allclose(gains[i], (b[i].T @ p).ravel() / 2.0, rtol=1e-8)
 
 
-
 def test_simulate_cli_writes_csv_and_metrics(tmp_path):
     result = run_cli("simulate", TASK, "--method", "filtered-cubic", "--scenario", "disturbance", "--out", tmp_path)
     assert result.returncode == 0, result.stderr
@@ -196,8 +215,16 @@ def test_simulate_cli_writes_csv_and_metrics(tmp_path):
     # one figure recomputed from the CSV: the RMS joint error
     error = np.column_stack([col[f"q{i}"] - col[f"q_d{i}"] for i in range(1, 5)])
     assert metrics["rms_joint_error_rad"] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-6)
-    for key in ("max_tip_error_mm", "overshoot_rad", "residual_oscillation_mm", "settle_time_s", "peak_voltage_v",
-                "peak_current_a", "saturation_share", "electrical_energy_j"):
+    for key in (
+        "max_tip_error_mm",
+        "overshoot_rad",
+        "residual_oscillation_mm",
+        "settle_time_s",
+        "peak_voltage_v",
+        "peak_current_a",
+        "saturation_share",
+        "electrical_energy_j",
+    ):
         assert key in metrics
 
 
@@ -216,11 +243,14 @@ def _write_trajectory(path, columns, rows):
     write_csv(path, columns, np.asarray(rows, dtype=float))
 
 
-@pytest.mark.parametrize("damage, words", [
-    ("drop_column", "column missing"),
-    ("time_backwards", "not strictly increasing"),
-    ("nan", "not a number"),
-])
+@pytest.mark.parametrize(
+    "damage, words",
+    [
+        ("drop_column", "column missing"),
+        ("time_backwards", "not strictly increasing"),
+        ("nan", "not a number"),
+    ],
+)
 def test_bad_trajectory_csv_is_exit_2(tmp_path, robot, damage, words):
     columns = trajectory_columns(4)
     motion = hold(robot, POSE, 0.05)
@@ -285,17 +315,22 @@ def test_plant_ode_equals_the_aba_of_a_perturbed_robot(robot, rng):
 
     mass, stiffness, friction = rng.uniform(0.7, 1.3, 4), rng.uniform(0.8, 1.2, 4), rng.uniform(0.5, 2.0)
     springs = tuple(CubicSpring(s.k1 * f, s.k3 * f) for s, f in zip(robot.springs, stiffness))
-    perturbed = dataclasses.replace(robot, link_mass=robot.link_mass * mass,
-                                    link_inertia=robot.link_inertia * mass[:, None, None], springs=springs,
-                                    joint_friction=robot.joint_friction * friction,
-                                    gear_friction=robot.gear_friction * friction,
-                                    rotor_friction=robot.rotor_friction * friction)
+    perturbed = dataclasses.replace(
+        robot,
+        link_mass=robot.link_mass * mass,
+        link_inertia=robot.link_inertia * mass[:, None, None],
+        springs=springs,
+        joint_friction=robot.joint_friction * friction,
+        gear_friction=robot.gear_friction * friction,
+        rotor_friction=robot.rotor_friction * friction,
+    )
     factors = np.concatenate([mass, stiffness, [friction]])
     for _ in range(5):
         x, tau = random_state(robot, rng), rng.normal(size=4)
         expected = perturbed.xdot(x, tau, None, 0.4)
-        np.testing.assert_allclose(np.array(robot.symbolic.plant_ode(x, tau, 0, 0.4, factors)).ravel(), expected,
-                                   rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(
+            np.array(robot.symbolic.plant_ode(x, tau, 0, 0.4, factors)).ravel(), expected, rtol=1e-9, atol=1e-9
+        )
 
 
 @pytest.mark.parametrize("count", [1, ROWS_PER_CALL, ROWS_PER_CALL + 1])

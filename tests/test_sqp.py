@@ -1,7 +1,6 @@
 """SQP with OSQP (``biorob_ocp.sqp``): against IPOPT on a classic NLP and on the OCP, and its
 config restriction."""
 
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -29,12 +28,19 @@ def test_sqp_matches_ipopt_on_hs071():
         f_v, grad, g_v, J = first(v)
         return float(f_v), np.array(grad).ravel(), np.array(g_v).ravel(), scipy_csc(J)
 
-    nlp = sqp.NLP(evaluate, lambda v: evaluate(v)[::2], lambda v, l: scipy_csc(hessian(v, l)), **bounds,
-                  free=np.ones(4, bool), scaled=np.zeros(4, bool))
+    nlp = sqp.NLP(
+        evaluate,
+        lambda v: evaluate(v)[::2],
+        lambda v, l: scipy_csc(hessian(v, l)),
+        **bounds,
+        free=np.ones(4, bool),
+        scaled=np.zeros(4, bool),
+    )
     x0 = np.array([1.0, 5.0, 5.0, 1.0])
     result = sqp.solve(nlp, x0)
-    reference = ca.nlpsol("hs071", "ipopt", {"x": x, "f": f, "g": g},
-                          {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-10})(x0=x0, **bounds)
+    reference = ca.nlpsol(
+        "hs071", "ipopt", {"x": x, "f": f, "g": g}, {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-10}
+    )(x0=x0, **bounds)
     assert result.status == "solved"
     np.testing.assert_allclose(result.x, np.array(reference["x"]).ravel(), atol=1e-5)
     assert result.f == pytest.approx(float(reference["f"]), rel=1e-8)

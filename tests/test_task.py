@@ -4,11 +4,12 @@ import json
 
 import numpy as np
 import pytest
+from scipy.optimize import least_squares
 from conftest import TASK, run_cli, run_cli_on_variant
 
 from biorob_ocp.robot.inverse import motor_reference
 from biorob_ocp.task.definition import SegmentKind
-from biorob_ocp.task.kinematics import DifferentialIK, solve_ik
+from biorob_ocp.task.kinematics import DifferentialIK, UnreachableError, solve_ik
 from biorob_ocp.timing.filtered_cubic import filtered_cubic, knots_from_speed_rule, piecewise_cubic
 from biorob_ocp.timing.filters import filter_derivatives
 
@@ -18,23 +19,43 @@ def baseline(task):
     return filtered_cubic(task)
 
 
+def _best_pose_error(robot, target, pitch, rng, starts=16) -> float:
+    """An independent search for a pose: bounded least squares on the tip position and pitch from
+    random starts inside the joint limits; the smallest residual found [m, rad]."""
+
+    def residual(q):
+        return np.append(robot.tip_position(q) - target, robot.tip_pitch(q) - pitch)
+
+    best = np.inf
+    for _ in range(starts):
+        q0 = rng.uniform(robot.q_lower, robot.q_upper)
+        fit = least_squares(residual, q0, bounds=(robot.q_lower, robot.q_upper), xtol=1e-12, ftol=1e-12)
+        best = min(best, float(np.linalg.norm(fit.fun)))
+    return best
+
+
 def test_fk_of_ik_over_the_workspace(robot):
+    """Every grid point IK solves is exact and within the limits; every point it refuses is
+    unreachable by an independent search too."""
     ik = DifferentialIK(robot)
     q_ref = np.array([0.0, 1.2, -1.6, -1.0])
-    count = 0
+    rng = np.random.default_rng(5)
+    solved, refused = 0, 0
     for x in np.linspace(0.2, 0.6, 5):
         for y in np.linspace(-0.4, 0.4, 5):
             for z in np.linspace(0.02, 0.35, 4):
                 for pitch in (-np.pi / 2, -1.0):
                     try:
                         q = solve_ik(robot, [x, y, z], pitch, q_ref, ik=ik)
-                    except Exception:
+                    except UnreachableError:
+                        refused += 1
+                        assert _best_pose_error(robot, np.array([x, y, z]), pitch, rng) > 1e-4, (x, y, z, pitch)
                         continue
-                    count += 1
+                    solved += 1
                     assert np.linalg.norm(robot.tip_position(q) - [x, y, z]) < 1e-6
                     assert abs(robot.tip_pitch(q) - pitch) < 1e-6
                     assert np.all(q >= robot.q_lower) and np.all(q <= robot.q_upper)
-    assert count > 150  # most of this grid is reachable
+    assert solved + refused == 200 and solved >= 150  # most of this grid is reachable
 
 
 def _line_deviation(robot, joint_samples, a, b):
@@ -132,7 +153,6 @@ def test_steady_state_reference_is_eq15(task, baseline):
         np.testing.assert_allclose(ref.theta[i], robot.equilibrium_motor_angles(q, payload), atol=1e-12)
 
 
-
 def test_plan_filtered_cubic_writes_the_contract(tmp_path):
     result = run_cli("plan", TASK, "--method", "filtered-cubic", "--out", tmp_path)
     assert result.returncode == 0, result.stderr
@@ -152,28 +172,42 @@ def test_plan_filtered_cubic_writes_the_contract(tmp_path):
     # reproducible: the same config gives the same trajectory, byte for byte
     again = run_cli("plan", TASK, "--method", "filtered-cubic", "--out", tmp_path / "again")
     assert again.returncode == 0
-    assert (tmp_path / "again" / "filtered-cubic" / "trajectory.csv").read_bytes() == \
-        (folder / "trajectory.csv").read_bytes()
+    assert (tmp_path / "again" / "filtered-cubic" / "trajectory.csv").read_bytes() == (
+        folder / "trajectory.csv"
+    ).read_bytes()
 
 
-@pytest.mark.parametrize("edit, field, words", [
-    (("payload_kg: 0.5", "paylod_kg: 0.5"), "paylod_kg", "did you mean 'payload_kg'"),
-    (("position: [0.45, -0.25, 0.05]", "position: [0.95, -0.25, 0.05]"), "pick.position", "outside the workspace"),
-    (("position: [0.45, 0.25, 0.05]", "position: [0.45, 0.25, -0.05]"), "place.position", "below the table"),
-    (("home: [0.0, 1.2, -1.6, -1.0]", "home: [0.0, 3.5, -1.6, -1.0]"), "home[1]", "outside the joint limits"),
-    (("home: [0.0, 1.2, -1.6, -1.0]", "home: [0.0, 1.2, -1.6]"), "home", "expected 4 joint angles"),
-    (("robot: robots/biorob_x4.yaml", "robot: robots/nope.yaml"), "robot", "no robot config"),
-    (("payload_kg: 0.5", "payload_kg: .inf"), "payload_kg", "; use a finite number"),
-    (("home: [0.0, 1.2, -1.6, -1.0]", "home: [.nan, 1.2, -1.6, -1.0]"), "home[0]", "; use a finite number"),
-    (("place: {position: [0.45, 0.25, 0.05]", "place: {position: [0.45, -0.25, 0.05]"), "place.position",
-     "nothing to carry; move it away"),
-    (("dwell: {pick: 0.6, place: 0.6}", "dwell: [0.6, 0.6]"), "dwell", "; write it as a mapping"),
-])
+@pytest.mark.parametrize(
+    "edit, field, words",
+    [
+        (("payload_kg: 0.5", "paylod_kg: 0.5"), "paylod_kg", "did you mean 'payload_kg'"),
+        (("position: [0.45, -0.25, 0.05]", "position: [0.95, -0.25, 0.05]"), "pick.position", "outside the workspace"),
+        (("position: [0.45, 0.25, 0.05]", "position: [0.45, 0.25, -0.05]"), "place.position", "below the table"),
+        (("home: [0.0, 1.2, -1.6, -1.0]", "home: [0.0, 3.5, -1.6, -1.0]"), "home[1]", "outside the joint limits"),
+        (("home: [0.0, 1.2, -1.6, -1.0]", "home: [0.0, 1.2, -1.6]"), "home", "expected 4 joint angles"),
+        (("robot: robots/biorob_x4.yaml", "robot: robots/nope.yaml"), "robot", "no robot config"),
+        (("payload_kg: 0.5", "payload_kg: .inf"), "payload_kg", "; use a finite number"),
+        (("home: [0.0, 1.2, -1.6, -1.0]", "home: [.nan, 1.2, -1.6, -1.0]"), "home[0]", "; use a finite number"),
+        (
+            ("place: {position: [0.45, 0.25, 0.05]", "place: {position: [0.45, -0.25, 0.05]"),
+            "place.position",
+            "nothing to carry; move it away",
+        ),
+        (("dwell: {pick: 0.6, place: 0.6}", "dwell: [0.6, 0.6]"), "dwell", "; write it as a mapping"),
+    ],
+)
 def test_bad_task_is_one_line_exit_2_and_writes_nothing(tmp_path, edit, field, words):
     text = TASK.read_text()
     assert edit[0] in text
-    result, bad = run_cli_on_variant(text.replace(edit[0], edit[1], 1), tmp_path.name, "plan", "--method",
-                                     "filtered-cubic", "--out", tmp_path / "out")
+    result, bad = run_cli_on_variant(
+        text.replace(edit[0], edit[1], 1),
+        tmp_path.name,
+        "plan",
+        "--method",
+        "filtered-cubic",
+        "--out",
+        tmp_path / "out",
+    )
     assert result.returncode == 2, result.stderr
     line = result.stderr.strip()
     assert "\n" not in line and "Traceback" not in line

@@ -27,10 +27,14 @@ def _rigid_errors(robot, model: pin.Model, payload: float, rng, count=100):
         mass = pin.crba(model, data, q)
         mass = np.triu(mass) + np.triu(mass, 1).T
         pin.framesForwardKinematics(model, data, q)
-        errors = np.maximum(errors, [
-            np.abs(pin.computeGeneralizedGravity(model, data, q) - robot.gravity(q, payload)).max(),
-            np.abs(mass - robot.mass_matrix(q, payload)).max(),
-            np.abs(data.oMf[tip].translation - robot.tip_position(q)).max()])
+        errors = np.maximum(
+            errors,
+            [
+                np.abs(pin.computeGeneralizedGravity(model, data, q) - robot.gravity(q, payload)).max(),
+                np.abs(mass - robot.mass_matrix(q, payload)).max(),
+                np.abs(data.oMf[tip].translation - robot.tip_position(q)).max(),
+            ],
+        )
     return errors
 
 
@@ -72,8 +76,7 @@ def _urdf_robot_yaml(tmp_path, urdf_name, joints=None, **extra):
     """A robot YAML naming a URDF, with the BioRob's elastic parts."""
     cfg = {k: v for k, v in RAW.items() if k != "joints"}
     cfg["urdf"] = urdf_name
-    cfg["joints"] = joints or [{k: v for k, v in j.items() if k not in ("dh", "limits", "link")}
-                               for j in RAW["joints"]]
+    cfg["joints"] = joints or [{k: v for k, v in j.items() if k not in ("dh", "limits", "link")} for j in RAW["joints"]]
     cfg.update(extra)
     path = tmp_path / "robot.yaml"
     path.write_text(yaml.safe_dump(cfg))
@@ -106,8 +109,17 @@ def test_second_arm_from_urdf_matches_pinocchios_parse(rng):
 
 
 def test_second_arm_plans_simulates_and_verifies(tmp_path):
-    result = run_cli("check", ROOT / "configs" / "planar_pick_place.yaml", "--out", tmp_path,
-                     "--method", "optimal", "--method", "ruckig", "--quiet")
+    result = run_cli(
+        "check",
+        ROOT / "configs" / "planar_pick_place.yaml",
+        "--out",
+        tmp_path,
+        "--method",
+        "optimal",
+        "--method",
+        "ruckig",
+        "--quiet",
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert result.stdout.count("all limits hold") == 2
 
@@ -121,22 +133,29 @@ def _planar_variant(tmp_path, edit_urdf=lambda text: text, edit_joints=lambda jo
     return path
 
 
-@pytest.mark.parametrize("case, expected", [
-    ("broken XML", "planar_sea3.urdf: line"),
-    ("not URDF", "planar_sea3.urdf: <file>: not a URDF that parses"),
-    ("prismatic", "planar_sea3.urdf: joint elbow: is prismatic, not revolute; "),
-    ("continuous", "planar_sea3.urdf: joint wrist: is continuous (unbounded), not revolute"),
-    ("YAML joint not in URDF", "robot.yaml: joints[1].name: 'ellbow' is not a joint of"),
-    ("URDF joint not in YAML", "planar_sea3.urdf: joint wrist: has no entry in the robot config's joints"),
-    ("order", "robot.yaml: joints: not in the URDF's chain order; list them base to tip: shoulder, elbow, wrist"),
-    ("DH beside URDF", "robot.yaml: joints[0].dh: comes from the URDF"),
-])
+@pytest.mark.parametrize(
+    "case, expected",
+    [
+        ("broken XML", "planar_sea3.urdf: line"),
+        ("not URDF", "planar_sea3.urdf: <file>: not a URDF that parses"),
+        ("prismatic", "planar_sea3.urdf: joint elbow: is prismatic, not revolute; "),
+        ("continuous", "planar_sea3.urdf: joint wrist: is continuous (unbounded), not revolute"),
+        ("YAML joint not in URDF", "robot.yaml: joints[1].name: 'ellbow' is not a joint of"),
+        ("URDF joint not in YAML", "planar_sea3.urdf: joint wrist: has no entry in the robot config's joints"),
+        ("order", "robot.yaml: joints: not in the URDF's chain order; list them base to tip: shoulder, elbow, wrist"),
+        ("DH beside URDF", "robot.yaml: joints[0].dh: comes from the URDF"),
+    ],
+)
 def test_bad_urdf_gets_one_line(tmp_path, case, expected):
     edits = {
         "broken XML": dict(edit_urdf=lambda t: t.replace("</robot>", "")),
         "not URDF": dict(edit_urdf=lambda t: t.replace('<parent link="upper_arm"/>', '<parent link="nowhere"/>')),
-        "prismatic": dict(edit_urdf=lambda t: t.replace('name="elbow" type="revolute"', 'name="elbow" type="prismatic"')),
-        "continuous": dict(edit_urdf=lambda t: t.replace('name="wrist" type="revolute"', 'name="wrist" type="continuous"')),
+        "prismatic": dict(
+            edit_urdf=lambda t: t.replace('name="elbow" type="revolute"', 'name="elbow" type="prismatic"')
+        ),
+        "continuous": dict(
+            edit_urdf=lambda t: t.replace('name="wrist" type="revolute"', 'name="wrist" type="continuous"')
+        ),
         "YAML joint not in URDF": dict(edit_joints=lambda j: [j[0], {**j[1], "name": "ellbow"}, j[2]]),
         "URDF joint not in YAML": dict(edit_joints=lambda j: j[:2]),
         "order": dict(edit_joints=lambda j: [j[1], j[0], j[2]]),

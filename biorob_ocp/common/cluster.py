@@ -32,25 +32,31 @@ class Cluster:
             # the workers keep the memory their solvers free (native.keep_freed_memory), from their start
             environment = dask.config.get("distributed.nanny.pre-spawn-environ") | KEEP_FREED_MEMORY_ENVIRONMENT
             with dask.config.set({"distributed.nanny.pre-spawn-environ": environment}):
-                self.cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                            dashboard_address=":0", silence_logs=50)
+                self.cluster = LocalCluster(
+                    n_workers=os.cpu_count() or 1,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",
+                    silence_logs=50,
+                )
             self.client = Client(self.cluster)
             return self
         try:
             self.client = Client(self.scheduler, timeout="10s")
         except (OSError, TimeoutError, ValueError) as exc:
-            raise ConfigError(*self.source, f"no Dask scheduler answers at {self.scheduler} "
-                              f"({type(exc).__name__})", "start one (dask scheduler; dask worker ADDRESS) or leave "
-                              "it out for a local cluster") from None
+            raise ConfigError(
+                *self.source,
+                f"no Dask scheduler answers at {self.scheduler} ({type(exc).__name__})",
+                "start one (dask scheduler; dask worker ADDRESS) or leave it out for a local cluster",
+            ) from None
         return self
 
     def __exit__(self, exc_type, *exc) -> None:
         if self.client is not None:
-            if exc_type is None:   # the workers' optimized libraries, before they close (compile.build_pending)
-
+            if exc_type is None:  # the workers' optimized libraries, before they close (compile.build_pending)
                 try:
                     self.client.run(build_pending)
-                except Exception:   # best effort: a worker gone; a later run builds what it left
+                except Exception:  # best effort: a worker gone; a later run builds what it left
                     pass
             self.client.close()
         if self.cluster is not None:

@@ -49,8 +49,8 @@ class Derivatives(Enum):
     external stays compiled. The value marks the library's cache key."""
 
     NONE = ""
-    REVERSE = " reverse"            # adj1_f: a reverse sweep (an NLP's multipliers need one of g)
-    SECOND_ORDER = " derivatives"   # the Jacobian, the reverse and the reverse's Jacobian
+    REVERSE = " reverse"  # adj1_f: a reverse sweep (an NLP's multipliers need one of g)
+    SECOND_ORDER = " derivatives"  # the Jacobian, the reverse and the reverse's Jacobian
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,8 +71,11 @@ class Library:
             out.append(function)
             if self.derivatives is not Derivatives.NONE:
                 reverse = function.reverse(1)
-                out += [reverse] if self.derivatives is Derivatives.REVERSE else \
-                    [function.jacobian(), reverse, reverse.jacobian()]
+                out += (
+                    [reverse]
+                    if self.derivatives is Derivatives.REVERSE
+                    else [function.jacobian(), reverse, reverse.jacobian()]
+                )
         return out
 
     @cached_property
@@ -98,15 +101,19 @@ def compiled_in_background(function: ca.Function, flags: tuple[str, ...] = ("-O1
     return compiled_libraries([Library((function,), interpreted_first=True)], flags)[0][0]
 
 
-def compiled_together(functions: list[ca.Function], flags: tuple[str, ...] = ("-O1",),
-                      quick: tuple[str, ...] | None = None, derivatives: Derivatives = Derivatives.NONE
-                      ) -> list[ca.Function]:
+def compiled_together(
+    functions: list[ca.Function],
+    flags: tuple[str, ...] = ("-O1",),
+    quick: tuple[str, ...] | None = None,
+    derivatives: Derivatives = Derivatives.NONE,
+) -> list[ca.Function]:
     """:func:`compiled_libraries` with one library per Function, each with ``derivatives``."""
     return [lib[0] for lib in compiled_libraries([Library((f,), derivatives) for f in functions], flags, quick)]
 
 
-def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1",),
-                       quick: tuple[str, ...] | None = None) -> list[list[ca.Function]]:
+def compiled_libraries(
+    libraries: list[Library], flags: tuple[str, ...] = ("-O1",), quick: tuple[str, ...] | None = None
+) -> list[list[ca.Function]]:
     """Each library's Functions compiled (external Functions, in the order given), the missing
     libraries built by concurrent compiler processes (one per library: the first build's wall
     time is the slowest one's).
@@ -122,8 +129,11 @@ def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1"
     wanted = [lib.path(flags) for lib in libraries]
     now = [_for_this_run(lib, path, quick) for lib, path in zip(libraries, wanted)]
     building = flags if quick is None else quick
-    missing = [(lib, path, optimized) for lib, path, optimized in zip(libraries, now, wanted)
-               if path is not None and not path.exists()]
+    missing = [
+        (lib, path, optimized)
+        for lib, path, optimized in zip(libraries, now, wanted)
+        if path is not None and not path.exists()
+    ]
     if missing:
         names = ", ".join(lib.functions[0].name() for lib, _, _ in missing)
         announce(f"compiling {names} (first run; cached after)")
@@ -133,9 +143,18 @@ def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1"
             for library, path, optimized in missing:
                 source = _source(library.contents(), Path(tmp))
                 built = Path(tmp) / path.name
-                jobs.append((subprocess.Popen(_compile_command(cc, building, source, built), stdout=subprocess.DEVNULL,
-                                              stderr=subprocess.PIPE), built, path))
-                if path != optimized:    # a quick build: the background build's source, generated once
+                jobs.append(
+                    (
+                        subprocess.Popen(
+                            _compile_command(cc, building, source, built),
+                            stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE,
+                        ),
+                        built,
+                        path,
+                    )
+                )
+                if path != optimized:  # a quick build: the background build's source, generated once
                     _keep(source, _pending_source(optimized))
             for process, built, path in jobs:
                 _, errors = process.communicate()
@@ -145,8 +164,10 @@ def compiled_libraries(libraries: list[Library], flags: tuple[str, ...] = ("-O1"
     for library, path in zip(libraries, wanted):
         if not path.exists():
             _PENDING[path] = (cc, library, flags)
-    return [list(lib.functions) if path is None else [ca.external(f.name(), str(path)) for f in lib.functions]
-            for lib, path in zip(libraries, now)]
+    return [
+        list(lib.functions) if path is None else [ca.external(f.name(), str(path)) for f in lib.functions]
+        for lib, path in zip(libraries, now)
+    ]
 
 
 def _for_this_run(library: Library, wanted: Path, quick: tuple[str, ...] | None) -> Path | None:
@@ -174,8 +195,8 @@ def _source(functions: list[ca.Function], folder: Path) -> Path:
     return source
 
 
-BUILDING_S = 600.0   # a background build marked longer ago than this is taken as dead
-_PENDING: dict[Path, tuple[str, Library, tuple[str, ...]]] = {}   # library -> (compiler, what, flags)
+BUILDING_S = 600.0  # a background build marked longer ago than this is taken as dead
+_PENDING: dict[Path, tuple[str, Library, tuple[str, ...]]] = {}  # library -> (compiler, what, flags)
 
 
 def build_pending() -> None:
@@ -189,9 +210,14 @@ def build_pending() -> None:
             commands += _background_command(cc, what, flags, library)
     if commands:
         # no file descriptor of this process's (a caller waiting on its pipes would wait for the compile)
-        subprocess.run(["sh", "-c", f"({'; '.join(commands)}) >/dev/null 2>&1 &"], check=True,
-                       stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                       start_new_session=True)
+        subprocess.run(
+            ["sh", "-c", f"({'; '.join(commands)}) >/dev/null 2>&1 &"],
+            check=True,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
 
 
 atexit.register(build_pending)
@@ -220,7 +246,7 @@ def _background_command(cc: str, what: Library, flags: tuple[str, ...], library:
     shutil.rmtree(building, ignore_errors=True)
     try:
         building.mkdir()
-    except (FileExistsError, FileNotFoundError):   # another run has just started it; the cache folder is gone
+    except (FileExistsError, FileNotFoundError):  # another run has just started it; the cache folder is gone
         return []
     source = building / f"{what.functions[0].name()}.c"
     try:
@@ -230,12 +256,13 @@ def _background_command(cc: str, what: Library, flags: tuple[str, ...], library:
     built = building / library.name
     polite = ["nice", "-n", "19"] if shutil.which("nice") else []
     compile_ = " ".join(shlex.quote(part) for part in polite + _compile_command(cc, flags, source, built))
-    marker = shlex.quote(str(building))   # touched as its compile starts: the ones before it may take long
-    return [f"touch {marker} && {compile_} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; "
-            f"rm -rf {marker}"]
+    marker = shlex.quote(str(building))  # touched as its compile starts: the ones before it may take long
+    return [
+        f"touch {marker} && {compile_} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; rm -rf {marker}"
+    ]
 
 
-ROWS_PER_CALL = 2048   # rows per call of :func:`over_rows`'s compiled map
+ROWS_PER_CALL = 2048  # rows per call of :func:`over_rows`'s compiled map
 
 
 @lru_cache(maxsize=32)
@@ -256,11 +283,11 @@ def over_rows(function: ca.Function, *inputs: np.ndarray) -> list[np.ndarray]:
         chunk_in = [np.zeros((ROWS_PER_CALL, function.size1_in(i))) for i in range(function.n_in())]
         chunk_out = [np.empty((ROWS_PER_CALL, out.shape[1])) for out in outputs]
         for i, (source, target) in enumerate(zip(inputs, chunk_in)):
-            target[:rows] = source[first:first + rows]
+            target[:rows] = source[first : first + rows]
             buffer.set_arg(i, memoryview(target))
         for j, target in enumerate(chunk_out):
             buffer.set_res(j, memoryview(target))
         evaluate()
         for out, part in zip(outputs, chunk_out):
-            out[first:first + rows] = part[:rows]
+            out[first : first + rows] = part[:rows]
     return outputs

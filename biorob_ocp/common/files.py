@@ -65,10 +65,11 @@ class PlannedMotion:
 
     @staticmethod
     def of(trajectory, motor) -> PlannedMotion:
-        """A :class:`~biorob_ocp.trajectory.JointTrajectory` and its
-        :class:`~biorob_ocp.trajectory.MotorReference`, as the trajectory CSV holds them."""
-        return PlannedMotion(trajectory.t, trajectory.q, trajectory.dq, motor.theta, motor.dtheta, motor.tau_m,
-                             trajectory.payload[0])
+        """A :class:`~biorob_ocp.robot.trajectory.JointTrajectory` and its
+        :class:`~biorob_ocp.robot.inverse.MotorReference`, as the trajectory CSV holds them."""
+        return PlannedMotion(
+            trajectory.t, trajectory.q, trajectory.dq, motor.theta, motor.dtheta, motor.tau_m, trajectory.payload[0]
+        )
 
     def table(self) -> np.ndarray:
         """Rows in the column order of :func:`trajectory_columns`."""
@@ -76,14 +77,16 @@ class PlannedMotion:
 
     def resampled(self, t: np.ndarray) -> PlannedMotion:
         """Linear interpolation onto the times t (held at the ends)."""
+
         def at(values):
             values = np.asarray(values)
             if values.ndim == 1:
                 return np.interp(t, self.t, values)
             return np.column_stack([np.interp(t, self.t, values[:, i]) for i in range(values.shape[1])])
 
-        return PlannedMotion(t, at(self.q), at(self.dq), at(self.theta), at(self.dtheta), at(self.tau_m),
-                             at(self.payload))
+        return PlannedMotion(
+            t, at(self.q), at(self.dq), at(self.theta), at(self.dtheta), at(self.tau_m), at(self.payload)
+        )
 
 
 def read_columns(path: str | Path, required: list[str]) -> dict[str, np.ndarray]:
@@ -92,7 +95,8 @@ def read_columns(path: str | Path, required: list[str]) -> dict[str, np.ndarray]
 
     Raises
     ------
-    ConfigError  no such file, not numeric, a missing column, NaN, time not strictly increasing.
+    ~biorob_ocp.ConfigError
+        no such file, not numeric, a missing column, NaN, time not strictly increasing.
     """
     path = Path(path)
     try:
@@ -125,11 +129,13 @@ def read_trajectory_csv(path: str | Path, n: int) -> PlannedMotion:
 
     Raises
     ------
-    ConfigError  see :func:`read_columns`.
+    ~biorob_ocp.ConfigError
+        see :func:`read_columns`.
     """
     col = read_columns(path, [c for c in trajectory_columns(n) if c != "payload_kg"])
-    groups = {p: np.column_stack([col[f"{p}{i + 1}"] for i in range(n)])
-              for p in ("q", "dq", "theta", "dtheta", "tau_m")}
+    groups = {
+        p: np.column_stack([col[f"{p}{i + 1}"] for i in range(n)]) for p in ("q", "dq", "theta", "dtheta", "tau_m")
+    }
     return PlannedMotion(col["t"], **groups, payload=col.get("payload_kg", np.zeros(col["t"].size)))
 
 

@@ -14,13 +14,14 @@ import signal
 import threading
 from contextlib import contextmanager
 
-_depth = 0        # nesting of watched() blocks in the main thread
-_seen = False     # a Ctrl-C arrived inside the outermost open block
+_depth = 0  # nesting of watched() blocks in the main thread
+_seen = False  # a Ctrl-C arrived inside the outermost open block
 
 
 def exit_on_ctrl_c() -> None:
     """Until :func:`watched` takes over: Ctrl-C ends the process at once, with the CLI's one line
     and exit code (while it loads, nothing has been written)."""
+
     def handler(signum, frame):
         os.write(2, b"interrupted\n")
         os._exit(130)

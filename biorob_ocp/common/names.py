@@ -8,12 +8,12 @@ from enum import Enum
 class Method(Enum):
     """How a task is planned."""
 
-    FILTERED_CUBIC = "filtered-cubic"   # the paper's baseline: piecewise cubic, two low-pass filters
-    RUCKIG = "ruckig"                   # jerk-limited, time-optimal along the path
-    TOPPRA = "toppra"                   # time-optimal along the path, motor-torque limit
-    SHAPED = "shaped"                   # ruckig with a robust (ZVD) input shaper on the first mode
-    OPTIMAL = "optimal"                 # the optimal control problem on the full elastic model
-    ROBUST = "robust"                   # the same, one plan for K model plants under the controller
+    FILTERED_CUBIC = "filtered-cubic"  # the paper's baseline: piecewise cubic, two low-pass filters
+    RUCKIG = "ruckig"  # jerk-limited, time-optimal along the path
+    TOPPRA = "toppra"  # time-optimal along the path, motor-torque limit
+    SHAPED = "shaped"  # ruckig with a robust (ZVD) input shaper on the first mode
+    OPTIMAL = "optimal"  # the optimal control problem on the full elastic model
+    ROBUST = "robust"  # the same, one plan for K model plants under the controller
 
 
 # what compare and robustness run unless told: robust is opt-in (its multi-model OCP takes minutes)
@@ -24,15 +24,15 @@ class ObjectiveKind(Enum):
     """What the optimal control problem minimises."""
 
     MIN_TIME = "min-time"
-    MIN_EFFORT = "min-effort"   # fixed durations
+    MIN_EFFORT = "min-effort"  # fixed durations
     MIX = "mix"
 
 
 class ModelSelection(Enum):
     """How a robust plan's model plants beyond the set's two corners are chosen."""
 
-    SENSITIVE = "sensitive"   # pairs along the directions the nominal plan's final rest is most sensitive to
-    RANDOM = "random"         # draws from the set
+    SENSITIVE = "sensitive"  # pairs along the directions the nominal plan's final rest is most sensitive to
+    RANDOM = "random"  # draws from the set
 
 
 class SolverName(Enum):

@@ -12,10 +12,13 @@ import tempfile
 from collections.abc import Iterator
 from functools import lru_cache
 
-_MMAP_ABOVE, _TRIM_ABOVE = 1 << 30, (1 << 31) - 1   # bytes: a fresh mapping only above 1 GiB; no trimming
-_KEPT = {-3: _MMAP_ABOVE, -1: _TRIM_ABOVE}         # mallopt's M_MMAP_THRESHOLD, M_TRIM_THRESHOLD (malloc.h)
-KEEP_FREED_MEMORY_ENVIRONMENT = {"MALLOC_ARENA_MAX": "1", "MALLOC_MMAP_THRESHOLD_": str(_MMAP_ABOVE),
-                                 "MALLOC_TRIM_THRESHOLD_": str(_TRIM_ABOVE)}
+_MMAP_ABOVE, _TRIM_ABOVE = 1 << 30, (1 << 31) - 1  # bytes: a fresh mapping only above 1 GiB; no trimming
+_KEPT = {-3: _MMAP_ABOVE, -1: _TRIM_ABOVE}  # mallopt's M_MMAP_THRESHOLD, M_TRIM_THRESHOLD (malloc.h)
+KEEP_FREED_MEMORY_ENVIRONMENT = {
+    "MALLOC_ARENA_MAX": "1",
+    "MALLOC_MMAP_THRESHOLD_": str(_MMAP_ABOVE),
+    "MALLOC_TRIM_THRESHOLD_": str(_TRIM_ABOVE),
+}
 """:func:`keep_freed_memory` for a process about to start, whose solves run in threads (a Dask
 worker's): glibc reads these once, at the start, and with one heap for all threads (a thread's
 own heap serves no block above 64 MB: those are always fresh mappings) they apply in every

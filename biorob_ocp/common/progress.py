@@ -3,8 +3,8 @@ robust plan's solve round."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from contextlib import contextmanager
-from typing import Callable
 
 _listeners: list[Callable[[str], None]] = []
 

@@ -29,22 +29,27 @@ from biorob_ocp.sim import simulate
 
 POSES = 10
 CANDIDATES = 150
-HOLD_S = 2.0             # [s] each rest
-ATTACH_S = 4.0           # [s] the rest in which the test payload is attached
+HOLD_S = 2.0  # [s] each rest
+ATTACH_S = 4.0  # [s] the rest in which the test payload is attached
 EXCITATION_MOVES = 8
-MARGIN = 0.8             # of every drive limit, the joint range's inner part and the deflection
-CLEARANCE = 0.08         # [m] every joint origin past the second and the tip above the base plane
-DT = 0.002               # [s] sample step
-SETTLED = 5e-3           # [rad] a pose's hold error 3 s after a nudge
-ENCODER_RESOLUTION = 2 * np.pi / 2**16   # [rad] 16-bit encoders, joint and motor
-ENCODER_NOISE = 2e-5                     # [rad] std
+MARGIN = 0.8  # of every drive limit, the joint range's inner part and the deflection
+CLEARANCE = 0.08  # [m] every joint origin past the second and the tip above the base plane
+DT = 0.002  # [s] sample step
+SETTLED = 5e-3  # [rad] a pose's hold error 3 s after a nudge
+ENCODER_RESOLUTION = 2 * np.pi / 2**16  # [rad] 16-bit encoders, joint and motor
+ENCODER_NOISE = 2e-5  # [rad] std
 # The closed loop the experiment is checked in and its task simulates: the LQR with integral
 # action on quantised, noisy encoders. The disturbance observer and the extra damping are off: both
 # differentiate the encoders; at this resolution the observer's estimate saturated the motors
 # (10 Nm), and the damping made the held arm's torque chatter by 2.5-3.5 Nm RMS against 0.8-1.2
 # without it, the drive saturated 9 % of the time (measured).
-SETTINGS = SimulationSettings(observer_hz=0.0, damping={"bound": 0.0}, encoder_resolution=ENCODER_RESOLUTION,
-                              noise_std=ENCODER_NOISE, hold_time=0.5)
+SETTINGS = SimulationSettings(
+    observer_hz=0.0,
+    damping={"bound": 0.0},
+    encoder_resolution=ENCODER_RESOLUTION,
+    noise_std=ENCODER_NOISE,
+    hold_time=0.5,
+)
 
 
 @dataclass(frozen=True)
@@ -52,10 +57,10 @@ class Experiment:
     """The motion, its poses and what makes it identifying."""
 
     motion: PlannedMotion
-    poses: np.ndarray            # (K, n) [rad]
-    test_payload: float          # [kg]
-    condition_number: float      # of the scaled static regressor at the poses
-    excitation: tuple[float, float]   # [s]
+    poses: np.ndarray  # (K, n) [rad]
+    test_payload: float  # [kg]
+    condition_number: float  # of the scaled static regressor at the poses
+    excitation: tuple[float, float]  # [s]
 
     @property
     def duration(self) -> float:
@@ -69,8 +74,11 @@ def _holdable(robot: RobotModel, q: np.ndarray, payload: float) -> bool:
     heights = [data.oMi[j].translation @ up for j in range(3, model.njoints)] + [robot.tip_position(q) @ up]
     torque = robot.static_torque(q, payload)
     limits = robot.drive_limits(MARGIN)
-    return (min(heights) > CLEARANCE and np.all(np.abs(torque) < limits.torque)
-            and np.all(np.abs(robot.spring_deflection(torque)) < limits.deflection))
+    return (
+        min(heights) > CLEARANCE
+        and np.all(np.abs(torque) < limits.torque)
+        and np.all(np.abs(robot.spring_deflection(torque)) < limits.deflection)
+    )
 
 
 def _candidates(robot: RobotModel, payload: float, rng) -> np.ndarray:
@@ -117,8 +125,10 @@ def spread_poses(robot: RobotModel, payload: float, count: int = POSES, seed: in
     blocks = [rows(q) for q in candidates]
     chosen, refused, info = [], set(), 1e-9 * np.eye(basis.shape[1])
     while len(chosen) < count and len(chosen) + len(refused) < len(candidates):
-        gains = [np.linalg.slogdet(info + b.T @ b)[1] if k not in chosen and k not in refused else -np.inf
-                 for k, b in enumerate(blocks)]
+        gains = [
+            np.linalg.slogdet(info + b.T @ b)[1] if k not in chosen and k not in refused else -np.inf
+            for k, b in enumerate(blocks)
+        ]
         k = int(np.argmax(gains))
         if not all(settles_in_closed_loop(robot, candidates[k], p) for p in (payload, 0.0)):
             refused.add(k)
@@ -132,11 +142,13 @@ def spread_poses(robot: RobotModel, payload: float, count: int = POSES, seed: in
 def _blend(a: np.ndarray, b: np.ndarray, duration: float) -> np.ndarray:
     """A septic rest-to-rest move from a to b: derivatives 0..4, shape (5, N, n) on the DT grid."""
     s = np.arange(int(np.ceil(duration / DT))) * DT / duration
-    shape = [35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7,
-             140 * s**3 - 420 * s**4 + 420 * s**5 - 140 * s**6,
-             420 * s**2 - 1680 * s**3 + 2100 * s**4 - 840 * s**5,
-             840 * s - 5040 * s**2 + 8400 * s**3 - 4200 * s**4,
-             840 - 10080 * s + 25200 * s**2 - 16800 * s**3]
+    shape = [
+        35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7,
+        140 * s**3 - 420 * s**4 + 420 * s**5 - 140 * s**6,
+        420 * s**2 - 1680 * s**3 + 2100 * s**4 - 840 * s**5,
+        840 * s - 5040 * s**2 + 8400 * s**3 - 4200 * s**4,
+        840 - 10080 * s + 25200 * s**2 - 16800 * s**3,
+    ]
     out = np.array([np.outer(shape[k] / duration**k, b - a) for k in range(5)])
     out[0] += a
     return out
@@ -158,9 +170,11 @@ def _within_drive(robot: RobotModel, path: np.ndarray, payload: float) -> bool:
     reference = motor_reference(robot, _trajectory(path, payload))
     limits = robot.drive_limits(MARGIN)
     low, high = limits.torque_range(reference.dtheta)
-    return bool(np.all((reference.tau_m >= low) & (reference.tau_m <= high))
-                and np.all(np.abs(reference.dtheta) <= limits.rate)
-                and np.all(np.abs(robot.spring_deflection(reference.tau_e)) <= limits.deflection))
+    return bool(
+        np.all((reference.tau_m >= low) & (reference.tau_m <= high))
+        and np.all(np.abs(reference.dtheta) <= limits.rate)
+        and np.all(np.abs(robot.spring_deflection(reference.tau_e)) <= limits.deflection)
+    )
 
 
 def _trajectory(path: np.ndarray, payload) -> JointTrajectory:
@@ -194,12 +208,17 @@ def design_experiment(robot: RobotModel, test_payload: float | None = None, seed
 
     Raises
     ------
-    ConfigError  the payload is not positive (it is what tells the payload from the last link).
+    ~biorob_ocp.ConfigError
+        the payload is not positive (it is what tells the payload from the last link).
     """
     payload = robot.default_payload if test_payload is None else float(test_payload)
     if payload <= 0:
-        raise ConfigError("--payload", "payload", "the test payload must be positive",
-                          "give the mass [kg] the gripper holds in the second half (e.g. --payload 0.5)")
+        raise ConfigError(
+            "--payload",
+            "payload",
+            "the test payload must be positive",
+            "give the mass [kg] the gripper holds in the second half (e.g. --payload 0.5)",
+        )
     poses, condition = spread_poses(robot, payload, seed=seed)
     rng = np.random.default_rng(seed + 1)
     pieces = [_rest(poses[0], HOLD_S)]
@@ -224,16 +243,32 @@ def write_experiment(experiment: Experiment, robot_file: Path, out: Path) -> Pat
     motion = experiment.motion
     target = Path(out) / "experiment"
     robot_path = os.path.relpath(Path(robot_file).resolve(), target.resolve())
-    task = {"robot": robot_path, "payload_kg": 0.0,
-            "move": {"start": experiment.poses[0].tolist(), "goal": experiment.poses[-1].tolist()},
-            "simulation": {"observer_hz": SETTINGS.observer_hz, "damping": {"bound": SETTINGS.damping.bound},
-                           "encoder_resolution": SETTINGS.encoder_resolution, "noise_std": SETTINGS.noise_std}}
+    task = {
+        "robot": robot_path,
+        "payload_kg": 0.0,
+        "move": {"start": experiment.poses[0].tolist(), "goal": experiment.poses[-1].tolist()},
+        "simulation": {
+            "observer_hz": SETTINGS.observer_hz,
+            "damping": {"bound": SETTINGS.damping.bound},
+            "encoder_resolution": SETTINGS.encoder_resolution,
+            "noise_std": SETTINGS.noise_std,
+        },
+    }
     with atomic_directory(target) as tmp:
         write_csv(tmp / "trajectory.csv", trajectory_columns(motion.q.shape[1]), motion.table())
-        (tmp / "task.yaml").write_text("# simulate the experiment: biorob-ocp simulate task.yaml --trajectory "
-                                       "trajectory.csv --scenario PLANT.yaml\n" + yaml.safe_dump(task))
-        write_json(tmp / "experiment.json", {
-            "duration_s": experiment.duration, "poses": experiment.poses, "hold_s": HOLD_S,
-            "test_payload_kg": experiment.test_payload, "condition_number": experiment.condition_number,
-            "excitation_s": list(experiment.excitation)})
+        (tmp / "task.yaml").write_text(
+            "# simulate the experiment: biorob-ocp simulate task.yaml --trajectory "
+            "trajectory.csv --scenario PLANT.yaml\n" + yaml.safe_dump(task)
+        )
+        write_json(
+            tmp / "experiment.json",
+            {
+                "duration_s": experiment.duration,
+                "poses": experiment.poses,
+                "hold_s": HOLD_S,
+                "test_payload_kg": experiment.test_payload,
+                "condition_number": experiment.condition_number,
+                "excitation_s": list(experiment.excitation),
+            },
+        )
     return target

@@ -41,14 +41,14 @@ from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.springs import CubicSpring
 from biorob_ocp.robot.urdf import robot_urdf
 
-FILTER_S = 0.05          # [s] Savitzky-Golay window for rates and accelerations
-REST_RATE = 0.01         # [rad/s] below this every joint and motor is at rest
-REST_FILTER_S = 0.3      # [s] the window that judges rest (long: encoder noise averages out)
-REST_MIN_S = 0.6         # [s] the shortest rest used; its first half is left to settle
-MOTION_RATE = 0.05       # [rad/s] link-side samples faster than this give the joint friction
-DYNAMIC_STEP_S = 0.005   # [s] sample spacing of the dynamic fits
-STRUCTURE_POSES = 200    # random poses that reveal which gravity combinations are identifiable
-LENGTH_SCALE = 0.1       # [m] of the first moments, for scaling
+FILTER_S = 0.05  # [s] Savitzky-Golay window for rates and accelerations
+REST_RATE = 0.01  # [rad/s] below this every joint and motor is at rest
+REST_FILTER_S = 0.3  # [s] the window that judges rest (long: encoder noise averages out)
+REST_MIN_S = 0.6  # [s] the shortest rest used; its first half is left to settle
+MOTION_RATE = 0.05  # [rad/s] link-side samples faster than this give the joint friction
+DYNAMIC_STEP_S = 0.005  # [s] sample spacing of the dynamic fits
+STRUCTURE_POSES = 200  # random poses that reveal which gravity combinations are identifiable
+LENGTH_SCALE = 0.1  # [m] of the first moments, for scaling
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,8 @@ def read_log(path: str | Path, n: int) -> Log:
 
     Raises
     ------
-    ConfigError  missing column, NaN, time not strictly increasing, too short.
+    ~biorob_ocp.ConfigError
+        missing column, NaN, time not strictly increasing, too short.
     """
     required = ["t", *(f"{p}{i + 1}" for p in ("q", "theta", "tau_m") for i in range(n)), "payload_kg"]
     col = read_columns(path, required)
@@ -112,9 +113,9 @@ def gravity_regressor(robot: RobotModel, q, payload: float) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     zero = np.zeros(robot.n)
     full = pin.computeJointTorqueRegressor(model, data, q, zero, zero)
-    links = np.hstack([full[:, 10 * i:10 * i + 4] for i in range(robot.n)])
+    links = np.hstack([full[:, 10 * i : 10 * i + 4] for i in range(robot.n)])
     tip = robot.tip_placement.translation
-    last = full[:, 10 * (robot.n - 1):10 * (robot.n - 1) + 4] @ np.append(1.0, tip)
+    last = full[:, 10 * (robot.n - 1) : 10 * (robot.n - 1) + 4] @ np.append(1.0, tip)
     return np.column_stack([links, payload * last])
 
 
@@ -122,8 +123,10 @@ def identifiable_basis(robot: RobotModel, with_payload: bool, seed: int = 0) -> 
     """Orthonormal columns spanning the scaled gravity-parameter combinations that some set of
     poses can identify (the arm's structure, not the data, decides), shape (4n + 1, r)."""
     rng = np.random.default_rng(seed)
-    rows = [gravity_regressor(robot, rng.uniform(robot.q_lower, robot.q_upper), float(p))
-            for p in rng.uniform(0.0, 1.0, STRUCTURE_POSES)]
+    rows = [
+        gravity_regressor(robot, rng.uniform(robot.q_lower, robot.q_upper), float(p))
+        for p in rng.uniform(0.0, 1.0, STRUCTURE_POSES)
+    ]
     scaled = np.vstack(rows) * _scales(robot)
     if not with_payload:
         scaled[:, -1] = 0.0
@@ -159,8 +162,14 @@ def find_rests(log: Log) -> list[Rest]:
     for start, end in zip(edges[::2], edges[1::2]):
         if (end - start) * dt >= REST_MIN_S:
             span = slice((start + end) // 2, end)
-            rests.append(Rest(log.q[span].mean(0), log.theta[span].mean(0), log.tau_m[span].mean(0),
-                              float(log.payload[span].mean())))
+            rests.append(
+                Rest(
+                    log.q[span].mean(0),
+                    log.theta[span].mean(0),
+                    log.tau_m[span].mean(0),
+                    float(log.payload[span].mean()),
+                )
+            )
     return rests
 
 
@@ -174,22 +183,26 @@ class Estimate:
     value: float
     standard_error: float
     unit: str
-    adopted: bool = True      # in the fitted robot (else the prior's value is kept there)
+    adopted: bool = True  # in the fitted robot (else the prior's value is kept there)
 
 
 @dataclass(frozen=True)
 class GravityFit:
-    values: np.ndarray        # fitted phi (4n + 1)
-    basis: np.ndarray         # identifiable combinations (scaled), (4n + 1, r)
+    values: np.ndarray  # fitted phi (4n + 1)
+    basis: np.ndarray  # identifiable combinations (scaled), (4n + 1, r)
     combinations: np.ndarray  # basis^T (phi - prior) / scale: the identified combinations (r,)
-    covariance: np.ndarray    # of the combinations (r, r)
-    residual_rms: float       # [Nm]
+    covariance: np.ndarray  # of the combinations (r, r)
+    residual_rms: float  # [Nm]
     rests: int
 
 
-def _least_squares(a: np.ndarray, b: np.ndarray, prior: np.ndarray | None = None,
-                   prior_std: np.ndarray | None = None, correlated: float = 1.0
-                   ) -> tuple[np.ndarray, np.ndarray, float]:
+def _least_squares(
+    a: np.ndarray,
+    b: np.ndarray,
+    prior: np.ndarray | None = None,
+    prior_std: np.ndarray | None = None,
+    correlated: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Solution, covariance and residual RMS of ``A x = b``: ``sigma^2 (A^T A)^-1`` with the
     residual variance ``sigma^2`` (times ``correlated``, the rows that count as one independent
     sample); with a ``prior`` (mean and standard deviation per parameter) the maximum a posteriori
@@ -210,12 +223,17 @@ def fit_gravity(robot: RobotModel, rests: list[Rest], source: str) -> GravityFit
 
     Raises
     ------
-    ConfigError  the rests do not show every combination the arm's structure allows (too few or
-                 too similar poses, or no rest with a payload when one is logged).
+    ~biorob_ocp.ConfigError
+        the rests do not show every combination the arm's structure allows (too few or
+        too similar poses, or no rest with a payload when one is logged).
     """
     if not rests:
-        raise ConfigError(source, "rests", f"no rest in the logs (every joint and motor still for {REST_MIN_S} s)",
-                          "log rests at well-spread poses (biorob-ocp experiment designs them)")
+        raise ConfigError(
+            source,
+            "rests",
+            f"no rest in the logs (every joint and motor still for {REST_MIN_S} s)",
+            "log rests at well-spread poses (biorob-ocp experiment designs them)",
+        )
     with_payload = any(r.payload > 0 for r in rests)
     basis = identifiable_basis(robot, with_payload)
     prior, scale = _first_moments(robot), _scales(robot)
@@ -226,9 +244,12 @@ def fit_gravity(robot: RobotModel, rests: list[Rest], source: str) -> GravityFit
     if len(rests) < 2 or s[-1] < 1e-6 * s[0]:
         weak = basis @ vt[-1]
         names = [parameter_names(robot)[i] for i in np.argsort(-np.abs(weak))[:3]]
-        raise ConfigError(source, "rests", f"{len(rests)} rests do not identify the gravity parameters "
-                          f"({', '.join(names)} cannot be told apart)",
-                          "log more rests at well-spread poses (biorob-ocp experiment designs them)")
+        raise ConfigError(
+            source,
+            "rests",
+            f"{len(rests)} rests do not identify the gravity parameters ({', '.join(names)} cannot be told apart)",
+            "log more rests at well-spread poses (biorob-ocp experiment designs them)",
+        )
     combination, covariance, rms = _least_squares(a, b)
     return GravityFit(prior + scale * (basis @ combination), basis, combination, covariance, rms, len(rests))
 
@@ -250,8 +271,9 @@ def _motor_prior(robot: RobotModel, j: int, spread: float) -> tuple[np.ndarray, 
     return mean, np.maximum(std, 1e-12)
 
 
-def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest], prior_spread: float
-                   ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+def fit_motor_side(
+    robot: RobotModel, logs: list[Log], rests: list[Rest], prior_spread: float
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """Per joint: (k1, k3, I_m, D_m) [or (table factor, I_m, D_m)], their covariance and the
     residual RMS [Nm], the prior known to ``prior_spread`` (relative); the covariance counts the
     samples of one filter window as one. Every column and the torque
@@ -281,8 +303,10 @@ def fit_motor_side(robot: RobotModel, logs: list[Log], rests: list[Rest], prior_
         columns[j].append(weight * np.column_stack([*stiffness_columns(j, d[:, j]), zero, zero]))
         targets[j].append(weight * tau[:, j])
     correlated = max(1.0, FILTER_S / DYNAMIC_STEP_S)  # samples per filter window: not independent
-    return [_least_squares(np.vstack(c), np.concatenate(t), *_motor_prior(robot, j, prior_spread), correlated)
-            for j, (c, t) in enumerate(zip(columns, targets))]
+    return [
+        _least_squares(np.vstack(c), np.concatenate(t), *_motor_prior(robot, j, prior_spread), correlated)
+        for j, (c, t) in enumerate(zip(columns, targets))
+    ]
 
 
 def fit_joint_friction(robot: RobotModel, logs: list[Log], prior_spread: float) -> list[tuple[float, float]]:
@@ -305,9 +329,10 @@ def fit_joint_friction(robot: RobotModel, logs: list[Log], prior_spread: float) 
         if moving.sum() < 10:
             out.append((float(robot.joint_friction[j]), float("nan")))
             continue
-        prior = robot.joint_friction[j:j + 1]
-        value, covariance, _ = _least_squares(dq[moving, j:j + 1], residual[moving, j], prior,
-                                              np.maximum(prior_spread * prior, 1e-6))
+        prior = robot.joint_friction[j : j + 1]
+        value, covariance, _ = _least_squares(
+            dq[moving, j : j + 1], residual[moving, j], prior, np.maximum(prior_spread * prior, 1e-6)
+        )
         out.append((max(0.0, float(value[0])), float(np.sqrt(covariance[0, 0]))))
     return out
 
@@ -322,8 +347,8 @@ class Identification:
     estimates: tuple[Estimate, ...]
     gravity: GravityFit
     payload_identified: bool
-    motor_residual_rms: tuple[float, ...]   # [Nm] per joint, of the motor-side fit
-    rests: tuple[Rest, ...]                 # found in the logs
+    motor_residual_rms: tuple[float, ...]  # [Nm] per joint, of the motor-side fit
+    rests: tuple[Rest, ...]  # found in the logs
 
 
 def _with_gravity(robot: RobotModel, phi: np.ndarray) -> RobotModel:
@@ -331,11 +356,15 @@ def _with_gravity(robot: RobotModel, phi: np.ndarray) -> RobotModel:
     per_link = phi[:-1].reshape(robot.n, 4)
     mass = np.maximum(per_link[:, 0], 1e-6)
     ratio = mass / robot.link_mass
-    return dataclasses.replace(robot, link_mass=mass, link_com=per_link[:, 1:] / mass[:, None],
-                               link_inertia=robot.link_inertia * ratio[:, None, None])
+    return dataclasses.replace(
+        robot,
+        link_mass=mass,
+        link_com=per_link[:, 1:] / mass[:, None],
+        link_inertia=robot.link_inertia * ratio[:, None, None],
+    )
 
 
-PRIOR_SPREAD = 0.2       # the prior's relative standard deviation (springs, motor inertia and damping)
+PRIOR_SPREAD = 0.2  # the prior's relative standard deviation (springs, motor inertia and damping)
 
 
 def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPREAD) -> Identification:
@@ -352,24 +381,31 @@ def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPR
         name, spring, se = prior.joint_names[j], prior.springs[j], np.sqrt(np.diag(covariance))
         if isinstance(spring, CubicSpring):
             springs.append(CubicSpring(max(0.0, float(values[0])), max(0.0, float(values[1]))))
-            estimates += [Estimate(f"k1 {name}", spring.k1, springs[-1].k1, se[0], "Nm/rad"),
-                          Estimate(f"k3 {name}", spring.k3, springs[-1].k3, se[1], "Nm/rad^3")]
+            estimates += [
+                Estimate(f"k1 {name}", spring.k1, springs[-1].k1, se[0], "Nm/rad"),
+                Estimate(f"k3 {name}", spring.k3, springs[-1].k3, se[1], "Nm/rad^3"),
+            ]
         else:
             springs.append(spring.scaled(float(values[0])))
             estimates.append(Estimate(f"spring factor {name}", 1.0, float(values[0]), se[0], ""))
         inertia, damping = float(values[-2]), float(values[-1])
-        estimates += [Estimate(f"I_m {name}", prior.motor_inertia[j], inertia, se[-2], "kg m^2"),
-                      Estimate(f"D_m {name}", prior.motor_damping[j], damping, se[-1], "Nms/rad")]
+        estimates += [
+            Estimate(f"I_m {name}", prior.motor_inertia[j], inertia, se[-2], "kg m^2"),
+            Estimate(f"D_m {name}", prior.motor_damping[j], damping, se[-1], "Nms/rad"),
+        ]
         reflected = prior.gear_ratio[j] ** 2
         gear_inertia.append(max(0.0, inertia - reflected * prior.rotor_inertia[j]))
         gear_friction.append(max(0.0, damping - reflected * prior.rotor_friction[j]))
-    robot = dataclasses.replace(robot, springs=tuple(springs), gear_inertia=np.array(gear_inertia),
-                                gear_friction=np.array(gear_friction))
+    robot = dataclasses.replace(
+        robot, springs=tuple(springs), gear_inertia=np.array(gear_inertia), gear_friction=np.array(gear_friction)
+    )
     # the joint friction is reported, not adopted: at 0.02 Nms/rad it is far below what the
     # error of the link inertias (which gravity does not show) leaves in the link-side residual
     friction = fit_joint_friction(robot, logs, prior_spread)
-    estimates += [Estimate(f"D {name}", prior.joint_friction[j], f, se, "Nms/rad", adopted=False)
-                  for j, (name, (f, se)) in enumerate(zip(prior.joint_names, friction))]
+    estimates += [
+        Estimate(f"D {name}", prior.joint_friction[j], f, se, "Nms/rad", adopted=False)
+        for j, (name, (f, se)) in enumerate(zip(prior.joint_names, friction))
+    ]
     # gravity: the parameters one at a time where the structure isolates them, else kept combined
     scale, first_moments = _scales(prior), _first_moments(prior)
     covariance = (gravity.basis * scale[:, None]) @ gravity.covariance @ (gravity.basis * scale[:, None]).T
@@ -378,12 +414,26 @@ def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPR
         if label == "payload factor" and not payload_identified:
             continue
         se = float(np.sqrt(covariance[i, i])) if alone[i] else float("nan")
-        estimates.append(Estimate(label, first_moments[i], float(gravity.values[i]), se,
-                                  "" if label == "payload factor" else ("kg" if label.startswith("m ") else "kg m")))
-    return Identification(prior, dataclasses.replace(robot, default_payload=prior.default_payload
-                                                     * (gravity.values[-1] if payload_identified else 1.0)),
-                          tuple(estimates), gravity, payload_identified, tuple(rms for *_, rms in motor_side),
-                          tuple(rests))
+        estimates.append(
+            Estimate(
+                label,
+                first_moments[i],
+                float(gravity.values[i]),
+                se,
+                "" if label == "payload factor" else ("kg" if label.startswith("m ") else "kg m"),
+            )
+        )
+    return Identification(
+        prior,
+        dataclasses.replace(
+            robot, default_payload=prior.default_payload * (gravity.values[-1] if payload_identified else 1.0)
+        ),
+        tuple(estimates),
+        gravity,
+        payload_identified,
+        tuple(rms for *_, rms in motor_side),
+        tuple(rests),
+    )
 
 
 # ----------------------------------------------------------------------------- what it predicts
@@ -391,7 +441,7 @@ def payload_from_statics(robot: RobotModel, q: np.ndarray, tau_e: np.ndarray) ->
     """The payload [kg] that the spring torques ``tau_e`` (N, n) [Nm] hold at rest at the joint
     angles ``q`` (N, n) beyond the arm itself: least squares on ``(I + P)^T tau_e - g(q, 0) =
     m (g(q, 1) - g(q, 0))``."""
-    gravity = robot.symbolic.gravity     # compiled, over the rows (a rest's samples)
+    gravity = robot.symbolic.gravity  # compiled, over the rows (a rest's samples)
     empty, loaded = (over_rows(gravity, q, np.full((len(q), 1), payload))[0] for payload in (0.0, 1.0))
     per_kg, excess = (loaded - empty).ravel(), (robot.spring_torque_on_links(tau_e) - empty).ravel()
     return float(per_kg @ excess / (per_kg @ per_kg))
@@ -399,6 +449,7 @@ def payload_from_statics(robot: RobotModel, q: np.ndarray, tau_e: np.ndarray) ->
 
 def static_pose(robot: RobotModel, theta: np.ndarray, q_guess: np.ndarray, payload: float) -> np.ndarray:
     """Where the arm rests for motor angles ``theta``: ``(I + P)^T k_e(theta - q - P q) = g(q)``."""
+
     def balance(q):
         return robot.spring_torque_on_links(robot.spring_torque(robot.deflection(q, theta))) - robot.gravity(q, payload)
 
@@ -408,8 +459,15 @@ def static_pose(robot: RobotModel, theta: np.ndarray, q_guess: np.ndarray, paylo
 def static_tip_errors(robot: RobotModel, rests: list[Rest], payload_factor: float = 1.0) -> np.ndarray:
     """Per rest: how far [m] the model (its payload ``payload_factor`` times the logged one) puts
     the tip from the measured one, given the measured motor angles."""
-    return np.array([np.linalg.norm(robot.tip_position(static_pose(robot, r.theta, r.q, r.payload * payload_factor))
-                                    - robot.tip_position(r.q)) for r in rests])
+    return np.array(
+        [
+            np.linalg.norm(
+                robot.tip_position(static_pose(robot, r.theta, r.q, r.payload * payload_factor))
+                - robot.tip_position(r.q)
+            )
+            for r in rests
+        ]
+    )
 
 
 # ----------------------------------------------------------------------------- files
@@ -427,16 +485,31 @@ def fitted_config(prior_file: Path, ident: Identification, out: Path) -> dict:
         raw["urdf"], raw["tip_link"] = urdf.name, "tip"
     for j, joint in enumerate(raw["joints"]):
         spring = robot.springs[j]
-        joint["spring"] = ({"k1": float(spring.k1), "k3": float(spring.k3)} if isinstance(spring, CubicSpring)
-                           else {"deflection": list(spring.deflection_samples), "torque": list(spring.torque_samples)})
+        joint["spring"] = (
+            {"k1": float(spring.k1), "k3": float(spring.k3)}
+            if isinstance(spring, CubicSpring)
+            else {"deflection": list(spring.deflection_samples), "torque": list(spring.torque_samples)}
+        )
         joint["friction"] = float(robot.joint_friction[j])
-        joint["gear"] = {**joint["gear"], "inertia": float(robot.gear_inertia[j]),
-                         "friction": float(robot.gear_friction[j])}
+        joint["gear"] = {
+            **joint["gear"],
+            "inertia": float(robot.gear_inertia[j]),
+            "friction": float(robot.gear_friction[j]),
+        }
         if "link" in joint:
             inertia = robot.link_inertia[j]
-            joint["link"] = {"mass": float(robot.link_mass[j]), "com": robot.link_com[j].tolist(),
-                             "inertia": [float(inertia[0, 0]), float(inertia[1, 1]), float(inertia[2, 2]),
-                                         float(inertia[0, 1]), float(inertia[0, 2]), float(inertia[1, 2])]}
+            joint["link"] = {
+                "mass": float(robot.link_mass[j]),
+                "com": robot.link_com[j].tolist(),
+                "inertia": [
+                    float(inertia[0, 0]),
+                    float(inertia[1, 1]),
+                    float(inertia[2, 2]),
+                    float(inertia[0, 1]),
+                    float(inertia[0, 2]),
+                    float(inertia[1, 2]),
+                ],
+            }
     return raw
 
 
@@ -446,31 +519,52 @@ def report(ident: Identification) -> dict:
     prior_tip = static_tip_errors(ident.prior, ident.rests) * 1e3
     fitted_tip = static_tip_errors(ident.robot, ident.rests, float(ident.gravity.values[-1])) * 1e3
     return {
-        "rests": len(ident.rests), "payload_identified": ident.payload_identified,
-        "residual_rms_nm": {"statics": ident.gravity.residual_rms,
-                            "motor_side": dict(zip(ident.prior.joint_names, ident.motor_residual_rms))},
-        "gravity_combinations": {"value": ident.gravity.combinations,
-                                 "standard_error": np.sqrt(np.diag(ident.gravity.covariance))},
-        "static_tip_error_mm": {"prior": {"max": prior_tip.max(), "median": float(np.median(prior_tip))},
-                                "fitted": {"max": fitted_tip.max(), "median": float(np.median(fitted_tip))}},
-        "parameters": {e.name: {"prior": e.prior, "value": e.value, "standard_error": e.standard_error,
-                                "unit": e.unit, "adopted": e.adopted} for e in ident.estimates},
+        "rests": len(ident.rests),
+        "payload_identified": ident.payload_identified,
+        "residual_rms_nm": {
+            "statics": ident.gravity.residual_rms,
+            "motor_side": dict(zip(ident.prior.joint_names, ident.motor_residual_rms)),
+        },
+        "gravity_combinations": {
+            "value": ident.gravity.combinations,
+            "standard_error": np.sqrt(np.diag(ident.gravity.covariance)),
+        },
+        "static_tip_error_mm": {
+            "prior": {"max": prior_tip.max(), "median": float(np.median(prior_tip))},
+            "fitted": {"max": fitted_tip.max(), "median": float(np.median(fitted_tip))},
+        },
+        "parameters": {
+            e.name: {
+                "prior": e.prior,
+                "value": e.value,
+                "standard_error": e.standard_error,
+                "unit": e.unit,
+                "adopted": e.adopted,
+            }
+            for e in ident.estimates
+        },
     }
 
 
 def report_markdown(data: dict) -> str:
     tip = data["static_tip_error_mm"]
     residual = data["residual_rms_nm"]
-    lines = [f"Identified from {data['rests']} rests. Static tip error at the logged rests (max / median): "
-             f"prior {tip['prior']['max']:.2f} / {tip['prior']['median']:.2f} mm, fitted "
-             f"{tip['fitted']['max']:.2f} / {tip['fitted']['median']:.2f} mm.",
-             f"Residual RMS: statics {residual['statics']:.4f} Nm; motor side "
-             + ", ".join(f"{name} {value:.4f}" for name, value in residual["motor_side"].items()) + " Nm.", "",
-             "| parameter | prior | fitted | std. error | change | in the fitted robot |",
-             "|---|---:|---:|---:|---:|---|"]
+    lines = [
+        f"Identified from {data['rests']} rests. Static tip error at the logged rests (max / median): "
+        f"prior {tip['prior']['max']:.2f} / {tip['prior']['median']:.2f} mm, fitted "
+        f"{tip['fitted']['max']:.2f} / {tip['fitted']['median']:.2f} mm.",
+        f"Residual RMS: statics {residual['statics']:.4f} Nm; motor side "
+        + ", ".join(f"{name} {value:.4f}" for name, value in residual["motor_side"].items())
+        + " Nm.",
+        "",
+        "| parameter | prior | fitted | std. error | change | in the fitted robot |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
     for name, p in data["parameters"].items():
         change = (p["value"] - p["prior"]) / p["prior"] if p["prior"] else float("nan")
         se = "combined" if np.isnan(p["standard_error"]) else f"{p['standard_error']:.3g}"
-        lines.append(f"| {name} [{p['unit']}] | {p['prior']:.4g} | {p['value']:.4g} | {se} | {change:+.1%} | "
-                     f"{'yes' if p['adopted'] else 'no (prior kept)'} |")
+        lines.append(
+            f"| {name} [{p['unit']}] | {p['prior']:.4g} | {p['value']:.4g} | {se} | {change:+.1%} | "
+            f"{'yes' if p['adopted'] else 'no (prior kept)'} |"
+        )
     return "\n".join(lines) + "\n"

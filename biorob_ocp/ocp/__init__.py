@@ -1,14 +1,14 @@
 """The OCP core: multiple-shooting optimal control on the elastic-joint model, built from blocks.
 
-- :mod:`.transcription`: phases and the one decision-vector layout;
-- :mod:`.dynamics`: the lifted RK4 stage and its compiled derivatives;
-- :mod:`.constraints`: named path-constraint blocks (drive limits, deflection, the task's) and
+- ``transcription``: phases and the one decision-vector layout;
+- ``dynamics``: the lifted RK4 stage and its compiled derivatives;
+- ``constraints``: named path-constraint blocks (drive limits, deflection, the task's) and
   editable box bounds;
-- :mod:`.objectives`: stage costs (time, effort, torque rate);
-- :mod:`.problem`: the :class:`OCP` that composes them, and the typed :class:`Solution`;
-- :mod:`.solvers`: IPOPT, FATROP and SQP-OSQP behind one registry;
-- :mod:`.moves`: rest-to-rest moves and holds, the guess from any trajectory, sampling, the
-  re-integration guard, and :func:`solve_problem` for a problem of ``problems/``.
+- ``objectives``: stage costs (time, effort, torque rate);
+- ``problem``: the ``OCP`` that composes them, and the typed ``Solution``;
+- ``solvers``: IPOPT, FATROP and SQP-OSQP behind one registry;
+- ``moves``: rest-to-rest moves and holds, the guess from any trajectory, sampling, the
+  re-integration guard, and ``solve_problem`` for a problem of ``problems/``.
 """
 
 from biorob_ocp.ocp.constraints import Bounds, PathConstraint, TorqueAt, drive_constraints, path_constraint
@@ -30,8 +30,31 @@ from biorob_ocp.ocp.solvers import SOLVERS, SolverOptions, solve
 from biorob_ocp.ocp.transcription import Phase, Transcription, Values
 
 __all__ = [
-    "OCP", "SOLVERS", "Bounds", "Hold", "Move", "Objective", "OptimalControlFailure", "OptimalPlan", "PathConstraint",
-    "Phase", "Problem", "Solution", "SolveStatus", "SolverOptions", "TorqueAt", "Transcription", "Values",
-    "build_ocp", "drive_constraints", "guess_from_trajectory", "lifted_rk4_stage", "path_constraint",
-    "reintegration_error", "rk4_integrator", "solve", "solve_problem", "stage_derivatives",
+    "OCP",
+    "SOLVERS",
+    "Bounds",
+    "Hold",
+    "Move",
+    "Objective",
+    "OptimalControlFailure",
+    "OptimalPlan",
+    "PathConstraint",
+    "Phase",
+    "Problem",
+    "Solution",
+    "SolveStatus",
+    "SolverOptions",
+    "TorqueAt",
+    "Transcription",
+    "Values",
+    "build_ocp",
+    "drive_constraints",
+    "guess_from_trajectory",
+    "lifted_rk4_stage",
+    "path_constraint",
+    "reintegration_error",
+    "rk4_integrator",
+    "solve",
+    "solve_problem",
+    "stage_derivatives",
 ]

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
-from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -29,9 +29,9 @@ from biorob_ocp.robot.drive import DriveLimits
 class TorqueAt(Enum):
     """Which torque a path constraint reads at node k."""
 
-    NONE = "none"       # g(x_k) only
-    START = "start"     # u_k, held over the interval that starts at k (k < N)
-    END = "end"         # u_k-1, held over the interval that ends at k (k > 0)
+    NONE = "none"  # g(x_k) only
+    START = "start"  # u_k, held over the interval that starts at k (k < N)
+    END = "end"  # u_k-1, held over the interval that ends at k (k > 0)
 
 
 @dataclass(frozen=True)
@@ -54,17 +54,22 @@ class PathConstraint:
         return bool(np.all(self.lower == self.upper))
 
 
-def path_constraint(name: str, robot_n: int, expression: Callable, lower, upper, nodes,
-                    torque: TorqueAt = TorqueAt.NONE) -> PathConstraint:
+def path_constraint(
+    name: str, robot_n: int, expression: Callable, lower, upper, nodes, torque: TorqueAt = TorqueAt.NONE
+) -> PathConstraint:
     """A block from ``expression(x, u) -> g`` (CasADi expressions of the state [4n] and torque [n])."""
     x, u = ca.SX.sym("x", 4 * robot_n), ca.SX.sym("u", robot_n)
     g = ca.vec(ca.SX(expression(x, u)))
     m = g.shape[0]
     identifier = "_".join(re.findall(r"[A-Za-z0-9]+", name))
-    return PathConstraint(name, ca.Function(f"g_{identifier}", [x, u], [g]),
-                          np.broadcast_to(np.asarray(lower, dtype=float), (m,)).copy(),
-                          np.broadcast_to(np.asarray(upper, dtype=float), (m,)).copy(),
-                          tuple(int(k) for k in nodes), torque)
+    return PathConstraint(
+        name,
+        ca.Function(f"g_{identifier}", [x, u], [g]),
+        np.broadcast_to(np.asarray(lower, dtype=float), (m,)).copy(),
+        np.broadcast_to(np.asarray(upper, dtype=float), (m,)).copy(),
+        tuple(int(k) for k in nodes),
+        torque,
+    )
 
 
 def drive_constraints(tr: Transcription, drive: DriveLimits) -> list[PathConstraint]:
@@ -74,14 +79,24 @@ def drive_constraints(tr: Transcription, drive: DriveLimits) -> list[PathConstra
     coupled = ca.DM(np.eye(n) + robot.coupling)
 
     def voltage(x, u):
-        return drive.voltage_of(u, x[3 * n:])
+        return drive.voltage_of(u, x[3 * n :])
 
-    return [path_constraint("voltage (interval start)", n, voltage, -drive.voltage, drive.voltage, range(N),
-                            TorqueAt.START),
-            path_constraint("voltage (interval end)", n, voltage, -drive.voltage, drive.voltage, range(1, N + 1),
-                            TorqueAt.END),
-            path_constraint("spring deflection", n, lambda x, u: x[2 * n:3 * n] - coupled @ x[:n],
-                            -drive.deflection, drive.deflection, range(N + 1))]
+    return [
+        path_constraint(
+            "voltage (interval start)", n, voltage, -drive.voltage, drive.voltage, range(N), TorqueAt.START
+        ),
+        path_constraint(
+            "voltage (interval end)", n, voltage, -drive.voltage, drive.voltage, range(1, N + 1), TorqueAt.END
+        ),
+        path_constraint(
+            "spring deflection",
+            n,
+            lambda x, u: x[2 * n : 3 * n] - coupled @ x[:n],
+            -drive.deflection,
+            drive.deflection,
+            range(N + 1),
+        ),
+    ]
 
 
 @dataclass(frozen=True)
@@ -102,7 +117,7 @@ class StageGroup:
     upper: np.ndarray
 
 
-_NODE_DERIVATIVES: dict[str, StageDerivatives] = {}   # a path constraint's, by its function's content
+_NODE_DERIVATIVES: dict[str, StageDerivatives] = {}  # a path constraint's, by its function's content
 
 
 def node_derivatives(blocks: list[PathConstraint]) -> list[StageDerivatives]:
@@ -124,8 +139,9 @@ def node_derivatives(blocks: list[PathConstraint]) -> list[StageDerivatives]:
     return [_NODE_DERIVATIVES[key] for key in keys]
 
 
-def path_groups(tr: Transcription, blocks: list[PathConstraint], states: np.ndarray | None = None, label: str = ""
-                ) -> list[StageGroup]:
+def path_groups(
+    tr: Transcription, blocks: list[PathConstraint], states: np.ndarray | None = None, label: str = ""
+) -> list[StageGroup]:
     """The path-constraint blocks as stage groups: each block's rows node by node, its function's
     derivatives compiled (:func:`node_derivatives`); on ``states`` (where a model plant's q, dq,
     theta, dtheta sit in the decision vector, (4n, N+1)) instead of the nominal ``X`` if given,
@@ -139,15 +155,25 @@ def path_groups(tr: Transcription, blocks: list[PathConstraint], states: np.ndar
         if block.torque is not TorqueAt.NONE:
             index = np.hstack([index, at.U[:, nodes - (block.torque is TorqueAt.END)].T])
         index = index.astype(int)
-        groups.append(StageGroup(label + block.name, d, index, np.ones(index.shape), None, np.zeros((nodes.size, 0)),
-                                 np.tile(block.lower, nodes.size), np.tile(block.upper, nodes.size)))
+        groups.append(
+            StageGroup(
+                label + block.name,
+                d,
+                index,
+                np.ones(index.shape),
+                None,
+                np.zeros((nodes.size, 0)),
+                np.tile(block.lower, nodes.size),
+                np.tile(block.upper, nodes.size),
+            )
+        )
     return groups
 
 
 @dataclass
 class Bounds:
     """Box bounds of the decision variables (editable arrays): ``lower`` and ``upper`` as
-    :class:`~.transcription.Values` (durations [s], node states, torques [Nm], accelerations)."""
+    ``Values`` (durations [s], node states, torques [Nm], accelerations)."""
 
     lower: Values
     upper: Values
@@ -165,14 +191,28 @@ class Bounds:
         a = np.full((tr.accelerations_per_interval, N), np.inf)
         # model plants: joint range and motor rate; their rests are the problem's to fix
         steps = N * tr.model_substeps
-        controller = np.full(max(tr.model_state_size - 4 * n, 0), np.inf)   # its controller's states: free
-        m_lo, m_hi = (np.tile(np.concatenate([b[:, 1], sign * controller])[:, None], (1, steps + 1))
-                      for b, sign in ((x_lo, -1), (x_hi, 1)))
+        controller = np.full(max(tr.model_state_size - 4 * n, 0), np.inf)  # its controller's states: free
+        m_lo, m_hi = (
+            np.tile(np.concatenate([b[:, 1], sign * controller])[:, None], (1, steps + 1))
+            for b, sign in ((x_lo, -1), (x_hi, 1))
+        )
         m_a = np.full((tr.model_stage_size, steps), np.inf)
-        return Bounds(Values(np.array([p.duration_bounds[0] for p in tr.phases]), x_lo, -u, -a,
-                             tuple((m_lo.copy(), -m_a) for _ in range(tr.models))),
-                      Values(np.array([p.duration_bounds[1] for p in tr.phases]), x_hi, u, a,
-                             tuple((m_hi.copy(), m_a) for _ in range(tr.models))))
+        return Bounds(
+            Values(
+                np.array([p.duration_bounds[0] for p in tr.phases]),
+                x_lo,
+                -u,
+                -a,
+                tuple((m_lo.copy(), -m_a) for _ in range(tr.models)),
+            ),
+            Values(
+                np.array([p.duration_bounds[1] for p in tr.phases]),
+                x_hi,
+                u,
+                a,
+                tuple((m_hi.copy(), m_a) for _ in range(tr.models)),
+            ),
+        )
 
     def flat(self, tr: Transcription) -> tuple[np.ndarray, np.ndarray]:
         return tr.pack(self.lower), tr.pack(self.upper)

@@ -75,8 +75,9 @@ class Problem(Protocol):
 
     def complete(self, ocp: OCP, move: Move) -> None: ...
 
-    def model_guess(self, tr: Transcription, move: Move, nominal: Values
-                    ) -> tuple[tuple[np.ndarray, np.ndarray], ...]: ...
+    def model_guess(
+        self, tr: Transcription, move: Move, nominal: Values
+    ) -> tuple[tuple[np.ndarray, np.ndarray], ...]: ...
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,9 @@ class OptimalPlan:
     objective: float
     intervals: int
     reintegration_error_rad: float  # largest joint-angle gap of a node to its fine re-integration
-    guess_durations: tuple[tuple[float, ...], ...] = ()   # per move, the phase durations its transcription was built on [s]
+    guess_durations: tuple[
+        tuple[float, ...], ...
+    ] = ()  # per move, the phase durations its transcription was built on [s]
 
 
 class OptimalControlFailure(InfeasibleError):
@@ -104,8 +107,14 @@ class OptimalControlFailure(InfeasibleError):
 
 
 # ----------------------------------------------------------------------------- building
-def transcription(task: Task, move: Move, guess_durations: list[float], models: int = 0,
-                  model_substeps: int = 1, model_sizes: tuple[int, int] = (0, 0)) -> Transcription:
+def transcription(
+    task: Task,
+    move: Move,
+    guess_durations: list[float],
+    models: int = 0,
+    model_substeps: int = 1,
+    model_sizes: tuple[int, int] = (0, 0),
+) -> Transcription:
     """The move's transcription; phase durations free around the guess [s] (fixed for min-effort)."""
     cfg = task.config.optimal
     fixed = cfg.objective is ObjectiveKind.MIN_EFFORT
@@ -119,8 +128,14 @@ def transcription(task: Task, move: Move, guess_durations: list[float], models: 
 
 def move_transcription(problem: Problem, move: Move, guess_durations: list[float]) -> Transcription:
     """The transcription of one move of ``problem`` (its model plants included)."""
-    return transcription(problem.task, move, guess_durations, problem.models, problem.model_substeps(guess_durations),
-                         problem.model_sizes())
+    return transcription(
+        problem.task,
+        move,
+        guess_durations,
+        problem.models,
+        problem.model_substeps(guess_durations),
+        problem.model_sizes(),
+    )
 
 
 def build_ocp(problem: Problem, move: Move, guess_durations: list[float]) -> OCP:
@@ -129,8 +144,12 @@ def build_ocp(problem: Problem, move: Move, guess_durations: list[float]) -> OCP
     task = problem.task
     tr = move_transcription(problem, move, guess_durations)
     drive = task.robot.drive_limits(task.config.optimal.drive_margin)
-    ocp = OCP(tr, drive_constraints(tr, drive) + problem.path_constraints(move, tr),
-              Bounds.default(tr, drive, move.x_start, move.x_end), problem.objective(move))
+    ocp = OCP(
+        tr,
+        drive_constraints(tr, drive) + problem.path_constraints(move, tr),
+        Bounds.default(tr, drive, move.x_start, move.x_end),
+        problem.objective(move),
+    )
     problem.complete(ocp, move)
     return ocp
 
@@ -140,8 +159,9 @@ def _interp(t_new, t, values):
     return np.column_stack([np.interp(t_new, t, values[:, i]) for i in range(values.shape[1])])
 
 
-def guess_from_trajectory(tr: Transcription, trajectory: JointTrajectory, motor: MotorReference,
-                          windows: list[tuple[float, float]]) -> Values:
+def guess_from_trajectory(
+    tr: Transcription, trajectory: JointTrajectory, motor: MotorReference, windows: list[tuple[float, float]]
+) -> Values:
     """A guess of the nominal variables: a planned motion (joint trajectory and its motor
     reference) sampled on the node grid, each phase over its time window [s]."""
     S = tr.substeps
@@ -156,13 +176,17 @@ def guess_from_trajectory(tr: Transcription, trajectory: JointTrajectory, motor:
     node_t, stage_t = np.concatenate(node_t), np.vstack(stage_t)
     A = np.stack([_interp(stage_t[:, j], t, trajectory.ddq) for j in range(stage_t.shape[1])], axis=1)
     values = Values(
-        np.array([t1 - t0 for t0, t1 in windows]), _interp(node_t, t, x).T, _interp(node_t[:-1], t, motor.tau_m).T,
-        A.reshape(A.shape[0], -1).T)
+        np.array([t1 - t0 for t0, t1 in windows]),
+        _interp(node_t, t, x).T,
+        _interp(node_t[:-1], t, motor.tau_m).T,
+        A.reshape(A.shape[0], -1).T,
+    )
     return values
 
 
-def phase_windows(schedule: tuple[Move | Hold, ...], trajectory: JointTrajectory, lag: float, dt: float
-                  ) -> list[tuple[float, float]]:
+def phase_windows(
+    schedule: tuple[Move | Hold, ...], trajectory: JointTrajectory, lag: float, dt: float
+) -> list[tuple[float, float]]:
     """Raw (unsmoothed) start and end times [s] of each moving segment of a planned trajectory: a
     segment ends at its visit (less the smoothing ``lag``), and starts where the previous one
     ended or, after a hold, where the hold ended."""
@@ -185,30 +209,36 @@ def first_move(problem: Problem, trajectory: JointTrajectory, motor: MotorRefere
     the transcription's layout. A move alone, for benchmarks and tests."""
     task, schedule = problem.task, problem.schedule()
     move = schedule[0]
-    windows = phase_windows(schedule, trajectory, sum(task.config.retiming.time_constants),
-                            task.config.sample_time)[:len(move.segments)]
+    windows = phase_windows(schedule, trajectory, sum(task.config.retiming.time_constants), task.config.sample_time)[
+        : len(move.segments)
+    ]
     built = build_ocp(problem, move, [b - a for a, b in windows])
     return built, built.transcription.pack(guess_from_trajectory(built.transcription, trajectory, motor, windows))
 
 
-def stretched(plan: OptimalPlan, schedule: tuple[Move | Hold, ...], factor: float, robot: RobotModel
-              ) -> tuple[JointTrajectory, MotorReference]:
+def stretched(
+    plan: OptimalPlan, schedule: tuple[Move | Hold, ...], factor: float, robot: RobotModel
+) -> tuple[JointTrajectory, MotorReference]:
     """``plan`` with every move slowed down ``factor`` times along the same path (holds kept), and
     its motor reference by eqs 13-14: a guess for a problem whose optimum is slower (robust)."""
     t, dt = plan.trajectory.t, plan.trajectory.dt
-    source, target = [0.0], [0.0]                 # knots of the piecewise-linear time map [s]
+    source, target = [0.0], [0.0]  # knots of the piecewise-linear time map [s]
     solutions = iter(plan.solutions)
     for item in schedule:
-        length = sample_count(item.segment.duration, dt) * dt if isinstance(item, Hold) else float(sum(next(solutions).T))
+        length = (
+            sample_count(item.segment.duration, dt) * dt if isinstance(item, Hold) else float(sum(next(solutions).T))
+        )
         source.append(source[-1] + length)
         target.append(target[-1] + (length if isinstance(item, Hold) else factor * length))
     t_new = np.arange(sample_count(target[-1], dt) + 1) * dt
     at = np.interp(t_new, target, source)
     resampled = np.stack([_interp(at, t, plan.trajectory.derivatives[k]) / factor**k for k in range(3)])
-    d3q = np.gradient(resampled[2], dt, axis=0)   # rates scale by 1 / factor in a move; a hold is still
+    d3q = np.gradient(resampled[2], dt, axis=0)  # rates scale by 1 / factor in a move; a hold is still
     jets = np.concatenate([resampled, [d3q, np.gradient(d3q, dt, axis=0)]])
     payload = np.array([np.interp(at, t, row) for row in plan.trajectory.payload])
-    visits = tuple(dataclasses.replace(v, time=float(np.interp(v.time, source, target))) for v in plan.trajectory.visits)
+    visits = tuple(
+        dataclasses.replace(v, time=float(np.interp(v.time, source, target))) for v in plan.trajectory.visits
+    )
     trajectory = JointTrajectory(t_new, jets, payload, visits)
     return trajectory, motor_reference(robot, trajectory)
 
@@ -229,9 +259,15 @@ def guarded(tr: Transcription, sol: Solution, tolerance: float) -> tuple[Solutio
         return sol, 0.0
     error = float(reintegration_error(tr, sol).max())
     if error > tolerance:
-        sol = dataclasses.replace(sol, status=SolveStatus.INACCURATE, worst_constraint=(
-            f"re-integration error {error:.3g} rad > {tolerance:g}: the shooting intervals are too long; raise "
-            "optimal.intervals_per_phase"), worst_violation=error)
+        sol = dataclasses.replace(
+            sol,
+            status=SolveStatus.INACCURATE,
+            worst_constraint=(
+                f"re-integration error {error:.3g} rad > {tolerance:g}: the shooting intervals are too long; raise "
+                "optimal.intervals_per_phase"
+            ),
+            worst_violation=error,
+        )
     return sol, error
 
 
@@ -254,7 +290,7 @@ def sample_solution(tr: Transcription, sol: Solution, t0: float, dt: float):
         nodes = list(tr.phase_nodes(index))[:-1]
         x0, u = sol.X[:, nodes], sol.U[:, nodes]
         steps, count = max(1, sample_count(h, dt)), len(nodes)
-        held = np.repeat(u, steps, axis=1)            # the torque of each step
+        held = np.repeat(u, steps, axis=1)  # the torque of each step
         path = np.array(_substeps(tr.robot, steps).map(count)(x0, held, h / steps, phase.payload))
         # per interval: its node, then the states after its first steps - 1 steps
         path = np.concatenate([x0[:, :, None], path.reshape(-1, count, steps)[:, :, :-1]], axis=2)
@@ -279,7 +315,7 @@ def sample_hold(robot: RobotModel, hold: Hold, t0: float, dt: float):
 
 @lru_cache(maxsize=8)
 def _ode(robot: RobotModel) -> ca.Function:
-    """The explicit ODE, compiled (:func:`~biorob_ocp.compile.compiled_in_background`)."""
+    """The explicit ODE, compiled (:func:`~biorob_ocp.common.compile.compiled_in_background`)."""
     return compiled_in_background(robot.symbolic.ode)
 
 
@@ -288,14 +324,13 @@ def _trajectory(robot: RobotModel, t, x, u, payload, visits) -> tuple[JointTraje
     n = robot.n
     ode = _ode(robot).map(len(t))
     xdot = np.array(ode(x.T, u.T, np.zeros((n, len(t))), payload[None, :])).T
-    q, dq, theta, dtheta = x[:, :n], x[:, n:2 * n], x[:, 2 * n:3 * n], x[:, 3 * n:]
+    q, dq, theta, dtheta = x[:, :n], x[:, n : 2 * n], x[:, 2 * n : 3 * n], x[:, 3 * n :]
     derivatives = np.full((5, len(t), n), np.nan)  # third and fourth derivatives: not part of an OCP plan
-    derivatives[0], derivatives[1], derivatives[2] = q, dq, xdot[:, n:2 * n]
+    derivatives[0], derivatives[1], derivatives[2] = q, dq, xdot[:, n : 2 * n]
     jets = np.zeros((3, len(t)))
     jets[0] = payload
     tau_e = robot.spring_torque(robot.deflection(q, theta))
-    return (JointTrajectory(t, derivatives, jets, visits),
-            MotorReference(theta, dtheta, xdot[:, 3 * n:], tau_e, u))
+    return (JointTrajectory(t, derivatives, jets, visits), MotorReference(theta, dtheta, xdot[:, 3 * n :], tau_e, u))
 
 
 # ----------------------------------------------------------------------------- solving
@@ -310,12 +345,13 @@ class _MoveStart:
     multipliers: tuple[np.ndarray, np.ndarray] | None
 
 
-def _solve_move(problem: Problem, index: int, durations: tuple[float, ...], start: np.ndarray, multipliers,
-                barrier: float | None) -> tuple[Solution, float]:
+def _solve_move(
+    problem: Problem, index: int, durations: tuple[float, ...], start: np.ndarray, multipliers, barrier: float | None
+) -> tuple[Solution, float]:
     """The OCP of the ``index``-th move of ``problem``'s schedule (as :func:`build_ocp` builds it)
     solved from ``start`` with the task's solver (from IPOPT's ``barrier``, see
-    :class:`~biorob_ocp.ocp.solvers.SolverOptions`): the solution and its re-integration error [rad]
-    (:func:`guarded`). Runs where a :class:`~biorob_ocp.cluster.Cluster` sends it, the OCP built
+    ``SolverOptions``): the solution and its re-integration error [rad]
+    (:func:`guarded`). Runs where a ``Cluster`` sends it, the OCP built
     there again (on that process's own schedule: a problem finds its moves by identity)."""
     cfg = problem.task.config.optimal
     move = [item for item in problem.schedule() if isinstance(item, Move)][index]
@@ -341,9 +377,15 @@ def _moved_to(robot: RobotModel, values: Values, tr: Transcription, move: Move) 
     return dataclasses.replace(values, X=values.X + shift)
 
 
-def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: MotorReference | None,
-                  warm_start: OptimalPlan | None = None, guess_lag: float | None = None,
-                  cluster: Cluster | None = None, barrier: float | None = None) -> OptimalPlan:
+def solve_problem(
+    problem: Problem,
+    guess: JointTrajectory | None,
+    guess_motor: MotorReference | None,
+    warm_start: OptimalPlan | None = None,
+    guess_lag: float | None = None,
+    cluster: Cluster | None = None,
+    barrier: float | None = None,
+) -> OptimalPlan:
     """Solve every move of ``problem`` with the task's solver and sample the result on a
     <= sample_time grid.
 
@@ -351,15 +393,16 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     before its visits (default: the retiming filters' lag); ``warm_start``, a previous plan of the
     same schedule (e.g. a moved place point), seeds it with its primal-dual point instead, and
     without a ``guess`` its transcriptions are built on the warm start's durations. The moves are
-    independent NLPs: with a ``cluster`` (:class:`~biorob_ocp.cluster.Cluster` with a client) they
+    independent NLPs: with a ``cluster`` (``Cluster`` with a client) they
     are solved side by side on its workers, the largest first; the result is the same. IPOPT
     starts at its ``barrier`` parameter (None: its own, see
-    :class:`~biorob_ocp.ocp.solvers.SolverOptions`).
+    ``SolverOptions``).
 
     Raises
     ------
-    OptimalControlFailure  a move is not solved to optimality (or inaccurately): the first such
-                           move of the schedule.
+    ~biorob_ocp.ocp.OptimalControlFailure
+        a move is not solved to optimality (or inaccurately): the first such
+        move of the schedule.
     """
     task = problem.task
     robot, dt = task.robot, task.config.sample_time
@@ -396,12 +439,18 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     if cluster is not None and cluster.client is not None and len(jobs) > 1:
         shared = cluster.client.scatter(problem, broadcast=True)
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i].start.size)
-        futures = {i: cluster.client.submit(_solve_move, shared, i, jobs[i].durations, jobs[i].start,
-                                            jobs[i].multipliers, barrier, pure=False) for i in order}
+        futures = {
+            i: cluster.client.submit(
+                _solve_move, shared, i, jobs[i].durations, jobs[i].start, jobs[i].multipliers, barrier, pure=False
+            )
+            for i in order
+        }
         results = [checked(i + 1, futures[i].result()) for i in range(len(jobs))]
     else:
-        results = [checked(i + 1, _solve_move(problem, i, job.durations, job.start, job.multipliers, barrier))
-                   for i, job in enumerate(jobs)]
+        results = [
+            checked(i + 1, _solve_move(problem, i, job.durations, job.start, job.multipliers, barrier))
+            for i, job in enumerate(jobs)
+        ]
     solutions = [sol for sol, _ in results]
     pieces, visits, solved = [], [task.first_visit()], iter(zip(jobs, solutions))
     clock, carried = 0.0, moves[0].payload
@@ -420,13 +469,21 @@ def solve_problem(problem: Problem, guess: JointTrajectory | None, guess_motor: 
     last = moves[-1]
     t = np.concatenate([p[0] for p in pieces] + [[clock]])
     x = np.vstack([p[1] for p in pieces] + [last.x_end[None, :]])
-    u = np.vstack([p[2] for p in pieces] + [robot.static_torque(last.x_end[:robot.n], carried)[None, :]])
+    u = np.vstack([p[2] for p in pieces] + [robot.static_torque(last.x_end[: robot.n], carried)[None, :]])
     payload = np.concatenate([p[3] for p in pieces] + [[carried]])
     trajectory, motor = _trajectory(robot, t, x, u, payload, tuple(visits))
-    return OptimalPlan(tuple(solutions), trajectory, motor, sum(s.iterations for s in solutions),
-                       sum(s.solve_time_s for s in solutions), sum(s.build_time_s for s in solutions),
-                       sum(s.objective for s in solutions), sum(s.values.U.shape[1] for s in solutions),
-                       max(error for _, error in results), tuple(job.durations for job in jobs))
+    return OptimalPlan(
+        tuple(solutions),
+        trajectory,
+        motor,
+        sum(s.iterations for s in solutions),
+        sum(s.solve_time_s for s in solutions),
+        sum(s.build_time_s for s in solutions),
+        sum(s.objective for s in solutions),
+        sum(s.values.U.shape[1] for s in solutions),
+        max(error for _, error in results),
+        tuple(job.durations for job in jobs),
+    )
 
 
 def check_solver(task: Task, robust: bool = False) -> None:
@@ -436,10 +493,17 @@ def check_solver(task: Task, robust: bool = False) -> None:
     cfg = task.config.optimal
     entry = SOLVERS[cfg.solver]
     if robust and not entry.full_space:
-        raise ConfigError(str(task.path), "optimal.solver", f"{cfg.solver.value} takes stage-wise constraints only, "
-                          "not the model plants of a robust plan", "use solver: ipopt")
+        raise ConfigError(
+            str(task.path),
+            "optimal.solver",
+            f"{cfg.solver.value} takes stage-wise constraints only, not the model plants of a robust plan",
+            "use solver: ipopt",
+        )
     if not entry.supports(cfg.objective):
         supported = ", ".join(k.value for k in entry.objectives)
-        raise ConfigError(str(task.path), "optimal.solver", f"{cfg.solver.value} solves the {supported} objective "
-                          f"only ({entry.why_not})", f"use solver: ipopt for {cfg.objective.value}; solvers: "
-                          f"{options(type(cfg.solver))}")
+        raise ConfigError(
+            str(task.path),
+            "optimal.solver",
+            f"{cfg.solver.value} solves the {supported} objective only ({entry.why_not})",
+            f"use solver: ipopt for {cfg.objective.value}; solvers: {options(type(cfg.solver))}",
+        )

@@ -33,8 +33,11 @@ class Objective:
         effort; each with ``torque_rate_weight`` on the torque rate."""
         kind = settings.objective
         time = 0.0 if kind is ObjectiveKind.MIN_EFFORT else 1.0
-        effort = {ObjectiveKind.MIN_TIME: 0.0, ObjectiveKind.MIN_EFFORT: 1.0,
-                  ObjectiveKind.MIX: settings.effort_weight}[kind]
+        effort = {
+            ObjectiveKind.MIN_TIME: 0.0,
+            ObjectiveKind.MIN_EFFORT: 1.0,
+            ObjectiveKind.MIX: settings.effort_weight,
+        }[kind]
         return Objective(kind, time, effort, settings.torque_rate_weight, np.asarray(hold_torque, dtype=float))
 
     def stage_cost(self, h, u, u_previous=None):

@@ -1,9 +1,9 @@
 """An optimal control problem composed from blocks, and the typed result of solving it.
 
-    tr = Transcription(robot, phases, substeps)
-    problem = OCP(tr, drive_constraints(tr, drive) + task_constraints, Bounds.default(tr, drive, x0, x1),
-                  Objective.of(settings, hold_torque))
-    solution = solvers.solve(problem, guess, SolverName.IPOPT)
+tr = Transcription(robot, phases, substeps)
+problem = OCP(tr, drive_constraints(tr, drive) + task_constraints, Bounds.default(tr, drive, x0, x1),
+              Objective.of(settings, hold_torque))
+solution = solvers.solve(problem, guess, SolverName.IPOPT)
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ class SolveStatus(Enum):
     OPTIMAL = "optimal"
     INFEASIBLE = "infeasible"
     MAX_ITERATIONS = "max_iterations"
-    INACCURATE = "inaccurate"   # solved, but the fine re-integration leaves the nodes
+    INACCURATE = "inaccurate"  # solved, but the fine re-integration leaves the nodes
     INTERRUPTED = "interrupted"
     FAILED = "failed"
 

@@ -54,8 +54,8 @@ class Transcription:
     substeps: int
     models: int = 0
     model_substeps: int = 1
-    model_state_size: int = 0   # rows of a model plant's state (the arm's 4n first)
-    model_stage_size: int = 0   # rows of a model plant step's stage variables
+    model_state_size: int = 0  # rows of a model plant's state (the arm's 4n first)
+    model_stage_size: int = 0  # rows of a model plant step's stage variables
     X: ca.MX = field(init=False)
     U: ca.MX = field(init=False)
     A: ca.MX = field(init=False)
@@ -111,18 +111,29 @@ class Transcription:
 
     def pack(self, values: Values) -> np.ndarray:
         blocks = (values.X, values.U, values.A, *[m for pair in values.models for m in pair])
-        return np.concatenate([np.asarray(values.T, dtype=float).ravel(),
-                               *(np.asarray(m, dtype=float).ravel(order="F") for m in blocks)])
+        return np.concatenate(
+            [np.asarray(values.T, dtype=float).ravel(), *(np.asarray(m, dtype=float).ravel(order="F") for m in blocks)]
+        )
 
     def unpack(self, w: np.ndarray) -> Values:
         n, N, P, na = self.robot.n, self.intervals, len(self.phases), self.accelerations_per_interval
         M = N * self.model_substeps
         m, stage = self.model_state_size, self.model_stage_size
         cut = np.cumsum([P, 4 * n * (N + 1), n * N, na * N] + [m * (M + 1), stage * M] * self.models)
-        models = tuple((w[cut[3 + 2 * k]:cut[4 + 2 * k]].reshape(m, M + 1, order="F"),
-                        w[cut[4 + 2 * k]:cut[5 + 2 * k]].reshape(stage, M, order="F")) for k in range(self.models))
-        return Values(w[:P], w[cut[0]:cut[1]].reshape(4 * n, N + 1, order="F"),
-                      w[cut[1]:cut[2]].reshape(n, N, order="F"), w[cut[2]:cut[3]].reshape(na, N, order="F"), models)
+        models = tuple(
+            (
+                w[cut[3 + 2 * k] : cut[4 + 2 * k]].reshape(m, M + 1, order="F"),
+                w[cut[4 + 2 * k] : cut[5 + 2 * k]].reshape(stage, M, order="F"),
+            )
+            for k in range(self.models)
+        )
+        return Values(
+            w[:P],
+            w[cut[0] : cut[1]].reshape(4 * n, N + 1, order="F"),
+            w[cut[1] : cut[2]].reshape(n, N, order="F"),
+            w[cut[2] : cut[3]].reshape(na, N, order="F"),
+            models,
+        )
 
     def stage_indices(self) -> tuple[np.ndarray, np.ndarray]:
         """Where each interval's ``z = (x_k, u_k, a_k, h_k)`` sits in the decision vector, and the

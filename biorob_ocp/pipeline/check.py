@@ -30,8 +30,9 @@ def _reusable(task: Task, folder: Path) -> tuple[PlannedMotion, dict] | None:
     return read_trajectory_csv(folder / "trajectory.csv", task.robot.n), summary
 
 
-def planned_or_reused(task: Task, method: Method, out: Path, previous: Path | None, bar: tqdm
-                      ) -> tuple[PlannedMotion, dict]:
+def planned_or_reused(
+    task: Task, method: Method, out: Path, previous: Path | None, bar: tqdm
+) -> tuple[PlannedMotion, dict]:
     """``method``'s plan (motion and summary) written into ``out/<method>/``: the one in
     ``previous/<method>/`` if the same config made it (its ``config_hash``), else planned now,
     ``bar`` naming the step."""
@@ -49,12 +50,19 @@ def planned_or_reused(task: Task, method: Method, out: Path, previous: Path | No
     return result.motion, plan_summary(task, result)
 
 
-def run_methods(task: Task, methods: list[Method], scenarios: list[str], out: Path, previous: Path | None = None,
-                progress: bool = True) -> list[Run]:
+def run_methods(
+    task: Task,
+    methods: list[Method],
+    scenarios: list[str],
+    out: Path,
+    previous: Path | None = None,
+    progress: bool = True,
+) -> list[Run]:
     """Plan (or reuse the plan in ``previous``), write and simulate every method in every scenario."""
     runs = []
-    bar = tqdm(total=len(methods) * (1 + len(scenarios)), desc="biorob-ocp", unit="step", disable=not progress,
-               leave=False)
+    bar = tqdm(
+        total=len(methods) * (1 + len(scenarios)), desc="biorob-ocp", unit="step", disable=not progress, leave=False
+    )
     for method in methods:
         motion, summary = planned_or_reused(task, method, out, previous, bar)
         bar.update()
@@ -70,7 +78,7 @@ def run_methods(task: Task, methods: list[Method], scenarios: list[str], out: Pa
 
 @dataclass(frozen=True)
 class Verification:
-    """The outcome of :func:`check`: every run and whether every limit held in all of them."""
+    """The outcome of :func:`~biorob_ocp.check`: every run and whether every limit held in all of them."""
 
     runs: tuple[Run, ...]
 
@@ -79,22 +87,38 @@ class Verification:
         return all(run.passed for run in self.runs)
 
     def as_json(self, task: Task) -> dict:
-        return {"passed": self.passed, "task": str(task.path), "robot": task.robot.name,
-                "runs": [{"method": r.method, "scenario": r.scenario, "passed": r.passed} for r in self.runs],
-                "constraints": [c for run in self.runs
-                                for c in checks_as_dicts(run.checks, method=run.method, scenario=run.scenario)]}
+        return {
+            "passed": self.passed,
+            "task": str(task.path),
+            "robot": task.robot.name,
+            "runs": [{"method": r.method, "scenario": r.scenario, "passed": r.passed} for r in self.runs],
+            "constraints": [
+                c for run in self.runs for c in checks_as_dicts(run.checks, method=run.method, scenario=run.scenario)
+            ],
+        }
 
 
-def check(task: Task, out: Path, methods: list[Method] = (Method.OPTIMAL,), scenarios: list[str] | None = None,
-          junit: Path | None = None, progress: bool = False) -> Verification:
+def check(
+    task: Task,
+    out: Path,
+    methods: list[Method] = (Method.OPTIMAL,),
+    scenarios: list[str] | None = None,
+    junit: Path | None = None,
+    progress: bool = False,
+) -> Verification:
     """Plan, simulate and verify ``methods`` in ``scenarios``; writes ``out/`` (plans, runs,
     ``verification.json``) all or nothing, and JUnit XML to ``junit`` if given. Plans already in
     ``out`` for the same config are reused."""
     scenarios = check_scenarios(task, scenarios)
     out = Path(out)
     with atomic_directory(out) as tmp:
-        result = Verification(tuple(run_methods(task, list(methods), scenarios, tmp,
-                                                previous=out if out.is_dir() else None, progress=progress)))
+        result = Verification(
+            tuple(
+                run_methods(
+                    task, list(methods), scenarios, tmp, previous=out if out.is_dir() else None, progress=progress
+                )
+            )
+        )
         write_json(tmp / "verification.json", result.as_json(task))
     if junit is not None:
         junit = Path(junit)

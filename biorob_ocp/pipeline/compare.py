@@ -19,9 +19,20 @@ from biorob_ocp.verification.checks import Run, check_scenarios, rest_windows, s
 from biorob_ocp.verification.monte_carlo import SamplePool
 from biorob_ocp.viewing.report import write_report
 
-COMPARED = ("duration_s", "rms_joint_error_rad", "max_joint_error_rad", "max_tip_error_mm",
-            "residual_oscillation_mm", "settle_time_s", "peak_motor_torque_nm", "peak_voltage_v",
-            "peak_current_a", "electrical_energy_j", "constraints_passed", "plan_time_s")
+COMPARED = (
+    "duration_s",
+    "rms_joint_error_rad",
+    "max_joint_error_rad",
+    "max_tip_error_mm",
+    "residual_oscillation_mm",
+    "settle_time_s",
+    "peak_motor_torque_nm",
+    "peak_voltage_v",
+    "peak_current_a",
+    "electrical_energy_j",
+    "constraints_passed",
+    "plan_time_s",
+)
 
 
 def comparison(runs: list[Run]) -> dict:
@@ -45,24 +56,35 @@ def comparison(runs: list[Run]) -> dict:
 
 def comparison_markdown(data: dict) -> str:
     """The table a person reads, one row per method."""
-    columns = [("duration [s]", "duration_s", "{:.3f}"), ("RMS err [rad]", "rms_joint_error_rad", "{:.4f}"),
-               ("max tip err [mm]", "max_tip_error_mm", "{:.2f}"),
-               ("residual osc. [mm]", "residual_oscillation_mm", "{:.3f}"), ("settle [s]", "settle_time_s", "{:.3f}"),
-               ("peak torque [Nm]", "peak_motor_torque_nm", "{:.2f}"), ("peak voltage [V]", "peak_voltage_v", "{:.1f}"),
-               ("peak current [A]", "peak_current_a", "{:.2f}"), ("energy [J]", "electrical_energy_j", "{:.1f}"),
-               ("limits hold", "constraints_passed", "{}"), ("plan time [s]", "plan_time_s", "{:.2f}"),
-               ("arrived [s]", "arrival_s", "{:.3f}")]
+    columns = [
+        ("duration [s]", "duration_s", "{:.3f}"),
+        ("RMS err [rad]", "rms_joint_error_rad", "{:.4f}"),
+        ("max tip err [mm]", "max_tip_error_mm", "{:.2f}"),
+        ("residual osc. [mm]", "residual_oscillation_mm", "{:.3f}"),
+        ("settle [s]", "settle_time_s", "{:.3f}"),
+        ("peak torque [Nm]", "peak_motor_torque_nm", "{:.2f}"),
+        ("peak voltage [V]", "peak_voltage_v", "{:.1f}"),
+        ("peak current [A]", "peak_current_a", "{:.2f}"),
+        ("energy [J]", "electrical_energy_j", "{:.1f}"),
+        ("limits hold", "constraints_passed", "{}"),
+        ("plan time [s]", "plan_time_s", "{:.2f}"),
+        ("arrived [s]", "arrival_s", "{:.3f}"),
+    ]
     if any("fastest_verified_s" in row for row in data["methods"].values()):
-        columns += [("fastest verified [s]", "fastest_verified_s", "{:.3f}"),
-                    ("fastest robust [s]", "fastest_robust_s", "{:.3f}")]
-    lines = ["| method | " + " | ".join(c[0] for c in columns) + " |",
-             "|---|" + "---:|" * len(columns)]
+        columns += [
+            ("fastest verified [s]", "fastest_verified_s", "{:.3f}"),
+            ("fastest robust [s]", "fastest_robust_s", "{:.3f}"),
+        ]
+    lines = ["| method | " + " | ".join(c[0] for c in columns) + " |", "|---|" + "---:|" * len(columns)]
     for name, row in data["methods"].items():
         cells = []
         for _, key, fmt in columns:
             value = row.get(key)
-            cells.append("n/a" if value is None or (isinstance(value, float) and not np.isfinite(value))
-                         else ("yes" if value is True else "no" if value is False else fmt.format(value)))
+            cells.append(
+                "n/a"
+                if value is None or (isinstance(value, float) and not np.isfinite(value))
+                else ("yes" if value is True else "no" if value is False else fmt.format(value))
+            )
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     scenario = next(iter(data["methods"].values()))["scenario"] if data["methods"] else ""
     return f"Scenario: {scenario}\n\n" + "\n".join(lines) + "\n"
@@ -139,8 +161,7 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
     fig, (ax_err, ax_osc) = plt.subplots(1, 2, figsize=(12, 4))
     target = task.targets[-1]
     for name, run in first.items():
-        ax_err.semilogy(run.sim.t, 1e3 * np.linalg.norm(run.sim.tip - run.sim.reference_tip, axis=1) + 1e-6,
-                        label=name)
+        ax_err.semilogy(run.sim.t, 1e3 * np.linalg.norm(run.sim.tip - run.sim.reference_tip, axis=1) + 1e-6, label=name)
         t0, t1 = rest_windows(task, run.summary, run.sim.t[-1])[target]
         window = (run.sim.t >= t0) & (run.sim.t <= t1)
         offset = 1e3 * (run.sim.tip[window] - task.waypoints[target].position)
@@ -188,25 +209,35 @@ class FastestSearch:
     scheduler: str | None = None
 
 
-def compare(task: Task, out: Path, scenario: str | None = None, methods: list[Method] = DEFAULT_METHODS,
-            progress: bool = False, fastest: FastestSearch | None = None) -> Comparison:
+def compare(
+    task: Task,
+    out: Path,
+    scenario: str | None = None,
+    methods: list[Method] = DEFAULT_METHODS,
+    progress: bool = False,
+    fastest: FastestSearch | None = None,
+) -> Comparison:
     """Plan, simulate and verify every method in one scenario (default: the task's); writes
     ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots, ``report.html``) all or nothing. With
     ``fastest``, each method's row gains ``fastest_verified_s`` and ``fastest_robust_s``."""
     scenarios = check_scenarios(task, [scenario] if scenario else None)
     out = Path(out)
     with atomic_directory(out) as tmp:
-        runs = run_methods(task, list(methods), scenarios, tmp, previous=out if out.is_dir() else None,
-                           progress=progress)
-        extra = None if fastest is None else fastest_figures(task, list(methods), fastest.samples, fastest.seed,
-                                                             fastest.scheduler, progress)
+        runs = run_methods(
+            task, list(methods), scenarios, tmp, previous=out if out.is_dir() else None, progress=progress
+        )
+        extra = (
+            None
+            if fastest is None
+            else fastest_figures(task, list(methods), fastest.samples, fastest.seed, fastest.scheduler, progress)
+        )
         data = write_comparison(task, runs, tmp, extra)
         write_report(tmp, task, f"Comparison of the methods: {task.path.name}", comparison_markdown(data))
     return Comparison(tuple(runs), data)
 
 
 # ----------------------------------------------------------------------------- the fair comparison
-FILTER_SETTLING = 6.0   # the filtered cubic is offered dwells longer by this many times its filters' lag
+FILTER_SETTLING = 6.0  # the filtered cubic is offered dwells longer by this many times its filters' lag
 
 
 @dataclass(frozen=True)
@@ -224,18 +255,26 @@ class SpeedKnob:
             return task.variant(optimal={"drive_margin": speed})
         if self.method is Method.FILTERED_CUBIC:
             rule, dwell = task.config.speed_rule, task.config.dwell
-            settle = FILTER_SETTLING * sum(task.config.filtered_cubic.time_constants)   # the rest its filters need
-            return task.variant(speed_rule={"line_speed": rule.line_speed * speed, "joint_speed": rule.joint_speed
-                                            * speed, "min_time": rule.min_time / speed},
-                                dwell={"pick": dwell.pick + settle, "place": dwell.place + settle})
+            settle = FILTER_SETTLING * sum(task.config.filtered_cubic.time_constants)  # the rest its filters need
+            return task.variant(
+                speed_rule={
+                    "line_speed": rule.line_speed * speed,
+                    "joint_speed": rule.joint_speed * speed,
+                    "min_time": rule.min_time / speed,
+                },
+                dwell={"pick": dwell.pick + settle, "place": dwell.place + settle},
+            )
         return task.variant(retiming={"speed_scale": speed})
 
 
-KNOBS = {Method.FILTERED_CUBIC: SpeedKnob(Method.FILTERED_CUBIC, 0.25, 4.0),
-         Method.RUCKIG: SpeedKnob(Method.RUCKIG, 0.25, 4.0), Method.TOPPRA: SpeedKnob(Method.TOPPRA, 0.25, 4.0),
-         Method.SHAPED: SpeedKnob(Method.SHAPED, 0.25, 4.0),
-         Method.OPTIMAL: SpeedKnob(Method.OPTIMAL, 0.7, 1.0),   # below ~0.65 the default task cannot be held
-         Method.ROBUST: SpeedKnob(Method.ROBUST, 0.7, 1.0)}
+KNOBS = {
+    Method.FILTERED_CUBIC: SpeedKnob(Method.FILTERED_CUBIC, 0.25, 4.0),
+    Method.RUCKIG: SpeedKnob(Method.RUCKIG, 0.25, 4.0),
+    Method.TOPPRA: SpeedKnob(Method.TOPPRA, 0.25, 4.0),
+    Method.SHAPED: SpeedKnob(Method.SHAPED, 0.25, 4.0),
+    Method.OPTIMAL: SpeedKnob(Method.OPTIMAL, 0.7, 1.0),  # below ~0.65 the default task cannot be held
+    Method.ROBUST: SpeedKnob(Method.ROBUST, 0.7, 1.0),
+}
 
 
 def fastest(task: Task, method: Method, accept, steps: int = 7) -> float | None:
@@ -268,8 +307,9 @@ def fastest(task: Task, method: Method, accept, steps: int = 7) -> float | None:
     return best
 
 
-def fastest_figures(task: Task, methods: list[Method], samples: int, seed: int, scheduler: str | None,
-                    progress: bool = False) -> dict[str, dict[str, float | None]]:
+def fastest_figures(
+    task: Task, methods: list[Method], samples: int, seed: int, scheduler: str | None, progress: bool = False
+) -> dict[str, dict[str, float | None]]:
     """Per method, ``fastest_verified_s`` (the fastest plan that verifies on the nominal plant) and
     ``fastest_robust_s`` (the fastest that meets ``required_pass_rate`` on ``samples`` plants drawn
     with ``seed``), as honest task times."""
@@ -278,6 +318,7 @@ def fastest_figures(task: Task, methods: list[Method], samples: int, seed: int, 
     required = task.config.verification.required_pass_rate
     out = {}
     with SamplePool(scheduler, progress) as pool:
+
         def verified(variant: Task):
             run = simulate(variant, plan(variant, method))
             return run.passed, run.metrics["arrival_s"]
@@ -289,6 +330,8 @@ def fastest_figures(task: Task, methods: list[Method], samples: int, seed: int, 
             return sum(r.passed for r in results) >= required * len(results), nominal.metrics["arrival_s"]
 
         for method in methods:
-            out[method.value] = {"fastest_verified_s": fastest(task, method, verified),
-                                 "fastest_robust_s": fastest(task, method, robust)}
+            out[method.value] = {
+                "fastest_verified_s": fastest(task, method, verified),
+                "fastest_robust_s": fastest(task, method, robust),
+            }
     return out

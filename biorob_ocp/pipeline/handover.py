@@ -13,7 +13,7 @@ from biorob_ocp.planning.planner import Plan, make_plan, plan_summary
 from biorob_ocp.task.definition import Task
 from biorob_ocp.verification.checks import verify_on_plant
 
-MARGIN_STEPS = (1.0, 0.95, 0.9)   # an optimal plan's drive margin times these, until it verifies
+MARGIN_STEPS = (1.0, 0.95, 0.9)  # an optimal plan's drive margin times these, until it verifies
 
 
 def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None, verified: bool = True) -> Plan:
@@ -26,9 +26,11 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
 
     Raises
     ------
-    ConfigError  a solver that does not solve the configured objective.
-    InfeasibleError  the path cannot be held or timed within the limits, the OCP has no solution, or
-                     no margin gives a plan that verifies (the violated check is named).
+    ~biorob_ocp.ConfigError
+        a solver that does not solve the configured objective.
+    ~biorob_ocp.InfeasibleError
+        the path cannot be held or timed within the limits, the OCP has no solution, or
+        no margin gives a plan that verifies (the violated check is named).
     """
     if not verified or method not in (Method.OPTIMAL, Method.ROBUST):
         return make_plan(task, method, warm_start)
@@ -43,7 +45,10 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
         warm_start = planned
     worst = next(c for c in run.checks if not c.passed)
     joint = "" if worst.joint is None else f" joint {worst.joint}"
-    raise InfeasibleError(f"{worst.name}{joint}", f"the {method.value} plan breaks it in closed loop on the nominal "
-                          f"model ({worst.max:.4g} > {worst.limit:.4g} {worst.unit}) at drive margins "
-                          f"{', '.join(f'{margin * f:.3g}' for f in MARGIN_STEPS)}; lower optimal.drive_margin, "
-                          "or plan with another method")
+    raise InfeasibleError(
+        f"{worst.name}{joint}",
+        f"the {method.value} plan breaks it in closed loop on the nominal "
+        f"model ({worst.max:.4g} > {worst.limit:.4g} {worst.unit}) at drive margins "
+        f"{', '.join(f'{margin * f:.3g}' for f in MARGIN_STEPS)}; lower optimal.drive_margin, "
+        "or plan with another method",
+    )

@@ -37,8 +37,15 @@ class Robustness:
         return robustness_markdown(self.data)
 
 
-def robustness(task: Task, out: Path, methods: list[Method] = DEFAULT_METHODS, samples: int = 256, seed: int = 0,
-               scheduler: str | None = None, progress: bool = False) -> Robustness:
+def robustness(
+    task: Task,
+    out: Path,
+    methods: list[Method] = DEFAULT_METHODS,
+    samples: int = 256,
+    seed: int = 0,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> Robustness:
     """Plan each method (nominal), run it on ``samples`` plants drawn with ``seed``, and write
     ``out/`` all or nothing: ``robustness.json``, ``robustness.md``, histograms, ``report.html``, each method's plan
     and its worst plant as a scenario file (``<method>/worst_sample.yaml``, for ``check --scenario``)."""
@@ -55,10 +62,14 @@ def robustness(task: Task, out: Path, methods: list[Method] = DEFAULT_METHODS, s
                 bar.update()
         with SamplePool(scheduler, progress) as pool:
             results = pool.run(task, plans, plants)
-        data = {"samples": samples, "seed": seed, "task": str(task.path),
-                "required_pass_rate": task.config.verification.required_pass_rate,
-                "uncertainty": task.config.uncertainty.model_dump(),
-                "methods": {m.value: summarize(r, plants) for m, r in results.items()}}
+        data = {
+            "samples": samples,
+            "seed": seed,
+            "task": str(task.path),
+            "required_pass_rate": task.config.verification.required_pass_rate,
+            "uncertainty": task.config.uncertainty.model_dump(),
+            "methods": {m.value: summarize(r, plants) for m, r in results.items()},
+        }
         for method, summary in data["methods"].items():
             (tmp / method / "worst_sample.yaml").write_text(yaml.safe_dump(summary["worst_sample"]["scenario"]))
         write_json(tmp / "robustness.json", data)

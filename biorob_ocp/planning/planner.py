@@ -42,7 +42,7 @@ class SolverReport:
     objective: float
     intervals: int
     reintegration_error_rad: float
-    drive_margin: float     # the share of the limits the plan was made within (tightened until it verified)
+    drive_margin: float  # the share of the limits the plan was made within (tightened until it verified)
 
     def summary(self) -> dict:
         return dict(self.__dict__)
@@ -59,7 +59,7 @@ class Plan:
     motor: MotorReference
     plan_time_s: float
     report: SolverReport | None = None
-    solution: object | None = None      # biorob_ocp.ocp.OptimalPlan
+    solution: object | None = None  # biorob_ocp.ocp.OptimalPlan
 
     @property
     def motion(self) -> PlannedMotion:
@@ -76,15 +76,17 @@ def _time_parameterization(task: Task, method: Method) -> JointTrajectory:
 
 def make_plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None) -> Plan:
     """Plan ``task`` with ``method``, as the method makes it (not yet checked in closed loop: see
-    :func:`biorob_ocp.pipeline.handover.plan`): a joint trajectory, then motor set-points by eqs
+    :func:`biorob_ocp.plan`): a joint trajectory, then motor set-points by eqs
     13-14; or, for ``optimal``, the task's OCP (``problems/``) on the elastic model, seeded by the
     configured time parameterization or by ``warm_start`` (a previous optimal plan of the same task
     structure); for ``robust``, the multi-model OCP on ``optimal.robust.models`` plants.
 
     Raises
     ------
-    ConfigError  a solver that does not solve the configured objective.
-    InfeasibleError  the path cannot be held or timed within the limits, or the OCP has no solution.
+    ~biorob_ocp.ConfigError
+        a solver that does not solve the configured objective.
+    ~biorob_ocp.InfeasibleError
+        the path cannot be held or timed within the limits, or the OCP has no solution.
     """
     start = time.perf_counter()
     if method not in (Method.OPTIMAL, Method.ROBUST):
@@ -99,27 +101,36 @@ def _optimal(task: Task, method: Method, warm_start: Plan | None, start: float) 
     check_static_feasibility(task, cfg.drive_margin)
     previous = warm_start.solution if warm_start is not None else None
     # a warm start of a min-time plan needs no guess (the min-effort durations come from one)
-    guess = None if previous is not None and cfg.objective is ObjectiveKind.MIN_TIME else make_plan(task, cfg.initial_guess)
+    guess = (
+        None if previous is not None and cfg.objective is ObjectiveKind.MIN_TIME else make_plan(task, cfg.initial_guess)
+    )
     guess_trajectory, guess_motor = (None, None) if guess is None else (guess.trajectory, guess.motor)
     if method is Method.OPTIMAL:
         solved = solve_problem(problem_for(task), guess_trajectory, guess_motor, previous)
     else:
         solved = _robust(MultiModel.of(problem_for(task)), guess_trajectory, guess_motor, previous)
-    report = SolverReport(cfg.solver.value, cfg.objective.value, solved.iterations, solved.solve_time_s,
-                          solved.build_time_s, solved.objective, solved.intervals, solved.reintegration_error_rad,
-                          cfg.drive_margin)
-    return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start,
-                report, solved)
+    report = SolverReport(
+        cfg.solver.value,
+        cfg.objective.value,
+        solved.iterations,
+        solved.solve_time_s,
+        solved.build_time_s,
+        solved.objective,
+        solved.intervals,
+        solved.reintegration_error_rad,
+        cfg.drive_margin,
+    )
+    return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start, report, solved)
 
 
-GAIN_TOLERANCE = 0.03   # the models' gain schedule has converged when no gain is off by more (relative)
-GAIN_ROUNDS = 2         # at most this many damped robust solves (see _robust)
-ROBUST_STRETCH = 1.5    # the robust plan's first guess: the nominal optimum this many times slower
-                        # (robust plans measured 1.37x and 1.60x the nominal)
+GAIN_TOLERANCE = 0.03  # the models' gain schedule has converged when no gain is off by more (relative)
+GAIN_ROUNDS = 2  # at most this many damped robust solves (see _robust)
+ROBUST_STRETCH = 1.5  # the robust plan's first guess: the nominal optimum this many times slower
+# (robust plans measured 1.37x and 1.60x the nominal)
 RESOLVE_BARRIER = 1e-4  # IPOPT's first barrier parameter for a robust solve warm started from the one before
-                        # (its start pushed as far inside its bounds): the point-to-point move's second
-                        # damped round took 40 iterations against 111 at a warm start's usual 1e-8; the
-                        # default task's first, from the base gains' optimum, 181-185 against 458 cold at 1e-3
+# (its start pushed as far inside its bounds): the point-to-point move's second
+# damped round took 40 iterations against 111 at a warm start's usual 1e-8; the
+# default task's first, from the base gains' optimum, 181-185 against 458 cold at 1e-3
 
 
 def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference | None, previous):
@@ -164,17 +175,21 @@ def _robust(problem, guess: JointTrajectory | None, guess_motor: MotorReference 
             problem = problem.along(solved, (guess, guess_motor))
         for count in range(1, GAIN_ROUNDS + 1):
             announce(f"robust solve {count} (of at most {GAIN_ROUNDS}), {problem.models + 1} models")
-            solved = solve_problem(problem, guess, guess_motor, previous, lag, cluster,
-                                   None if previous is None else RESOLVE_BARRIER)
+            solved = solve_problem(
+                problem, guess, guess_motor, previous, lag, cluster, None if previous is None else RESOLVE_BARRIER
+            )
             rounds.append(solved)
             rescheduled = problem.along(solved)
             converged = max(problem.gain_change(solved), problem.back_off_change(rescheduled)) < GAIN_TOLERANCE
             problem, previous = rescheduled, solved
             if converged:
                 break
-    return dataclasses.replace(solved, iterations=sum(r.iterations for r in rounds),
-                               solve_time_s=sum(r.solve_time_s for r in rounds),
-                               build_time_s=sum(r.build_time_s for r in rounds))
+    return dataclasses.replace(
+        solved,
+        iterations=sum(r.iterations for r in rounds),
+        solve_time_s=sum(r.solve_time_s for r in rounds),
+        build_time_s=sum(r.build_time_s for r in rounds),
+    )
 
 
 def reference_peaks(task: Task, p: Plan) -> dict:

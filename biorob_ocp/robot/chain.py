@@ -1,7 +1,7 @@
 """The rigid part of an arm: a serial chain of revolute-z joints with link inertias.
 
 Two sources build it: a DH table in the robot YAML (:func:`dh_chain`) and a URDF file
-(:func:`biorob_ocp.urdf.urdf_chain`). Everything downstream (Pinocchio model, symbolic RNEA,
+(:func:`biorob_ocp.robot.urdf.urdf_chain`). Everything downstream (Pinocchio model, symbolic RNEA,
 kinematics) reads only this chain, so both sources behave the same.
 """
 
@@ -31,14 +31,14 @@ class RigidChain:
     (com [m], inertia about the com [kg m^2]).
     """
 
-    placements: np.ndarray      # (n, 4, 4): joint i's frame at q = 0 in joint i-1's (base for i = 1)
-    tip_frame: np.ndarray       # (4, 4): the tip (payload point, gripper) in the last joint frame
-    mass: np.ndarray            # (n,) [kg]
-    com: np.ndarray             # (n, 3) [m]
-    inertia: np.ndarray         # (n, 3, 3) [kg m^2]
-    lower: np.ndarray           # (n,) joint limits [rad]
+    placements: np.ndarray  # (n, 4, 4): joint i's frame at q = 0 in joint i-1's (base for i = 1)
+    tip_frame: np.ndarray  # (4, 4): the tip (payload point, gripper) in the last joint frame
+    mass: np.ndarray  # (n,) [kg]
+    com: np.ndarray  # (n, 3) [m]
+    inertia: np.ndarray  # (n, 3, 3) [kg m^2]
+    lower: np.ndarray  # (n,) joint limits [rad]
     upper: np.ndarray
-    friction: np.ndarray        # (n,) viscous joint friction D [Nms/rad]
+    friction: np.ndarray  # (n,) viscous joint friction D [Nms/rad]
 
 
 def dh_chain(cfg: RobotConfig) -> RigidChain:

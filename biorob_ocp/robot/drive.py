@@ -24,11 +24,15 @@ class DriveLimits:
 
     @staticmethod
     def of(robot, margin: float) -> DriveLimits:
-        scale = robot.gear_ratio * robot.torque_constant          # Nm per A, joint side
-        return DriveLimits(margin * np.minimum(robot.max_torque, scale * robot.max_current),
-                           margin * robot.max_joint_speed, margin * robot.supply_voltage,
-                           robot.resistance / scale, robot.speed_constant * robot.gear_ratio,
-                           margin * robot.max_deflection)
+        scale = robot.gear_ratio * robot.torque_constant  # Nm per A, joint side
+        return DriveLimits(
+            margin * np.minimum(robot.max_torque, scale * robot.max_current),
+            margin * robot.max_joint_speed,
+            margin * robot.supply_voltage,
+            robot.resistance / scale,
+            robot.speed_constant * robot.gear_ratio,
+            margin * robot.max_deflection,
+        )
 
     def voltage_of(self, tau_m, dtheta):
         """Terminal voltage [V] at torque ``tau_m`` [Nm] and motor rate ``dtheta`` [rad/s]."""

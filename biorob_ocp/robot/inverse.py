@@ -25,17 +25,17 @@ from biorob_ocp.robot.trajectory import JointTrajectory
 class MotorReference:
     """Motor set-points along a trajectory, each shape (N, n), joint side."""
 
-    theta: np.ndarray       # [rad]
-    dtheta: np.ndarray      # [rad/s]
-    ddtheta: np.ndarray     # [rad/s^2]
-    tau_e: np.ndarray       # spring torques [Nm]
-    tau_m: np.ndarray       # motor torques (eq 14) [Nm]
+    theta: np.ndarray  # [rad]
+    dtheta: np.ndarray  # [rad/s]
+    ddtheta: np.ndarray  # [rad/s^2]
+    tau_e: np.ndarray  # spring torques [Nm]
+    tau_m: np.ndarray  # motor torques (eq 14) [Nm]
 
 
 @lru_cache(maxsize=8)
 def motor_reference_function(robot: RobotModel, steady_state: bool = False) -> ca.Function:
     """``(q, dq, ddq, d3q, d4q, payload, dpayload, ddpayload) -> (theta, dtheta, ddtheta, tau_e, tau_m)``,
-    compiled (:func:`~biorob_ocp.compile.compiled_in_background`)."""
+    compiled (:func:`~biorob_ocp.common.compile.compiled_in_background`)."""
     n, sym = robot.n, robot.symbolic
     jet = [ca.SX.sym(name, n) for name in ("q", "dq", "ddq", "d3q", "d4q")]
     pjet = [ca.SX.sym(name) for name in ("payload", "dpayload", "ddpayload")]
@@ -52,16 +52,21 @@ def motor_reference_function(robot: RobotModel, steady_state: bool = False) -> c
     def rate(expr, order):
         """d/dt of expr, a function of jet[:order] and pjet[:2]."""
         variables = ca.vertcat(*jet[:order], pjet[0], pjet[1])
-        directions = ca.vertcat(*jet[1:order + 1], pjet[1], pjet[2])
+        directions = ca.vertcat(*jet[1 : order + 1], pjet[1], pjet[2])
         return ca.jtimes(expr, variables, directions)
 
     dtheta = rate(theta, 3)
     ddtheta = rate(dtheta, 4)
     tau_m = ca.DM(robot.motor_inertia) * ddtheta + ca.DM(robot.motor_damping) * dtheta + tau_e
-    return compiled_in_background(ca.Function(
-        "motor_reference_steady" if steady_state else "motor_reference", [*jet, *pjet],
-        [theta, dtheta, ddtheta, tau_e, tau_m], ["q", "dq", "ddq", "d3q", "d4q", "payload", "dpayload", "ddpayload"],
-        ["theta", "dtheta", "ddtheta", "tau_e", "tau_m"]))
+    return compiled_in_background(
+        ca.Function(
+            "motor_reference_steady" if steady_state else "motor_reference",
+            [*jet, *pjet],
+            [theta, dtheta, ddtheta, tau_e, tau_m],
+            ["q", "dq", "ddq", "d3q", "d4q", "payload", "dpayload", "ddpayload"],
+            ["theta", "dtheta", "ddtheta", "tau_e", "tau_m"],
+        )
+    )
 
 
 def motor_reference(robot: RobotModel, traj: JointTrajectory, steady_state: bool = False) -> MotorReference:

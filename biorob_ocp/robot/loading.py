@@ -17,8 +17,7 @@ def robot_from_config(cfg: RobotConfig, config_file: str | Path = "robot.yaml") 
     """Turn a validated robot config into a :class:`RobotModel`; ``cfg.urdf`` is read relative
     to the folder of ``config_file``, which error messages name."""
     config_file = Path(config_file)
-    chain: RigidChain = (urdf_chain(config_file.parent / cfg.urdf, cfg, str(config_file)) if cfg.urdf
-                         else dh_chain(cfg))
+    chain: RigidChain = urdf_chain(config_file.parent / cfg.urdf, cfg, str(config_file)) if cfg.urdf else dh_chain(cfg)
     joints = cfg.joints
     n = len(joints)
     motors = [j.motor or cfg.motor for j in joints]
@@ -35,8 +34,9 @@ def robot_from_config(cfg: RobotConfig, config_file: str | Path = "robot.yaml") 
         link_mass=frozen_array(chain.mass),
         link_com=frozen_array(chain.com),
         link_inertia=frozen_array(chain.inertia),
-        joint_friction=frozen_array([chain.friction[i] if j.friction is None else j.friction
-                                for i, j in enumerate(joints)]),
+        joint_friction=frozen_array(
+            [chain.friction[i] if j.friction is None else j.friction for i, j in enumerate(joints)]
+        ),
         springs=tuple(spring_from_config(j.spring) for j in joints),
         max_deflection=frozen_array([j.max_deflection for j in joints]),
         gear_ratio=frozen_array([j.gear.ratio for j in joints]),

@@ -37,32 +37,32 @@ class RobotModel:
     """
 
     name: str
-    joint_placements: np.ndarray    # (n, 4, 4): joint frame at q = 0 in the previous one's; z = axis
-    tip_frame: np.ndarray           # (4, 4): the tip (payload point) in the last joint frame
+    joint_placements: np.ndarray  # (n, 4, 4): joint frame at q = 0 in the previous one's; z = axis
+    tip_frame: np.ndarray  # (4, 4): the tip (payload point) in the last joint frame
     joint_names: tuple[str, ...]
-    q_lower: np.ndarray             # joint limits [rad]
+    q_lower: np.ndarray  # joint limits [rad]
     q_upper: np.ndarray
-    link_mass: np.ndarray           # [kg], motors carried included
-    link_com: np.ndarray            # (n, 3) [m] in the joint frame
-    link_inertia: np.ndarray        # (n, 3, 3) [kg m^2] about the COM, joint-frame axes
-    joint_friction: np.ndarray      # D [Nms/rad]
+    link_mass: np.ndarray  # [kg], motors carried included
+    link_com: np.ndarray  # (n, 3) [m] in the joint frame
+    link_inertia: np.ndarray  # (n, 3, 3) [kg m^2] about the COM, joint-frame axes
+    joint_friction: np.ndarray  # D [Nms/rad]
     springs: tuple[Spring, ...]
-    max_deflection: np.ndarray      # [rad]
-    gear_ratio: np.ndarray          # z [-]
-    gear_inertia: np.ndarray        # I_g [kg m^2], joint side
-    gear_friction: np.ndarray       # d_g [Nms/rad], joint side
-    rotor_inertia: np.ndarray       # [kg m^2], motor side
-    rotor_friction: np.ndarray      # [Nms/rad], motor side
-    resistance: np.ndarray          # R_a [Ohm]
-    torque_constant: np.ndarray     # k_t [Nm/A]
-    speed_constant: np.ndarray      # k_v [V s/rad]
-    max_motor_speed: np.ndarray     # motor side [rad/s]
-    supply_voltage: float           # [V]
-    max_current: float              # [A]
-    max_torque: float               # joint side [Nm]
-    coupling: np.ndarray            # P (n, n): alpha_c(q) = P q
-    gravity_vector: np.ndarray      # (3,) [m/s^2]
-    default_payload: float          # [kg]
+    max_deflection: np.ndarray  # [rad]
+    gear_ratio: np.ndarray  # z [-]
+    gear_inertia: np.ndarray  # I_g [kg m^2], joint side
+    gear_friction: np.ndarray  # d_g [Nms/rad], joint side
+    rotor_inertia: np.ndarray  # [kg m^2], motor side
+    rotor_friction: np.ndarray  # [Nms/rad], motor side
+    resistance: np.ndarray  # R_a [Ohm]
+    torque_constant: np.ndarray  # k_t [Nm/A]
+    speed_constant: np.ndarray  # k_v [V s/rad]
+    max_motor_speed: np.ndarray  # motor side [rad/s]
+    supply_voltage: float  # [V]
+    max_current: float  # [A]
+    max_torque: float  # joint side [Nm]
+    coupling: np.ndarray  # P (n, n): alpha_c(q) = P q
+    gravity_vector: np.ndarray  # (3,) [m/s^2]
+    default_payload: float  # [kg]
     _pin_cache: dict = field(default_factory=dict, init=False, repr=False)
 
     def __getstate__(self) -> dict:
@@ -113,17 +113,24 @@ class RobotModel:
             model.gravity = pin.Motion(self.gravity_vector, np.zeros(3))
             parent = 0
             for i in range(self.n):
-                jid = model.addJoint(parent, pin.JointModelRZ(), pin.SE3(self.joint_placements[i]),
-                                     self.joint_names[i],
-                                     max_effort=np.full(1, self.max_torque),
-                                     max_velocity=np.full(1, self.max_joint_speed[i]),
-                                     min_config=self.q_lower[i:i + 1], max_config=self.q_upper[i:i + 1])
-                model.appendBodyToJoint(jid, pin.Inertia(self.link_mass[i], self.link_com[i],
-                                                         self.link_inertia[i]), pin.SE3.Identity())
+                jid = model.addJoint(
+                    parent,
+                    pin.JointModelRZ(),
+                    pin.SE3(self.joint_placements[i]),
+                    self.joint_names[i],
+                    max_effort=np.full(1, self.max_torque),
+                    max_velocity=np.full(1, self.max_joint_speed[i]),
+                    min_config=self.q_lower[i : i + 1],
+                    max_config=self.q_upper[i : i + 1],
+                )
+                model.appendBodyToJoint(
+                    jid, pin.Inertia(self.link_mass[i], self.link_com[i], self.link_inertia[i]), pin.SE3.Identity()
+                )
                 parent = jid
             if key > 0:
-                model.appendBodyToJoint(parent, pin.Inertia(key, self.tip_placement.translation,
-                                                            np.zeros((3, 3))), pin.SE3.Identity())
+                model.appendBodyToJoint(
+                    parent, pin.Inertia(key, self.tip_placement.translation, np.zeros((3, 3))), pin.SE3.Identity()
+                )
             model.addFrame(pin.Frame("tip", parent, self.tip_placement, pin.FrameType.OP_FRAME))
             self._pin_cache[key] = (model, model.createData())
         return self._pin_cache[key]
@@ -141,7 +148,7 @@ class RobotModel:
 
     def tip_positions(self, q: np.ndarray) -> np.ndarray:
         """Tip positions [m] for joint angles (N, n) (a run, a reference), shape (N, 3). Compiled
-        over the rows (:func:`~biorob_ocp.compile.over_rows`): 0.7 ms for a 6 000-step run against
+        over the rows (:func:`~biorob_ocp.common.compile.over_rows`): 0.7 ms for a 6 000-step run against
         11 ms in CasADi's virtual machine, the same values to the bit."""
         return over_rows(self.symbolic.tip, np.asarray(q, dtype=float))[0]
 
@@ -254,7 +261,7 @@ class RobotModel:
         """``(q, dq, theta, dtheta)`` views of a state array, shape (..., 4n)."""
         x = np.asarray(x, dtype=float)
         n = self.n
-        return x[..., :n], x[..., n:2 * n], x[..., 2 * n:3 * n], x[..., 3 * n:]
+        return x[..., :n], x[..., n : 2 * n], x[..., 2 * n : 3 * n], x[..., 3 * n :]
 
     def xdot(self, x, tau_m, tau_ext=None, payload: float = 0.0) -> np.ndarray:
         """Elastic-joint dynamics (eqs 9-11 with the cable reaction), numeric, via Pinocchio ABA.
@@ -287,7 +294,7 @@ class RobotModel:
 
     @cached_property
     def symbolic(self):
-        """CasADi Functions of this model (:class:`~biorob_ocp.symbolic.SymbolicModel`)."""
+        """CasADi Functions of this model (:class:`~biorob_ocp.robot.symbolic.SymbolicModel`)."""
         return SymbolicModel.build(self)
 
 

@@ -122,8 +122,9 @@ def _piecewise(pp: PchipInterpolator, x):
     order = coeffs.shape[0] - 1
     slope = pp.derivative()
     lo, hi = breaks[0], breaks[-1]
-    result = ca.if_else(x < lo, float(pp(lo)) + (x - lo) * float(slope(lo)),
-                        float(pp(hi)) + (x - hi) * float(slope(hi)))
+    result = ca.if_else(
+        x < lo, float(pp(lo)) + (x - lo) * float(slope(lo)), float(pp(hi)) + (x - hi) * float(slope(hi))
+    )
     for k in range(len(breaks) - 2, -1, -1):
         dx = x - breaks[k]
         poly = sum(float(coeffs[j, k]) * dx ** (order - j) for j in range(order + 1))
@@ -133,7 +134,7 @@ def _piecewise(pp: PchipInterpolator, x):
 
 
 def spring_from_config(cfg) -> Spring:
-    """Build a spring from a validated :class:`~biorob_ocp.config.SpringConfig`."""
+    """Build a spring from a validated :class:`~biorob_ocp.common.config.SpringConfig`."""
     if not cfg.is_table:
         return CubicSpring(float(cfg.k1 or 0.0), float(cfg.k3 or 0.0))
     return TableSpring(tuple(map(float, cfg.deflection)), tuple(map(float, cfg.torque)))

@@ -12,12 +12,12 @@ from biorob_ocp.robot.model import RobotModel
 @dataclass(frozen=True)
 class JointSummary:
     name: str
-    motor_inertia: float        # reflected I_m [kg m^2]
-    motor_damping: float        # reflected D_m [Nms/rad]
-    stiffness: float            # local spring stiffness at the static deflection [Nm/rad]
-    gravity_load: float         # g_i(q) [Nm]
-    static_deflection: float    # [rad]
-    natural_frequency: float    # locked-motor link oscillation sqrt(k / M_ii) [Hz]
+    motor_inertia: float  # reflected I_m [kg m^2]
+    motor_damping: float  # reflected D_m [Nms/rad]
+    stiffness: float  # local spring stiffness at the static deflection [Nm/rad]
+    gravity_load: float  # g_i(q) [Nm]
+    static_deflection: float  # [rad]
+    natural_frequency: float  # locked-motor link oscillation sqrt(k / M_ii) [Hz]
 
 
 def summarize(robot: RobotModel, q, payload: float) -> list[JointSummary]:
@@ -29,8 +29,15 @@ def summarize(robot: RobotModel, q, payload: float) -> list[JointSummary]:
     inertia = np.diag(robot.mass_matrix(q, payload))
     stiffness = np.array([s.stiffness(d) for s, d in zip(robot.springs, deflection)])
     return [
-        JointSummary(robot.joint_names[i], robot.motor_inertia[i], robot.motor_damping[i], stiffness[i],
-                     gravity[i], deflection[i], np.sqrt(stiffness[i] / inertia[i]) / (2 * np.pi))
+        JointSummary(
+            robot.joint_names[i],
+            robot.motor_inertia[i],
+            robot.motor_damping[i],
+            stiffness[i],
+            gravity[i],
+            deflection[i],
+            np.sqrt(stiffness[i] / inertia[i]) / (2 * np.pi),
+        )
         for i in range(robot.n)
     ]
 

@@ -49,8 +49,9 @@ class BodyInertia:
         return BodyInertia(self.mass * factor, self.first_moment * factor, self.rotational * factor)
 
     def __add__(self, other: BodyInertia) -> BodyInertia:
-        return BodyInertia(self.mass + other.mass, self.first_moment + other.first_moment,
-                           self.rotational + other.rotational)
+        return BodyInertia(
+            self.mass + other.mass, self.first_moment + other.first_moment, self.rotational + other.rotational
+        )
 
     def momentum(self, v, w):
         """Spatial momentum (linear, angular at the origin) of the twist (v, w)."""
@@ -165,7 +166,7 @@ def _spring_vector(springs, values, method: str):
 
 @dataclass(frozen=True)
 class SymbolicModel:
-    """Named CasADi Functions of a :class:`~biorob_ocp.model.RobotModel` (SX, payload symbolic).
+    """Named CasADi Functions of a :class:`~biorob_ocp.robot.model.RobotModel` (SX, payload symbolic).
 
     Functions (inputs -> outputs):
 
@@ -220,26 +221,33 @@ class SymbolicModel:
         energy = kinetic_energy(model, q, dq, payload, tip_offset)
 
         delta, tau_e_in = ca.SX.sym("delta", n), ca.SX.sym("tau_e", n)
-        spring_torque = ca.Function("spring_torque", [delta], [_spring_vector(robot.springs, delta, "torque")],
-                                    ["delta"], ["tau_e"])
-        spring_deflection = ca.Function("spring_deflection", [tau_e_in],
-                                        [_spring_vector(robot.springs, tau_e_in, "deflection")],
-                                        ["tau_e"], ["delta"])
-        link_acceleration = ca.Function("link_acceleration", [q, dq, tau, payload], [accel],
-                                        ["q", "dq", "tau", "payload"], ["ddq"])
+        spring_torque = ca.Function(
+            "spring_torque", [delta], [_spring_vector(robot.springs, delta, "torque")], ["delta"], ["tau_e"]
+        )
+        spring_deflection = ca.Function(
+            "spring_deflection",
+            [tau_e_in],
+            [_spring_vector(robot.springs, tau_e_in, "deflection")],
+            ["tau_e"],
+            ["delta"],
+        )
+        link_acceleration = ca.Function(
+            "link_acceleration", [q, dq, tau, payload], [accel], ["q", "dq", "tau", "payload"], ["ddq"]
+        )
 
         x, tau_m, tau_ext = ca.SX.sym("x", 4 * n), ca.SX.sym("tau_m", n), ca.SX.sym("tau_ext", n)
         factors = ca.SX.sym("factors", 2 * n + 1)
 
         def elastic_ode(mass_factors=None, stiffness=1.0, friction=1.0):
             """Eqs 9-11 with the cable reaction; the link side through ``M^-1`` of the (scaled) RNEA."""
-            xq, xdq, xth, xdth = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+            xq, xdq, xth, xdth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
             coupling = ca.DM(robot.coupling)
             tau_e = stiffness * spring_torque(xth - xq - coupling @ xq)
             link_tau = tau_e + coupling.T @ tau_e + tau_ext - friction * ca.DM(robot.joint_friction) * xdq
             if mass_factors is None:
                 xddq = link_acceleration(xq, xdq, link_tau, payload)
             else:
+
                 def scaled(q_, dq_, ddq_, with_gravity=True):
                     return rnea(model, q_, dq_, ddq_, payload, tip_offset, with_gravity, mass_factors)
 
@@ -249,18 +257,31 @@ class SymbolicModel:
             xddth = (tau_m - friction * ca.DM(robot.motor_damping) * xdth - tau_e) / ca.DM(robot.motor_inertia)
             return ca.vertcat(xdq, xddq, xdth, xddth)
 
-        ode = ca.Function("ode", [x, tau_m, tau_ext, payload], [elastic_ode()],
-                          ["x", "tau_m", "tau_ext", "payload"], ["xdot"])
+        ode = ca.Function(
+            "ode", [x, tau_m, tau_ext, payload], [elastic_ode()], ["x", "tau_m", "tau_ext", "payload"], ["xdot"]
+        )
         mass_factors = ca.SX.sym("mass_factors", n)
-        plant_rnea = ca.Function("plant_rnea", [q, dq, ddq, payload, mass_factors],
-                                 [rnea(model, q, dq, ddq, payload, tip_offset, True, mass_factors)],
-                                 ["q", "dq", "ddq", "payload", "mass_factors"], ["tau"])
-        plant_gravity = ca.Function("plant_gravity", [q, payload, mass_factors],
-                                    [rnea(model, q, zero, zero, payload, tip_offset, True, mass_factors)],
-                                    ["q", "payload", "mass_factors"], ["g"])
-        plant_ode = ca.Function("plant_ode", [x, tau_m, tau_ext, payload, factors],
-                                [elastic_ode(factors[:n], factors[n:2 * n], factors[2 * n])],
-                                ["x", "tau_m", "tau_ext", "payload", "factors"], ["xdot"])
+        plant_rnea = ca.Function(
+            "plant_rnea",
+            [q, dq, ddq, payload, mass_factors],
+            [rnea(model, q, dq, ddq, payload, tip_offset, True, mass_factors)],
+            ["q", "dq", "ddq", "payload", "mass_factors"],
+            ["tau"],
+        )
+        plant_gravity = ca.Function(
+            "plant_gravity",
+            [q, payload, mass_factors],
+            [rnea(model, q, zero, zero, payload, tip_offset, True, mass_factors)],
+            ["q", "payload", "mass_factors"],
+            ["g"],
+        )
+        plant_ode = ca.Function(
+            "plant_ode",
+            [x, tau_m, tau_ext, payload, factors],
+            [elastic_ode(factors[:n], factors[n : 2 * n], factors[2 * n])],
+            ["x", "tau_m", "tau_ext", "payload", "factors"],
+            ["xdot"],
+        )
 
         tip, tip_rotation = _tip_frame(model, q, robot.tip_placement)
         up = -ca.DM(robot.gravity_vector) / float(np.linalg.norm(robot.gravity_vector))
@@ -272,8 +293,13 @@ class SymbolicModel:
             mass_matrix=ca.Function("mass_matrix", [q, payload], [mass], ["q", "payload"], ["M"]),
             coriolis=ca.Function("coriolis", [q, dq, payload], [cdq], ["q", "dq", "payload"], ["Cdq"]),
             gravity=ca.Function("gravity", [q, payload], [grav], ["q", "payload"], ["g"]),
-            momentum=ca.Function("momentum", [q, dq, payload], [ca.gradient(energy, dq), ca.gradient(energy, q)],
-                                 ["q", "dq", "payload"], ["p", "coriolis_transpose"]),
+            momentum=ca.Function(
+                "momentum",
+                [q, dq, payload],
+                [ca.gradient(energy, dq), ca.gradient(energy, q)],
+                ["q", "dq", "payload"],
+                ["p", "coriolis_transpose"],
+            ),
             tip=ca.Function("tip", [q], [tip], ["q"], ["p"]),
             tip_pitch=ca.Function("tip_pitch", [q], [pitch], ["q"], ["pitch"]),
             spring_torque=spring_torque,

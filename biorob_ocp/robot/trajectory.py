@@ -13,7 +13,7 @@ import numpy as np
 
 from biorob_ocp.common.errors import InfeasibleError
 
-MAX_SAMPLES = 5_000_000     # samples of a plan, steps of its simulation: beyond, gigabytes and minutes
+MAX_SAMPLES = 5_000_000  # samples of a plan, steps of its simulation: beyond, gigabytes and minutes
 
 
 def sample_count(duration: float, dt: float) -> int:
@@ -21,13 +21,17 @@ def sample_count(duration: float, dt: float) -> int:
 
     Raises
     ------
-    InfeasibleError  more than ``MAX_SAMPLES``: a motion this long does not fit in memory (a drive
-                     too weak for its load, say), refused before anything is allocated.
+    ~biorob_ocp.InfeasibleError
+        more than ``MAX_SAMPLES``: a motion this long does not fit in memory (a drive
+        too weak for its load, say), refused before anything is allocated.
     """
     count = duration / dt
     if not count <= MAX_SAMPLES:
-        raise InfeasibleError("duration", f"{duration:.4g} s at {dt:.3g} s steps would be {count:.3g} samples, over "
-                              f"the {MAX_SAMPLES:.0e} that fit in memory; check the robot's inertias and drive limits")
+        raise InfeasibleError(
+            "duration",
+            f"{duration:.4g} s at {dt:.3g} s steps would be {count:.3g} samples, over "
+            f"the {MAX_SAMPLES:.0e} that fit in memory; check the robot's inertias and drive limits",
+        )
     return int(np.ceil(count - 1e-9))
 
 
@@ -85,7 +89,7 @@ def _smootherstep(s):
     return (s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s))
 
 
-RAMP_START = 0.25   # the payload starts to change a quarter into its dwell (grasp or release)
+RAMP_START = 0.25  # the payload starts to change a quarter into its dwell (grasp or release)
 
 
 def payload_schedule(t: np.ndarray, dwells: list[tuple[float, float, float, float]]) -> np.ndarray:

@@ -43,14 +43,16 @@ from biorob_ocp.robot.springs import CubicSpring
 NAMESPACE = "https://biorob-ocp.org/urdf/elastic/1"
 _Z = np.array([0.0, 0.0, 1.0])
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
-LINK_RADIUS = 0.02     # [m] visual/collision cylinders
-TIP_RADIUS = 0.025     # [m] gripper marker
+LINK_RADIUS = 0.02  # [m] visual/collision cylinders
+TIP_RADIUS = 0.025  # [m] gripper marker
 
 
 # ---------------------------------------------------------------------------------------- in
 def _parse(path: Path) -> pin.Model:
     if not path.is_file():
-        raise ConfigError(str(path), "<file>", "no such URDF file", "check the urdf: path (relative to the robot config)")
+        raise ConfigError(
+            str(path), "<file>", "no such URDF file", "check the urdf: path (relative to the robot config)"
+        )
     try:
         ET.parse(path)
     except ET.ParseError as exc:
@@ -59,10 +61,13 @@ def _parse(path: Path) -> pin.Model:
         with captured_stderr() as printed:
             return pin.buildModelFromUrdf(str(path))
     except (ValueError, RuntimeError):
-        reason = next((line.split("Error:", 1)[1].strip() for line in printed[0].splitlines() if "Error:" in line),
-                      "the parser refused it")
-        raise ConfigError(str(path), "<file>", f"not a URDF that parses ({reason})",
-                          "fix the URDF (check it with check_urdf)") from None
+        reason = next(
+            (line.split("Error:", 1)[1].strip() for line in printed[0].splitlines() if "Error:" in line),
+            "the parser refused it",
+        )
+        raise ConfigError(
+            str(path), "<file>", f"not a URDF that parses ({reason})", "fix the URDF (check it with check_urdf)"
+        ) from None
 
 
 def _axis(model: pin.Model, index: int, path: Path) -> np.ndarray:
@@ -72,10 +77,19 @@ def _axis(model: pin.Model, index: int, path: Path) -> np.ndarray:
         return np.array(_AXES[kind])
     if kind == "JointModelRevoluteUnaligned":
         return np.array(joint.extract().axis)
-    what = ("continuous (unbounded)" if "Unbounded" in kind else
-            "prismatic" if "Prismatic" in kind or kind.startswith("JointModelP") else kind.removeprefix("JointModel"))
-    raise ConfigError(str(path), f"joint {name}", f"is {what}, not revolute",
-                      "the toolkit models revolute series-elastic joints: make it revolute with limits, or fixed")
+    what = (
+        "continuous (unbounded)"
+        if "Unbounded" in kind
+        else "prismatic"
+        if "Prismatic" in kind or kind.startswith("JointModelP")
+        else kind.removeprefix("JointModel")
+    )
+    raise ConfigError(
+        str(path),
+        f"joint {name}",
+        f"is {what}, not revolute",
+        "the toolkit models revolute series-elastic joints: make it revolute with limits, or fixed",
+    )
 
 
 def _matched_names(model: pin.Model, cfg: RobotConfig, path: Path, config_file: str) -> None:
@@ -83,15 +97,24 @@ def _matched_names(model: pin.Model, cfg: RobotConfig, path: Path, config_file: 
     in_yaml = [j.name for j in cfg.joints]
     for k, name in enumerate(in_yaml):
         if name not in in_urdf:
-            raise ConfigError(config_file, f"joints[{k}].name", f"'{name}' is not a joint of {path}",
-                              f"use one of: {', '.join(in_urdf)}")
+            raise ConfigError(
+                config_file,
+                f"joints[{k}].name",
+                f"'{name}' is not a joint of {path}",
+                f"use one of: {', '.join(in_urdf)}",
+            )
     for name in in_urdf:
         if name not in in_yaml:
-            raise ConfigError(str(path), f"joint {name}", "has no entry in the robot config's joints",
-                              f"add a joint named '{name}' (spring, gear, max_deflection) to {config_file}")
+            raise ConfigError(
+                str(path),
+                f"joint {name}",
+                "has no entry in the robot config's joints",
+                f"add a joint named '{name}' (spring, gear, max_deflection) to {config_file}",
+            )
     if in_yaml != in_urdf:
-        raise ConfigError(config_file, "joints", "not in the URDF's chain order",
-                          f"list them base to tip: {', '.join(in_urdf)}")
+        raise ConfigError(
+            config_file, "joints", "not in the URDF's chain order", f"list them base to tip: {', '.join(in_urdf)}"
+        )
 
 
 def _tip(model: pin.Model, cfg: RobotConfig, path: Path, config_file: str) -> pin.SE3:
@@ -101,12 +124,17 @@ def _tip(model: pin.Model, cfg: RobotConfig, path: Path, config_file: str) -> pi
         return frames[-1].placement
     if not model.existBodyName(cfg.tip_link):
         bodies = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
-        raise ConfigError(config_file, "tip_link", f"'{cfg.tip_link}' is not a link of {path}",
-                          f"use one of: {', '.join(bodies)}")
+        raise ConfigError(
+            config_file, "tip_link", f"'{cfg.tip_link}' is not a link of {path}", f"use one of: {', '.join(bodies)}"
+        )
     frame = model.frames[model.getBodyId(cfg.tip_link)]
     if frame.parentJoint != last:
-        raise ConfigError(config_file, "tip_link", f"'{cfg.tip_link}' is not moved by the last joint "
-                          f"{model.names[last]}", "name a link after the last joint (the gripper)")
+        raise ConfigError(
+            config_file,
+            "tip_link",
+            f"'{cfg.tip_link}' is not moved by the last joint {model.names[last]}",
+            "name a link after the last joint (the gripper)",
+        )
     return frame.placement
 
 
@@ -126,8 +154,9 @@ def urdf_chain(path: Path, cfg: RobotConfig, config_file: str) -> RigidChain:
 
     Raises
     ------
-    ConfigError  the file does not parse, the names do not match, a joint is not revolute, or the
-                 joints do not form one serial chain.
+    ~biorob_ocp.ConfigError
+        the file does not parse, the names do not match, a joint is not revolute, or the
+        joints do not form one serial chain.
     """
     model = _parse(path)
     turn = [pin.SE3.Identity()]  # rotations taking each joint's z onto its axis
@@ -135,8 +164,12 @@ def urdf_chain(path: Path, cfg: RobotConfig, config_file: str) -> RigidChain:
         rotation = pin.Quaternion.FromTwoVectors(_Z, _axis(model, i, path)).matrix()
         turn.append(pin.SE3(rotation, np.zeros(3)))
         if model.parents[i] != i - 1:
-            raise ConfigError(str(path), f"joint {model.names[i]}", f"branches off the chain at "
-                              f"{model.names[model.parents[i]]}", "give one serial chain from the base to the tip")
+            raise ConfigError(
+                str(path),
+                f"joint {model.names[i]}",
+                f"branches off the chain at {model.names[model.parents[i]]}",
+                "give one serial chain from the base to the tip",
+            )
     _matched_names(model, cfg, path, config_file)
     placements, com, inertia = [], [], []
     for i in range(1, model.njoints):
@@ -184,42 +217,78 @@ def _segment(link: ET.Element, end: np.ndarray, material: str) -> None:
     if length < 1e-9:
         return
     rotation = pin.Quaternion.FromTwoVectors(_Z, end / length).matrix()
-    _shape(link, ("cylinder", {"radius": _num(LINK_RADIUS), "length": _num(length)}),
-           pin.SE3(rotation, end / 2), material)
+    _shape(
+        link, ("cylinder", {"radius": _num(LINK_RADIUS), "length": _num(length)}), pin.SE3(rotation, end / 2), material
+    )
 
 
 def _inertial(link: ET.Element, mass: float, com, inertia: np.ndarray) -> None:
     element = ET.SubElement(link, "inertial")
     ET.SubElement(element, "origin", xyz=_vec(com), rpy="0 0 0")
     ET.SubElement(element, "mass", value=_num(mass))
-    ET.SubElement(element, "inertia", ixx=_num(inertia[0, 0]), iyy=_num(inertia[1, 1]), izz=_num(inertia[2, 2]),
-                  ixy=_num(inertia[0, 1]), ixz=_num(inertia[0, 2]), iyz=_num(inertia[1, 2]))
+    ET.SubElement(
+        element,
+        "inertia",
+        ixx=_num(inertia[0, 0]),
+        iyy=_num(inertia[1, 1]),
+        izz=_num(inertia[2, 2]),
+        ixy=_num(inertia[0, 1]),
+        ixz=_num(inertia[0, 2]),
+        iyz=_num(inertia[1, 2]),
+    )
 
 
 def _elastic_model(robot: RobotModel) -> ET.Element:
     ns = f"{{{NAMESPACE}}}"
     root = ET.Element(f"{ns}elastic_model")
     ET.SubElement(root, f"{ns}gravity", xyz=_vec(robot.gravity_vector))
-    ET.SubElement(root, f"{ns}drive", supply_voltage=_num(robot.supply_voltage),
-                  max_current=_num(robot.max_current), max_torque=_num(robot.max_torque))
+    ET.SubElement(
+        root,
+        f"{ns}drive",
+        supply_voltage=_num(robot.supply_voltage),
+        max_current=_num(robot.max_current),
+        max_torque=_num(robot.max_torque),
+    )
     for i, name in enumerate(robot.joint_names):
-        joint = ET.SubElement(root, f"{ns}joint", name=name, friction=_num(robot.joint_friction[i]),
-                              max_deflection=_num(robot.max_deflection[i]))
+        joint = ET.SubElement(
+            root,
+            f"{ns}joint",
+            name=name,
+            friction=_num(robot.joint_friction[i]),
+            max_deflection=_num(robot.max_deflection[i]),
+        )
         spring = robot.springs[i]
         if isinstance(spring, CubicSpring):
             ET.SubElement(joint, f"{ns}spring", k1=_num(spring.k1), k3=_num(spring.k3))
         else:
-            ET.SubElement(joint, f"{ns}spring", deflection=_vec(spring.deflection_samples),
-                          torque=_vec(spring.torque_samples))
-        ET.SubElement(joint, f"{ns}gear", ratio=_num(robot.gear_ratio[i]), inertia=_num(robot.gear_inertia[i]),
-                      friction=_num(robot.gear_friction[i]))
-        ET.SubElement(joint, f"{ns}motor", resistance=_num(robot.resistance[i]),
-                      torque_constant=_num(robot.torque_constant[i]), speed_constant=_num(robot.speed_constant[i]),
-                      rotor_inertia=_num(robot.rotor_inertia[i]), rotor_friction=_num(robot.rotor_friction[i]),
-                      max_speed=_num(robot.max_motor_speed[i]))
+            ET.SubElement(
+                joint, f"{ns}spring", deflection=_vec(spring.deflection_samples), torque=_vec(spring.torque_samples)
+            )
+        ET.SubElement(
+            joint,
+            f"{ns}gear",
+            ratio=_num(robot.gear_ratio[i]),
+            inertia=_num(robot.gear_inertia[i]),
+            friction=_num(robot.gear_friction[i]),
+        )
+        ET.SubElement(
+            joint,
+            f"{ns}motor",
+            resistance=_num(robot.resistance[i]),
+            torque_constant=_num(robot.torque_constant[i]),
+            speed_constant=_num(robot.speed_constant[i]),
+            rotor_inertia=_num(robot.rotor_inertia[i]),
+            rotor_friction=_num(robot.rotor_friction[i]),
+            max_speed=_num(robot.max_motor_speed[i]),
+        )
     for joint, over in zip(*np.nonzero(robot.coupling)):
-        ET.SubElement(root, f"{ns}coupling", joint=robot.joint_names[joint], over_joint=robot.joint_names[over],
-                      ratio=_num(robot.coupling[joint, over]))
+        ET.SubElement(
+            root,
+            f"{ns}coupling",
+            joint=robot.joint_names[joint],
+            over_joint=robot.joint_names[over],
+            ratio=_num(robot.coupling[joint, over]),
+        )
     return root
 
 
@@ -242,8 +311,14 @@ def robot_urdf(robot: RobotModel, payload: float = 0.0) -> str:
         ET.SubElement(joint, "child", link=link_name)
         _origin(joint, pin.SE3(robot.joint_placements[i]))
         ET.SubElement(joint, "axis", xyz="0 0 1")
-        ET.SubElement(joint, "limit", lower=_num(robot.q_lower[i]), upper=_num(robot.q_upper[i]),
-                      effort=_num(robot.max_torque), velocity=_num(robot.max_joint_speed[i]))
+        ET.SubElement(
+            joint,
+            "limit",
+            lower=_num(robot.q_lower[i]),
+            upper=_num(robot.q_upper[i]),
+            effort=_num(robot.max_torque),
+            velocity=_num(robot.max_joint_speed[i]),
+        )
         ET.SubElement(joint, "dynamics", damping=_num(robot.joint_friction[i]))
         parent = link_name
     tip = ET.SubElement(root, "link", name="tip")

@@ -30,9 +30,9 @@ class TaskKind(Enum):
 
 
 class SegmentKind(Enum):
-    JOINT = "joint"     # straight in joint space
-    LINE = "line"       # straight in Cartesian space (tip), constant pitch
-    DWELL = "dwell"     # at rest
+    JOINT = "joint"  # straight in joint space
+    LINE = "line"  # straight in Cartesian space (tip), constant pitch
+    DWELL = "dwell"  # at rest
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class Segment:
     end: str
     samples: np.ndarray
     payload: tuple[float, float]  # carried at the start and at the end [kg]; a dwell changes it
-    duration: float         # nominal duration from the speed rule [s]
+    duration: float  # nominal duration from the speed rule [s]
 
 
 @dataclass(frozen=True)
@@ -83,8 +83,11 @@ class Task:
 
     def rest_after(self, name: str) -> float | None:
         """How long the plan rests at target ``name`` [s]: its dwell, or None (the end of the run)."""
-        return {"pick": self.config.dwell.pick, "place": self.config.dwell.place}.get(name) \
-            if self.kind is TaskKind.PICK_PLACE else None
+        return (
+            {"pick": self.config.dwell.pick, "place": self.config.dwell.place}.get(name)
+            if self.kind is TaskKind.PICK_PLACE
+            else None
+        )
 
     def judged_after_arrival(self, name: str) -> tuple[float, float]:
         """Where the check judges the arm at rest at ``name`` [s from the arrival]: at pick and place
@@ -116,8 +119,9 @@ class Task:
     def variant(self, **sections) -> Task:
         """The same task with settings changed and validated, its path rebuilt on the same robot,
         e.g. ``variant(optimal={"solver": "fatrop"})`` (mappings update, at any depth)."""
-        return task_from_config(self.path, TaskConfig.model_validate(_merged(self.config.model_dump(), sections)),
-                                self.robot)
+        return task_from_config(
+            self.path, TaskConfig.model_validate(_merged(self.config.model_dump(), sections)), self.robot
+        )
 
     def line_segments(self) -> list[Segment]:
         return [s for s in self.segments if s.kind is SegmentKind.LINE]
@@ -136,36 +140,49 @@ def load_task(path: str | Path) -> Task:
 
     Raises
     ------
-    ConfigError  bad fields, unreachable or out-of-limits waypoints, a pick below the table.
+    ~biorob_ocp.ConfigError
+        bad fields, unreachable or out-of-limits waypoints, a pick below the table.
     """
     path = Path(path)
     cfg = load_config(path, TaskConfig)
     robot_path = (path.parent / cfg.robot).resolve()
     if not robot_path.is_file():
-        raise ConfigError(str(path), "robot", f"no robot config at {robot_path}",
-                          "give a path relative to the task file")
+        raise ConfigError(
+            str(path), "robot", f"no robot config at {robot_path}", "give a path relative to the task file"
+        )
     return task_from_config(path, cfg, load_robot(robot_path))
 
 
 def check_run_size(path: Path, cfg: TaskConfig, motion_time: float = 0.0) -> None:
     """Refuse, before starting, a run too long for memory and patience: its plan samples and its
     simulation steps over ``MAX_SAMPLES``, blaming the setting that makes it so."""
-    parts = {"simulation.hold_time": cfg.simulation.hold_time,
-             "filtered_cubic.time_constants": 12 * sum(cfg.filtered_cubic.time_constants),
-             "speed_rule": motion_time}
+    parts = {
+        "simulation.hold_time": cfg.simulation.hold_time,
+        "filtered_cubic.time_constants": 12 * sum(cfg.filtered_cubic.time_constants),
+        "speed_rule": motion_time,
+    }
     if not cfg.is_point_to_point:
         parts["dwell"] = cfg.dwell.pick + cfg.dwell.place
     duration = sum(parts.values())
-    step_fields = {"sample_time": cfg.sample_time,
-                   "simulation.rate_hz": 1.0 / (cfg.simulation.rate_hz * cfg.simulation.substeps)}
+    step_fields = {
+        "sample_time": cfg.sample_time,
+        "simulation.rate_hz": 1.0 / (cfg.simulation.rate_hz * cfg.simulation.substeps),
+    }
     for field, step in step_fields.items():
         samples = duration / step
         if samples > MAX_SAMPLES:
             longest = max(parts, key=parts.get)
-            blame, fix = ((longest, f"shorten it (the run lasts {duration:.4g} s)") if duration > 600
-                          else (field, f"a coarser step (now {step:.3g} s)"))
-            raise ConfigError(str(path), blame, f"the run would need {samples:.3g} samples, over the "
-                              f"{MAX_SAMPLES:.0e} that fit in memory and minutes", fix)
+            blame, fix = (
+                (longest, f"shorten it (the run lasts {duration:.4g} s)")
+                if duration > 600
+                else (field, f"a coarser step (now {step:.3g} s)")
+            )
+            raise ConfigError(
+                str(path),
+                blame,
+                f"the run would need {samples:.3g} samples, over the {MAX_SAMPLES:.0e} that fit in memory and minutes",
+                fix,
+            )
 
 
 def check_simulator_step(path: Path, cfg: TaskConfig, robot: RobotModel, q: np.ndarray) -> None:
@@ -175,10 +192,13 @@ def check_simulator_step(path: Path, cfg: TaskConfig, robot: RobotModel, q: np.n
     omega = np.sqrt(robot.stiffness_at_rest * (1 / robot.motor_inertia + 1 / np.diag(robot.mass_matrix(q))))
     j = int(np.argmax(omega))
     if omega[j] * step > 1.0:
-        raise ConfigError(str(path), "simulation.substeps", f"joint {j + 1}'s spring rings at "
-                          f"{omega[j] / (2 * np.pi):.4g} Hz, too fast for the simulator's {step:.3g} s step",
-                          f"take at least {int(np.ceil(omega[j] / cfg.simulation.rate_hz))} substeps, or check "
-                          "the robot's stiffness")
+        raise ConfigError(
+            str(path),
+            "simulation.substeps",
+            f"joint {j + 1}'s spring rings at "
+            f"{omega[j] / (2 * np.pi):.4g} Hz, too fast for the simulator's {step:.3g} s step",
+            f"take at least {int(np.ceil(omega[j] / cfg.simulation.rate_hz))} substeps, or check the robot's stiffness",
+        )
 
 
 def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
@@ -186,16 +206,21 @@ def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
 
     Raises
     ------
-    ConfigError  see :func:`load_task`; also a run too long (:func:`check_run_size`) or a spring
-                 too stiff for the simulator's step (:func:`check_simulator_step`).
+    ~biorob_ocp.ConfigError
+        see :func:`load_task`; also a run too long (:func:`check_run_size`) or a spring
+        too stiff for the simulator's step (:func:`check_simulator_step`).
     """
     check_run_size(path, cfg)
     if cfg.is_point_to_point:
         start = _joint_angles(path, robot, cfg.move.start, "move.start")
         goal = _joint_angles(path, robot, cfg.move.goal, "move.goal")
         if np.abs(goal - start).max() < 1e-6:
-            raise ConfigError(str(path), "move.goal", "equals move.start: there is nothing to move",
-                              "give a goal that differs from the start")
+            raise ConfigError(
+                str(path),
+                "move.goal",
+                "equals move.start: there is nothing to move",
+                "give a goal that differs from the start",
+            )
         waypoints, segments = _point_to_point_path(cfg, robot, start, goal)
         fix = "lower table_height or choose start and goal with the tip above it"
     else:
@@ -204,8 +229,9 @@ def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
             waypoints, segments = _build_path(cfg, robot)
         except UnreachableError as exc:
             problem, _, fix = exc.detail.rpartition("; ") if "; " in exc.detail else (exc.detail, "", "")
-            raise ConfigError(str(path), exc.constraint, problem,
-                              fix or "move it inside the workspace and the joint limits") from None
+            raise ConfigError(
+                str(path), exc.constraint, problem, fix or "move it inside the workspace and the joint limits"
+            ) from None
         fix = "raise approach_height or home"
     _check_clearance(path, cfg, robot, segments, fix)
     check_run_size(path, cfg, sum(segment.duration for segment in segments))
@@ -216,13 +242,19 @@ def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
 def _joint_angles(path: Path, robot: RobotModel, values, field: str) -> np.ndarray:
     q = np.asarray(values, dtype=float)
     if q.shape != (robot.n,):
-        raise ConfigError(str(path), field, f"expected {robot.n} joint angles, got {q.size}",
-                          "give one angle per joint [rad]")
+        raise ConfigError(
+            str(path), field, f"expected {robot.n} joint angles, got {q.size}", "give one angle per joint [rad]"
+        )
     outside = (q < robot.q_lower) | (q > robot.q_upper)
     if outside.any():
         k = int(np.argmax(outside))
-        raise ConfigError(str(path), f"{field}[{k}]", f"{q[k]:.3f} rad is outside the joint limits of joint "
-                          f"{k + 1} [{robot.q_lower[k]:.2f}, {robot.q_upper[k]:.2f}]", "move it inside")
+        raise ConfigError(
+            str(path),
+            f"{field}[{k}]",
+            f"{q[k]:.3f} rad is outside the joint limits of joint "
+            f"{k + 1} [{robot.q_lower[k]:.2f}, {robot.q_upper[k]:.2f}]",
+            "move it inside",
+        )
     return q
 
 
@@ -231,8 +263,12 @@ def _check_pick_place(path: Path, cfg: TaskConfig, robot: RobotModel) -> None:
     for name in ("pick", "place"):
         z = getattr(cfg, name).position[2]
         if z < cfg.table:
-            raise ConfigError(str(path), f"{name}.position", f"z = {z:.3f} m is below the table "
-                              f"(table_height {cfg.table:.3f} m)", "raise it above the table")
+            raise ConfigError(
+                str(path),
+                f"{name}.position",
+                f"z = {z:.3f} m is below the table (table_height {cfg.table:.3f} m)",
+                "raise it above the table",
+            )
 
 
 def joint_move(name: str, start: Waypoint, end: Waypoint, payload: float, cfg: TaskConfig) -> Segment:
@@ -309,8 +345,13 @@ def _check_clearance(path: Path, cfg: TaskConfig, robot: RobotModel, segments, f
         for q in seg.samples:
             z = robot.tip_position(q)[2]
             if z < cfg.table:
-                raise ConfigError(str(path), field, f"the joint move '{seg.name}' brings the tip to z = {z:.3f} m, "
-                                  f"below the table at {cfg.table:.3f} m", fix)
+                raise ConfigError(
+                    str(path),
+                    field,
+                    f"the joint move '{seg.name}' brings the tip to z = {z:.3f} m, "
+                    f"below the table at {cfg.table:.3f} m",
+                    fix,
+                )
 
 
 def check_static_feasibility(task: Task, share: float = 1.0) -> None:
@@ -318,7 +359,8 @@ def check_static_feasibility(task: Task, share: float = 1.0) -> None:
 
     Raises
     ------
-    InfeasibleError  naming the waypoint (the end of the segment), the joint and the torque.
+    ~biorob_ocp.InfeasibleError
+        naming the waypoint (the end of the segment), the joint and the torque.
     """
     robot = task.robot
     for seg in task.segments:
@@ -327,13 +369,19 @@ def check_static_feasibility(task: Task, share: float = 1.0) -> None:
             torque = np.abs(robot.static_torque(q, payload))
             if torque.max() > share * robot.max_torque:
                 j = int(np.argmax(torque))
-                limit = f"{robot.max_torque:g} Nm limit" if share == 1.0 else \
-                    f"planning margin {share:g} x {robot.max_torque:g} Nm"
-                where = (f"at '{seg.end}' during '{seg.name}'" if seg.kind is SegmentKind.DWELL
-                         else f"on '{seg.name}' towards '{seg.end}'")
+                limit = (
+                    f"{robot.max_torque:g} Nm limit"
+                    if share == 1.0
+                    else f"planning margin {share:g} x {robot.max_torque:g} Nm"
+                )
+                where = (
+                    f"at '{seg.end}' during '{seg.name}'"
+                    if seg.kind is SegmentKind.DWELL
+                    else f"on '{seg.name}' towards '{seg.end}'"
+                )
                 raise InfeasibleError(
                     f"motor torque joint {j + 1} ({robot.joint_names[j]})",
                     f"holding the arm {where} with {payload:.2f} kg needs "
                     f"{torque[j]:.2f} Nm, above the {limit}; lighten the payload or move the waypoint "
-                    "closer to the base")
-
+                    "closer to the base",
+                )

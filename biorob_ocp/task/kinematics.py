@@ -92,9 +92,18 @@ class DifferentialIK:
         # upper triangle in the column-major order of OSQP's CSC data
         self._upper = tuple(np.array([(i, j) for j in range(n) for i in range(j + 1)]).T)
         self.solver = osqp.OSQP()
-        self.solver.setup(P=sparse.csc_matrix(np.triu(np.ones((n, n)))), q=np.zeros(n),
-                          A=sparse.identity(n, format="csc"), l=-np.ones(n), u=np.ones(n),
-                          verbose=False, polishing=False, eps_abs=1e-10, eps_rel=1e-10, max_iter=4000)
+        self.solver.setup(
+            P=sparse.csc_matrix(np.triu(np.ones((n, n)))),
+            q=np.zeros(n),
+            A=sparse.identity(n, format="csc"),
+            l=-np.ones(n),
+            u=np.ones(n),
+            verbose=False,
+            polishing=False,
+            eps_abs=1e-10,
+            eps_rel=1e-10,
+            max_iter=4000,
+        )
 
     def task_error(self, q, position, pitch) -> np.ndarray:
         err_p = np.asarray(position) - self.robot.tip_position(q)
@@ -110,8 +119,7 @@ class DifferentialIK:
                 break
             jac = robot.tip_jacobian(q)
             hessian = jac.T @ jac + DAMPING * np.eye(robot.n)
-            self.solver.update(Px=hessian[self._upper], q=-jac.T @ err,
-                               l=robot.q_lower - q, u=robot.q_upper - q)
+            self.solver.update(Px=hessian[self._upper], q=-jac.T @ err, l=robot.q_lower - q, u=robot.q_upper - q)
             with contextlib.redirect_stdout(io.StringIO()):
                 step = self.solver.solve(raise_error=False).x
             if step is None or not np.all(np.isfinite(step)):
@@ -127,12 +135,15 @@ def _within_limits(robot: RobotModel, q) -> bool:
 
 def _limit_message(robot: RobotModel, q) -> str:
     k = int(np.argmax(np.maximum(robot.q_lower - q, q - robot.q_upper)))
-    return (f"joint {k + 1} ({robot.joint_names[k]}) would need {q[k]:.3f} rad, "
-            f"outside its limits [{robot.q_lower[k]:.2f}, {robot.q_upper[k]:.2f}]")
+    return (
+        f"joint {k + 1} ({robot.joint_names[k]}) would need {q[k]:.3f} rad, "
+        f"outside its limits [{robot.q_lower[k]:.2f}, {robot.q_upper[k]:.2f}]"
+    )
 
 
-def solve_ik(robot: RobotModel, position, pitch: float, q_ref, name: str = "waypoint",
-             ik: DifferentialIK | None = None) -> np.ndarray:
+def solve_ik(
+    robot: RobotModel, position, pitch: float, q_ref, name: str = "waypoint", ik: DifferentialIK | None = None
+) -> np.ndarray:
     """Joint angles [rad] that put the tip at ``position`` [m] with ``pitch`` [rad].
 
     Of the analytic solutions inside the joint limits, the one closest to ``q_ref`` seeds the
@@ -140,7 +151,8 @@ def solve_ik(robot: RobotModel, position, pitch: float, q_ref, name: str = "wayp
 
     Raises
     ------
-    UnreachableError  the point is out of reach, or only reachable outside the joint limits.
+    ~biorob_ocp.task.kinematics.UnreachableError
+        the point is out of reach, or only reachable outside the joint limits.
     """
     ik = ik or DifferentialIK(robot)
     q_ref = np.asarray(q_ref, dtype=float)
@@ -153,15 +165,19 @@ def solve_ik(robot: RobotModel, position, pitch: float, q_ref, name: str = "wayp
         inside = [q for q in exact if _within_limits(robot, q)]
         if not inside:
             closest = min(exact, key=lambda q: np.linalg.norm(q - q_ref))
-            raise UnreachableError(name, f"position {_fmt(position)} m, pitch {pitch:.3f} rad: "
-                                   + _limit_message(robot, closest))
+            raise UnreachableError(
+                name, f"position {_fmt(position)} m, pitch {pitch:.3f} rad: " + _limit_message(robot, closest)
+            )
         seeds = sorted(inside, key=lambda q: np.linalg.norm(q - q_ref))
     for seed in seeds:
         q, residual = ik.solve(position, pitch, seed)
         if residual < TOLERANCE:
             return q
-    raise UnreachableError(name, f"position {_fmt(position)} m, pitch {pitch:.3f} rad: IK did not "
-                           f"converge within the joint limits (residual {residual:.2e})")
+    raise UnreachableError(
+        name,
+        f"position {_fmt(position)} m, pitch {pitch:.3f} rad: IK did not "
+        f"converge within the joint limits (residual {residual:.2e})",
+    )
 
 
 def _fmt(v) -> str:
@@ -175,13 +191,16 @@ def _reach_message(arm: YawPitchArm, position, pitch: float) -> str:
     wz = z - arm.shoulder_height - a4 * np.sin(pitch)
     dist = np.hypot(wx, wz)
     outside = dist - (a2 + a3) if dist > a2 + a3 else abs(a2 - a3) - dist
-    return (f"position {_fmt(position)} m with pitch {pitch:.3f} rad lies {outside:.3f} m outside the "
-            f"workspace (wrist reach {abs(a2 - a3):.2f}..{a2 + a3:.2f} m from the shoulder); move it "
-            "closer or change the pitch")
+    return (
+        f"position {_fmt(position)} m with pitch {pitch:.3f} rad lies {outside:.3f} m outside the "
+        f"workspace (wrist reach {abs(a2 - a3):.2f}..{a2 + a3:.2f} m from the shoulder); move it "
+        "closer or change the pitch"
+    )
 
 
-def ik_along_line(robot: RobotModel, start, end, pitch: float, q_start, spacing: float,
-                  name: str, ik: DifferentialIK | None = None) -> np.ndarray:
+def ik_along_line(
+    robot: RobotModel, start, end, pitch: float, q_start, spacing: float, name: str, ik: DifferentialIK | None = None
+) -> np.ndarray:
     """IK at samples of the straight segment start -> end [m], each seeded by the previous one.
 
     Returns joint angles, shape (K, n), K >= 2, the first row ``q_start``.
@@ -194,7 +213,10 @@ def ik_along_line(robot: RobotModel, start, end, pitch: float, q_start, spacing:
         point = start + s * (end - start)
         q, residual = ik.solve(point, pitch, out[-1])
         if residual >= TOLERANCE:
-            raise UnreachableError(name, f"the straight segment leaves the workspace or the joint limits "
-                                   f"near {_fmt(point)} m (residual {residual:.2e})")
+            raise UnreachableError(
+                name,
+                f"the straight segment leaves the workspace or the joint limits "
+                f"near {_fmt(point)} m (residual {residual:.2e})",
+            )
         out.append(q)
     return np.array(out)

@@ -24,8 +24,8 @@ def _inverse_smoothstep(s):
 class Knots:
     """Time-stamped joint waypoints between two stationary points (at rest at both ends)."""
 
-    t: np.ndarray   # (K,) [s]
-    q: np.ndarray   # (K, n) [rad]
+    t: np.ndarray  # (K,) [s]
+    q: np.ndarray  # (K, n) [rad]
 
 
 def knots_from_speed_rule(task: Task) -> tuple[list[Knots], list[Visit], list[tuple]]:
@@ -92,4 +92,3 @@ def filtered_cubic(task: Task) -> JointTrajectory:
     # the filter delays the motion by the sum of its time constants
     shifted = tuple(Visit(v.name, min(v.time + lag if v.time > 0 else 0.0, t[-1]), v.position) for v in visits)
     return JointTrajectory(t, derivatives, payload_schedule(t, dwells), shifted)
-

@@ -27,8 +27,7 @@ def first_order_filter(jets: np.ndarray, time_constant: float, dt: float) -> np.
     drive = np.tensordot(np.array(weights), jets, axes=1)
     y = np.empty_like(jets[0])
     y[0] = jets[0][0]
-    y[1:] = lfilter([1.0], [1.0, -decay], drive[:-1], axis=0,
-                    zi=(decay * jets[0][0])[None, :])[0]
+    y[1:] = lfilter([1.0], [1.0, -decay], drive[:-1], axis=0, zi=(decay * jets[0][0])[None, :])[0]
     out = [y]
     for j in range(jets.shape[0]):
         out.append((jets[j] - out[j]) / time_constant)
@@ -40,5 +39,3 @@ def filter_derivatives(raw: np.ndarray, time_constants: tuple[float, float], dt:
     returns derivatives 0..4 of the output, shape (5, N, n)."""
     first = first_order_filter(raw, time_constants[0], dt)
     return first_order_filter(first[:4], time_constants[1], dt)
-
-

@@ -40,7 +40,7 @@ from biorob_ocp.timing.filters import filter_derivatives
 from biorob_ocp.timing.shaping import Shaper, first_mode, zvd
 
 toppra.setup_logging("CRITICAL")
-SHRINK = 0.93           # limit scaling per retry when a limit is exceeded between grid points
+SHRINK = 0.93  # limit scaling per retry when a limit is exceeded between grid points
 RETRIES = 25
 
 
@@ -63,12 +63,14 @@ def joint_limits(task: Task, seg: Segment) -> JointLimits:
 
     Raises
     ------
-    InfeasibleError  a limit that is zero (the arm could not move).
+    ~biorob_ocp.InfeasibleError
+        a limit that is zero (the arm could not move).
     """
     robot, cfg = task.robot, task.config.limits
     n = robot.n
-    velocity = np.asarray(cfg.velocity if cfg.velocity is not None
-                          else cfg.speed_margin * robot.max_joint_speed, dtype=float)
+    velocity = np.asarray(
+        cfg.velocity if cfg.velocity is not None else cfg.speed_margin * robot.max_joint_speed, dtype=float
+    )
     if cfg.acceleration is not None:
         acceleration = np.asarray(cfg.acceleration, dtype=float)
     else:
@@ -76,16 +78,17 @@ def joint_limits(task: Task, seg: Segment) -> JointLimits:
         gravity = np.max([np.abs(robot.static_torque(q, payload)) for q in seg.samples], axis=0)
         inertia = np.max([np.diag(robot.mass_matrix(q, payload)) for q in seg.samples], axis=0)
         headroom = np.maximum(robot.max_torque - gravity, 0.0)
-        acceleration = np.minimum(cfg.torque_margin * headroom / (inertia + robot.motor_inertia),
-                                  cfg.max_acceleration)
+        acceleration = np.minimum(cfg.torque_margin * headroom / (inertia + robot.motor_inertia), cfg.max_acceleration)
     jerk = np.asarray(cfg.jerk if cfg.jerk is not None else cfg.jerk_per_acceleration * acceleration, dtype=float)
     for name, values in (("velocity", velocity), ("acceleration", acceleration), ("jerk", jerk)):
         if values.shape != (n,):
             raise InfeasibleError(f"limits.{name}", f"expected {n} values, got {values.size}")
         if np.any(values <= 0):
             j = int(np.argmin(values))
-            raise InfeasibleError(f"{name} limit joint {j + 1}",
-                                  f"it is {values[j]:g} on '{seg.name}' towards '{seg.end}': the arm cannot move")
+            raise InfeasibleError(
+                f"{name} limit joint {j + 1}",
+                f"it is {values[j]:g} on '{seg.name}' towards '{seg.end}': the arm cannot move",
+            )
     scale = task.config.retiming.speed_scale
     return JointLimits(velocity * scale, acceleration * scale**2, jerk * scale**3, robot.max_torque)
 
@@ -101,17 +104,21 @@ def path_jets(path: CubicSpline, s_jets: np.ndarray) -> np.ndarray:
     """Joint jets (q, dq, ddq, d3q), shape (4, N, n), from path-parameter jets (s, ds, dds, d3s)."""
     s, ds, dds, d3s = s_jets
     p = [path(s, k) for k in range(4)]
-    return np.array([
-        p[0],
-        p[1] * ds[:, None],
-        p[1] * dds[:, None] + p[2] * (ds**2)[:, None],
-        p[1] * d3s[:, None] + 3 * p[2] * (ds * dds)[:, None] + p[3] * (ds**3)[:, None],
-    ])
+    return np.array(
+        [
+            p[0],
+            p[1] * ds[:, None],
+            p[1] * dds[:, None] + p[2] * (ds**2)[:, None],
+            p[1] * d3s[:, None] + 3 * p[2] * (ds * dds)[:, None] + p[3] * (ds**3)[:, None],
+        ]
+    )
 
 
 def _exceeds(jets: np.ndarray, limits: JointLimits, tolerance: float = 1e-9) -> bool:
-    return bool(np.any(np.abs(jets[1]) > limits.velocity * (1 + tolerance))
-                or np.any(np.abs(jets[2]) > limits.acceleration * (1 + tolerance)))
+    return bool(
+        np.any(np.abs(jets[1]) > limits.velocity * (1 + tolerance))
+        or np.any(np.abs(jets[2]) > limits.acceleration * (1 + tolerance))
+    )
 
 
 # ----------------------------------------------------------------------------- ruckig
@@ -165,26 +172,37 @@ def rigid_motor_torque(robot: RobotModel, q, dq, ddq, payload: float, friction: 
     model, data = robot.pin_model(payload)
     link = pin.rnea(model, data, q, dq, ddq) + friction * robot.joint_friction * dq
     motor_acc, motor_rate = ddq + robot.coupling @ ddq, dq + robot.coupling @ dq
-    return robot.spring_torque_from_link_torque(link) + robot.motor_inertia * motor_acc + \
-        friction * robot.motor_damping * motor_rate
+    return (
+        robot.spring_torque_from_link_torque(link)
+        + robot.motor_inertia * motor_acc
+        + friction * robot.motor_damping * motor_rate
+    )
 
 
-def _toppra_s_jets(path: CubicSpline, limits: JointLimits, robot: RobotModel, payload: float,
-                   margin: float, grid: int, dt: float) -> np.ndarray:
+def _toppra_s_jets(
+    path: CubicSpline, limits: JointLimits, robot: RobotModel, payload: float, margin: float, grid: int, dt: float
+) -> np.ndarray:
     n = robot.n
     geometric = toppra.SplineInterpolator(path.x, path(path.x), bc_type="not-a-knot")
     interpolation = toppra.constraint.DiscretizationType.Interpolation
     bounds = np.column_stack([-np.ones(n), np.ones(n)])
     torque = toppra.constraint.JointTorqueConstraint(
         lambda q, dq, ddq: rigid_motor_torque(robot, q, dq, ddq, payload, friction=False),
-        bounds * limits.torque, np.zeros(n), discretization_scheme=interpolation)
-    constraints = [toppra.constraint.JointVelocityConstraint(bounds * (margin * limits.velocity)[:, None]),
-                   toppra.constraint.JointAccelerationConstraint(bounds * (margin * limits.acceleration)[:, None],
-                                                                 discretization_scheme=interpolation),
-                   torque]
+        bounds * limits.torque,
+        np.zeros(n),
+        discretization_scheme=interpolation,
+    )
+    constraints = [
+        toppra.constraint.JointVelocityConstraint(bounds * (margin * limits.velocity)[:, None]),
+        toppra.constraint.JointAccelerationConstraint(
+            bounds * (margin * limits.acceleration)[:, None], discretization_scheme=interpolation
+        ),
+        torque,
+    ]
     gridpoints = np.linspace(0, path.x[-1], grid + 1)
-    instance = toppra.algorithm.TOPPRA(constraints, geometric, gridpoints=gridpoints,
-                                       parametrizer="ParametrizeConstAccel")
+    instance = toppra.algorithm.TOPPRA(
+        constraints, geometric, gridpoints=gridpoints, parametrizer="ParametrizeConstAccel"
+    )
     _, sd, _ = instance.compute_parameterization(0, 0)
     if sd is None:
         raise InfeasibleError("toppra", f"no feasible parameterization ({instance.problem_data.return_code.value})")
@@ -195,15 +213,17 @@ def _toppra_s_jets(path: CubicSpline, limits: JointLimits, robot: RobotModel, pa
     t = np.arange(sample_count(times[-1], dt) + 1) * dt
     i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(ds) - 1)
     tau = np.minimum(t, times[-1]) - times[i]
-    out = np.array([gridpoints[i] + sd[i] * tau + 0.5 * sdd[i] * tau**2, sd[i] + sdd[i] * tau, sdd[i],
-                    np.zeros(t.size)])
+    out = np.array(
+        [gridpoints[i] + sd[i] * tau + 0.5 * sdd[i] * tau**2, sd[i] + sdd[i] * tau, sdd[i], np.zeros(t.size)]
+    )
     out[1:, t >= times[-1]] = 0.0
     out[0] = np.minimum(out[0], gridpoints[-1])
     return out
 
 
-def toppra_segment(path: CubicSpline, limits: JointLimits, robot: RobotModel, payload: float, grid: int,
-                   dt: float) -> np.ndarray:
+def toppra_segment(
+    path: CubicSpline, limits: JointLimits, robot: RobotModel, payload: float, grid: int, dt: float
+) -> np.ndarray:
     """Time-optimal rest-to-rest motion along one segment: joint jets (4, N, n)."""
     margin = 1.0
     for _ in range(RETRIES):

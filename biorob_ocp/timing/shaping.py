@@ -21,8 +21,8 @@ from biorob_ocp.common.config import SimulationSettings
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
 
-BAND = 0.15      # the frequency error [share] the shaper is stated for
-BOUND = 0.055    # residual vibration at +-BAND for damping 0..0.3, a share of the unshaped motion's (5.45 %)
+BAND = 0.15  # the frequency error [share] the shaper is stated for
+BOUND = 0.055  # residual vibration at +-BAND for damping 0..0.3, a share of the unshaped motion's (5.45 %)
 
 
 @dataclass(frozen=True)
@@ -51,9 +51,9 @@ class Shaper:
         out = np.zeros((jets.shape[0], jets.shape[1] + shifts[-1]))
         for shift, amplitude in zip(shifts, self.amplitudes):
             delayed = np.zeros_like(out)
-            delayed[:, shift:shift + jets.shape[1]] = jets
+            delayed[:, shift : shift + jets.shape[1]] = jets
             delayed[0, :shift] = jets[0, 0]
-            delayed[0, shift + jets.shape[1]:] = jets[0, -1]
+            delayed[0, shift + jets.shape[1] :] = jets[0, -1]
             out += amplitude * delayed
         return out
 
@@ -71,11 +71,12 @@ def residual_vibration(shaper: Shaper, mode: Mode) -> float:
     omega = 2 * np.pi * mode.frequency_hz
     decay = np.exp(-mode.damping * omega * (shaper.times[-1] - shaper.times))
     phase = omega * np.sqrt(1 - mode.damping**2) * shaper.times
-    return float(np.hypot(np.sum(shaper.amplitudes * decay * np.cos(phase)),
-                          np.sum(shaper.amplitudes * decay * np.sin(phase))))
+    return float(
+        np.hypot(np.sum(shaper.amplitudes * decay * np.cos(phase)), np.sum(shaper.amplitudes * decay * np.sin(phase)))
+    )
 
 
-RINGING = 1 / np.sqrt(2)   # the damping below which a mode's response peaks: the modes a shaper cancels
+RINGING = 1 / np.sqrt(2)  # the damping below which a mode's response peaks: the modes a shaper cancels
 
 
 def first_mode(robot: RobotModel, q: np.ndarray, payload: float, settings: SimulationSettings) -> Mode:
@@ -88,9 +89,10 @@ def first_mode(robot: RobotModel, q: np.ndarray, payload: float, settings: Simul
     xdot = robot.symbolic.ode(x, u, ca.DM.zeros(n), payload)
     jacobians = ca.Function("linearised", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)])
     a, b = (np.array(m) for m in jacobians(robot.rest_state(q, payload), robot.static_torque(q, payload)))
-    gains = gain_schedule(robot, q[None, :], np.array([payload]), settings.lqr, settings.damping,
-                          settings.controller == "motor-only", 1)[0]
-    small_signal = small_signal_gains(gains)[:, 1:]    # on (q, dq, theta, dtheta): the ODE has no integral
+    gains = gain_schedule(
+        robot, q[None, :], np.array([payload]), settings.lqr, settings.damping, settings.controller == "motor-only", 1
+    )[0]
+    small_signal = small_signal_gains(gains)[:, 1:]  # on (q, dq, theta, dtheta): the ODE has no integral
     feedback = np.zeros((n, 4 * n))
     for j in range(n):
         feedback[j, [j, n + j, 2 * n + j, 3 * n + j]] = small_signal[j]

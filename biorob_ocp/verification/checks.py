@@ -25,7 +25,7 @@ class ConstraintCheck:
     """One verified constraint: the worst value seen, its limit, ``margin = limit - max``."""
 
     name: str
-    joint: int | None   # 1-based, None for task-level constraints
+    joint: int | None  # 1-based, None for task-level constraints
     max: float
     limit: float
     margin: float
@@ -55,7 +55,7 @@ def rest_windows(task: Task, summary: dict, end: float) -> dict[str, tuple[float
 def judged_window(task: Task, name: str, rest: tuple[float, float], sim: Simulation) -> tuple[float, float]:
     """Where target ``name`` is judged within its rest [s]: at pick and place the
     ``grasp_window_s`` before the payload starts to change (the grasp, the release: found in the
-    run's payload, else where the plan starts it: :meth:`~biorob_ocp.task.Task.judged_after_arrival`); at a
+    run's payload, else where the plan starts it: :meth:`~biorob_ocp.task.definition.Task.judged_after_arrival`); at a
     goal, all of the rest."""
     t0, t1 = rest
     if task.rest_after(name) is None:
@@ -87,7 +87,7 @@ def sag_mm(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:
 def payload_at_targets(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:
     """The payload [kg] the arm holds at pick (after the grasp) and place (before the release),
     estimated as the arm itself could: from its encoders (the springs' torques through its model's
-    springs) while it rests there (:func:`~biorob_ocp.identification.payload_from_statics`)."""
+    springs) while it rests there (:func:`~biorob_ocp.identification.fit.payload_from_statics`)."""
     n = task.robot.n
     windows = rest_windows(task, summary, float(sim.t[-1]))
     out = {}
@@ -96,7 +96,9 @@ def payload_at_targets(task: Task, sim: Simulation, summary: dict) -> dict[str, 
             continue
         t0, t1 = windows[name]
         inside = (sim.t >= t0) & (sim.t <= t1)
-        carried = inside & (sim.planned_payload >= sim.planned_payload[inside].max() - 1e-12) & (sim.planned_payload > 0)
+        carried = (
+            inside & (sim.planned_payload >= sim.planned_payload[inside].max() - 1e-12) & (sim.planned_payload > 0)
+        )
         if carried.sum() >= 10:
             q, theta = sim.measured[carried, :n], sim.measured[carried, n:]
             out[name] = payload_from_statics(task.robot, q, task.robot.spring_torque(task.robot.deflection(q, theta)))
@@ -128,11 +130,11 @@ def verify_simulation(task: Task, sim: Simulation, summary: dict) -> list[Constr
     """
     robot, cfg = task.robot, task.config.verification
     n = robot.n
-    dtheta = sim.x[:, 3 * n:]
+    dtheta = sim.x[:, 3 * n :]
     current = np.abs(robot.motor_current(sim.tau_m)).max(axis=0)
     voltage = np.abs(robot.motor_voltage(sim.tau_m, dtheta)).max(axis=0)
     speed = np.abs(robot.motor_speed(dtheta)).max(axis=0)
-    deflection = np.abs(robot.deflection(sim.q, sim.x[:, 2 * n:3 * n])).max(axis=0)
+    deflection = np.abs(robot.deflection(sim.q, sim.x[:, 2 * n : 3 * n])).max(axis=0)
     out = [_check("simulation stable", None, float(bool(sim.diverged)), 0.0, "")]
     for j in range(n):
         out += [
@@ -154,8 +156,7 @@ def verify_simulation(task: Task, sim: Simulation, summary: dict) -> list[Constr
             continue
         t0, t1 = judged_window(task, name, windows[name], sim)
         held = (sim.t >= t0) & (sim.t <= t1)
-        error = 1e3 * np.linalg.norm(tips[held] - task.waypoints[name].position, axis=1).max() if held.any() \
-            else np.inf
+        error = 1e3 * np.linalg.norm(tips[held] - task.waypoints[name].position, axis=1).max() if held.any() else np.inf
         out.append(_check(f"waypoint accuracy ({name})", None, error, cfg.waypoint_tolerance_mm, "mm"))
         ptp = 1e3 * np.ptp(tips[held], axis=0).max() if held.sum() > 1 else np.inf
         out.append(_check(f"residual oscillation ({name})", None, ptp, cfg.residual_oscillation_mm, "mm"))
@@ -175,8 +176,9 @@ def write_junit(path: Path, runs: dict[tuple[str, str], list[ConstraintCheck]]) 
     suites = ET.Element("testsuites", name="biorob-ocp check")
     for (method, scenario), checks in runs.items():
         failures = sum(not c.passed for c in checks)
-        suite = ET.SubElement(suites, "testsuite", name=f"{method}/{scenario}", tests=str(len(checks)),
-                              failures=str(failures), errors="0")
+        suite = ET.SubElement(
+            suites, "testsuite", name=f"{method}/{scenario}", tests=str(len(checks)), failures=str(failures), errors="0"
+        )
         for c in checks:
             label = c.name if c.joint is None else f"{c.name} joint {c.joint}"
             case = ET.SubElement(suite, "testcase", classname=f"{method}.{scenario}", name=label)
@@ -218,9 +220,16 @@ def simulated(task: Task, label: str, motion: PlannedMotion, summary: dict | Non
     return verify_on_plant(task, motion, summary, get_scenario(scenario, task.config.scenarios), label, scenario)
 
 
-def verify_on_plant(task: Task, motion: PlannedMotion, summary: dict | None, plant: ScenarioConfig,
-                    label: str = "", scenario: str = "", plant_robot: RobotModel | None = None,
-                    prepared: Tracking | None = None) -> Run:
+def verify_on_plant(
+    task: Task,
+    motion: PlannedMotion,
+    summary: dict | None,
+    plant: ScenarioConfig,
+    label: str = "",
+    scenario: str = "",
+    plant_robot: RobotModel | None = None,
+    prepared: Tracking | None = None,
+) -> Run:
     """Simulate a motion in closed loop on ``plant`` and verify it (without a plan ``summary``:
     metrics only). The controller uses ``task.robot``; the plant is ``plant_robot`` (default: the
     same) with ``plant``'s errors, e.g. the true arm beside an identified model. ``prepared``: the
@@ -228,8 +237,11 @@ def verify_on_plant(task: Task, motion: PlannedMotion, summary: dict | None, pla
     settings = task.config.simulation
     sim = closed_loop(task.robot, prepared or motion, settings, plant, plant=plant_robot)
     windows = rest_windows(task, summary, sim.t[-1]) if summary else None
-    metrics = {"method": label, "scenario": scenario,
-               **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows)}
+    metrics = {
+        "method": label,
+        "scenario": scenario,
+        **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows),
+    }
     checks = verify_simulation(task, sim, summary) if summary else []
     if summary:
         metrics["sag_mm"] = sag_mm(task, sim, summary)

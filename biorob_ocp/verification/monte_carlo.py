@@ -23,10 +23,13 @@ from biorob_ocp.sim.simulator import Tracking, tracking
 from biorob_ocp.task.definition import Task
 from biorob_ocp.verification.checks import verify_on_plant
 
-CHUNK = 8   # samples per Dask task
-FIGURES = {"place_error_mm": "tip error at the last target [mm]", "residual_oscillation_mm": "residual oscillation "
-           "at the last target [mm]", "peak_motor_speed_rad_s": "peak motor speed [rad/s]",
-           "peak_motor_torque_nm": "peak motor torque [Nm]"}
+CHUNK = 8  # samples per Dask task
+FIGURES = {
+    "place_error_mm": "tip error at the last target [mm]",
+    "residual_oscillation_mm": "residual oscillation at the last target [mm]",
+    "peak_motor_speed_rad_s": "peak motor speed [rad/s]",
+    "peak_motor_torque_nm": "peak motor torque [Nm]",
+}
 
 
 @dataclass(frozen=True)
@@ -40,8 +43,9 @@ class SampleResult:
     figures: dict[str, float]
 
 
-def evaluate(task: Task, motion: PlannedMotion, prepared: Tracking, summary: dict,
-             plants: list[tuple[int, ScenarioConfig]]) -> list[SampleResult]:
+def evaluate(
+    task: Task, motion: PlannedMotion, prepared: Tracking, summary: dict, plants: list[tuple[int, ScenarioConfig]]
+) -> list[SampleResult]:
     """Simulate and verify one plan (``motion``, the controller's set-up for it ``prepared``) on the
     given ``(index, plant)`` pairs (a Dask task)."""
     out = []
@@ -55,10 +59,12 @@ def evaluate(task: Task, motion: PlannedMotion, prepared: Tracking, summary: dic
                 worst[c.name] = (c.max, c.limit, c.passed and (held is None or held[2]))
             elif not c.passed:
                 worst[c.name] = (held[0], held[1], False)
-        figures = {"place_error_mm": worst[f"waypoint accuracy ({last})"][0],
-                   "residual_oscillation_mm": worst[f"residual oscillation ({last})"][0],
-                   "peak_motor_speed_rad_s": run.metrics["peak_motor_speed_rad_s"],
-                   "peak_motor_torque_nm": run.metrics["peak_motor_torque_nm"]}
+        figures = {
+            "place_error_mm": worst[f"waypoint accuracy ({last})"][0],
+            "residual_oscillation_mm": worst[f"residual oscillation ({last})"][0],
+            "peak_motor_speed_rad_s": run.metrics["peak_motor_speed_rad_s"],
+            "peak_motor_torque_nm": run.metrics["peak_motor_torque_nm"],
+        }
         out.append(SampleResult(index, run.passed, worst, figures))
     return out
 
@@ -71,15 +77,17 @@ class SamplePool(Cluster):
         super().__init__(scheduler)
         self.progress = progress
 
-    def run(self, task: Task, plans: dict[Method, tuple[PlannedMotion, dict]], plants: list[ScenarioConfig]
-            ) -> dict[Method, list[SampleResult]]:
+    def run(
+        self, task: Task, plans: dict[Method, tuple[PlannedMotion, dict]], plants: list[ScenarioConfig]
+    ) -> dict[Method, list[SampleResult]]:
         """Every plan on every plant, in chunks of :data:`CHUNK` samples (a failed chunk is retried
         on another worker); results in sample order, whatever the order they finish in."""
         indexed = list(enumerate(plants))
-        chunks = [indexed[i:i + CHUNK] for i in range(0, len(indexed), CHUNK)]
+        chunks = [indexed[i : i + CHUNK] for i in range(0, len(indexed), CHUNK)]
         results: dict[Method, list[SampleResult]] = {m: [] for m in plans}
-        with tqdm(total=len(plans) * len(plants), desc="robustness", unit="sample", disable=not self.progress,
-                  leave=False) as bar:
+        with tqdm(
+            total=len(plans) * len(plants), desc="robustness", unit="sample", disable=not self.progress, leave=False
+        ) as bar:
             if self.client is None:
                 for method, (motion, summary) in plans.items():
                     prepared = tracking(task.robot, motion, task.config.simulation)
@@ -89,14 +97,18 @@ class SamplePool(Cluster):
             else:
                 from dask.distributed import as_completed
 
-                shared = self.client.scatter(task, broadcast=True, hash=False)   # its own key: a run again of the
+                shared = self.client.scatter(task, broadcast=True, hash=False)  # its own key: a run again of the
                 # same task must not race the release of the one before (measured: "lost dependencies")
                 futures = {}
                 for method, (motion, summary) in plans.items():
                     # the controller's set-up, once per plan on a worker (200 ms), then sent to the others
                     prepared = self.client.submit(tracking, task.robot, motion, task.config.simulation, pure=False)
-                    futures |= {self.client.submit(evaluate, shared, motion, prepared, summary, chunk, retries=2,
-                                                   pure=False): method for chunk in chunks}
+                    futures |= {
+                        self.client.submit(
+                            evaluate, shared, motion, prepared, summary, chunk, retries=2, pure=False
+                        ): method
+                        for chunk in chunks
+                    }
                 for future in as_completed(futures):
                     part = future.result()
                     results[futures[future]] += part
@@ -110,33 +122,53 @@ def summarize(results: list[SampleResult], plants: list[ScenarioConfig]) -> dict
     k = sum(r.passed for r in results)
     ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
     names = list(results[0].constraints)
-    constraints = {name: {"pass_rate": sum(r.constraints[name][2] for r in results) / n,
-                          "worst": max(r.constraints[name][0] for r in results),
-                          "limit": results[0].constraints[name][1]} for name in names}
+    constraints = {
+        name: {
+            "pass_rate": sum(r.constraints[name][2] for r in results) / n,
+            "worst": max(r.constraints[name][0] for r in results),
+            "limit": results[0].constraints[name][1],
+        }
+        for name in names
+    }
 
     def tightness(r: SampleResult) -> float:
         return max((value - limit) / max(abs(limit), 1e-9) for value, limit, _ in r.constraints.values())
 
     worst = max(results, key=tightness)
-    return {"passed": k, "pass_rate": k / n, "ci95": [ci.low, ci.high], "constraints": constraints,
-            "worst_sample": {"index": worst.index, "passed": worst.passed,
-                             "violated": [name for name, (_, _, ok) in worst.constraints.items() if not ok],
-                             "scenario": plants[worst.index].model_dump(), **worst.figures}}
+    return {
+        "passed": k,
+        "pass_rate": k / n,
+        "ci95": [ci.low, ci.high],
+        "constraints": constraints,
+        "worst_sample": {
+            "index": worst.index,
+            "passed": worst.passed,
+            "violated": [name for name, (_, _, ok) in worst.constraints.items() if not ok],
+            "scenario": plants[worst.index].model_dump(),
+            **worst.figures,
+        },
+    }
 
 
 def robustness_markdown(data: dict) -> str:
-    lines = [f"Robustness: {data['samples']} plants from the uncertainty set (seed {data['seed']}), required pass "
-             f"rate {data['required_pass_rate']:.0%}", "",
-             "| method | passed | pass rate | 95 % interval | worst place error [mm] | worst residual [mm] | "
-             "most often violated |", "|---|---:|---:|---|---:|---:|---|"]
+    lines = [
+        f"Robustness: {data['samples']} plants from the uncertainty set (seed {data['seed']}), required pass "
+        f"rate {data['required_pass_rate']:.0%}",
+        "",
+        "| method | passed | pass rate | 95 % interval | worst place error [mm] | worst residual [mm] | "
+        "most often violated |",
+        "|---|---:|---:|---|---:|---:|---|",
+    ]
     for name, m in data["methods"].items():
         rates = {c: v["pass_rate"] for c, v in m["constraints"].items() if v["pass_rate"] < 1}
         often = ", ".join(f"{c} ({1 - r:.0%})" for c, r in sorted(rates.items(), key=lambda kv: kv[1])[:2]) or "none"
         last = [c for c in m["constraints"] if c.startswith("waypoint accuracy")][-1]
         residual = [c for c in m["constraints"] if c.startswith("residual oscillation")][-1]
-        lines.append(f"| {name} | {m['passed']}/{data['samples']} | {m['pass_rate']:.3f} | "
-                     f"[{m['ci95'][0]:.3f}, {m['ci95'][1]:.3f}] | {m['constraints'][last]['worst']:.2f} | "
-                     f"{m['constraints'][residual]['worst']:.2f} | {often} |")
+        lines.append(
+            f"| {name} | {m['passed']}/{data['samples']} | {m['pass_rate']:.3f} | "
+            f"[{m['ci95'][0]:.3f}, {m['ci95'][1]:.3f}] | {m['constraints'][last]['worst']:.2f} | "
+            f"{m['constraints'][residual]['worst']:.2f} | {often} |"
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -3,7 +3,7 @@
 ``animate(folder)`` reads what ``plan``, ``simulate``, ``check``, ``compare`` or ``robustness``
 wrote: each ``<method>/trajectory.csv`` (the plan) and, where present, a
 ``<method>/<scenario>/simulation.csv`` (the closed loop, drawn as a ghost). The arm is the
-robot's URDF (:func:`biorob_ocp.urdf.robot_urdf`, parsed by Pinocchio); the table, the targets
+robot's URDF (:func:`biorob_ocp.robot.urdf.robot_urdf`, parsed by Pinocchio); the table, the targets
 and each method's tip path are drawn still, and a timeline with play/pause and a scrubber moves
 every method's arm at once (the legend shows or hides a method).
 """
@@ -27,7 +27,7 @@ from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.urdf import robot_urdf
 from biorob_ocp.task.definition import Task, load_task
 
-FRAME_RATE = 25.0        # [frames/s] of the timeline
+FRAME_RATE = 25.0  # [frames/s] of the timeline
 GHOST_SCENARIO = "nominal"
 
 
@@ -67,11 +67,15 @@ def _simulation_columns(path: Path, n: int) -> tuple[np.ndarray, np.ndarray, np.
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     col = {name: data[:, i] for i, name in enumerate(header)}
     try:
-        return (col["t"], np.column_stack([col[f"q{i + 1}"] for i in range(n)]),
-                np.column_stack([col[f"q_d{i + 1}"] for i in range(n)]))
+        return (
+            col["t"],
+            np.column_stack([col[f"q{i + 1}"] for i in range(n)]),
+            np.column_stack([col[f"q_d{i + 1}"] for i in range(n)]),
+        )
     except KeyError as exc:
-        raise ConfigError(str(path), exc.args[0], "column missing", "give a simulation.csv that simulate wrote") \
-            from None
+        raise ConfigError(
+            str(path), exc.args[0], "column missing", "give a simulation.csv that simulate wrote"
+        ) from None
 
 
 def _ghost(folder: Path) -> Path | None:
@@ -103,12 +107,17 @@ def task_of(folder: Path, task_file: str | Path | None) -> Task:
     if task_file is None:
         summaries = sorted(folder.glob("*/summary.json"))
         if not summaries:
-            raise ConfigError(str(folder), "--task", "the folder names no task (no <method>/summary.json)",
-                              "pass --task CONFIG")
+            raise ConfigError(
+                str(folder), "--task", "the folder names no task (no <method>/summary.json)", "pass --task CONFIG"
+            )
         task_file = json.loads(summaries[0].read_text())["task"]
         if not Path(task_file).is_file():
-            raise ConfigError(str(summaries[0]), "task", f"{task_file} not found from here",
-                              "run from the folder the plan was made in, or pass --task CONFIG")
+            raise ConfigError(
+                str(summaries[0]),
+                "task",
+                f"{task_file} not found from here",
+                "run from the folder the plan was made in, or pass --task CONFIG",
+            )
     return load_task(task_file)
 
 
@@ -129,30 +138,76 @@ def _still_traces(task: Task, arm: UrdfArm, motions: list[MethodMotion], colors:
     reach = max(0.3, float(np.abs(span[:, :2]).max()) + 0.15)
     grid = np.linspace(-reach, reach, 2)
     height = task.config.table_height
-    traces = [go.Surface(x=grid, y=grid, z=np.full((2, 2), height), showscale=False, opacity=0.25,
-                         colorscale=[[0, "#8d6e63"], [1, "#8d6e63"]], name="table", hoverinfo="skip")]
+    traces = [
+        go.Surface(
+            x=grid,
+            y=grid,
+            z=np.full((2, 2), height),
+            showscale=False,
+            opacity=0.25,
+            colorscale=[[0, "#8d6e63"], [1, "#8d6e63"]],
+            name="table",
+            hoverinfo="skip",
+        )
+    ]
     targets = [w for w in waypoints if w.name in task.targets or w.name in ("home", "start")]
-    traces.append(_line(np.array([w.position for w in targets]), mode="markers+text", name="targets",
-                        text=[w.name for w in targets], textposition="top center",
-                        marker=dict(size=5, color="black", symbol="diamond")))
+    traces.append(
+        _line(
+            np.array([w.position for w in targets]),
+            mode="markers+text",
+            name="targets",
+            text=[w.name for w in targets],
+            textposition="top center",
+            marker=dict(size=5, color="black", symbol="diamond"),
+        )
+    )
     for motion, color in zip(motions, colors):
-        tip = np.array([arm.points(q)[-1] for q in motion.q[::max(1, len(motion.q) // 400)]])
-        traces.append(_line(tip, mode="lines", name=f"{motion.method} tip path", legendgroup=motion.method,
-                            showlegend=False, line=dict(color=color, width=2)))
+        tip = np.array([arm.points(q)[-1] for q in motion.q[:: max(1, len(motion.q) // 400)]])
+        traces.append(
+            _line(
+                tip,
+                mode="lines",
+                name=f"{motion.method} tip path",
+                legendgroup=motion.method,
+                showlegend=False,
+                line=dict(color=color, width=2),
+            )
+        )
     return traces
 
 
-def _moving_traces(arm: UrdfArm, motions: list[MethodMotion], colors: list[str], k: int,
-                   plan_at: list[np.ndarray], ghost_at: list[np.ndarray | None]) -> list:
+def _moving_traces(
+    arm: UrdfArm,
+    motions: list[MethodMotion],
+    colors: list[str],
+    k: int,
+    plan_at: list[np.ndarray],
+    ghost_at: list[np.ndarray | None],
+) -> list:
     traces = []
     for motion, color, planned, ghost in zip(motions, colors, plan_at, ghost_at):
-        traces.append(_line(arm.points(planned[k]), mode="lines+markers", name=motion.method,
-                            legendgroup=motion.method, line=dict(color=color, width=9),
-                            marker=dict(size=4, color=color)))
+        traces.append(
+            _line(
+                arm.points(planned[k]),
+                mode="lines+markers",
+                name=motion.method,
+                legendgroup=motion.method,
+                line=dict(color=color, width=9),
+                marker=dict(size=4, color=color),
+            )
+        )
         if ghost is not None:
-            traces.append(_line(arm.points(ghost[k]), mode="lines", name=f"{motion.method} simulated",
-                                legendgroup=motion.method, showlegend=False, opacity=0.35,
-                                line=dict(color=color, width=14)))
+            traces.append(
+                _line(
+                    arm.points(ghost[k]),
+                    mode="lines",
+                    name=f"{motion.method} simulated",
+                    legendgroup=motion.method,
+                    showlegend=False,
+                    opacity=0.35,
+                    line=dict(color=color, width=14),
+                )
+            )
     return traces
 
 
@@ -168,21 +223,53 @@ def animation_figure(task: Task, motions: list[MethodMotion]) -> dict:
     still = _still_traces(task, arm, motions, colors)
     first = _moving_traces(arm, motions, colors, 0, plan_at, ghost_at)
     moving = list(range(len(still), len(still) + len(first)))
-    frames = [dict(name=f"{t:.2f}", traces=moving, data=_moving_traces(arm, motions, colors, k, plan_at, ghost_at))
-              for k, t in enumerate(times)]
+    frames = [
+        dict(name=f"{t:.2f}", traces=moving, data=_moving_traces(arm, motions, colors, k, plan_at, ghost_at))
+        for k, t in enumerate(times)
+    ]
     step = dict(frame=dict(duration=1000 / FRAME_RATE, redraw=True), transition=dict(duration=0), mode="immediate")
     fig = go.Figure(data=still + first)
     fig.update_layout(
         title=f"{task.robot.name}: {task.path.name} ({', '.join(m.method for m in motions)})",
-        scene=dict(aspectmode="data", xaxis_title="x [m]", yaxis_title="y [m]", zaxis_title="z [m]",
-                   camera=dict(eye=dict(x=1.4, y=-1.6, z=0.9))),
-        legend=dict(title="method (click to hide)"), height=720, margin=dict(l=0, r=0, t=50, b=0),
-        updatemenus=[dict(type="buttons", x=0.02, y=0.02, xanchor="left", yanchor="bottom", direction="left",
-                          buttons=[dict(label="play", method="animate", args=[None, {**step, "fromcurrent": True}]),
-                                   dict(label="pause", method="animate",
-                                        args=[[None], {**step, "frame": {"duration": 0, "redraw": False}}])])],
-        sliders=[dict(active=0, x=0.15, len=0.83, y=0.02, yanchor="bottom", currentvalue=dict(prefix="t = ", suffix=" s"),
-                      steps=[dict(label=f["name"], method="animate", args=[[f["name"]], step]) for f in frames])],
+        scene=dict(
+            aspectmode="data",
+            xaxis_title="x [m]",
+            yaxis_title="y [m]",
+            zaxis_title="z [m]",
+            camera=dict(eye=dict(x=1.4, y=-1.6, z=0.9)),
+        ),
+        legend=dict(title="method (click to hide)"),
+        height=720,
+        margin=dict(l=0, r=0, t=50, b=0),
+        updatemenus=[
+            dict(
+                type="buttons",
+                x=0.02,
+                y=0.02,
+                xanchor="left",
+                yanchor="bottom",
+                direction="left",
+                buttons=[
+                    dict(label="play", method="animate", args=[None, {**step, "fromcurrent": True}]),
+                    dict(
+                        label="pause",
+                        method="animate",
+                        args=[[None], {**step, "frame": {"duration": 0, "redraw": False}}],
+                    ),
+                ],
+            )
+        ],
+        sliders=[
+            dict(
+                active=0,
+                x=0.15,
+                len=0.83,
+                y=0.02,
+                yanchor="bottom",
+                currentvalue=dict(prefix="t = ", suffix=" s"),
+                steps=[dict(label=f["name"], method="animate", args=[[f["name"]], step]) for f in frames],
+            )
+        ],
     )
     return {**fig.to_plotly_json(), "frames": frames}
 
@@ -192,13 +279,18 @@ def animate(folder: str | Path, task_file: str | Path | None = None) -> dict:
 
     Raises
     ------
-    ConfigError  the folder holds no plan, or its task cannot be found.
+    ~biorob_ocp.ConfigError
+        the folder holds no plan, or its task cannot be found.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise ConfigError(str(folder), "<folder>", "no such folder", "give the --out folder of plan, check or compare")
-    no_plan = ConfigError(str(folder), "<folder>", "no plan in it (no <method>/trajectory.csv or simulation.csv)",
-                          "give the --out folder of plan, simulate, check or compare")
+    no_plan = ConfigError(
+        str(folder),
+        "<folder>",
+        "no plan in it (no <method>/trajectory.csv or simulation.csv)",
+        "give the --out folder of plan, simulate, check or compare",
+    )
     if not any(folder.glob("*/trajectory.csv")) and not any(folder.glob("*/*/simulation.csv")):
         raise no_plan
     task = task_of(folder, task_file)
@@ -210,5 +302,6 @@ def animate(folder: str | Path, task_file: str | Path | None = None) -> dict:
 
 def figure_html(figure: dict, full_html: bool = True) -> str:
     """The figure as HTML with plotly's JavaScript embedded: opens offline, no CDN."""
-    return pio.to_html(figure, validate=False, include_plotlyjs=True, full_html=full_html, auto_play=False,
-                       div_id="animation")
+    return pio.to_html(
+        figure, validate=False, include_plotlyjs=True, full_html=full_html, auto_play=False, div_id="animation"
+    )

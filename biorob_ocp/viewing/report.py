@@ -27,8 +27,13 @@ def markdown_html(markdown: str) -> str:
     def flush():
         if rows:
             head, *body = rows
-            out.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in head) + "</tr>"
-                       + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in body) + "</table>")
+            out.append(
+                "<table><tr>"
+                + "".join(f"<th>{c}</th>" for c in head)
+                + "</tr>"
+                + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in body)
+                + "</table>"
+            )
             rows.clear()
 
     for line in markdown.splitlines():
@@ -46,19 +51,22 @@ def markdown_html(markdown: str) -> str:
 
 def _image(path: Path) -> str:
     data = base64.b64encode(path.read_bytes()).decode()
-    return f'<figure><img alt="{path.stem}" src="data:image/png;base64,{data}"><figcaption>{path.name}</figcaption></figure>'
+    image = f'<img alt="{path.stem}" src="data:image/png;base64,{data}">'
+    return f"<figure>{image}<figcaption>{path.name}</figcaption></figure>"
 
 
 def write_report(folder: Path, task: Task, title: str, markdown: str) -> Path:
     """Write ``folder/report.html`` from the runs and PNG plots already in ``folder``."""
     figure = figure_html(animation_figure(task, read_motions(folder, task.robot.n)), full_html=False)
     images = "\n".join(_image(p) for p in sorted(folder.glob("*.png")))
-    page = (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{STYLE}</style></head><body>\n<h1>{html.escape(title)}</h1>\n"
-            f"<p>task <code>{html.escape(str(task.path))}</code>, robot {html.escape(task.robot.name)}</p>\n"
-            f"{markdown_html(markdown)}\n<h2>Animation</h2>\n<p>Each method's plan; its closed-loop simulation, "
-            f"where run, as a ghost. Play, pause or drag the timeline; click a method in the legend to hide it."
-            f"</p>\n{figure}\n<h2>Plots</h2>\n{images}\n</body></html>\n")
+    page = (
+        f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+        f"<style>{STYLE}</style></head><body>\n<h1>{html.escape(title)}</h1>\n"
+        f"<p>task <code>{html.escape(str(task.path))}</code>, robot {html.escape(task.robot.name)}</p>\n"
+        f"{markdown_html(markdown)}\n<h2>Animation</h2>\n<p>Each method's plan; its closed-loop simulation, "
+        f"where run, as a ghost. Play, pause or drag the timeline; click a method in the legend to hide it."
+        f"</p>\n{figure}\n<h2>Plots</h2>\n{images}\n</body></html>\n"
+    )
     target = Path(folder) / "report.html"
     target.write_text(page)
     return target

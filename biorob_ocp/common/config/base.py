@@ -5,9 +5,12 @@ from __future__ import annotations
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Strict as NoCoercion
 
-Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
+Real = Annotated[float, NoCoercion()]  # a number: an int is taken, true/false and strings are not
+Whole = Annotated[int, NoCoercion()]  # a whole number: true/false, 2.5 and strings are not
+Positive = Annotated[Real, Field(gt=0)]
+NonNegative = Annotated[Real, Field(ge=0)]
 
 
 class FieldProblem(ValueError):
@@ -22,5 +25,3 @@ class Strict(BaseModel):
     """Base schema: unknown keys are errors, numbers are finite, instances are immutable."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-

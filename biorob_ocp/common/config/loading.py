@@ -1,7 +1,7 @@
 """Reading a config file: YAML, validated by a schema, one clear error per bad field.
 
 ``load_config(path, Schema)`` returns a validated schema instance or raises
-:class:`~biorob_ocp.errors.ConfigError` naming the file, the field and the fix.
+:class:`~biorob_ocp.common.errors.ConfigError` naming the file, the field and the fix.
 """
 
 from __future__ import annotations
@@ -91,8 +91,12 @@ def _config_error(path: Path, schema: type[BaseModel], err: ValidationError) -> 
     if isinstance(cause, FieldProblem):
         field = f"{field}.{cause.field}" if loc else cause.field
     message = first["msg"].removeprefix("Value error, ")
-    bound = {"greater_than": "above", "greater_than_equal": "at least", "less_than": "below",
-             "less_than_equal": "at most"}.get(first["type"])
+    bound = {
+        "greater_than": "above",
+        "greater_than_equal": "at least",
+        "less_than": "below",
+        "less_than_equal": "at most",
+    }.get(first["type"])
     limit = next(iter(first.get("ctx", {}).values()), None) if bound else None
     fix = f"use a value {bound} {limit}" if limit is not None else _FIXES.get(first["type"], "")
     if "; " in message:  # a validator's "what is wrong; how to fix it"
@@ -105,7 +109,7 @@ def load_config(path: str | Path, schema: type[S]) -> S:
 
     Raises
     ------
-    ConfigError
+    ~biorob_ocp.ConfigError
         The file is missing, is not YAML, or a field is missing, misspelt or unphysical.
     """
     path = Path(path)
@@ -125,5 +129,3 @@ def load_config(path: str | Path, schema: type[S]) -> S:
         return schema.model_validate(data)
     except ValidationError as err:
         raise _config_error(path, schema, err) from None
-
-

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from pydantic import Field, field_validator
 
-from biorob_ocp.common.config.base import NonNegative, Positive, Strict
+from biorob_ocp.common.config.base import NonNegative, Positive, Real, Strict, Whole
 from biorob_ocp.common.names import Method, ModelSelection, ObjectiveKind, SolverName
 
 
@@ -21,7 +21,7 @@ class SpeedRule(Strict):
 class FilteredCubicSettings(Strict):
     """Paper §6: piecewise cubic through the joint waypoints, then two first-order low-pass filters."""
 
-    time_constants: tuple[Positive, Positive] = (0.05, 0.05)
+    time_constants: tuple[Positive, Positive] = (0.05, 0.05)  # [s] the two low-pass filters' time constants
 
 
 class JointLimitSettings(Strict):
@@ -29,76 +29,104 @@ class JointLimitSettings(Strict):
     velocity from the motor speed limit, acceleration from the torque left after gravity,
     jerk as ``jerk_per_acceleration`` times the acceleration."""
 
-    velocity: list[NonNegative] | None = None          # [rad/s]
-    acceleration: list[NonNegative] | None = None      # [rad/s^2]
-    jerk: list[NonNegative] | None = None              # [rad/s^3]
-    speed_margin: Annotated[float, Field(gt=0, le=1)] = 0.7
-    torque_margin: Annotated[float, Field(gt=0, le=1)] = 0.8
-    max_acceleration: Positive = 10.0                    # [rad/s^2] cap on the derived acceleration
-    jerk_per_acceleration: Positive = 10.0               # [1/s]
+    velocity: list[NonNegative] | None = None  # [rad/s]
+    acceleration: list[NonNegative] | None = None  # [rad/s^2]
+    jerk: list[NonNegative] | None = None  # [rad/s^3]
+    speed_margin: Annotated[Real, Field(gt=0, le=1)] = Field(
+        0.7, description="[-] share of the motor speed limit a derived velocity limit uses"
+    )
+    torque_margin: Annotated[Real, Field(gt=0, le=1)] = Field(
+        0.8, description="[-] share of the torque left after gravity a derived acceleration uses"
+    )
+    max_acceleration: Positive = 10.0  # [rad/s^2] cap on the derived acceleration
+    jerk_per_acceleration: Positive = 10.0  # [1/s]
 
 
 class RetimingSettings(Strict):
     """Smoothing of the ruckig/toppra result so that eq 14 (fourth derivative) exists: two
     first-order filters, which keep velocity, acceleration and jerk within their bounds."""
 
-    time_constants: tuple[Positive, Positive] = (0.02, 0.02)
-    grid_points: Annotated[int, Field(ge=10)] = 120      # toppra grid per segment
-    speed_scale: Annotated[float, Field(gt=0, le=10)] = Field(
-        1.0, description="ruckig and toppra: joint velocity, acceleration and jerk limits times this, its square "
-                         "and its cube (a time scale of the motion; the motor torque limit stays)")
+    time_constants: tuple[Positive, Positive] = (0.02, 0.02)  # [s] the two low-pass filters' time constants
+    grid_points: Annotated[Whole, Field(ge=10)] = 120  # toppra grid per segment
+    speed_scale: Annotated[Real, Field(gt=0, le=10)] = Field(
+        1.0,
+        description="ruckig and toppra: joint velocity, acceleration and jerk limits times this, its square "
+        "and its cube (a time scale of the motion; the motor torque limit stays)",
+    )
 
 
 class RobustSettings(Strict):
     """The multi-model OCP (``--method robust``): one plan for K plants."""
 
-    models: Annotated[int, Field(ge=1, le=9)] = Field(3, description="plants in the OCP, the nominal one included "
-                                                      "(3: it and the set's two corners; on the default task with "
-                                                      "the damping, 5 did not converge)")
-    selection: ModelSelection = Field(ModelSelection.SENSITIVE, description="the plants beyond the set's two "
-                                      "corners: sensitive (pairs along the directions in which plants of the set move "
-                                      "the nominal plan's tip most at its final rest) or random (draws of seed)")
-    seed: int = Field(1, description="seed of the plants drawn (selection: random; judge the plan on plants of "
-                                     "another seed)")
+    models: Annotated[Whole, Field(ge=1, le=9)] = Field(
+        3,
+        description="plants in the OCP, the nominal one included "
+        "(3: it and the set's two corners; on the default task with "
+        "the damping, 5 did not converge)",
+    )
+    selection: ModelSelection = Field(
+        ModelSelection.SENSITIVE,
+        description="the plants beyond the set's two "
+        "corners: sensitive (pairs along the directions in which plants of the set move "
+        "the nominal plan's tip most at its final rest) or random (draws of seed)",
+    )
+    seed: Whole = Field(
+        1, description="seed of the plants drawn (selection: random; judge the plan on plants of another seed)"
+    )
     drive_back_off: NonNegative = Field(
-        3.0, description="keep the nominal plan's motor rate and torque this many standard deviations of their "
-                         "spread over the uncertainty set (the closed loop linearized along the last plan) inside "
-                         "the drive margin, and its joint angles inside their range; 0: off")
-    settle_share: Annotated[float, Field(gt=0, le=1)] = Field(
-        1.0, description="each model plant's tip stays within this share of the check's tolerance (per axis: half "
-                         "the residual oscillation's peak-to-peak, or the waypoint tolerance over sqrt 3 if tighter) "
-                         "over the window the check judges after each arrival, the closed loop linearised at the rest")
-    rest_tolerance: Positive = Field(1e-2, description="each model plant is back this close to its rest [rad], and "
-                                                       "ten times this [rad/s] in its rates, when the move after a "
-                                                       "dwell starts")
-    scheduler: str | None = Field(None, description="where the moves of a gain round are solved side by side (they "
-                                  "are independent): a Dask scheduler address, 'serial' (one after the other, here), "
-                                  "or unset: a local Dask cluster, one worker per core")
+        3.0,
+        description="keep the nominal plan's motor rate and torque this many standard deviations of their "
+        "spread over the uncertainty set (the closed loop linearized along the last plan) inside "
+        "the drive margin, and its joint angles inside their range; 0: off",
+    )
+    settle_share: Annotated[Real, Field(gt=0, le=1)] = Field(
+        1.0,
+        description="each model plant's tip stays within this share of the check's tolerance (per axis: half "
+        "the residual oscillation's peak-to-peak, or the waypoint tolerance over sqrt 3 if tighter) "
+        "over the window the check judges after each arrival, the closed loop linearised at the rest",
+    )
+    rest_tolerance: Positive = Field(
+        1e-2,
+        description="each model plant is back this close to its rest [rad], and "
+        "ten times this [rad/s] in its rates, when the move after a "
+        "dwell starts",
+    )
+    scheduler: str | None = Field(
+        None,
+        description="where the moves of a gain round are solved side by side (they "
+        "are independent): a Dask scheduler address, 'serial' (one after the other, here), "
+        "or unset: a local Dask cluster, one worker per core",
+    )
 
 
 class OptimalSettings(Strict):
     """The optimal control problem of a task (``problems/``, built on ``biorob_ocp.ocp``)."""
 
-    objective: ObjectiveKind = ObjectiveKind.MIN_TIME
-    intervals_per_phase: Annotated[int, Field(ge=4, le=400)] = 30
-    substeps: Annotated[int, Field(ge=1, le=8)] = 1
+    objective: ObjectiveKind = ObjectiveKind.MIN_TIME  # min-time, min-effort or mix
+    intervals_per_phase: Annotated[Whole, Field(ge=4, le=400)] = 30  # shooting intervals per phase (segment)
+    substeps: Annotated[Whole, Field(ge=1, le=8)] = 1  # RK4 steps per shooting interval
     torque_rate_weight: NonNegative = Field(1e-3, description="on sum |u_k+1 - u_k|^2 [1/Nm^2]")
     effort_weight: NonNegative = Field(1e-2, description="mix: on int |tau_m - tau_static|^2 dt")
     effort_duration_factor: Positive = Field(1.0, description="min-effort: phase durations = this x initial guess")
     corridor_tolerance: Positive = Field(0.002, description="straight approach: tip within [m] of the line")
     pitch_tolerance: Positive = Field(0.05, description="gripper pitch within [rad] of the target on approach")
     table_clearance: NonNegative = Field(0.02, description="tip height above the table off the approach [m]")
-    drive_margin: Annotated[float, Field(gt=0, le=1)] = Field(
-        0.9, description="plan within this share of the torque, current, voltage, speed and spring-deflection "
-                         "limits: room for the feedback, and for the motor speed between the shooting nodes")
+    drive_margin: Annotated[Real, Field(gt=0, le=1)] = Field(
+        0.9,
+        description="plan within this share of the torque, current, voltage, speed and spring-deflection "
+        "limits: room for the feedback, and for the motor speed between the shooting nodes",
+    )
     reintegration_tolerance: Positive = Field(
-        0.01, description="largest joint-angle gap [rad] of a shooting node to its fine re-integration")
+        0.01, description="largest joint-angle gap [rad] of a shooting node to its fine re-integration"
+    )
     solver: SolverName = Field(
-        SolverName.IPOPT, description="ipopt: compiled derivatives (fast); fatrop: stage-wise; "
-                                      "sqp: SQP with OSQP as its QP solver, min-effort objective only")
-    max_iterations: Annotated[int, Field(ge=1)] = 1000
-    tolerance: Positive = 1e-6
-    robust: RobustSettings = RobustSettings()
+        SolverName.IPOPT,
+        description="ipopt: compiled derivatives (fast); fatrop: stage-wise; "
+        "sqp: SQP with OSQP as its QP solver, min-effort objective only",
+    )
+    max_iterations: Annotated[Whole, Field(ge=1)] = 1000  # the solver's iteration limit
+    tolerance: Positive = 1e-6  # the solver's convergence tolerance
+    robust: RobustSettings = RobustSettings()  # the multi-model OCP (--method robust)
     initial_guess: Method = Field(Method.RUCKIG, description="ruckig or toppra")
 
     @field_validator("initial_guess")
@@ -110,7 +138,9 @@ class OptimalSettings(Strict):
 
 
 class PathSettings(Strict):
-    line_spacing: Annotated[float, Field(ge=1e-4, le=0.1)] = Field(0.005, description="sample spacing on "
-                                                                   "straight segments [m]")
-    joint_spacing: Annotated[float, Field(ge=1e-4, le=0.5)] = Field(0.03, description="sample spacing on "
-                                                                    "joint moves [rad]")
+    line_spacing: Annotated[Real, Field(ge=1e-4, le=0.1)] = Field(
+        0.005, description="sample spacing on straight segments [m]"
+    )
+    joint_spacing: Annotated[Real, Field(ge=1e-4, le=0.5)] = Field(
+        0.03, description="sample spacing on joint moves [rad]"
+    )

@@ -8,23 +8,24 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field, model_validator
 
-from biorob_ocp.common.config.base import FieldProblem, NonNegative, Positive, Strict
+from biorob_ocp.common.config.base import FieldProblem, NonNegative, Positive, Real, Strict, Whole
 
-Length = Annotated[float, Field(ge=-10, le=10, description="[m]: an arm within 10 m of its base")]
+Gravity = Annotated[Real, Field(ge=-100, le=100, description="[m/s^2]: within 10 g")]
+Length = Annotated[Real, Field(ge=-10, le=10, description="[m]: an arm within 10 m of its base")]
 
 
 class DH(Strict):
     """Standard Denavit-Hartenberg parameters of one link [m, rad]."""
 
     a: Length
-    alpha: float
+    alpha: Real  # [rad] link twist about the common normal
     d: Length
-    theta_offset: float = 0.0
+    theta_offset: Real = 0.0  # [rad] joint angle at which q = 0
 
 
 class JointRange(Strict):
-    lower: float
-    upper: float
+    lower: Real  # [rad] lowest joint angle
+    upper: Real  # [rad] highest joint angle
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -41,9 +42,11 @@ class Link(Strict):
     ``inertia`` is ``[Ixx, Iyy, Izz]`` or ``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``.
     """
 
-    mass: Annotated[float, Field(gt=0, le=1000)]
-    com: tuple[Length, Length, Length]
-    inertia: tuple[float, float, float] | tuple[float, float, float, float, float, float]
+    mass: Annotated[Real, Field(gt=0, le=1000)]  # [kg] link mass, its motors included
+    com: tuple[Length, Length, Length]  # [m] centre of mass in the joint frame
+    inertia: tuple[Real, Real, Real] | tuple[Real, Real, Real, Real, Real, Real] = Field(
+        description="[kg m^2] inertia about the COM in the joint frame"
+    )
 
     @model_validator(mode="after")
     def _physical(self):
@@ -51,8 +54,10 @@ class Link(Strict):
         if principal.min() < 0:
             raise ValueError("inertia is not positive semi-definite; check the products of inertia")
         if 2 * principal.max() > principal.sum() * (1 + 1e-9):
-            raise ValueError(f"no body has these principal moments {np.round(principal, 6).tolist()} (each must be "
-                             "at most the sum of the other two); check the inertia")
+            raise ValueError(
+                f"no body has these principal moments {np.round(principal, 6).tolist()} (each must be "
+                "at most the sum of the other two); check the inertia"
+            )
         return self
 
     def inertia_matrix(self) -> np.ndarray:
@@ -64,10 +69,10 @@ class SpringConfig(Strict):
     """A joint spring: ``tau = k1*d + k3*d**3`` [Nm/rad, Nm/rad^3], or a measured table of
     strictly increasing ``deflection`` [rad] and ``torque`` [Nm] samples through (0, 0)."""
 
-    k1: NonNegative | None = None
-    k3: NonNegative | None = None
-    deflection: list[float] | None = None
-    torque: list[float] | None = None
+    k1: NonNegative | None = None  # [Nm/rad] linear stiffness
+    k3: NonNegative | None = None  # [Nm/rad^3] cubic stiffness
+    deflection: list[Real] | None = None  # [rad] measured deflections, strictly increasing, 0 among them
+    torque: list[Real] | None = None  # [Nm] measured torques at those deflections
 
     @property
     def is_table(self) -> bool:
@@ -97,52 +102,52 @@ class SpringConfig(Strict):
 class Gear(Strict):
     """Gearbox and cable transmission, joint side for inertia [kg m^2] and friction [Nms/rad]."""
 
-    ratio: Annotated[float, Field(gt=1)]
-    inertia: NonNegative = 0.0
-    friction: NonNegative = 0.0
+    ratio: Annotated[Real, Field(gt=1)]  # [-] motor turns per joint turn (reduction, > 1)
+    inertia: NonNegative = 0.0  # [kg m^2] gear inertia, joint side
+    friction: NonNegative = 0.0  # [Nms/rad] gear viscous friction, joint side
 
 
 class Motor(Strict):
     """DC motor, motor side (eq 3-4): R_a [Ohm], k_t [Nm/A], k_v [V s/rad], rotor [kg m^2, Nms/rad]."""
 
-    resistance: Positive
-    torque_constant: Positive
-    speed_constant: Positive
-    rotor_inertia: Positive
-    rotor_friction: NonNegative = 0.0
+    resistance: Positive  # [Ohm] armature resistance R_a
+    torque_constant: Positive  # [Nm/A] torque constant k_t
+    speed_constant: Positive  # [V s/rad] back-EMF constant k_v
+    rotor_inertia: Positive  # [kg m^2] rotor inertia, motor side
+    rotor_friction: NonNegative = 0.0  # [Nms/rad] rotor viscous friction, motor side
     max_speed: Positive = Field(description="motor-side speed limit [rad/s]")
 
 
 class Drive(Strict):
     """Limits of the motor drive: supply [V], current [A], joint-side torque [Nm]."""
 
-    supply_voltage: Positive
-    max_current: Positive
-    max_torque: Positive
+    supply_voltage: Positive  # [V] the drive's supply voltage
+    max_current: Positive  # [A] the drive's current limit
+    max_torque: Positive  # [Nm] joint-side motor torque limit
 
 
 class Joint(Strict):
     """One series-elastic joint. With ``urdf:`` the rigid data (``dh``, ``limits``, ``link``) come
     from the URDF joint of the same ``name``; ``friction`` [Nms/rad] defaults to its damping."""
 
-    name: str
-    dh: DH | None = None
-    limits: JointRange | None = None
-    link: Link | None = None
-    friction: NonNegative | None = None
-    spring: SpringConfig
-    max_deflection: Positive
-    gear: Gear
-    motor: Motor | None = None
+    name: str  # the joint's name (the URDF joint's, with urdf:)
+    dh: DH | None = None  # its DH parameters (DH robots)
+    limits: JointRange | None = None  # [rad] its range (DH robots)
+    link: Link | None = None  # the link it moves (DH robots)
+    friction: NonNegative | None = None  # [Nms/rad] link-side viscous friction
+    spring: SpringConfig  # the series-elastic spring
+    max_deflection: Positive  # [rad] largest spring deflection allowed
+    gear: Gear  # the gearbox and cable transmission
+    motor: Motor | None = None  # its motor; default: the robot's motor
 
 
 class Coupling(Strict):
     """Cable of ``joint`` routed over a deflection pulley at ``over_joint`` (eq 1-2)."""
 
-    joint: Annotated[int, Field(ge=1)]
-    over_joint: Annotated[int, Field(ge=1)]
-    deflection_pulley_radius: Positive
-    joint_pulley_radius: Positive
+    joint: Annotated[Whole, Field(ge=1)]  # the coupled joint (1-based)
+    over_joint: Annotated[Whole, Field(ge=1)]  # the joint whose deflection pulley the cable passes (1-based)
+    deflection_pulley_radius: Positive  # [m] r_d of the deflection pulley
+    joint_pulley_radius: Positive  # [m] r of the coupled joint's pulley
 
 
 RIGID_FIELDS = ("dh", "limits", "link")
@@ -152,16 +157,16 @@ class RobotConfig(Strict):
     """A robot: DH joints listed here, or ``urdf`` (a path relative to this file) for the rigid
     chain with ``tip_link`` its payload point (default: the chain's last link)."""
 
-    name: str
-    source: str = ""
-    urdf: str | None = None
-    tip_link: str | None = None
-    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
-    motor: Motor
-    drive: Drive
-    joints: list[Joint] = Field(min_length=1)
-    couplings: list[Coupling] = []
-    default_payload: NonNegative = 0.0
+    name: str  # the robot's name
+    source: str = ""  # where the parameters come from (free text)
+    urdf: str | None = None  # a URDF for the rigid chain, relative to this file
+    tip_link: str | None = None  # the URDF link that carries the payload
+    gravity: tuple[Gravity, Gravity, Gravity] = (0.0, 0.0, -9.81)  # [m/s^2] gravity in the base frame
+    motor: Motor  # the motor of every joint that names none
+    drive: Drive  # the drive's limits
+    joints: list[Joint] = Field(min_length=1)  # the joints, base to tip
+    couplings: list[Coupling] = []  # cable couplings (eqs 1-2)
+    default_payload: NonNegative = 0.0  # [kg] payload the robot commands use by default
 
     @model_validator(mode="after")
     def _rigid_data_once(self):
@@ -181,9 +186,10 @@ class RobotConfig(Strict):
         n = len(self.joints)
         for k, c in enumerate(self.couplings):
             if c.joint > n or c.over_joint > n or c.over_joint >= c.joint:
-                raise FieldProblem(f"couplings[{k}]", f"joint {c.joint} over joint {c.over_joint} is not "
-                                   f"a pair of joints 1..{n} with over_joint < joint; name two joints of the arm, "
-                                   "the deflection pulley's first")
+                raise FieldProblem(
+                    f"couplings[{k}]",
+                    f"joint {c.joint} over joint {c.over_joint} is not "
+                    f"a pair of joints 1..{n} with over_joint < joint; name two joints of the arm, "
+                    "the deflection pulley's first",
+                )
         return self
-
-

@@ -6,16 +6,16 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from biorob_ocp.common.config.base import FieldProblem, NonNegative, Positive, Strict
+from biorob_ocp.common.config.base import FieldProblem, NonNegative, Positive, Real, Strict, Whole
 
 
 class TorquePulse(Strict):
     """An external torque [Nm] on one joint (1-based) from ``start`` to ``end`` [s after the start]."""
 
-    joint: Annotated[int, Field(ge=1)]
-    torque: float
-    start: NonNegative
-    end: NonNegative
+    joint: Annotated[Whole, Field(ge=1)]  # the joint it acts on (1-based)
+    torque: Real  # [Nm] external torque on the link
+    start: NonNegative  # [s] when it starts
+    end: NonNegative  # [s] when it ends
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -28,15 +28,16 @@ class ScenarioConfig(Strict):
     """A simulation scenario: disturbances on the plant, model errors the controller ignores
     (the plant takes them; the plan and the controller keep the nominal model)."""
 
-    pulses: list[TorquePulse] = []
-    link_mass_factor: dict[int, Positive] = Field(default_factory=dict, description="joint -> factor on the "
-                                                  "link's mass and inertia")
+    pulses: list[TorquePulse] = []  # external torque pulses (paper Fig. 11b)
+    link_mass_factor: dict[int, Positive] = Field(
+        default_factory=dict, description="joint -> factor on the link's mass and inertia"
+    )
     friction_factor: Positive = Field(1.0, description="on every joint and motor friction")
-    payload_factor: NonNegative = 1.0
+    payload_factor: NonNegative = 1.0  # [-] factor on the carried payload
     stiffness_factor: dict[int, Positive] = Field(default_factory=dict, description="joint -> factor on its spring")
     motor_constant_factor: Positive = Field(1.0, description="on the torque and speed constants of every motor")
     encoder_noise_rad: NonNegative = Field(0.0, description="std of the encoder noise [rad], added to the settings'")
-    seed: int | None = Field(None, description="noise seed; default: simulation.seed")
+    seed: Whole | None = Field(None, description="noise seed; default: simulation.seed")
 
 
 Range = tuple[NonNegative, NonNegative] | NonNegative
@@ -46,17 +47,22 @@ class UncertaintySet(Strict):
     """Where the real plant may lie: a uniform range of each factor, or a single number that fixes
     it. Link masses and stiffnesses are drawn independently per joint."""
 
-    payload_factor: Range = (0.8, 1.2)
-    link_mass_factor: Range = (0.9, 1.1)
-    friction_factor: Range = (0.5, 2.0)
-    stiffness_factor: Range = (0.9, 1.1)
-    motor_constant_factor: Range = (0.95, 1.05)
-    encoder_noise_rad: NonNegative = 0.0
+    payload_factor: Range = (0.8, 1.2)  # [-] uniform range of a factor on the payload
+    link_mass_factor: Range = (0.9, 1.1)  # [-] range of a factor on each link mass (and inertia), per link
+    friction_factor: Range = (0.5, 2.0)  # [-] range of a factor on joint and motor friction
+    stiffness_factor: Range = (0.9, 1.1)  # [-] range of a factor on each spring, per joint
+    motor_constant_factor: Range = (0.95, 1.05)  # [-] range of a factor on the motors' torque and speed constants
+    encoder_noise_rad: NonNegative = 0.0  # [rad] std of the encoder noise
 
     @model_validator(mode="after")
     def _ordered_and_positive(self):
-        for name in ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_factor",
-                     "motor_constant_factor"):
+        for name in (
+            "payload_factor",
+            "link_mass_factor",
+            "friction_factor",
+            "stiffness_factor",
+            "motor_constant_factor",
+        ):
             lo, hi = self.range(name)
             if lo > hi:
                 raise FieldProblem(name, f"the range [{lo:g}, {hi:g}] has lo > hi; write it as [{hi:g}, {lo:g}]")
@@ -64,7 +70,7 @@ class UncertaintySet(Strict):
                 raise FieldProblem(name, f"a factor of {lo:g} has no physical meaning; use factors above 0")
         return self
 
-    def range(self, name: str) -> tuple[float, float]:
+    def range(self, name: str) -> tuple[Real, Real]:
         value = getattr(self, name)
         return (float(value), float(value)) if isinstance(value, (int, float)) else (float(value[0]), float(value[1]))
 
@@ -73,12 +79,12 @@ class LqrWeights(Strict):
     """LQR weights per joint on the errors of (integral of q, q, dq, theta, dtheta) and on the
     torque; ``integral: 0`` drops the integral action (the paper's controller)."""
 
-    integral: NonNegative = 3e5
-    q: Positive = 30000.0
-    dq: Positive = 300.0
-    theta: Positive = 100.0
-    dtheta: Positive = 1.0
-    torque: Positive = 1.0
+    integral: NonNegative = 3e5  # weight on the integral of the link-angle error
+    q: Positive = 30000.0  # weight on the link-angle error
+    dq: Positive = 300.0  # weight on the link-velocity error
+    theta: Positive = 100.0  # weight on the motor-angle error
+    dtheta: Positive = 1.0  # weight on the motor-velocity error
+    torque: Positive = 1.0  # weight on the feedback torque
 
 
 class Damping(Strict):
@@ -94,25 +100,35 @@ class Damping(Strict):
 
 
 class SimulationSettings(Strict):
-    scenario: str = "nominal"
-    rate_hz: Positive = 1000.0
-    substeps: Annotated[int, Field(ge=1, le=50, description="RK4 steps per control period; at the default 1 kHz "
-                        "one resolves the BioRob's fastest spring mode (43 rad/s): the tip within 1.5e-11 m of 16 "
-                        "steps (2.3e-9 m under torque pulses; measured)")] = 1
-    setpoint: Literal["steady-state", "full"] = "full"
-    feedforward: bool = True
-    controller: Literal["full-state", "motor-only"] = "full-state"
-    lqr: LqrWeights = LqrWeights()
-    damping: Damping = Damping()
-    observer_hz: NonNegative = Field(40.0, description="bandwidth of the link-side disturbance observer [Hz], whose "
-                                                       "estimate the springs are asked to cancel; 0: off (with "
-                                                       "lqr.integral 0: the paper's controller)")
+    scenario: str = "nominal"  # the default scenario of simulate, check and compare
+    rate_hz: Positive = 1000.0  # [Hz] control rate
+    substeps: Annotated[
+        Whole,
+        Field(
+            ge=1,
+            le=50,
+            description="RK4 steps per control period; at the default 1 kHz "
+            "one resolves the BioRob's fastest spring mode (43 rad/s): the tip within 1.5e-11 m of 16 "
+            "steps (2.3e-9 m under torque pulses; measured)",
+        ),
+    ] = 1
+    setpoint: Literal["steady-state", "full"] = "full"  # motor set-point by eq 13 (full) or eq 15 (steady-state)
+    feedforward: bool = True  # add the planned motor torque (eq 14)
+    controller: Literal["full-state", "motor-only"] = "full-state"  # full-state feedback (LQR) or motor-only PD
+    lqr: LqrWeights = LqrWeights()  # the LQR weights of the full-state gains
+    damping: Damping = Damping()  # bounded extra damping of the links
+    observer_hz: NonNegative = Field(
+        40.0,
+        description="bandwidth of the link-side disturbance observer [Hz], whose "
+        "estimate the springs are asked to cancel; 0: off (with "
+        "lqr.integral 0: the paper's controller)",
+    )
     gain_update: Positive = Field(0.05, description="gain schedule step [s]")
     encoder_resolution: NonNegative = Field(0.0, description="[rad]; 0: ideal encoders")
     noise_std: NonNegative = Field(0.0, description="position noise [rad]")
-    seed: int = 0
+    seed: Whole = 0  # seed of the encoder noise
     hold_time: Positive = Field(1.5, description="simulated rest after the plan ends [s]")
-    settle_tolerance_mm: Positive = 1.0
+    settle_tolerance_mm: Positive = 1.0  # [mm] the tip has settled within this
 
 
 class VerificationSettings(Strict):
@@ -120,7 +136,11 @@ class VerificationSettings(Strict):
 
     waypoint_tolerance_mm: Positive = Field(2.0, description="tip at pick/place, before the grasp/release")
     residual_oscillation_mm: Positive = Field(1.0, description="tip peak-to-peak at rest after arriving")
-    grasp_window_s: Positive = Field(0.1, description="pick and place are judged over this window before the "
-                                                      "payload take-up (grasp) or release begins [s]")
-    required_pass_rate: Annotated[float, Field(gt=0, le=1)] = Field(
-        0.95, description="robustness: the share of sampled plants on which every limit must hold")
+    grasp_window_s: Positive = Field(
+        0.1,
+        description="pick and place are judged over this window before the "
+        "payload take-up (grasp) or release begins [s]",
+    )
+    required_pass_rate: Annotated[Real, Field(gt=0, le=1)] = Field(
+        0.95, description="robustness: the share of sampled plants on which every limit must hold"
+    )

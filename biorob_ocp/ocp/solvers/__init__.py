@@ -11,8 +11,8 @@ guess in the transcription's layout and returns a :class:`~..problem.Solution`.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -31,7 +31,7 @@ class SolverEntry:
     name: SolverName
     run: Callable[..., Solution]
     objectives: frozenset[ObjectiveKind]
-    why_not: str = ""       # why the other objectives are not offered
+    why_not: str = ""  # why the other objectives are not offered
     full_space: bool = True  # takes coupled constraints (multi-model problems)
 
     def supports(self, kind: ObjectiveKind) -> bool:
@@ -42,19 +42,28 @@ ALL = frozenset(ObjectiveKind)
 SOLVERS: dict[SolverName, SolverEntry] = {
     SolverName.IPOPT: SolverEntry(SolverName.IPOPT, solve_ipopt, ALL),
     SolverName.FATROP: SolverEntry(SolverName.FATROP, solve_fatrop, ALL, full_space=False),
-    SolverName.SQP: SolverEntry(SolverName.SQP, solve_sqp, frozenset({ObjectiveKind.MIN_EFFORT}),
-                                "with free durations the QPs of the indefinite Lagrangian are hard for OSQP"),
+    SolverName.SQP: SolverEntry(
+        SolverName.SQP,
+        solve_sqp,
+        frozenset({ObjectiveKind.MIN_EFFORT}),
+        "with free durations the QPs of the indefinite Lagrangian are hard for OSQP",
+    ),
 }
 
 
-def solve(problem: OCP, guess: np.ndarray, solver: SolverName = SolverName.IPOPT,
-          options: SolverOptions = SolverOptions(), multipliers: tuple[np.ndarray, np.ndarray] | None = None
-          ) -> Solution:
+def solve(
+    problem: OCP,
+    guess: np.ndarray,
+    solver: SolverName = SolverName.IPOPT,
+    options: SolverOptions = SolverOptions(),
+    multipliers: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Solution:
     """Solve ``problem`` with ``solver`` from ``guess``; ``multipliers`` warm-start IPOPT and SQP.
 
     Raises
     ------
-    KeyboardInterrupt  the solver was stopped by a signal (Ctrl-C): never reported as a result.
+    KeyboardInterrupt
+        the solver was stopped by a signal (Ctrl-C): never reported as a result.
     """
     entry = SOLVERS[solver]
     if not entry.supports(problem.objective.kind):

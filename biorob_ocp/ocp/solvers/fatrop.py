@@ -35,8 +35,9 @@ def _bounded(opti: ca.Opti, expression, lower: np.ndarray, upper: np.ndarray) ->
         opti.subject_to(opti.bounded(lower[ranged], expression[ranged.tolist()], upper[ranged]))
 
 
-def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
-                 multipliers: tuple[np.ndarray, np.ndarray] | None = None) -> Solution:
+def solve_fatrop(
+    problem: OCP, guess: np.ndarray, options: SolverOptions, multipliers: tuple[np.ndarray, np.ndarray] | None = None
+) -> Solution:
     """Solve from ``guess`` (the transcription's layout; multipliers are not used)."""
     start = time.perf_counter()
     tr, bounds, objective = problem.transcription, problem.bounds, problem.objective
@@ -59,7 +60,7 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
             u, a, h = opti.variable(n), opti.variable(tr.accelerations_per_interval), opti.variable()
             x_next, h_next, u_next = opti.variable(4 * n), opti.variable(), opti.variable(n)
             x_end, residual = stage(x, u, a, h, tr.phases[owner[k]].payload)
-            opti.subject_to(x_next == x_end)          # gap-closing first
+            opti.subject_to(x_next == x_end)  # gap-closing first
             opti.subject_to(h_next == h)
             opti.subject_to(u_next == u)
             opti.subject_to(residual == 0)
@@ -71,8 +72,9 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
             cost = cost + objective.stage_cost(h, u, u_prev if k > 0 else None)
         _bounded(opti, x, lo.X[:, k], hi.X[:, k])
         for block in at_node[k]:
-            torque = {TorqueAt.START: u if k < N else None, TorqueAt.END: u_prev,
-                      TorqueAt.NONE: ca.DM.zeros(n)}[block.torque]
+            torque = {TorqueAt.START: u if k < N else None, TorqueAt.END: u_prev, TorqueAt.NONE: ca.DM.zeros(n)}[
+                block.torque
+            ]
             _bounded(opti, block.g(x, torque), block.lower, block.upper)
         xs.append(x)
         if k < N:
@@ -80,7 +82,7 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
             x, h_prev, u_prev = x_next, h_next, u_next
     opti.minimize(cost)
     start_values = tr.unpack(guess)
-    for k in range(N + 1):   # the states as guessed (clipping them into their bounds slows FATROP down, measured)
+    for k in range(N + 1):  # the states as guessed (clipping them into their bounds slows FATROP down, measured)
         opti.set_initial(xs[k], start_values.X[:, k])
         if k < N:
             opti.set_initial(us[k], np.clip(start_values.U[:, k], lo.U[:, k], hi.U[:, k]))
@@ -88,9 +90,17 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
             opti.set_initial(hs[k], start_values.T[owner[k]] / counts[owner[k]])
     # not expanded: the compiled stage stays one call per stage (expanded, every derivative of the
     # whole problem ran in the virtual machine: 3.6x slower on the 200-interval move, measured)
-    opti.solver("fatrop", {"structure_detection": "auto", "expand": False, "print_time": False,
-                           "fatrop.print_level": 0, "fatrop.max_iter": options.max_iterations,
-                           "fatrop.tol": options.tolerance})
+    opti.solver(
+        "fatrop",
+        {
+            "structure_detection": "auto",
+            "expand": False,
+            "print_time": False,
+            "fatrop.print_level": 0,
+            "fatrop.max_iter": options.max_iterations,
+            "fatrop.tol": options.tolerance,
+        },
+    )
     setup = time.perf_counter() - start
     start = time.perf_counter()
     try:
@@ -107,5 +117,14 @@ def solve_fatrop(problem: OCP, guess: np.ndarray, options: SolverOptions,
     h = np.array([float(value(v)) for v in hs])
     values = Values(h[tr.first_intervals()] * counts, X, U, A)
     worst = "" if status is SolveStatus.OPTIMAL else f"FATROP stopped (return status {stats.get('return_status', '?')})"
-    return Solution(status, values, float(value(cost)), int(stats.get("iter_count", -1)), solve_time,
-                    setup + elapsed - solve_time, worst, 0.0, tr.phases)
+    return Solution(
+        status,
+        values,
+        float(value(cost)),
+        int(stats.get("iter_count", -1)),
+        solve_time,
+        setup + elapsed - solve_time,
+        worst,
+        0.0,
+        tr.phases,
+    )

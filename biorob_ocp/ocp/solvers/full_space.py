@@ -24,7 +24,7 @@ from biorob_ocp.ocp.problem import OCP, Solution, SolveStatus
 from biorob_ocp.ocp.transcription import Transcription
 
 DYNAMICS = "dynamics (continuity and link residual)"
-KEPT_STRUCTURES = 8     # NLPs kept for re-use in a process (the default task has 3 moves)
+KEPT_STRUCTURES = 8  # NLPs kept for re-use in a process (the default task has 3 moves)
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,7 +40,7 @@ class NLPFunctions:
     g: ca.MX
     jac_g: ca.Function
     hess_lag: ca.Function
-    blocks: tuple[tuple[str, int], ...]     # (name, rows), in the order of g
+    blocks: tuple[tuple[str, int], ...]  # (name, rows), in the order of g
     groups: tuple[StageGroup, ...] = field(repr=False)
     g_rest: ca.MX = field(repr=False)
     solvers: dict = field(default_factory=dict, repr=False)
@@ -50,8 +50,7 @@ class NLPFunctions:
         """g through the stage groups' SX values, for CasADi to differentiate itself
         (:class:`~.options.SolverOptions` ``compiled_derivatives=False``, a benchmark's baseline);
         built on first use (12 ms of the default task's 110 ms NLP build, measured)."""
-        return ca.vertcat(*[_group_rows(self.w, grp, grp.derivatives.symbolic)[2] for grp in self.groups],
-                          self.g_rest)
+        return ca.vertcat(*[_group_rows(self.w, grp, grp.derivatives.symbolic)[2] for grp in self.groups], self.g_rest)
 
 
 @dataclass(frozen=True)
@@ -79,17 +78,37 @@ class FullSpaceNLP:
         violation = np.maximum(self.lbg - g, g - self.ubg)
         worst, offset = ("none", 0.0), 0
         for name, rows in self.functions.blocks:
-            block = violation[offset:offset + rows].max(initial=-np.inf)
+            block = violation[offset : offset + rows].max(initial=-np.inf)
             if block > worst[1]:
                 worst = (name, float(block))
             offset += rows
         return worst
 
-    def solution(self, tr: Transcription, status: SolveStatus, w: np.ndarray, g: np.ndarray, f: float,
-                 iterations: int, solve_time: float, build_time: float, multipliers) -> Solution:
+    def solution(
+        self,
+        tr: Transcription,
+        status: SolveStatus,
+        w: np.ndarray,
+        g: np.ndarray,
+        f: float,
+        iterations: int,
+        solve_time: float,
+        build_time: float,
+        multipliers,
+    ) -> Solution:
         name, violation = self.worst(g)
-        return Solution(status, tr.unpack(w), float(np.squeeze(f)), iterations, solve_time, build_time, name,
-                        violation, tr.phases, multipliers)
+        return Solution(
+            status,
+            tr.unpack(w),
+            float(np.squeeze(f)),
+            iterations,
+            solve_time,
+            build_time,
+            name,
+            violation,
+            tr.phases,
+            multipliers,
+        )
 
 
 def structure(problem: OCP) -> tuple | None:
@@ -100,9 +119,12 @@ def structure(problem: OCP) -> tuple | None:
     if problem.groups or problem.coupled:
         return None
     tr = problem.transcription
-    return (stage_derivatives(tr.robot, tr.substeps).key, tuple((p.intervals, p.payload) for p in tr.phases),
-            tuple((c.name, c.g.serialize(), c.nodes, c.torque) for c in problem.constraints),
-            problem.objective.structure())
+    return (
+        stage_derivatives(tr.robot, tr.substeps).key,
+        tuple((p.intervals, p.payload) for p in tr.phases),
+        tuple((c.name, c.g.serialize(), c.nodes, c.torque) for c in problem.constraints),
+        problem.objective.structure(),
+    )
 
 
 _KEPT: OrderedDict[tuple, NLPFunctions] = OrderedDict()
@@ -165,13 +187,15 @@ def _group_rows(w: ca.MX, group: StageGroup, value: ca.Function):
 def _gather(w: ca.MX, index: np.ndarray, scale: np.ndarray) -> ca.MX:
     """The matrix (size of z, N) of ``scale * w[index]``, as one constant sparse map of w."""
     N, nz = index.shape
-    selection = ca.DM.triplet(np.arange(N * nz).tolist(), index.ravel().astype(int).tolist(), scale.ravel().tolist(),
-                              N * nz, w.shape[0])
+    selection = ca.DM.triplet(
+        np.arange(N * nz).tolist(), index.ravel().astype(int).tolist(), scale.ravel().tolist(), N * nz, w.shape[0]
+    )
     return ca.reshape(ca.mtimes(selection, w), nz, N)
 
 
-def derivative_functions(w: ca.MX, f: ca.MX, g_rest: ca.MX, groups: list[StageGroup]
-                         ) -> tuple[ca.MX, ca.Function, ca.Function]:
+def derivative_functions(
+    w: ca.MX, f: ca.MX, g_rest: ca.MX, groups: list[StageGroup]
+) -> tuple[ca.MX, ca.Function, ca.Function]:
     """``g`` and the Functions ``jac_g(x, p) -> (g, J)`` and ``hess_lag(x, p, lam_f, lam_g) -> triu(H)``
     for the NLP whose constraints are ``(groups' rows, g_rest)``.
 
@@ -212,9 +236,10 @@ def derivative_functions(w: ca.MX, f: ca.MX, g_rest: ca.MX, groups: list[StageGr
             k = np.repeat(np.arange(N), len(hr))
             a, b = index[k, np.tile(hr, N)], index[k, np.tile(hc, N)]
             h_weights = scale[k, np.tile(hr, N)] * scale[k, np.tile(hc, N)]
-            h_sparsity, h_gather = _scatter((nw, nw), np.minimum(a, b), np.maximum(a, b), h_weights,
-                                            np.arange(N * len(hr)), N * len(hr))
-            stage_hess = d.hessian.map(N)(Z, P, ca.reshape(lam_g[offset:offset + rows_group], d.size_c, N))
+            h_sparsity, h_gather = _scatter(
+                (nw, nw), np.minimum(a, b), np.maximum(a, b), h_weights, np.arange(N * len(hr)), N * len(hr)
+            )
+            stage_hess = d.hessian.map(N)(Z, P, ca.reshape(lam_g[offset : offset + rows_group], d.size_c, N))
             H = H + ca.MX(h_sparsity, ca.mtimes(h_gather, ca.vec(stage_hess.nz[:])))
         offset += rows_group
     g = ca.vertcat(*g_parts, g_rest)

@@ -14,8 +14,11 @@ from biorob_ocp.ocp.solvers import sqp_algorithm
 from biorob_ocp.ocp.solvers.full_space import FullSpaceNLP
 from biorob_ocp.ocp.solvers.options import SolverOptions
 
-STATUS = {"solved": SolveStatus.OPTIMAL, "max_iterations": SolveStatus.MAX_ITERATIONS,
-          "infeasible": SolveStatus.INFEASIBLE}
+STATUS = {
+    "solved": SolveStatus.OPTIMAL,
+    "max_iterations": SolveStatus.MAX_ITERATIONS,
+    "infeasible": SolveStatus.INFEASIBLE,
+}
 
 
 def scipy_csc(m: ca.DM) -> sparse.csc_matrix:
@@ -48,17 +51,40 @@ def sqp_nlp(problem: OCP, nlp: FullSpaceNLP) -> sqp_algorithm.NLP:
         f_x, g_x = values(x)
         return float(f_x), np.array(g_x).ravel()
 
-    return sqp_algorithm.NLP(evaluate, evaluate_values, lambda x, lam: scipy_csc(hessian(x, lam)),
-                             nlp.lbx, nlp.ubx, nlp.lbg, nlp.ubg, free, durations)
+    return sqp_algorithm.NLP(
+        evaluate,
+        evaluate_values,
+        lambda x, lam: scipy_csc(hessian(x, lam)),
+        nlp.lbx,
+        nlp.ubx,
+        nlp.lbg,
+        nlp.ubg,
+        free,
+        durations,
+    )
 
 
-def solve_sqp(problem: OCP, guess: np.ndarray, options: SolverOptions,
-              multipliers: tuple[np.ndarray, np.ndarray] | None = None) -> Solution:
+def solve_sqp(
+    problem: OCP, guess: np.ndarray, options: SolverOptions, multipliers: tuple[np.ndarray, np.ndarray] | None = None
+) -> Solution:
     start = time.perf_counter()
     nlp = FullSpaceNLP.of(problem)
     sqp = sqp_nlp(problem, nlp)
     build = time.perf_counter() - start
-    answer = sqp_algorithm.solve(sqp, guess, None if multipliers is None else multipliers[1],
-                                 sqp_algorithm.Settings(options.max_iterations, options.tolerance))
-    return nlp.solution(problem.transcription, STATUS.get(answer.status, SolveStatus.FAILED), answer.x, answer.g,
-                        answer.f, answer.iterations, answer.solve_time_s, build, (answer.lam_x, answer.lam_g))
+    answer = sqp_algorithm.solve(
+        sqp,
+        guess,
+        None if multipliers is None else multipliers[1],
+        sqp_algorithm.Settings(options.max_iterations, options.tolerance),
+    )
+    return nlp.solution(
+        problem.transcription,
+        STATUS.get(answer.status, SolveStatus.FAILED),
+        answer.x,
+        answer.g,
+        answer.f,
+        answer.iterations,
+        answer.solve_time_s,
+        build,
+        (answer.lam_x, answer.lam_g),
+    )

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import osqp
@@ -143,9 +143,20 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
 
     data = qp_data()
     qp = osqp.OSQP()
-    qp.setup(P=p_pattern.with_values(data["Px"]), q=data["q"], A=a_pattern.with_values(data["Ax"]), **bounds(g),
-             verbose=False, eps_abs=accuracy, eps_rel=accuracy, polishing=True, max_iter=4000, warm_starting=True,
-             eps_prim_inf=1e-9, eps_dual_inf=1e-9)
+    qp.setup(
+        P=p_pattern.with_values(data["Px"]),
+        q=data["q"],
+        A=a_pattern.with_values(data["Ax"]),
+        **bounds(g),
+        verbose=False,
+        eps_abs=accuracy,
+        eps_rel=accuracy,
+        polishing=True,
+        max_iter=4000,
+        warm_starting=True,
+        eps_prim_inf=1e-9,
+        eps_dual_inf=1e-9,
+    )
     status, iteration, filter_ = "max_iterations", 0, []
     for iteration in range(1, s.max_iterations + 1):
         for _ in range(8):  # raise the penalty until the QP is convex for OSQP
@@ -165,8 +176,17 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
         theta, slope = nlp.violation(g), grad @ d
         stationarity = np.abs(grad + J.T @ y[:m] + y[m:]).max() / max(1.0, np.abs(y).mean() / 100.0)
         step = np.abs(d).max() / (1.0 + np.abs(x).max())
-        log.debug("%4d f=%.8f violation=%.1e stationarity=%.1e step=%.1e qp=%d proximal=%.0e penalty=%.0e", iteration,
-                  f, theta.max(), stationarity, step, answer.info.iter, proximal, penalty)
+        log.debug(
+            "%4d f=%.8f violation=%.1e stationarity=%.1e step=%.1e qp=%d proximal=%.0e penalty=%.0e",
+            iteration,
+            f,
+            theta.max(),
+            stationarity,
+            step,
+            answer.info.iter,
+            proximal,
+            penalty,
+        )
         if theta.max() <= s.tolerance and min(stationarity, step) <= s.tolerance:
             lam_g, lam_x, status = y[:m], y[m:], "solved"
             break
@@ -182,7 +202,7 @@ def solve(nlp: NLP, x0: np.ndarray, lam_g0: np.ndarray | None = None, settings: 
             theta_try = nlp.violation(g_try).sum()
             if any(theta_try >= (1 - 1e-5) * t and f_try >= fj - 1e-5 * t for t, fj in filter_):
                 return False, False, g_try
-            if slope < 0 and alpha * (-slope) ** 2.3 > theta ** 1.1 and theta <= theta_min:
+            if slope < 0 and alpha * (-slope) ** 2.3 > theta**1.1 and theta <= theta_min:
                 return f_try <= f + 1e-4 * alpha * slope, True, g_try
             return theta_try <= (1 - 1e-5) * theta or f_try <= f - 1e-5 * theta, False, g_try
 
