@@ -22,16 +22,14 @@ import numpy as np
 import yaml
 from scipy.integrate import solve_ivp
 
-from biorob_ocp import ocp
+from biorob_ocp import load_task, ocp, plan
 from biorob_ocp.ocp.solvers import full_space
-from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import Method, plan_summary
 from biorob_ocp.problems import problem_for
 from biorob_ocp.sim import get_scenario, simulate
 from biorob_ocp.sim.controller import KINDS
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout, tracking
-from biorob_ocp.task.definition import load_task
 from biorob_ocp.verification.monte_carlo import SamplePool, evaluate
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,10 +8,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from _common import DEFAULT_TASK, PAPER_CONTROLLER, output_dir
 
-from biorob_ocp.pipeline.handover import plan
-from biorob_ocp.planning.planner import Method
+from biorob_ocp import Method, load_task, plan
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
-from biorob_ocp.task.definition import load_task
 
 
 def main():

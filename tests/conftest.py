@@ -10,10 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biorob_ocp import load_robot
+from biorob_ocp import load_robot, load_task
 from biorob_ocp.cli import main
 from biorob_ocp.robot.symbolic import rk4 as rk4_step
-from biorob_ocp.task.definition import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT_CONFIG = ROOT / "configs" / "robots" / "biorob_x4.yaml"
@@ -100,3 +99,15 @@ def rk4(f, x, dt, steps):
     for _ in range(steps):
         out.append(rk4_step(f, out[-1], dt))
     return np.array(out)
+
+
+# fixtures that cost seconds to minutes: the tests that use one run on one worker of a parallel run
+# (pytest-xdist's loadgroup), so that each is built once per run
+EXPENSIVE = ("p2p_plans", "compared", "identified", "optimal", "moved_task", "dask_scheduler", "small_p2p")
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        shared = [name for name in EXPENSIVE if name in item.fixturenames]
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(shared[0]))

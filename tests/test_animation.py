@@ -33,7 +33,7 @@ def test_report_is_one_offline_page(compared):
     assert not re.search(r"<script[^>]+src=", page)  # no script fetched (the browser test watches requests)
     assert page.count("<img ") == 4 and page.count('src="data:image/png;base64,') == 4
     assert "<th>method</th>" in page and "<td>optimal</td>" in page and "<td>shaped</td>" in page
-    assert '"frames"' in page or "Plotly.addFrames" in page
+    assert page.count("Plotly.addFrames") == 1  # the animation's frames, added once the figure is drawn
 
 
 def test_animate_refuses_a_folder_without_plans(tmp_path):
@@ -76,12 +76,13 @@ def test_animation_plays_in_headless_chromium(compared, tmp_path):
         scene = dict(box, height=box["height"] * 0.8)  # the 3-D scene, above the timeline's widgets
         shots = []
         for name in (names[0], names[len(names) // 3]):
+            # Plotly.animate resolves once the frame is set; two animation frames later WebGL has drawn it
             page.evaluate(
-                "(n) => Plotly.animate('animation', [n], {frame: {duration: 0, redraw: true}, "
-                "transition: {duration: 0}, mode: 'immediate'})",
+                "async (n) => { await Plotly.animate('animation', [n], {frame: {duration: 0, redraw: true}, "
+                "transition: {duration: 0}, mode: 'immediate'}); "
+                "await new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r))); }",
                 name,
             )
-            page.wait_for_timeout(1000)
             shots.append(_picture(page.screenshot(clip=scene)))
         browser.close()
     assert not errors, errors

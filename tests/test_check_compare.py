@@ -88,12 +88,14 @@ def test_check_passes_the_optimal_plan_and_writes_junit(tmp_path):
     cases = suites.findall(".//testcase")
     assert len(cases) == len(verification["constraints"])
     assert sum(int(s.get("failures")) for s in suites.findall("testsuite")) == 0
-    # a second check reuses the plan already in the folder (same config): the same figures, up to
-    # the CSV's 10 significant digits
-    plan_before = (tmp_path / "out" / "optimal" / "trajectory.csv").read_bytes()
+    # a second check reuses the plan already in the folder (same config): its summary keeps the
+    # first plan's measured plan time (a plan made again measures its own), and the figures are the
+    # same up to the CSV's 10 significant digits
+    summary = tmp_path / "out" / "optimal" / "summary.json"
+    first_plan_time = json.loads(summary.read_text())["plan_time_s"]
     again = run_quiet("check", TASK, "--out", tmp_path / "out")
     assert again.returncode == 0
-    assert (tmp_path / "out" / "optimal" / "trajectory.csv").read_bytes() == plan_before
+    assert json.loads(summary.read_text())["plan_time_s"] == first_plan_time
     rerun = json.loads((tmp_path / "out" / "verification.json").read_text())["constraints"]
     for a, b in zip(rerun, verification["constraints"]):
         assert (a["name"], a["joint"], a["passed"]) == (b["name"], b["joint"], b["passed"])

@@ -32,7 +32,7 @@ def test_a_function_compiles_once_says_so_and_evaluates_as_casadi(tmp_path, monk
 QUICK_PROBE = """
 import sys
 sys.path.insert(0, sys.argv[1])
-from biorob_ocp import compile as cache
+from biorob_ocp.common import compile as cache
 from test_compile import _quick_probe
 f = _quick_probe()
 quick, = cache.compiled_together([f], ("-O1",), quick=("-O0",))

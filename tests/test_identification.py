@@ -11,7 +11,7 @@ from conftest import ROBOT_CONFIG, one_error_line, run_cli
 
 from biorob_ocp import load_robot
 from biorob_ocp.common.config import ScenarioConfig
-from biorob_ocp.identification.fit import _first_moments, _scales, identifiable_basis
+from biorob_ocp.identification.fit import gravity_parameters, identifiable_basis, parameter_scales, payload_from_statics
 from biorob_ocp.sim.scenarios import perturbed_robot
 
 PLANT = {
@@ -87,14 +87,30 @@ def test_springs_and_payload_recovered_within_their_standard_errors(identified, 
 
 
 def test_gravity_combinations_recovered_within_their_standard_errors(identified, robot):
-    """What gravity can show (the arm's structure decides) against the perturbed plant's values."""
+    """The reported combinations (in the fit's own basis of what the arm's structure lets gravity
+    show) against the perturbed plant's parameters projected on that basis: this checks the fit and
+    its standard errors, not the basis; the next test checks what the basis is for, apart from it."""
     _, data = identified
     basis = identifiable_basis(robot, with_payload=True)
-    truth = _first_moments(_truth(robot))
+    truth = gravity_parameters(_truth(robot))
     truth[-1] = PLANT["payload_factor"]
-    expected = basis.T @ ((truth - _first_moments(robot)) / _scales(robot))
+    expected = basis.T @ ((truth - gravity_parameters(robot)) / parameter_scales(robot))
     fit = data["gravity_combinations"]
     np.testing.assert_array_less(np.abs(np.array(fit["value"]) - expected), 3 * np.array(fit["standard_error"]) + 1e-6)
+
+
+def test_the_fitted_gravity_is_the_plants_at_poses_it_never_rested_at(identified, robot):
+    """Independent of the fit's parameterization: the fitted robot's gravity torques at random poses
+    across the joint ranges, empty and with the payload, against the perturbed plant's own
+    (Pinocchio's RNEA on its links), within 2 % of the largest holding torque."""
+    root, _ = identified
+    fitted, truth = load_robot(root / "fitted.yaml"), _truth(robot)
+    rng = np.random.default_rng(11)
+    poses = rng.uniform(robot.q_lower, robot.q_upper, (100, robot.n))
+    for payload in (0.0, robot.default_payload):
+        fit = np.array([fitted.gravity(q, payload * PLANT["payload_factor"]) for q in poses])
+        true = np.array([truth.gravity(q, payload * PLANT["payload_factor"]) for q in poses])
+        assert np.abs(fit - true).max() <= 0.02 * np.abs(true).max(), np.abs(fit - true).max()
 
 
 def test_fitted_model_predicts_the_rests_and_loads(identified, robot):
@@ -187,8 +203,6 @@ def test_a_plan_with_the_fitted_robot_verifies_where_the_priors_fails(identified
 def test_the_payload_held_by_exact_static_spring_torques_is_recovered(robot):
     """Spring torques that hold 0.37 kg still at 2 500 poses (Pinocchio's gravity; more poses than
     one compiled call takes): the estimate is 0.37 kg to round-off."""
-    from biorob_ocp.identification.fit import payload_from_statics
-
     q = np.random.default_rng(3).uniform(robot.q_lower, robot.q_upper, (2500, robot.n))
     tau_e = robot.spring_torque_from_link_torque(np.array([robot.gravity(qk, 0.37) for qk in q]))
     assert payload_from_statics(robot, q, tau_e) == pytest.approx(0.37, abs=1e-12)

@@ -7,16 +7,17 @@ import platform
 import resource
 import subprocess
 import sys
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 import yaml
 from conftest import ROOT, TASK, plan_optimal_variant, run_cli
+from scipy.integrate import solve_ivp
 
-from biorob_ocp import ocp
+from biorob_ocp import ocp, plan
 from biorob_ocp.ocp.solvers.full_space import derivative_functions, nominal_dynamics
-from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import Method, reference_peaks
 from biorob_ocp.problems import problem_for
 from biorob_ocp.sim import get_scenario, simulate, simulation_metrics
@@ -103,14 +104,18 @@ def test_corridors_and_waypoints(task, optimal):
 
 
 def test_fine_reintegration_stays_near_the_nodes(task, optimal):
-    """Each interval re-integrated with 40 RK4 steps (written out here) ends near the next node."""
-    fine = ocp.rk4_integrator(task.robot, 40)
-    worst = 0.0
+    """Each interval integrated apart from the OCP's code (scipy's adaptive RK45 on Pinocchio's ABA,
+    ``RobotModel.xdot``, tight tolerances) ends near the next node; the plan's own re-integration
+    error (20 RK4 steps on the CasADi ODE) agrees with that independent one."""
+    robot, worst = task.robot, 0.0
     for sol in optimal.solution.solutions:
         owner = np.concatenate([np.full(p.intervals, i) for i, p in enumerate(sol.phases)])
         for k in range(len(owner)):
             phase = sol.phases[owner[k]]
-            end = np.array(fine(sol.X[:, k], sol.U[:, k], sol.T[owner[k]] / phase.intervals, phase.payload)).ravel()
+            h, u = sol.T[owner[k]] / phase.intervals, sol.U[:, k]
+            end = solve_ivp(
+                lambda _, x: robot.xdot(x, u, payload=phase.payload), (0.0, h), sol.X[:, k], rtol=1e-10, atol=1e-12
+            ).y[:, -1]
             worst = max(worst, np.abs(end[:4] - sol.X[:4, k + 1]).max())
     assert worst < 2e-4  # joint angles [rad]: one RK4 step per interval, measured 3e-5
     assert optimal.report.reintegration_error_rad == pytest.approx(worst, rel=0.05)
@@ -324,6 +329,7 @@ def faults_of_freed_blocks() -> int:
 
 FREED_MEMORY_PROBE = """
 import sys
+from pathlib import Path
 sys.path.insert(0, sys.argv[1])
 from test_ocp import faults_of_freed_blocks
 from biorob_ocp.common.native import keep_freed_memory
@@ -331,7 +337,17 @@ from biorob_ocp.common.native import keep_freed_memory
 print(faults_of_freed_blocks(), keep_freed_memory(), faults_of_freed_blocks())
 """
 
-FRESH_MAPPINGS = 3 * 200_000_000 // resource.getpagesize()  # the faults of three fresh 200 MB blocks
+
+def _fault_granule() -> int:
+    """The bytes one page fault maps in a fresh anonymous mapping: a huge page where the kernel
+    gives every mapping transparent huge pages (``[always]``), else a page."""
+    thp = Path("/sys/kernel/mm/transparent_hugepage")
+    if (thp / "enabled").exists() and "[always]" in (thp / "enabled").read_text():
+        return int((thp / "hpage_pmd_size").read_text())
+    return resource.getpagesize()
+
+
+FRESH_MAPPINGS = 3 * 200_000_000 // _fault_granule()  # the fewest faults of three fresh 200 MB blocks
 
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's malloc only")

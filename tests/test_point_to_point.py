@@ -74,9 +74,11 @@ def test_min_time_move_is_faster_than_toppra_and_ends_at_rest(p2p):
 
 def test_check_judges_the_goal(tmp_path):
     result = run_cli("check", P2P, "--out", tmp_path / "out", "--method", "ruckig", "--quiet")
-    assert result.returncode in (0, 1), result.stderr
+    assert result.returncode == 0, result.stdout + result.stderr  # the Ruckig move verifies
     verification = json.loads((tmp_path / "out" / "verification.json").read_text())
     names = {c["name"] for c in verification["constraints"]}
+    goal = [c for c in verification["constraints"] if c["name"].endswith("(goal)")]
+    assert goal and all(0 <= c["max"] <= c["limit"] and c["passed"] for c in goal)
     assert {"waypoint accuracy (goal)", "residual oscillation (goal)", "table clearance"} <= names
     assert not any("pick" in n or "place" in n for n in names)
     summary = json.loads((tmp_path / "out" / "ruckig" / "summary.json").read_text())

@@ -10,9 +10,8 @@ from conftest import ROBOT_CONFIG, ROOT, TASK
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from biorob_ocp import Method, plan
+from biorob_ocp import Method, load_task, plan
 from biorob_ocp.common.errors import ConfigError, InfeasibleError
-from biorob_ocp.task.definition import load_task
 
 sys.path.insert(0, str(ROOT / "bench"))
 from campaign import BAD_VALUES, _leaves  # noqa: E402  (the campaign's own mutations)

@@ -13,15 +13,30 @@ import pytest
 from conftest import ROOT, TASK, run_cli
 
 from biorob_ocp.common import interrupts
+from biorob_ocp.common.compile import cache_dir
 from biorob_ocp.common.files import atomic_directory
 
 COMMAND = Path(sys.executable).parent / "biorob-ocp"
 MEASURED = {"plan_time_s", "solve_time_s", "build_time_s"}
 
 
-@pytest.mark.parametrize("delay", [0.5, 2.0, 6.0])  # loading the libraries, building the OCP, inside IPOPT
-def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
-    """The robust plan of the point-to-point move (minutes: the optimal one now ends within 2 s)."""
+def _mapped(pid: int, marker: str) -> bool:
+    """Whether the process has a file whose path contains ``marker`` mapped (a library loaded)."""
+    try:
+        return marker in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+# what the process has mapped when each phase has begun: CasADi itself (the libraries loading), a
+# compiled stage library from the cache (the OCP built), IPOPT's plugin (the solver running)
+PHASES = {"loading the libraries": "libcasadi", "building the OCP": f"{cache_dir()}/", "inside IPOPT": "ipopt"}
+
+
+@pytest.mark.parametrize("phase", PHASES)
+def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, phase):
+    """Ctrl-C in each phase of the robust plan of the point-to-point move (minutes), sent once the
+    process has reached it (seen in its memory map, not guessed by a sleep)."""
     out = tmp_path / "out"
     # Ctrl-C's default action in the child whoever started the tests (a background job of a
     # non-interactive shell, e.g. under nohup, inherits SIGINT ignored, and Python keeps it so)
@@ -32,11 +47,12 @@ def test_ctrl_c_is_interrupted_and_exit_130(tmp_path, delay):
         text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    time.sleep(delay)
+    deadline = time.monotonic() + 120
+    while not _mapped(process.pid, PHASES[phase]) and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert process.poll() is None, f"the plan ended before {phase}"
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=120)
-    if process.returncode == 0:
-        pytest.skip(f"the plan finished within {delay} s")
     assert (process.returncode, stderr) == (130, "interrupted\n")
     assert not (out / "robust").exists()
 

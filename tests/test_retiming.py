@@ -5,8 +5,7 @@ import pinocchio as pin
 import pytest
 from conftest import ROOT, run_cli
 
-from biorob_ocp.pipeline.handover import plan
-from biorob_ocp.planning.planner import Method
+from biorob_ocp import Method, plan
 from biorob_ocp.task.definition import SegmentKind, load_task
 from biorob_ocp.timing.path_timing import joint_limits
 

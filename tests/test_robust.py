@@ -10,17 +10,15 @@ import pytest
 import yaml
 from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
 
-from biorob_ocp import ocp
+from biorob_ocp import load_task, ocp, plan
 from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.progress import announcing
-from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import GAIN_ROUNDS, Method, plan_summary
 from biorob_ocp.problems import MultiModel, problem_for
 from biorob_ocp.problems.model_plants import closed_loop_jacobian, closed_loop_model_step
 from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.sim.simulator import simulate, tracking
-from biorob_ocp.task.definition import load_task
 from biorob_ocp.verification.checks import judged_window, rest_windows, verify_on_plant
 
 P2P = ROOT / "configs" / "point_to_point.yaml"
@@ -83,8 +81,6 @@ def test_a_model_plant_predicts_the_simulator(small_p2p, base_gains):
     Both start held at rest by the controller. The nominal runs agree too. On the base gains (the
     robust solve's first step, ``on_base_gains``) the model must match the simulator without the
     damping (``damping.bound: 0``)."""
-    from biorob_ocp.sim.simulator import simulate
-
     task = small_p2p.variant(
         optimal={"drive_margin": 0.7}, simulation={"lqr": {"integral": 3e5}, "rate_hz": 10000.0, "hold_time": 0.05}
     )
@@ -204,11 +200,13 @@ def test_the_model_step_grows_as_radau_iia_on_the_closed_loop_poles(small_p2p, h
 
 
 def test_the_settling_rows_predict_where_an_arriving_model_plant_moves_its_tip(small_p2p):
-    """Agreement with an independent computation: the rows that bound a model plant's tip after the
-    move's arrival (its closed loop linearised at its held rest, carried on by the exponential)
-    predict how a plant that arrives a little off that rest moves its tip over the window the check
-    judges at the goal (the whole hold): integrated by the model's own Radau steps (0.5 ms),
-    held at the goal. Each tip offset is within 1 % of the largest."""
+    """What the settling rows approximate, they predict: the rows that bound a model plant's tip
+    after the move's arrival (its closed loop linearised at its held rest, carried on by the matrix
+    exponential) against the same closed loop integrated without linearising (its Radau steps at
+    0.5 ms) from a state a little off that rest, over the window the check judges at the goal (the
+    whole hold). Each tip offset is within 1 % of the largest. This checks the linearisation, the
+    exponential and the window, not the closed loop's rates: those are held to the simulator, an
+    independent implementation, by ``test_a_model_plant_predicts_the_simulator``."""
     task, n = small_p2p, small_p2p.robot.n
     problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
     move, end = first_move(problem), ca.MX.sym("end", 6 * n)

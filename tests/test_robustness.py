@@ -114,14 +114,16 @@ def test_monte_carlo_on_a_dask_cluster_equals_the_serial_run(tmp_path, dask_sche
     common = ["--method", "ruckig", "--samples", "12", "--seed", "7", "--quiet"]
     remote = run_cli("robustness", TASK, "--out", tmp_path / "remote", "--scheduler", dask_scheduler, *common)
     serial = run_cli("robustness", TASK, "--out", tmp_path / "serial", "--scheduler", "serial", *common)
-    assert remote.returncode in (0, 1) and serial.returncode == remote.returncode, remote.stderr + serial.stderr
+    assert remote.returncode == serial.returncode == 0, remote.stderr + serial.stderr
     a, b = (json.loads((tmp_path / d / "robustness.json").read_text()) for d in ("remote", "serial"))
     assert a == b
     method = a["methods"]["ruckig"]
-    assert a["samples"] == 12 and 0 <= method["passed"] <= 12
-    lo, hi = method["ci95"]
-    assert lo <= method["pass_rate"] <= hi
-    assert remote.returncode == (0 if method["pass_rate"] >= a["required_pass_rate"] else 1)
+    # the Ruckig plan holds on every plant of the default set (512 of 512 measured): 12 of 12, and
+    # the Wilson score 95 % interval of 12 successes in 12, written out: (1 + z²/2n -+ z sqrt(z²/4n²)) / (1 + z²/n)
+    assert a["samples"] == 12 and method["passed"] == 12 and method["pass_rate"] == 1.0
+    z, n = 1.959963984540054, 12
+    wilson = [(1 + z**2 / (2 * n) + sign * z * np.sqrt(z**2 / (4 * n**2))) / (1 + z**2 / n) for sign in (-1, 1)]
+    assert method["ci95"] == pytest.approx(wilson, rel=1e-9)
     for png in (
         "place_error_mm.png",
         "residual_oscillation_mm.png",
@@ -237,7 +239,8 @@ def test_compare_fastest_reports_honest_times(tmp_path, task):
     row = json.loads((tmp_path / "out" / "comparison.json").read_text())["methods"]["ruckig"]
     assert {"fastest_verified_s", "fastest_robust_s", "arrival_s"} <= set(row)
     home = json.loads((tmp_path / "out" / "ruckig" / "summary.json").read_text())["waypoints"][-1]["time_s"]
-    assert home - 0.05 <= row["arrival_s"] < np.inf  # truly arrived: not before the plan's last waypoint
+    # truly arrived: not before the plan's last waypoint, and within the simulated hold after it
+    assert home - 0.05 <= row["arrival_s"] <= home + task.config.simulation.hold_time
     assert row["fastest_verified_s"] is not None and row["fastest_verified_s"] < row["arrival_s"]
     assert "fastest verified [s]" in result.markdown
 

@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 from conftest import TASK, random_state, run_cli
 
+from biorob_ocp import Method, plan
 from biorob_ocp.common.compile import ROWS_PER_CALL
 from biorob_ocp.common.config import SimulationSettings
 from biorob_ocp.common.files import PlannedMotion, trajectory_columns, write_csv
-from biorob_ocp.pipeline.handover import plan
-from biorob_ocp.planning.planner import Method
 from biorob_ocp.sim import closed_loop_step, get_scenario, simulate, simulation_metrics
 from biorob_ocp.sim.controller import lqr_gains
 from biorob_ocp.sim.simulator import rollout

@@ -7,10 +7,9 @@ import pytest
 import yaml
 from conftest import TASK, plan_optimal_variant
 
+from biorob_ocp import Method, plan
 from biorob_ocp.ocp.solvers import sqp_algorithm as sqp
 from biorob_ocp.ocp.solvers.sqp import scipy_csc
-from biorob_ocp.pipeline.handover import plan
-from biorob_ocp.planning.planner import Method
 
 
 def test_sqp_matches_ipopt_on_hs071():

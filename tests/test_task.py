@@ -4,8 +4,8 @@ import json
 
 import numpy as np
 import pytest
-from scipy.optimize import least_squares
 from conftest import TASK, run_cli, run_cli_on_variant
+from scipy.optimize import least_squares
 
 from biorob_ocp.robot.inverse import motor_reference
 from biorob_ocp.task.definition import SegmentKind

@@ -21,7 +21,7 @@ import yaml
 from biorob_ocp.common.config import ScenarioConfig, SimulationSettings
 from biorob_ocp.common.errors import ConfigError
 from biorob_ocp.common.files import PlannedMotion, atomic_directory, trajectory_columns, write_csv, write_json
-from biorob_ocp.identification.fit import _scales, gravity_regressor, identifiable_basis
+from biorob_ocp.identification.fit import gravity_regressor, identifiable_basis, parameter_scales
 from biorob_ocp.robot.inverse import motor_reference
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.trajectory import JointTrajectory, payload_schedule
@@ -117,7 +117,7 @@ def spread_poses(robot: RobotModel, payload: float, count: int = POSES, seed: in
     rng = np.random.default_rng(seed)
     candidates = _candidates(robot, payload, rng)
     basis = identifiable_basis(robot, payload > 0)
-    scale = _scales(robot)
+    scale = parameter_scales(robot)
 
     def rows(q):
         return np.vstack([gravity_regressor(robot, q, p) for p in (0.0, payload)]) * scale @ basis

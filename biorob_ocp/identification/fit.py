@@ -94,13 +94,13 @@ def read_log(path: str | Path, n: int) -> Log:
 
 
 # ----------------------------------------------------------------------------- regressors
-def _first_moments(robot: RobotModel) -> np.ndarray:
+def gravity_parameters(robot: RobotModel) -> np.ndarray:
     """Prior gravity parameters: per link (m, m c_x, m c_y, m c_z), then the payload factor 1."""
     per_link = np.column_stack([robot.link_mass, robot.link_mass[:, None] * robot.link_com]).ravel()
     return np.append(per_link, 1.0)
 
 
-def _scales(robot: RobotModel) -> np.ndarray:
+def parameter_scales(robot: RobotModel) -> np.ndarray:
     """Magnitudes of the gravity parameters: mass, mass times a link length, and 1 for the payload."""
     per_link = np.column_stack([robot.link_mass, *(robot.link_mass * LENGTH_SCALE,) * 3]).ravel()
     return np.append(per_link, 1.0)
@@ -108,7 +108,7 @@ def _scales(robot: RobotModel) -> np.ndarray:
 
 def gravity_regressor(robot: RobotModel, q, payload: float) -> np.ndarray:
     """``Y`` with ``g(q) = Y phi`` [Nm], shape (n, 4n + 1): the link masses and first moments
-    (``phi`` of :func:`_first_moments`) and the payload factor times ``payload`` [kg]."""
+    (``phi`` of :func:`gravity_parameters`) and the payload factor times ``payload`` [kg]."""
     model, data = robot.pin_model(0.0)
     q = np.asarray(q, dtype=float)
     zero = np.zeros(robot.n)
@@ -127,7 +127,7 @@ def identifiable_basis(robot: RobotModel, with_payload: bool, seed: int = 0) -> 
         gravity_regressor(robot, rng.uniform(robot.q_lower, robot.q_upper), float(p))
         for p in rng.uniform(0.0, 1.0, STRUCTURE_POSES)
     ]
-    scaled = np.vstack(rows) * _scales(robot)
+    scaled = np.vstack(rows) * parameter_scales(robot)
     if not with_payload:
         scaled[:, -1] = 0.0
     _, s, vt = np.linalg.svd(scaled, full_matrices=False)
@@ -236,7 +236,7 @@ def fit_gravity(robot: RobotModel, rests: list[Rest], source: str) -> GravityFit
         )
     with_payload = any(r.payload > 0 for r in rests)
     basis = identifiable_basis(robot, with_payload)
-    prior, scale = _first_moments(robot), _scales(robot)
+    prior, scale = gravity_parameters(robot), parameter_scales(robot)
     identity_p = np.eye(robot.n) + robot.coupling.T
     a = np.vstack([gravity_regressor(robot, r.q, r.payload) * scale for r in rests]) @ basis
     b = np.concatenate([identity_p @ r.tau_m - gravity_regressor(robot, r.q, r.payload) @ prior for r in rests])
@@ -407,7 +407,7 @@ def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPR
         for j, (name, (f, se)) in enumerate(zip(prior.joint_names, friction))
     ]
     # gravity: the parameters one at a time where the structure isolates them, else kept combined
-    scale, first_moments = _scales(prior), _first_moments(prior)
+    scale, first_moments = parameter_scales(prior), gravity_parameters(prior)
     covariance = (gravity.basis * scale[:, None]) @ gravity.covariance @ (gravity.basis * scale[:, None]).T
     alone = np.linalg.norm(gravity.basis, axis=1) > 1 - 1e-9  # the parameter's own axis lies in the basis
     for i, label in enumerate(parameter_names(prior)):
