@@ -12,7 +12,12 @@ import numpy as np
 
 from biorob_ocp.ocp.dynamics import StageDerivatives, derivatives_of
 from biorob_ocp.robot.model import RobotModel
-from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameter_count, closed_loop_rates
+from biorob_ocp.sim.closed_loop import (
+    CLOSED_LOOP_STATE,
+    closed_loop_parameter_count,
+    closed_loop_rates,
+    closed_loop_symbols,
+)
 
 MODEL_STEP_S = 0.02  # a model plant's longest step [s] at the guess's durations (model_substeps)
 
@@ -41,13 +46,7 @@ def closed_loop_jacobian(robot: RobotModel) -> ca.Function:
     """:func:`closed_loop_rates` linearised in the model plant's state: ``(x_ref, x, a, u, p) -> A``
     (6n, 6n), d xdot / d x with the link accelerations ``a`` tied to the state by the residual."""
     n, rates = robot.n, closed_loop_rates(robot)
-    x_ref, x, a, u = (
-        ca.SX.sym("x_ref", 4 * n),
-        ca.SX.sym("x", CLOSED_LOOP_STATE * n),
-        ca.SX.sym("a", n),
-        ca.SX.sym("u", n),
-    )
-    p = ca.SX.sym("p", closed_loop_parameter_count(n))
+    x_ref, x, a, u, p = closed_loop_symbols(n)
     xdot, residual, _ = rates(x_ref, x, a, u, p)
     slope = ca.jacobian(xdot, x) - ca.jacobian(xdot, a) @ ca.solve(ca.jacobian(residual, a), ca.jacobian(residual, x))
     return ca.Function("closed_loop_jacobian", [x_ref, x, a, u, p], [slope], ["x_ref", "x", "a", "u", "p"], ["A"])

@@ -51,6 +51,13 @@ def closed_loop_parameters(
     )
 
 
+def closed_loop_symbols(n: int) -> tuple[ca.SX, ...]:
+    """The inputs of :func:`closed_loop_rates` as symbols: ``x_ref`` (4n), ``x`` (``CLOSED_LOOP_STATE``
+    n), ``a`` (n), ``u`` (n), ``p`` (:func:`closed_loop_parameter_count`)."""
+    sizes = {"x_ref": 4 * n, "x": CLOSED_LOOP_STATE * n, "a": n, "u": n, "p": closed_loop_parameter_count(n)}
+    return tuple(ca.SX.sym(name, size) for name, size in sizes.items())
+
+
 @lru_cache(maxsize=8)
 def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.Function:
     """A model plant under the simulator's controller in continuous time: ``(x_ref, x, a, u, p) ->
@@ -73,13 +80,7 @@ def closed_loop_rates(robot: RobotModel, plant: RobotModel | None = None) -> ca.
     (the plan keeps a margin to them), the encoders' sampling.
     """
     n, sym, plant = robot.n, robot.symbolic, plant or robot
-    x_ref, x, a, u = (
-        ca.SX.sym("x_ref", 4 * n),
-        ca.SX.sym("x", CLOSED_LOOP_STATE * n),
-        ca.SX.sym("a", n),
-        ca.SX.sym("u", n),
-    )
-    p = ca.SX.sym("p", closed_loop_parameter_count(n))
+    x_ref, x, a, u, p = closed_loop_symbols(n)
     payload, plant_payload, factors, gains = p[0], p[1], p[2 : 2 * n + 4], ca.reshape(p[2 * n + 4 : 12 * n + 4], n, 10)
     observer_gain, bound = p[12 * n + 4], p[12 * n + 5]
     mass, stiffness, friction, motor_constant = factors[:n], factors[n : 2 * n], factors[2 * n], factors[2 * n + 1]
