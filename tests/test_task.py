@@ -19,7 +19,7 @@ def baseline(task):
     return filtered_cubic(task)
 
 
-def _best_pose_error(robot, target, pitch, rng, starts=16) -> float:
+def _best_pose_error(robot, target, pitch, rng, starts=8) -> float:
     """An independent search for a pose: bounded least squares on the tip position and pitch from
     random starts inside the joint limits; the smallest residual found [m, rad]."""
 

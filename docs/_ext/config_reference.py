@@ -19,7 +19,6 @@ import typing
 from importlib import import_module
 
 from docutils import nodes
-from docutils.statemachine import StringList
 from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 from sphinx.util import logging
@@ -95,13 +94,28 @@ def first_sentence(text: str | None) -> str:
     return text.split(". ")[0].rstrip(".") if text else ""
 
 
-def cell(text: str) -> str:
-    """Table-cell text with no markup of its own."""
-    return "``" + text.replace("`", "'") + "``" if text else ""
+def entry(text: str, literal: bool = False) -> nodes.entry:
+    """A table cell: plain text, or code."""
+    cell = nodes.entry()
+    if text:
+        cell += nodes.paragraph("", "", nodes.literal(text, text) if literal else nodes.Text(text))
+    return cell
 
 
-def plain(text: str) -> str:
-    return text.replace("*", r"\*").replace("|", r"\|").replace("`", "'").replace("_", r"\_")
+def table(rows: list[list[str]]) -> nodes.table:
+    """The field table: field, type, bounds, default, unit, meaning."""
+    widths, code = (22, 18, 10, 14, 8, 28), (True, True, False, True, False, False)
+    group = nodes.tgroup(cols=len(widths))
+    group += [nodes.colspec(colwidth=w) for w in widths]
+    head = nodes.thead()
+    head += nodes.row("", *(entry(t) for t in ("field", "type", "bounds", "default", "unit", "meaning")))
+    body = nodes.tbody()
+    for row in rows:
+        body += nodes.row("", *(entry(text, literal) for text, literal in zip(row, code)))
+    group += [head, body]
+    out = nodes.table()
+    out += group
+    return out
 
 
 def schema_rows(model: type[BaseModel], prefix: str, seen: list, missing: list) -> list[tuple[str, list]]:
@@ -115,6 +129,8 @@ def schema_rows(model: type[BaseModel], prefix: str, seen: list, missing: list) 
         if not meaning:
             missing.append(f"{model.__name__}.{name}")
         unit = UNIT.search(meaning)
+        if unit and unit.start() == 0:  # "[kg] the mass": the unit has its own column
+            meaning = meaning[unit.end() :].lstrip(" :")
         rows.append(
             [
                 key,
@@ -145,40 +161,18 @@ class ConfigReference(SphinxDirective):
         module, name = self.arguments[0].rsplit(".", 1)
         model = getattr(import_module(module), name)
         missing: list[str] = []
-        lines = []
+        out: list[nodes.Node] = []
         for key, rows in schema_rows(model, self.options.get("prefix", ""), [], missing):
-            lines += [f".. rubric:: ``{key}``", f"   :name: config-{key.replace('[]', '').replace('.', '-')}", ""]
-            lines += [
-                ".. list-table::",
-                "   :header-rows: 1",
-                "   :widths: 22 18 10 14 8 28",
-                "",
-                "   * - field",
-                "     - type",
-                "     - bounds",
-                "     - default",
-                "     - unit",
-                "     - meaning",
-            ]
-            for field_key, kind, bound, default, unit, meaning in rows:
-                lines += [
-                    f"   * - ``{field_key}``",
-                    f"     - {cell(kind)}",
-                    f"     - {plain(bound)}",
-                    f"     - {cell(default)}",
-                    f"     - {plain(unit)}",
-                    f"     - {plain(meaning)}",
-                ]
-            lines.append("")
+            anchor = "config-" + key.replace("[]", "").replace(".", "-").lower()
+            heading = nodes.rubric("", "", nodes.literal(key, key), ids=[anchor])
+            out += [heading, table(rows)]
         for field in missing:
             LOG.warning(
                 "config field %s has no description, no comment and no documented model",
                 field,
                 location=self.get_location(),
             )
-        container = nodes.container()
-        self.state.nested_parse(StringList(lines, source=self.get_source_info()[0]), self.content_offset, container)
-        return container.children
+        return out
 
 
 def setup(app):
