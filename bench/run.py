@@ -326,9 +326,8 @@ def bench_robust(repeats: int) -> None:
 FIRST_BUILD = """
 import atexit
 import sys
-from biorob_ocp.compile import build_pending
-from biorob_ocp.planner import Method, plan
-from biorob_ocp.task import load_task
+from biorob_ocp import Method, load_task, plan
+from biorob_ocp.common.compile import build_pending
 atexit.unregister(build_pending)   # its optimized libraries would compile beside the next figures, for nothing
 planned = plan(load_task(sys.argv[1]), Method.OPTIMAL, verified=False)
 print(planned.report.build_time_s, planned.plan_time_s)

@@ -173,7 +173,7 @@ def _cmd_check(args) -> int:
             if not failed
             else "violated: "
             + ", ".join(
-                f"{c.name}{'' if c.joint is None else f' joint {c.joint}'} ({c.max:.4g} > {c.limit:.4g} {c.unit})"
+                f"{c.name}{'' if c.joint is None else f' joint {c.joint}'} ({c.broken})"
                 for c in failed[:4]
             )
         )

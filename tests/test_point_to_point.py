@@ -79,7 +79,7 @@ def test_check_judges_the_goal(tmp_path):
     names = {c["name"] for c in verification["constraints"]}
     goal = [c for c in verification["constraints"] if c["name"].endswith("(goal)")]
     assert goal and all(0 <= c["max"] <= c["limit"] and c["passed"] for c in goal)
-    assert {"waypoint accuracy (goal)", "residual oscillation (goal)", "table clearance"} <= names
+    assert {"waypoint accuracy (goal)", "residual oscillation (goal)", "clearance (wrist_pitch vs table)"} <= names
     assert not any("pick" in n or "place" in n for n in names)
     summary = json.loads((tmp_path / "out" / "ruckig" / "summary.json").read_text())
     assert [w["name"] for w in summary["waypoints"]] == ["start", "goal"]

@@ -12,6 +12,8 @@ from biorob_ocp.robot.model import RobotModel, frozen_array
 from biorob_ocp.robot.springs import spring_from_config
 from biorob_ocp.robot.urdf import urdf_chain
 
+DEFAULT_LINK_RADIUS = 0.04  # [m] a link's capsule where the config gives none: the BioRob's links and motors
+
 
 def robot_from_config(cfg: RobotConfig, config_file: str | Path = "robot.yaml") -> RobotModel:
     """Turn a validated robot config into a :class:`RobotModel`; ``cfg.urdf`` is read relative
@@ -28,6 +30,9 @@ def robot_from_config(cfg: RobotConfig, config_file: str | Path = "robot.yaml") 
         name=cfg.name,
         joint_placements=frozen_array(chain.placements),
         tip_frame=frozen_array(chain.tip_frame),
+        collision_radius=frozen_array(
+            [DEFAULT_LINK_RADIUS if j.collision is None else j.collision for j in joints]
+        ),
         joint_names=tuple(j.name for j in joints),
         q_lower=frozen_array(chain.lower),
         q_upper=frozen_array(chain.upper),

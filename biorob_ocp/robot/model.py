@@ -39,6 +39,7 @@ class RobotModel:
     name: str
     joint_placements: np.ndarray  # (n, 4, 4): joint frame at q = 0 in the previous one's; z = axis
     tip_frame: np.ndarray  # (4, 4): the tip (payload point) in the last joint frame
+    collision_radius: np.ndarray  # (n,): radius [m] of the capsule around each link (joint i to i+1, the last to the tip)
     joint_names: tuple[str, ...]
     q_lower: np.ndarray  # joint limits [rad]
     q_upper: np.ndarray
@@ -141,6 +142,14 @@ class RobotModel:
         model, data = self.pin_model()
         pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
         return data.oMf[model.getFrameId("tip")]
+
+    def chain_points(self, q) -> np.ndarray:
+        """The joint origins and the tip [m] in the world frame, shape (n + 1, 3): link i runs from
+        point i to point i + 1."""
+        model, data = self.pin_model()
+        pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float))
+        origins = [data.oMi[j].translation for j in range(1, model.njoints)]
+        return np.array([*origins, data.oMf[model.getFrameId("tip")].translation])
 
     def tip_position(self, q) -> np.ndarray:
         """Tip position [m] in the world (base) frame, shape (3,)."""

@@ -176,6 +176,7 @@ class SymbolicModel:
       momentum observer's ``dM/dt dq - C dq`` [Nm], the kinetic energy's gradients in dq and q
       (Lagrange: ``d/dt(M dq) - dT/dq + g = tau``); 342 operations against 947 through M and C
     - ``tip(q) -> p``  tip position [m]; ``tip_pitch(q) -> pitch``  gripper pitch [rad]
+    - ``chain(q) -> (points, tip_rotation)``  the joint origins and the tip [m], columns of (3, n + 1)
     - ``spring_torque(delta) -> tau_e``, ``spring_deflection(tau_e) -> delta``
     - ``link_acceleration(q, dq, tau, payload) -> ddq``  ``M^-1 (tau - C dq - g)``
     - ``ode(x, tau_m, tau_ext, payload) -> xdot``  the elastic-joint ODE
@@ -192,6 +193,7 @@ class SymbolicModel:
     gravity: ca.Function
     momentum: ca.Function
     tip: ca.Function
+    chain: ca.Function
     tip_pitch: ca.Function
     spring_torque: ca.Function
     spring_deflection: ca.Function
@@ -283,7 +285,8 @@ class SymbolicModel:
             ["xdot"],
         )
 
-        tip, tip_rotation = _tip_frame(model, q, robot.tip_placement)
+        chain_points, tip_rotation = _chain_frames(model, q, robot.tip_placement)
+        tip = chain_points[:, -1]
         up = -ca.DM(robot.gravity_vector) / float(np.linalg.norm(robot.gravity_vector))
         x_axis, z_axis = tip_rotation[:, 0], tip_rotation[:, 2]
         outward = ca.cross(up, z_axis)
@@ -301,6 +304,7 @@ class SymbolicModel:
                 ["p", "coriolis_transpose"],
             ),
             tip=ca.Function("tip", [q], [tip], ["q"], ["p"]),
+            chain=ca.Function("chain", [q], [chain_points, tip_rotation], ["q"], ["points", "tip_rotation"]),
             tip_pitch=ca.Function("tip_pitch", [q], [pitch], ["q"], ["pitch"]),
             spring_torque=spring_torque,
             spring_deflection=spring_deflection,
@@ -312,11 +316,14 @@ class SymbolicModel:
         )
 
 
-def _tip_frame(model: pin.Model, q, tip_placement: pin.SE3):
-    """Forward kinematics of the revolute-z chain: tip position [m] and rotation."""
-    rot, pos = ca.DM.eye(3), ca.DM.zeros(3)
+def _chain_frames(model: pin.Model, q, tip_placement: pin.SE3):
+    """Forward kinematics of the revolute-z chain: the joint origins and the tip [m] as the columns
+    of a (3, n + 1) matrix, and the tip's rotation."""
+    rot, pos, points = ca.DM.eye(3), ca.DM.zeros(3), []
     for i in range(model.nq):
         placement = model.jointPlacements[i + 1]
         pos = pos + rot @ ca.DM(placement.translation)
+        points.append(pos)
         rot = rot @ ca.DM(placement.rotation) @ _rot_z(q[i])
-    return pos + rot @ ca.DM(tip_placement.translation), rot @ ca.DM(tip_placement.rotation)
+    points.append(pos + rot @ ca.DM(tip_placement.translation))
+    return ca.horzcat(*points), rot @ ca.DM(tip_placement.rotation)

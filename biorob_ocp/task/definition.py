@@ -8,6 +8,7 @@ Point to point: one joint move from ``start`` to ``goal``, rest to rest.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass
 from enum import Enum
@@ -22,6 +23,10 @@ from biorob_ocp.robot.loading import load_robot
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.trajectory import MAX_SAMPLES, RAMP_START, Visit
 from biorob_ocp.task.kinematics import DifferentialIK, UnreachableError, ik_along_line, solve_ik
+from biorob_ocp.world.arm import ArmShapes
+from biorob_ocp.world.clearance import clearances, nearest
+from biorob_ocp.world.paths import PathRequest, free_path
+from biorob_ocp.world.scene import Scene, scene_from_config
 
 
 class TaskKind(Enum):
@@ -67,6 +72,8 @@ class Task:
     robot: RobotModel
     waypoints: dict[str, Waypoint]
     segments: tuple[Segment, ...]
+    scene: Scene  # the cell's obstacles, the table first
+    arm: ArmShapes  # the arm's collision shapes, the carried object's too
 
     @property
     def payload(self) -> float:
@@ -222,7 +229,6 @@ def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
                 "give a goal that differs from the start",
             )
         waypoints, segments = _point_to_point_path(cfg, robot, start, goal)
-        fix = "lower table_height or choose start and goal with the tip above it"
     else:
         _check_pick_place(path, cfg, robot)
         try:
@@ -232,11 +238,11 @@ def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
             raise ConfigError(
                 str(path), exc.constraint, problem, fix or "move it inside the workspace and the joint limits"
             ) from None
-        fix = "raise approach_height or home"
-    _check_clearance(path, cfg, robot, segments, fix)
+    scene, arm = scene_from_config(path, cfg), ArmShapes(robot, cfg.payload_shape)
+    segments = _in_the_cell(path, cfg, arm, scene, waypoints, segments)
     check_run_size(path, cfg, sum(segment.duration for segment in segments))
     check_simulator_step(path, cfg, robot, segments[0].samples[0])
-    return Task(path, cfg, robot, waypoints, tuple(segments))
+    return Task(path, cfg, robot, waypoints, tuple(segments), scene, arm)
 
 
 def _joint_angles(path: Path, robot: RobotModel, values, field: str) -> np.ndarray:
@@ -334,24 +340,72 @@ def _build_path(cfg: TaskConfig, robot: RobotModel):
     return waypoints, segments
 
 
-def _check_clearance(path: Path, cfg: TaskConfig, robot: RobotModel, segments, fix: str) -> None:
-    """Joint moves must keep the tip above the table (straight segments end on it by design)."""
-    if cfg.table is None:
-        return
-    field = "table_height" if cfg.is_point_to_point else "approach_height"
+def _carried(seg: Segment, arm: ArmShapes) -> bool:
+    return arm.payload is not None and max(seg.payload) > 0
+
+
+def _in_the_cell(
+    path: Path, cfg: TaskConfig, arm: ArmShapes, scene: Scene, waypoints: dict[str, Waypoint], segments: list[Segment]
+) -> list[Segment]:
+    """The path held to the cell: every waypoint and every straight segment keeps the planning
+    clearance, and each joint move becomes a collision-free path (:func:`~biorob_ocp.world.paths.free_path`).
+
+    Raises
+    ------
+    ~biorob_ocp.ConfigError
+        a waypoint or a straight segment closer to an obstacle than the clearance (named with the
+        link and the obstacle).
+    ~biorob_ocp.InfeasibleError
+        no collision-free path for a joint move.
+    """
+    clearance = 1e-3 * cfg.planning.clearance_mm
+    fix = "move it, or the obstacle, or lower planning.clearance_mm"
+    for name, waypoint in waypoints.items():
+        if name.startswith("above_"):
+            continue  # the ends of the straight segments, checked with them
+        close = nearest(arm, scene, waypoint.q, carried=arm.payload is not None and name in ("pick", "place"))
+        if close.distance < clearance:
+            field = {"start": "move.start", "goal": "move.goal"}.get(name, name)
+            raise ConfigError(
+                str(path),
+                field,
+                f"the waypoint puts {close.a} {1e3 * close.distance:.1f} mm from "
+                f"'{close.b}', closer than planning.clearance_mm ({cfg.planning.clearance_mm:g} mm)",
+                fix,
+            )
+    out = []
     for seg in segments:
-        if seg.kind is not SegmentKind.JOINT:
-            continue
-        for q in seg.samples:
-            z = robot.tip_position(q)[2]
-            if z < cfg.table:
+        if seg.kind is SegmentKind.LINE:
+            close = min(
+                clearances(arm, scene, seg.samples, np.full(len(seg.samples), _carried(seg, arm))),
+                key=lambda c: c.distance,
+            )
+            if close.distance < clearance:
                 raise ConfigError(
                     str(path),
-                    field,
-                    f"the joint move '{seg.name}' brings the tip to z = {z:.3f} m, "
-                    f"below the table at {cfg.table:.3f} m",
-                    fix,
+                    "approach_height",
+                    f"the straight segment '{seg.name}' brings {close.a} "
+                    f"{1e3 * close.distance:.1f} mm from '{close.b}' (planning.clearance_mm "
+                    f"{cfg.planning.clearance_mm:g} mm)",
+                    "change approach_height, the waypoint or the obstacle",
                 )
+        if seg.kind is SegmentKind.JOINT:
+            request = PathRequest(
+                seg.name,
+                tuple(seg.samples[0]),
+                tuple(seg.samples[-1]),
+                clearance,
+                cfg.planning.path_timeout_s,
+                cfg.planning.seed,
+                _carried(seg, arm),
+            )
+            samples = free_path(arm, scene, request, cfg.path.joint_spacing)
+            turned = np.abs(np.diff(samples, axis=0)).sum(axis=0).max()
+            seg = dataclasses.replace(
+                seg, samples=samples, duration=max(turned / cfg.speed_rule.joint_speed, cfg.speed_rule.min_time)
+            )
+        out.append(seg)
+    return out
 
 
 def check_static_feasibility(task: Task, share: float = 1.0) -> None:

@@ -18,6 +18,7 @@ from biorob_ocp.sim import get_scenario, simulation_metrics
 from biorob_ocp.sim.simulator import Simulation, Tracking
 from biorob_ocp.sim.simulator import simulate as closed_loop
 from biorob_ocp.task.definition import Task
+from biorob_ocp.world.clearance import clearances
 
 
 @dataclass(frozen=True)
@@ -26,16 +27,37 @@ class ConstraintCheck:
 
     name: str
     joint: int | None  # 1-based, None for task-level constraints
-    max: float
+    max: float  # the worst value seen (a lower bound's: the least)
     limit: float
-    margin: float
+    margin: float  # how far the worst value is inside the limit (negative: broken)
     passed: bool
     unit: str
+    bound: str = "upper"  # "upper": the value stays at most the limit; "lower": at least
+    at_s: float | None = None  # when the worst value was seen [s], where the check says
+
+    @property
+    def broken(self) -> str:
+        """How the limit is broken, in words: ``1.2 > 1 mm``."""
+        sign = ">" if self.bound == "upper" else "<"
+        return f"{self.max:.4g} {sign} {self.limit:.4g} {self.unit}"
 
 
 def _check(name, joint, worst, limit, unit) -> ConstraintCheck:
     worst, limit = float(worst), float(limit)
     return ConstraintCheck(name, joint, worst, limit, limit - worst, bool(worst <= limit + 1e-9), unit)
+
+
+def clearance_checks(task: Task, sim: Simulation) -> list[ConstraintCheck]:
+    """Every checked pair of shapes (each link and the carried object against each obstacle and
+    the table, the links against each other) at every step of the run: the worst distance [mm] and
+    when, at least 0 (:func:`~biorob_ocp.world.clearance.clearances`, coal's exact distances)."""
+    carried = sim.planned_payload >= task.payload - 1e-12 if task.payload > 0 else None
+    out = []
+    for c in clearances(task.arm, task.scene, sim.q, carried):
+        worst = 1e3 * c.distance
+        out.append(ConstraintCheck(c.name, None, worst, 0.0, worst, bool(worst >= -1e-6), "mm", "lower",
+                                   float(sim.t[c.index])))
+    return out
 
 
 def rest_windows(task: Task, summary: dict, end: float) -> dict[str, tuple[float, float]]:
@@ -120,7 +142,7 @@ def arrival_time(task: Task, sim: Simulation, summary: dict) -> float:
 
 def verify_simulation(task: Task, sim: Simulation, summary: dict) -> list[ConstraintCheck]:
     """Every limit along a closed-loop run: drive (torque, current, voltage, motor speed), joint
-    range, spring deflection, table clearance, waypoint accuracy, residual oscillation.
+    range, spring deflection, clearance of every pair of shapes, waypoint accuracy, residual oscillation.
 
     ``summary`` is the plan's (its waypoints ``{name, time_s, position}``, its duration). At pick
     and place the tip must be within tolerance and still (peak-to-peak) over
@@ -147,8 +169,7 @@ def verify_simulation(task: Task, sim: Simulation, summary: dict) -> list[Constr
             _check("spring deflection", j + 1, deflection[j], robot.max_deflection[j], "rad"),
         ]
     tips = sim.tip
-    if task.config.table is not None:
-        out.append(_check("table clearance", None, task.config.table - tips[:, 2].min(), 0.0, "m"))
+    out += clearance_checks(task, sim)
     windows = rest_windows(task, summary, float(sim.t[-1]))
     for name in task.targets:
         if name not in windows:
@@ -183,7 +204,7 @@ def write_junit(path: Path, runs: dict[tuple[str, str], list[ConstraintCheck]]) 
             label = c.name if c.joint is None else f"{c.name} joint {c.joint}"
             case = ET.SubElement(suite, "testcase", classname=f"{method}.{scenario}", name=label)
             if not c.passed:
-                failure = ET.SubElement(case, "failure", message=f"{c.max:.6g} {c.unit} exceeds {c.limit:.6g} {c.unit}")
+                failure = ET.SubElement(case, "failure", message=f"limit broken: {c.broken}")
                 failure.text = f"margin {c.margin:.6g} {c.unit}"
     ET.ElementTree(suites).write(path, encoding="utf-8", xml_declaration=True)
 

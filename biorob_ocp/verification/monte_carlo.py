@@ -39,7 +39,7 @@ class SampleResult:
 
     index: int
     passed: bool
-    constraints: dict[str, tuple[float, float, bool]]
+    constraints: dict[str, tuple[float, float, bool, float]]  # worst value, limit, held, margin
     figures: dict[str, float]
 
 
@@ -52,13 +52,13 @@ def evaluate(
     last = task.targets[-1]
     for index, plant in plants:
         run = verify_on_plant(task, motion, summary, plant, prepared=prepared)
-        worst: dict[str, tuple[float, float, bool]] = {}
+        worst: dict[str, tuple[float, float, bool, float]] = {}  # value, limit, held, margin
         for c in run.checks:
             held = worst.get(c.name)
-            if held is None or c.max - c.limit > held[0] - held[1]:
-                worst[c.name] = (c.max, c.limit, c.passed and (held is None or held[2]))
+            if held is None or c.margin < held[3]:
+                worst[c.name] = (c.max, c.limit, c.passed and (held is None or held[2]), c.margin)
             elif not c.passed:
-                worst[c.name] = (held[0], held[1], False)
+                worst[c.name] = (*held[:2], False, held[3])
         figures = {
             "place_error_mm": worst[f"waypoint accuracy ({last})"][0],
             "residual_oscillation_mm": worst[f"residual oscillation ({last})"][0],
@@ -125,14 +125,14 @@ def summarize(results: list[SampleResult], plants: list[ScenarioConfig]) -> dict
     constraints = {
         name: {
             "pass_rate": sum(r.constraints[name][2] for r in results) / n,
-            "worst": max(r.constraints[name][0] for r in results),
+            "worst": min((r.constraints[name] for r in results), key=lambda c: c[3])[0],
             "limit": results[0].constraints[name][1],
         }
         for name in names
     }
 
-    def tightness(r: SampleResult) -> float:
-        return max((value - limit) / max(abs(limit), 1e-9) for value, limit, _ in r.constraints.values())
+    def tightness(r: SampleResult) -> float:  # the margin used up, as a share of the limit (of 1 where it is 0)
+        return max(-margin / max(abs(limit), 1e-9) for _, limit, _, margin in r.constraints.values())
 
     worst = max(results, key=tightness)
     return {
@@ -143,7 +143,7 @@ def summarize(results: list[SampleResult], plants: list[ScenarioConfig]) -> dict
         "worst_sample": {
             "index": worst.index,
             "passed": worst.passed,
-            "violated": [name for name, (_, _, ok) in worst.constraints.items() if not ok],
+            "violated": [name for name, (_, _, ok, _) in worst.constraints.items() if not ok],
             "scenario": plants[worst.index].model_dump(),
             **worst.figures,
         },

@@ -45,6 +45,7 @@ joints:
     spring: {k1: 20.0, k3: 40.0}                         # [paper: 4-20 Nm/rad] Nm/rad, Nm/rad^3
     max_deflection: 0.6
     gear: {ratio: 150, inertia: 0.002, friction: 0.05}   # [paper: 100-150] joint-side I_g, d_g
+    collision: 0.05          # [reference] m, capsule radius: the base column
 
   - name: shoulder_pitch
     dh: {a: 0.31, alpha: 0.0, d: 0.0}
@@ -55,6 +56,7 @@ joints:
     spring: {k1: 20.0, k3: 40.0}
     max_deflection: 0.6
     gear: {ratio: 150, inertia: 0.002, friction: 0.05}
+    collision: 0.04          # [reference] m, capsule radius: upper arm, motor 4 on it
 
   - name: elbow_pitch
     dh: {a: 0.31, alpha: 0.0, d: 0.0}
@@ -64,6 +66,7 @@ joints:
     spring: {k1: 10.0, k3: 20.0}
     max_deflection: 0.6
     gear: {ratio: 120, inertia: 0.002, friction: 0.05}
+    collision: 0.035          # [reference] m, capsule radius: forearm
 
   - name: wrist_pitch
     dh: {a: 0.16, alpha: 0.0, d: 0.0}
@@ -73,3 +76,4 @@ joints:
     spring: {k1: 4.0, k3: 8.0}   # [paper: joint 4 spring, Fig. 6; 4 Nm/rad is the paper's low end]
     max_deflection: 0.6
     gear: {ratio: 100, inertia: 0.002, friction: 0.05}
+    collision: 0.025          # [reference] m, capsule radius: wrist and gripper, to the tip

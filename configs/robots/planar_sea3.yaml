@@ -24,11 +24,14 @@ joints:
     spring: {k1: 15.0, k3: 30.0}
     max_deflection: 0.6
     gear: {ratio: 120, inertia: 0.002, friction: 0.05}
+    collision: 0.03          # m, capsule radius around the link
   - name: elbow
     spring: {k1: 8.0, k3: 16.0}
     max_deflection: 0.6
     gear: {ratio: 100, inertia: 0.002, friction: 0.05}
+    collision: 0.03          # m, capsule radius around the link
   - name: wrist
     spring: {k1: 4.0, k3: 8.0}
     max_deflection: 0.6
     gear: {ratio: 80, inertia: 0.002, friction: 0.05}
+    collision: 0.02          # m, capsule radius around the link

@@ -76,7 +76,7 @@ def _known_fields(schema: type[BaseModel], loc: tuple) -> list[str]:
     return list(model.model_fields)
 
 
-def _config_error(path: Path, schema: type[BaseModel], err: ValidationError) -> ConfigError:
+def config_error(path: Path, schema: type[BaseModel], err: ValidationError) -> ConfigError:
     errors = err.errors()
     # Union members report the same problem twice; prefer errors about extra or missing keys.
     first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
@@ -128,4 +128,4 @@ def load_config(path: str | Path, schema: type[S]) -> S:
     try:
         return schema.model_validate(data)
     except ValidationError as err:
-        raise _config_error(path, schema, err) from None
+        raise config_error(path, schema, err) from None

@@ -127,6 +127,7 @@ class OptimalSettings(Strict):
     max_iterations: Annotated[Whole, Field(ge=1)] = 1000  # the solver's iteration limit
     tolerance: Positive = 1e-6  # the solver's convergence tolerance
     robust: RobustSettings = RobustSettings()  # the multi-model OCP (--method robust)
+    clearance_mm: Real = Field(10.0, ge=0, description="[mm] every link's distance to every obstacle at every node")
     initial_guess: Method = Field(Method.RUCKIG, description="ruckig or toppra")
 
     @field_validator("initial_guess")

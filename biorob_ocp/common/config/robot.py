@@ -139,6 +139,9 @@ class Joint(Strict):
     max_deflection: Positive  # [rad] largest spring deflection allowed
     gear: Gear  # the gearbox and cable transmission
     motor: Motor | None = None  # its motor; default: the robot's motor
+    collision: Positive | None = Field(
+        None, description="[m] radius of the capsule around the link it moves (DH robots); default 0.04"
+    )
 
 
 class Coupling(Strict):

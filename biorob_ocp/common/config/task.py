@@ -15,6 +15,7 @@ from biorob_ocp.common.config.planning import (
     SpeedRule,
 )
 from biorob_ocp.common.config.robot import Length
+from biorob_ocp.common.config.scene import Obstacle, PayloadShape, PlanningSettings
 from biorob_ocp.common.config.simulation import ScenarioConfig, SimulationSettings, UncertaintySet, VerificationSettings
 
 
@@ -65,6 +66,11 @@ class TaskConfig(Strict):
     verification: VerificationSettings = VerificationSettings()  # what check holds the simulated run to
     scenarios: dict[str, ScenarioConfig] = Field(default_factory=dict, description="extra named scenarios")
     uncertainty: UncertaintySet = Field(UncertaintySet(), description="robustness: where the real plant may lie")
+    scene: list[Obstacle] | str = Field(
+        default_factory=list, description="obstacles, or a file: a YAML list of them or a URDF of the cell"
+    )
+    payload_shape: PayloadShape | None = None  # the carried object's shape at the tip; default: none
+    planning: PlanningSettings = PlanningSettings()  # collision-free paths of the free segments
 
     @model_validator(mode="after")
     def _one_kind_of_task(self):

@@ -1,0 +1,126 @@
+"""Collision-free joint paths for a task's free segments: OMPL's bidirectional RRT (RRTConnect)
+in joint space, every state and every motion between states keeping the planning clearance,
+simplified (shortcuts and B-spline smoothing) by OMPL and densified linearly.
+
+A straight joint line that keeps the clearance is kept as it is. The planner's random numbers
+start from ``planning.seed`` in each process, and a segment planned before in the process is
+reused: the same config gives the same path. OMPL logs nothing to the terminal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+from biorob_ocp.common.errors import InfeasibleError
+from biorob_ocp.world.arm import ArmShapes
+from biorob_ocp.world.clearance import Checker, nearest
+from biorob_ocp.world.scene import Scene
+
+CHECK_STEP = 0.01  # [rad] the largest joint step between the states a motion is checked at
+
+
+@dataclass(frozen=True)
+class PathRequest:
+    """A free segment to plan: its name, its ends [rad], and the planner's settings."""
+
+    name: str
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+    clearance: float  # [m]
+    timeout: float  # [s]
+    seed: int
+    carried: bool
+
+
+def _line_is_free(checker: Checker, start: np.ndarray, goal: np.ndarray) -> bool:
+    steps = max(2, int(np.ceil(np.abs(goal - start).max() / CHECK_STEP)) + 1)
+    return all(checker(start + s * (goal - start)) for s in np.linspace(0.0, 1.0, steps))
+
+
+@lru_cache(maxsize=1)
+def _seeded(seed: int) -> int:
+    """OMPL's random numbers start from ``seed`` (once per process: OMPL seeds them once)."""
+    ou.setLogLevel(ou.LOG_NONE)
+    ou.RNG.setSeed(seed)
+    return seed
+
+
+def _ompl_path(arm: ArmShapes, checker: Checker, request: PathRequest) -> np.ndarray | None:
+    robot, n = arm.robot, arm.robot.n
+    space = ob.RealVectorStateSpace(n)
+    bounds = ob.RealVectorBounds(n)
+    for j in range(n):
+        bounds.setLow(j, float(robot.q_lower[j]))
+        bounds.setHigh(j, float(robot.q_upper[j]))
+    space.setBounds(bounds)
+    setup = og.SimpleSetup(space)
+    setup.setStateValidityChecker(lambda state: checker(np.array([state[j] for j in range(n)])))
+    information = setup.getSpaceInformation()
+    information.setStateValidityCheckingResolution(CHECK_STEP / space.getMaximumExtent())
+    start, goal = space.allocState(), space.allocState()
+    for j in range(n):
+        start[j], goal[j] = request.start[j], request.goal[j]
+    setup.setStartAndGoalStates(start, goal)
+    setup.setPlanner(og.RRTConnect(information))
+    if not setup.solve(request.timeout) or not setup.haveExactSolutionPath():
+        return None
+    setup.simplifySolution()
+    path = setup.getSolutionPath()
+    return np.array([[path.getState(i)[j] for j in range(n)] for i in range(path.getStateCount())])
+
+
+_PLANNED: dict[tuple, tuple[tuple[float, ...], ...] | None] = {}  # what this process planned, by request
+
+
+def _planned(arm: ArmShapes, scene: Scene, request: PathRequest) -> tuple[tuple[float, ...], ...] | None:
+    key = (arm, scene.key(), request)
+    if key not in _PLANNED:
+        _PLANNED[key] = _plan(arm, scene, request)
+    return _PLANNED[key]
+
+
+def _plan(arm: ArmShapes, scene: Scene, request: PathRequest) -> tuple[tuple[float, ...], ...] | None:
+    checker = Checker(arm, scene, request.clearance, request.carried)
+    start, goal = np.array(request.start), np.array(request.goal)
+    if _line_is_free(checker, start, goal):
+        return (request.start, request.goal)
+    _seeded(request.seed)
+    found = _ompl_path(arm, checker, request)
+    return None if found is None else tuple(map(tuple, found))
+
+
+def free_path(arm: ArmShapes, scene: Scene, request: PathRequest, spacing: float) -> np.ndarray:
+    """A collision-free joint path (K, n) [rad] from ``request.start`` to ``request.goal``, its
+    samples at most ``spacing`` [rad] apart.
+
+    Raises
+    ------
+    ~biorob_ocp.InfeasibleError
+        no path within ``request.timeout``: the segment named, and the obstacles nearest the
+        straight line between its ends.
+    """
+    vertices = _planned(arm, scene, request)
+    if vertices is None:
+        start, goal = np.array(request.start), np.array(request.goal)
+        blocked = [nearest(arm, scene, start + s * (goal - start), request.carried) for s in np.linspace(0, 1, 21)]
+        names = sorted({c.b for c in blocked if c.distance < request.clearance}) or [
+            min(blocked, key=lambda c: c.distance).b
+        ]
+        raise InfeasibleError(
+            f"collision-free path ({request.name})",
+            f"no path keeps {1e3 * request.clearance:g} mm from {', '.join(names)} within {request.timeout:g} s "
+            "(the obstacles nearest the straight line); move the waypoints or the obstacles, lower "
+            "planning.clearance_mm or raise planning.path_timeout_s",
+        )
+    points = np.array(vertices)
+    out = [points[:1]]
+    for a, b in zip(points[:-1], points[1:]):
+        count = max(2, int(np.ceil(np.abs(b - a).max() / spacing)) + 1)
+        out.append(a + np.linspace(0.0, 1.0, count)[1:, None] * (b - a))
+    return np.vstack(out)
