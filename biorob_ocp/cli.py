@@ -172,10 +172,7 @@ def _cmd_check(args) -> int:
             "all limits hold"
             if not failed
             else "violated: "
-            + ", ".join(
-                f"{c.name}{'' if c.joint is None else f' joint {c.joint}'} ({c.broken})"
-                for c in failed[:4]
-            )
+            + ", ".join(f"{c.name}{'' if c.joint is None else f' joint {c.joint}'} ({c.broken})" for c in failed[:4])
         )
         print(f"{run.method} / {run.scenario}: {len(run.checks)} constraints, {verdict}")
     print(f"verification: {'passed' if result.passed else 'FAILED'} -> {Path(args.out) / 'verification.json'}")

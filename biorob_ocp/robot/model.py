@@ -39,7 +39,7 @@ class RobotModel:
     name: str
     joint_placements: np.ndarray  # (n, 4, 4): joint frame at q = 0 in the previous one's; z = axis
     tip_frame: np.ndarray  # (4, 4): the tip (payload point) in the last joint frame
-    collision_radius: np.ndarray  # (n,): radius [m] of the capsule around each link (joint i to i+1, the last to the tip)
+    collision_radius: np.ndarray  # (n,): each link's capsule radius [m] (joint i to i + 1, the last to the tip)
     joint_names: tuple[str, ...]
     q_lower: np.ndarray  # joint limits [rad]
     q_upper: np.ndarray

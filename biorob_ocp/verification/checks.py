@@ -55,8 +55,9 @@ def clearance_checks(task: Task, sim: Simulation) -> list[ConstraintCheck]:
     out = []
     for c in clearances(task.arm, task.scene, sim.q, carried):
         worst = 1e3 * c.distance
-        out.append(ConstraintCheck(c.name, None, worst, 0.0, worst, bool(worst >= -1e-6), "mm", "lower",
-                                   float(sim.t[c.index])))
+        out.append(
+            ConstraintCheck(c.name, None, worst, 0.0, worst, bool(worst >= -1e-6), "mm", "lower", float(sim.t[c.index]))
+        )
     return out
 
 
