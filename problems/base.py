@@ -10,10 +10,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from biorob_ocp.ocp import OCP, Hold, Move, Objective, PathConstraint, Transcription, Values, path_constraint
-from biorob_ocp.task.definition import SegmentKind, Task
+from biorob_ocp.task.definition import Segment, SegmentKind, Task
+from biorob_ocp.world.arm import PAYLOAD
+from biorob_ocp.world.clearance import clearances
+from biorob_ocp.world.scene import TABLE
+from biorob_ocp.world.smooth import clearance_rows, point_distance
+
+SCREEN = 0.10  # [m] links farther than this from the table along a segment's seed path get no table rows
 
 
 @dataclass(frozen=True)
@@ -74,3 +81,33 @@ class RestToRestProblem:
             np.inf,
             nodes,
         )
+
+    def clear_of_the_cell(self, segment: Segment, nodes) -> list[PathConstraint]:
+        """At ``nodes`` of a free segment, the links (and the carried object) ``optimal.clearance_mm``
+        from each obstacle of the cell, the table included (the rows of
+        :func:`~biorob_ocp.world.smooth.clearance_rows`; the object as the sphere about the tip that
+        holds it); against the table, the links that come within ``SCREEN`` of it along the segment's
+        path, where the plan is seeded (the others stay out of the NLP; ``check`` holds every pair)."""
+        task, n = self.task, self.task.robot.n
+        clearance = 1e-3 * task.config.optimal.clearance_mm
+        carried = task.arm.payload is not None and max(segment.payload) > 0
+        mask = np.full(len(segment.samples), carried)
+        near = {(c.a, c.b) for c in clearances(task.arm, task.scene, segment.samples, mask) if c.distance < SCREEN}
+        reach = task.arm.payload_geometry()[1] if carried else 0.0
+        out = []
+        for shape in task.scene.shapes:
+            screened = shape.name == TABLE  # an obstacle keeps every row: a fast plan cuts far from its seed
+            links = tuple(
+                i for i in task.arm.checked_links(shape) if not screened or (task.arm.links[i], TABLE) in near
+            )
+            held = carried and (not screened or (PAYLOAD, TABLE) in near)
+            if not links and not held:
+                continue
+
+            def rows(x, u, shape=shape, links=links, held=held):
+                q = x[:n]
+                tip = [point_distance(shape, task.robot.symbolic.tip(q)) - reach] if held else []
+                return ca.vertcat(clearance_rows(task.arm, shape, q, clearance, links) if links else ca.SX(0, 1), *tip)
+
+            out.append(path_constraint(f"clear of {shape.name} ({segment.name})", n, rows, clearance, np.inf, nodes))
+        return out

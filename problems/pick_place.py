@@ -58,7 +58,7 @@ class PickPlace(RestToRestProblem):
                     ),
                 ]
             else:
-                out.append(self.above_table(seg.name, nodes))
+                out += [self.above_table(seg.name, nodes), *self.clear_of_the_cell(seg, nodes)]
             if i < len(move.segments) - 1:
                 at = np.append(end.position, end.pitch)
                 out.append(

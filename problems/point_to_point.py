@@ -1,6 +1,7 @@
 """The point-to-point OCP: one joint move from ``start`` to ``goal``, rest to rest at the static
 equilibrium of the payload, in one phase. The tip stays ``optimal.table_clearance`` above the
-table where the task has one; the drive limits and the joint range hold everywhere."""
+table where the task has one, and every link clear of the cell; the drive limits and the joint
+range hold everywhere."""
 
 from __future__ import annotations
 
@@ -10,6 +11,9 @@ from biorob_ocp.problems.base import RestToRestProblem
 
 class PointToPoint(RestToRestProblem):
     def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]:
-        if self.task.config.table is None:
-            return []
-        return [self.above_table(seg.name, tr.phase_nodes(i)) for i, seg in enumerate(move.segments)]
+        out = []
+        for i, seg in enumerate(move.segments):
+            if self.task.config.table is not None:
+                out.append(self.above_table(seg.name, tr.phase_nodes(i)))
+            out += self.clear_of_the_cell(seg, tr.phase_nodes(i))
+        return out

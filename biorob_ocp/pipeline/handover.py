@@ -48,7 +48,7 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
     raise InfeasibleError(
         f"{worst.name}{joint}",
         f"the {method.value} plan breaks it in closed loop on the nominal "
-        f"model ({worst.max:.4g} > {worst.limit:.4g} {worst.unit}) at drive margins "
+        f"model ({worst.broken}) at drive margins "
         f"{', '.join(f'{margin * f:.3g}' for f in MARGIN_STEPS)}; lower optimal.drive_margin, "
         "or plan with another method",
     )

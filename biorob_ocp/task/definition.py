@@ -400,10 +400,13 @@ def _in_the_cell(
                 _carried(seg, arm),
             )
             samples = free_path(arm, scene, request, cfg.path.joint_spacing)
-            turned = np.abs(np.diff(samples, axis=0)).sum(axis=0).max()
-            seg = dataclasses.replace(
-                seg, samples=samples, duration=max(turned / cfg.speed_rule.joint_speed, cfg.speed_rule.min_time)
-            )
+            if not (len(samples) == len(seg.samples) and np.allclose(samples, seg.samples)):
+                # around obstacles: the path's length over the speed rule's joint speed (every joint's
+                # motion counted: they no longer move in proportion); a straight line keeps its own
+                travel = np.linalg.norm(np.diff(samples, axis=0), axis=1).sum()
+                seg = dataclasses.replace(
+                    seg, samples=samples, duration=max(travel / cfg.speed_rule.joint_speed, cfg.speed_rule.min_time)
+                )
         out.append(seg)
     return out
 

@@ -1,6 +1,7 @@
 """Collision-free joint paths for a task's free segments: OMPL's bidirectional RRT (RRTConnect)
 in joint space, every state and every motion between states keeping the planning clearance,
-simplified (shortcuts and B-spline smoothing) by OMPL and densified linearly.
+simplified by OMPL (shortcuts), its corners rounded off (OMPL's B-spline smoothing, which keeps
+every state valid), and resampled uniformly in arc length.
 
 A straight joint line that keeps the clearance is kept as it is. The planner's random numbers
 start from ``planning.seed`` in each process, and a segment planned before in the process is
@@ -23,6 +24,8 @@ from biorob_ocp.world.clearance import Checker, nearest
 from biorob_ocp.world.scene import Scene
 
 CHECK_STEP = 0.01  # [rad] the largest joint step between the states a motion is checked at
+SMOOTH_STATES = 12  # states of a planned path before its corners are rounded off
+SMOOTH_STEPS = 2  # B-spline smoothing steps (each keeps the path valid; each adds states)
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,8 @@ def _ompl_path(arm: ArmShapes, checker: Checker, request: PathRequest) -> np.nda
         return None
     setup.simplifySolution()
     path = setup.getSolutionPath()
+    path.interpolate(SMOOTH_STATES)  # then rounded off by B-spline steps that keep every state valid
+    og.PathSimplifier(information).smoothBSpline(path, SMOOTH_STEPS)
     return np.array([[path.getState(i)[j] for j in range(n)] for i in range(path.getStateCount())])
 
 
@@ -119,8 +124,11 @@ def free_path(arm: ArmShapes, scene: Scene, request: PathRequest, spacing: float
             "planning.clearance_mm or raise planning.path_timeout_s",
         )
     points = np.array(vertices)
-    out = [points[:1]]
-    for a, b in zip(points[:-1], points[1:]):
-        count = max(2, int(np.ceil(np.abs(b - a).max() / spacing)) + 1)
-        out.append(a + np.linspace(0.0, 1.0, count)[1:, None] * (b - a))
-    return np.vstack(out)
+    if len(points) == 2:  # the straight line
+        count = max(2, int(np.ceil(np.abs(points[1] - points[0]).max() / spacing)) + 1)
+        return points[0] + np.linspace(0.0, 1.0, count)[:, None] * (points[1] - points[0])
+    # uniform in arc length (the timing methods take equal steps as equal progress), no step above spacing
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    count = max(2, int(np.ceil(arc[-1] / spacing)) + 1)
+    at = np.linspace(0.0, arc[-1], count)
+    return np.column_stack([np.interp(at, arc, points[:, j]) for j in range(points.shape[1])])

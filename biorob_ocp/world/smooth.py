@@ -49,29 +49,37 @@ def link_lengths(arm: ArmShapes) -> np.ndarray:
     return np.linalg.norm(np.diff(points, axis=0), axis=1)
 
 
-def clearance_rows(arm: ArmShapes, shape: Shape, q, clearance: float) -> ca.SX:
-    """Distances [m] minus radii the OCP holds ``>= clearance`` for one obstacle: each checked
-    link's samples (the table: each axis's lower end), in the order of the links."""
+def _samples(arm: ArmShapes, links: tuple[int, ...], clearance: float) -> list[tuple[int, float, float]]:
+    """The points the rows hold, as ``(link, fraction along it, radius)``: on each link at most
+    ``2 clearance`` apart, a joint that two links share once (by the thicker link's radius)."""
+    lengths = link_lengths(arm)
+    out: dict[tuple[int, float], float] = {}
+    for link in links:
+        for s in np.linspace(0.0, 1.0, sample_count(lengths[link], clearance)):
+            key = (link + 1, 0.0) if s == 1.0 else (link, float(s))  # a link's end is the next link's start
+            out[key] = max(out.get(key, 0.0), arm.radius(link))
+    return [(link, s, radius) for (link, s), radius in sorted(out.items())]
+
+
+def clearance_rows(arm: ArmShapes, shape: Shape, q, clearance: float, links: tuple[int, ...] | None = None) -> ca.SX:
+    """Distances [m] minus radii the OCP holds ``>= clearance`` for one obstacle: points along
+    the checked links (``links``: those of them only), each once, those that move only (a row of
+    a point that never moves is a constant); the table: the moving joints and the tip."""
     points, _ = arm.robot.symbolic.chain(q)
+    links = arm.checked_links(shape) if links is None else links
+    n = arm.robot.n
     rows = []
-    for link, length in zip(arm.checked_links(shape), link_lengths(arm)[list(arm.checked_links(shape))]):
-        a, b = points[:, link], points[:, link + 1]
-        radius = arm.radius(link)
-        if shape.kind is ShapeKind.HALFSPACE:
-            rows += [point_distance(shape, a) - radius, point_distance(shape, b) - radius]
-            continue
-        for s in np.linspace(0.0, 1.0, sample_count(length, clearance)):
-            rows.append(point_distance(shape, (1 - s) * a + s * b) - radius)
+    for link, s, radius in _samples(arm, links, clearance):
+        if shape.kind is ShapeKind.HALFSPACE and 0.0 < s:
+            continue  # a plane: the ends decide
+        point = points[:, link] if link == n else (1 - s) * points[:, link] + s * points[:, min(link + 1, n)]
+        if ca.depends_on(point, q):
+            rows.append(point_distance(shape, point) - radius)
     return ca.vertcat(*rows)
 
 
-def approximate_clearance(arm: ArmShapes, shape: Shape, q: np.ndarray, clearance: float) -> np.ndarray:
-    """Per checked link, the least of its rows at joint angles q [rad] (numbers, for tests and
-    bounds)."""
+def approximate_clearance(arm: ArmShapes, shape: Shape, q: np.ndarray, clearance: float) -> float:
+    """The least row at joint angles q [rad]: the OCP's view of the arm's distance to the shape,
+    radii off (numbers, for tests and bounds)."""
     sym = ca.SX.sym("q", arm.robot.n)
-    rows = np.array(ca.Function("rows", [sym], [clearance_rows(arm, shape, sym, clearance)])(q)).ravel()
-    counts = [
-        2 if shape.kind is ShapeKind.HALFSPACE else sample_count(length, clearance)
-        for length in link_lengths(arm)[list(arm.checked_links(shape))]
-    ]
-    return np.array([part.min() for part in np.split(rows, np.cumsum(counts)[:-1])])
+    return float(np.min(ca.Function("rows", [sym], [clearance_rows(arm, shape, sym, clearance)])(q)))

@@ -1,0 +1,17 @@
+# The default pick and place with a wall between pick and place, taller than the straight path's
+# lowest point: every method plans over (or around) it, the whole arm kept clear.
+robot: robots/biorob_x4.yaml
+payload_kg: 0.5
+table_height: 0.0
+home: [0.0, 1.2, -1.6, -1.0]
+pick:  {position: [0.45, -0.25, 0.05], pitch: -1.5707963267948966}
+place: {position: [0.45, 0.25, 0.05], pitch: -1.5707963267948966}
+approach_height: 0.10
+dwell: {pick: 0.6, place: 0.6}
+scene:
+  - name: wall
+    box: {size: [0.20, 0.04, 0.25]}        # full edge lengths [m]
+    position: [0.55, 0.0, 0.125]           # the shape's centre, base frame [m]
+# the OCP seeded by TOPPRA's plan along the path over the wall: from Ruckig's (3 s for the last
+# move, against TOPPRA's 1 s) IPOPT ends in a slow local optimum that its shooting grid cannot hold
+optimal: {initial_guess: toppra}
