@@ -1,6 +1,6 @@
 """Benchmarks, measured side by side in one run; medians of repeats and their ratios.
 
-python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust] [--repeats 5]
+python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust,scene] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import yaml
 from scipy.integrate import solve_ivp
 
 from biorob_ocp import load_task, ocp, plan
+from biorob_ocp.common.config.scene import Obstacle
 from biorob_ocp.ocp.solvers import full_space
 from biorob_ocp.planning.planner import Method, plan_summary
 from biorob_ocp.problems import problem_for
@@ -31,6 +32,10 @@ from biorob_ocp.sim.controller import KINDS
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout, tracking
 from biorob_ocp.verification.monte_carlo import SamplePool, evaluate
+from biorob_ocp.world import paths
+from biorob_ocp.world.clearance import clearances
+from biorob_ocp.world.paths import PathRequest, free_path
+from biorob_ocp.world.scene import Scene, shape_of
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "configs" / "pick_place.yaml"
@@ -422,6 +427,54 @@ def bench_goals(repeats: int) -> None:
     )
 
 
+def bench_scene(repeats: int) -> None:
+    """The cell around the arm: OMPL per free segment, the OCP over the wall against the same task
+    without it, the exact clearance check of a long run among five obstacles."""
+    over = ROOT / "configs" / "over_the_wall.yaml"
+    task = load_task(over)
+    print("scene: configs/over_the_wall.yaml (a wall between pick and place); medians")
+    times = []
+    for seg in (s for s in task.segments if s.kind.value == "joint"):
+        request = PathRequest(
+            seg.name,
+            tuple(seg.samples[0]),
+            tuple(seg.samples[-1]),
+            1e-3 * task.config.planning.clearance_mm,
+            task.config.planning.path_timeout_s,
+            0,
+            False,
+        )
+
+        def fresh():
+            paths._PLANNED.clear()
+            free_path(task.arm, task.scene, request, task.config.path.joint_spacing)
+
+        times.append(median_time(fresh, repeats))
+    print(f"  OMPL path per free segment: {', '.join(f'{t:.3f}' for t in times)} s (median {np.median(times):.3f} s)")
+    runs = {}
+    for name, variant in (("with the wall", task), ("without it", task.variant(scene=[]))):
+        planned = [plan(variant, Method.OPTIMAL, verified=False) for _ in range(repeats)]
+        runs[name] = planned
+        print(
+            f"  optimal {name:<14} solve {_median_report(planned, 'solve_time_s'):.2f} s, "
+            f"{planned[0].report.iterations} it, duration {planned[0].trajectory.duration:.4f} s"
+        )
+    ratio = _median_report(runs["with the wall"], "solve_time_s") / _median_report(runs["without it"], "solve_time_s")
+    print(f"  cold solve with / without the wall: {ratio:.2f}")
+    boxes = [
+        shape_of(Obstacle(name=f"box {k}", box={"size": [0.1, 0.1, 0.3]}, position=[0.7, -0.4 + 0.2 * k, 0.15]))
+        for k in range(5)
+    ]
+    cell = Scene((task.scene.shapes[0], *boxes))
+    run = simulate(task.robot, plan(task, Method.RUCKIG).motion, task.config.simulation, get_scenario("nominal"))
+    q = np.vstack([run.q] * int(np.ceil(10.0 / run.t[-1])))[: int(10.0 * task.config.simulation.rate_hz)]
+    check = median_time(lambda: clearances(task.arm, cell, q), repeats)
+    print(
+        f"  clearance check of a {len(q) / task.config.simulation.rate_hz:.0f} s run, 5 obstacles and the table: "
+        f"{check:.3f} s ({len(cell.shapes) * 3 + 3} pairs)"
+    )
+
+
 BENCHES = {
     "goals": bench_goals,
     "timing": bench_timing,
@@ -430,6 +483,7 @@ BENCHES = {
     "p2p": bench_point_to_point,
     "robustness": bench_robustness,
     "robust": bench_robust,
+    "scene": bench_scene,
 }
 
 

@@ -106,7 +106,24 @@ def test_no_package_import_is_hidden_in_a_function():
         # the planner does not import the verifier: handing a checked plan over is a step above both
         ("biorob_ocp.planning", ("biorob_ocp.verification", "biorob_ocp.pipeline")),
         ("biorob_ocp.verification", ("biorob_ocp.pipeline", "biorob_ocp.viewing")),
-        ("biorob_ocp.robot", ("biorob_ocp.task", "biorob_ocp.timing", "biorob_ocp.ocp", "biorob_ocp.sim")),
+        (
+            "biorob_ocp.robot",
+            ("biorob_ocp.task", "biorob_ocp.timing", "biorob_ocp.ocp", "biorob_ocp.sim", "biorob_ocp.world"),
+        ),
+        # the cell stands on the robot: the task, the OCP and the checks use it
+        (
+            "biorob_ocp.world",
+            (
+                "biorob_ocp.task",
+                "biorob_ocp.timing",
+                "biorob_ocp.ocp",
+                "biorob_ocp.sim",
+                "biorob_ocp.planning",
+                "biorob_ocp.verification",
+                "biorob_ocp.pipeline",
+                "biorob_ocp.problems",
+            ),
+        ),
         ("biorob_ocp.common", ("biorob_ocp.robot", "biorob_ocp.task", "biorob_ocp.ocp", "biorob_ocp.sim")),
     ],
 )

@@ -42,12 +42,15 @@ def comparison(runs: list[Run]) -> dict:
         if run.method in methods:
             continue
         m = run.metrics
+        closest = min((c for c in run.checks if c.name.startswith("clearance (")), key=lambda c: c.max)
         methods[run.method] = {
             **{k: m[k] for k in COMPARED if k in m},
             "duration_s": run.summary["duration_s"],
             "arrival_s": run.metrics["arrival_s"],
             "plan_time_s": run.summary["plan_time_s"],
             "constraints_passed": run.passed,
+            "min_clearance_mm": closest.max,  # the closest pair of shapes over the run [mm]
+            "min_clearance": closest.name,
             "scenario": run.scenario,
             "status": run.summary["status"],
         }
@@ -66,6 +69,7 @@ def comparison_markdown(data: dict) -> str:
         ("peak voltage [V]", "peak_voltage_v", "{:.1f}"),
         ("peak current [A]", "peak_current_a", "{:.2f}"),
         ("energy [J]", "electrical_energy_j", "{:.1f}"),
+        ("min clearance [mm]", "min_clearance_mm", "{:.1f}"),
         ("limits hold", "constraints_passed", "{}"),
         ("plan time [s]", "plan_time_s", "{:.2f}"),
         ("arrived [s]", "arrival_s", "{:.3f}"),

@@ -26,9 +26,11 @@ from biorob_ocp.common.names import Method
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.urdf import robot_urdf
 from biorob_ocp.task.definition import Task, load_task
+from biorob_ocp.world.scene import Shape, ShapeKind
 
 FRAME_RATE = 25.0  # [frames/s] of the timeline
 GHOST_SCENARIO = "nominal"
+MESH_SEGMENTS = 24  # around a cylinder or a sphere in the drawing
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,84 @@ def _line(points: np.ndarray, **style) -> dict:
     return dict(type="scatter3d", x=p[:, 0].tolist(), y=p[:, 1].tolist(), z=p[:, 2].tolist(), **style)
 
 
+def obstacle_mesh(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
+    """A shape of the cell as a triangle mesh in the base frame: vertices (V, 3) [m], triangles (T, 3)."""
+    if shape.kind is ShapeKind.BOX:
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * 0.5 * np.array(shape.dims)
+        faces = [
+            (0, 1, 3),
+            (0, 3, 2),
+            (4, 6, 7),
+            (4, 7, 5),
+            (0, 4, 5),
+            (0, 5, 1),
+            (2, 3, 7),
+            (2, 7, 6),
+            (0, 2, 6),
+            (0, 6, 4),
+            (1, 5, 7),
+            (1, 7, 3),
+        ]
+        local, triangles = corners, np.array(faces)
+    elif shape.kind is ShapeKind.CYLINDER:
+        radius, length, k = shape.dims[0], shape.dims[1], MESH_SEGMENTS
+        angle = np.linspace(0, 2 * np.pi, k, endpoint=False)
+        ring = np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+        local = np.vstack(
+            [
+                np.column_stack([ring, np.full(k, -length / 2)]),
+                np.column_stack([ring, np.full(k, length / 2)]),
+                [[0, 0, -length / 2], [0, 0, length / 2]],
+            ]
+        )
+        side = [(i, (i + 1) % k, k + i) for i in range(k)] + [((i + 1) % k, k + (i + 1) % k, k + i) for i in range(k)]
+        caps = [(2 * k, (i + 1) % k, i) for i in range(k)] + [(2 * k + 1, k + i, k + (i + 1) % k) for i in range(k)]
+        triangles = np.array(side + caps)
+    else:
+        radius, k = shape.dims[0], MESH_SEGMENTS
+        theta, phi = np.meshgrid(np.linspace(0, np.pi, k // 2), np.linspace(0, 2 * np.pi, k, endpoint=False))
+        local = radius * np.column_stack(
+            [(np.sin(theta) * np.cos(phi)).ravel(), (np.sin(theta) * np.sin(phi)).ravel(), np.cos(theta).ravel()]
+        )
+        rows = k // 2
+        triangles = np.array(
+            [
+                t
+                for a in range(k)
+                for b in range(rows - 1)
+                for t in (
+                    ((a * rows + b), ((a + 1) % k) * rows + b, a * rows + b + 1),
+                    (((a + 1) % k) * rows + b, ((a + 1) % k) * rows + b + 1, a * rows + b + 1),
+                )
+            ]
+        )
+    return local @ shape.rotation.T + shape.position, triangles
+
+
+def _obstacle_traces(task: Task) -> list:
+    traces = []
+    for shape in task.scene.obstacles:
+        vertices, triangles = obstacle_mesh(shape)
+        v, t = np.round(vertices, 4), triangles
+        traces.append(
+            go.Mesh3d(
+                x=v[:, 0],
+                y=v[:, 1],
+                z=v[:, 2],
+                i=t[:, 0],
+                j=t[:, 1],
+                k=t[:, 2],
+                color="#90a4ae",
+                opacity=0.55,
+                name=shape.name,
+                hovertext=shape.name,
+                hoverinfo="text",
+                flatshading=True,
+            )
+        )
+    return traces
+
+
 def _still_traces(task: Task, arm: UrdfArm, motions: list[MethodMotion], colors: list[str]) -> list:
     waypoints = [w for w in task.waypoints.values()]
     span = np.array([w.position for w in waypoints])
@@ -150,6 +230,7 @@ def _still_traces(task: Task, arm: UrdfArm, motions: list[MethodMotion], colors:
             hoverinfo="skip",
         )
     ]
+    traces += _obstacle_traces(task)
     targets = [w for w in waypoints if w.name in task.targets or w.name in ("home", "start")]
     traces.append(
         _line(

@@ -17,6 +17,7 @@ from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.world.scene import TABLE, Shape
 
 PAYLOAD = "payload"
+FEW = 200  # configurations whose poses Pinocchio computes one by one (a run: compiled, all at once)
 
 
 @dataclass(frozen=True)
@@ -54,8 +55,13 @@ class ArmShapes:
         return ca.Function("chain_rows", [q], [ca.vec(points), ca.vec(rotation)])
 
     def poses(self, q: np.ndarray) -> Poses:
-        """The shapes' poses at joint angles q (N, n) [rad]."""
+        """The shapes' poses at joint angles q (N, n) [rad]: a few by Pinocchio, a run by the
+        chain's compiled forward kinematics (the same values)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
+        if len(q) <= FEW:
+            points = np.array([self.robot.chain_points(row) for row in q])
+            rotation = np.array([self.robot.tip_pose(row).rotation for row in q])
+            return Poses(points, rotation)
         points, rotation = over_rows(self._chain, q)
         return Poses(points.reshape(len(q), self.robot.n + 1, 3), rotation.reshape(len(q), 3, 3).transpose(0, 2, 1))
 
