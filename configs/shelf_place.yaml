@@ -15,6 +15,7 @@ scene:
   - name: shelf post
     cylinder: {radius: 0.02, length: 0.41}
     position: [0.72, 0.40, 0.205]
-# two RK4 steps per shooting interval: at one, IPOPT ends in a slow local optimum under the board
-# whose long intervals the re-integration guard refuses (0.2 rad off)
-optimal: {substeps: 2}
+# two RK4 steps per shooting interval, seeded by TOPPRA's plan: at one step (or from Ruckig's
+# slower plan) IPOPT can end in a slow local optimum under the board whose long intervals the
+# re-integration guard refuses (0.2 rad off)
+optimal: {substeps: 2, initial_guess: toppra}

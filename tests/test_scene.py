@@ -75,17 +75,18 @@ def cell():
 
 def test_the_ocps_distances_are_coals_within_their_stated_bound(cell):
     """At random configurations, the least of the OCP's rows for each obstacle (samples at most 2c
-    apart along each link, c = 10 mm) is coal's distance of the nearest link, or up to c more (never
-    less, but for the norms' smoothing): what the rows keep at c keeps the capsules clear."""
+    apart along each link, c = 10 mm) over the links whose both ends move (the rows leave out the
+    points that never move) is coal's distance of the nearer of them, or up to c more (never less,
+    but for the norms' smoothing): what the rows keep at c keeps the capsules clear."""
     arm, scene = cell
-    rng, c, gaps = np.random.default_rng(1), 0.01, []
+    rng, c, gaps, links = np.random.default_rng(1), 0.01, [], (2, 3)
     for _ in range(60):
         q = rng.uniform(arm.robot.q_lower, arm.robot.q_upper)
         exact = clearances(arm, scene, q[None])
         for shape in scene.shapes:
-            moving = [x.distance for x in exact if x.b == shape.name and x.a != arm.links[0]]
+            moving = [x.distance for x in exact if x.b == shape.name and x.a in (arm.links[i] for i in links)]
             if min(moving) > 0:
-                gaps.append(approximate_clearance(arm, shape, q, c) - min(moving))
+                gaps.append(approximate_clearance(arm, shape, q, c, links) - min(moving))
     gaps = np.array(gaps)
     assert len(gaps) > 100
     assert gaps.min() >= -3 * EPS and gaps.max() <= c, (gaps.min(), gaps.max())
@@ -197,10 +198,10 @@ def test_a_bad_scene_is_one_line_exit_2_naming_the_field(tmp_path, scene, field,
 
 
 def test_no_path_in_time_is_infeasible_naming_the_segment_and_the_obstacle(tmp_path):
-    """The wall between pick and place with a millisecond for the planner (it needs a tenth of a
+    """The wall between pick and place with a microsecond for the planner (it needs a tenth of a
     second): no path (exit 3), the segment and the wall named, nothing written."""
     cell = ROOT / "configs" / "over_the_wall.yaml"
-    text = cell.read_text() + "planning: {path_timeout_s: 0.001}\n"
+    text = cell.read_text() + "planning: {path_timeout_s: 1.0e-6}\n"
     result, _ = run_cli_on_variant(text, tmp_path.name, "plan", "--method", "ruckig", "--out", tmp_path / "out")
     assert result.returncode == 3, result.stderr
     line = result.stderr.strip()

@@ -78,8 +78,11 @@ def clearance_rows(arm: ArmShapes, shape: Shape, q, clearance: float, links: tup
     return ca.vertcat(*rows)
 
 
-def approximate_clearance(arm: ArmShapes, shape: Shape, q: np.ndarray, clearance: float) -> float:
-    """The least row at joint angles q [rad]: the OCP's view of the arm's distance to the shape,
-    radii off (numbers, for tests and bounds)."""
+def approximate_clearance(
+    arm: ArmShapes, shape: Shape, q: np.ndarray, clearance: float, links: tuple[int, ...] | None = None
+) -> float:
+    """The least row at joint angles q [rad] (``links``: of those links only): the OCP's view of
+    the arm's distance to the shape, radii off (numbers, for tests and bounds)."""
     sym = ca.SX.sym("q", arm.robot.n)
-    return float(np.min(ca.Function("rows", [sym], [clearance_rows(arm, shape, sym, clearance)])(q)))
+    rows = clearance_rows(arm, shape, sym, clearance, links)
+    return float(np.min(ca.Function("rows", [sym], [rows])(q)))
