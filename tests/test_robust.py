@@ -11,6 +11,7 @@ import yaml
 from conftest import ROOT, TASK, one_error_line, run_cli_on_variant
 
 from biorob_ocp import load_task, ocp, plan
+from biorob_ocp.common import cluster
 from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.progress import announcing
 from biorob_ocp.planning.planner import GAIN_ROUNDS, Method, plan_summary
@@ -463,8 +464,9 @@ def test_the_moves_of_a_multi_model_problem_build_and_solve_alike_on_dask_worker
     assert failures[0] == failures[1] and "max_iterations in move 1 of 3" in failures[0], failures
 
 
-def test_an_unreachable_scheduler_for_the_moves_is_exit_2_before_any_solve(tmp_path):
+def test_an_unreachable_scheduler_for_the_moves_is_exit_2_before_any_solve(tmp_path, monkeypatch):
     """The default task has three moves, solved side by side on ``optimal.robust.scheduler``."""
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")  # nothing answers there: no need to wait 10 s
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         address = f"tcp://127.0.0.1:{s.getsockname()[1]}"

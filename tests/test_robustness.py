@@ -14,6 +14,7 @@ import yaml
 from conftest import ROOT, TASK, run_cli, run_cli_on_variant
 
 from biorob_ocp import Method, plan, simulate
+from biorob_ocp.common import cluster
 from biorob_ocp.common.config import UncertaintySet
 from biorob_ocp.sim.scenarios import sample_plants
 
@@ -191,7 +192,8 @@ def test_bad_uncertainty_sets_are_exit_2(tmp_path, band, field):
     assert not (tmp_path / "out").exists()
 
 
-def test_an_unreachable_scheduler_is_exit_2_naming_it(tmp_path):
+def test_an_unreachable_scheduler_is_exit_2_naming_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")  # nothing answers there: no need to wait 10 s
     address = f"tcp://127.0.0.1:{free_port()}"
     result = run_cli(
         "robustness",

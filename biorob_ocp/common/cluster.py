@@ -12,6 +12,9 @@ from biorob_ocp.common.native import KEEP_FREED_MEMORY_ENVIRONMENT
 SERIAL = "serial"
 
 
+CONNECT_TIMEOUT = "10s"  # how long a scheduler address may take to answer
+
+
 class Cluster:
     """A Dask client for as long as the ``with`` block: ``scheduler`` ``None`` (an embedded
     ``LocalCluster``, one single-threaded worker process per core), a Dask scheduler address, or
@@ -42,7 +45,7 @@ class Cluster:
             self.client = Client(self.cluster)
             return self
         try:
-            self.client = Client(self.scheduler, timeout="10s")
+            self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(
                 *self.source,
