@@ -8,10 +8,13 @@ pick:  {position: [0.45, -0.25, 0.05], pitch: -1.5707963267948966}
 place: {position: [0.45, 0.25, 0.05], pitch: -1.5707963267948966}
 approach_height: 0.10
 dwell: {pick: 0.6, place: 0.6}
+# the filtered cubic's speed rule slower than the default's 0.9 rad/s: over the wall its path curves,
+# and at 0.9 its motors overspeed in closed loop
+speed_rule: {line_speed: 0.12, joint_speed: 0.6, min_time: 0.4}
 scene:
   - name: wall
     box: {size: [0.20, 0.04, 0.25]}        # full edge lengths [m]
-    position: [0.55, 0.0, 0.125]           # the shape's centre, base frame [m]
+    position: [0.60, 0.0, 0.125]           # the shape's centre, base frame [m]
 # the OCP seeded by TOPPRA's plan along the path over the wall: from Ruckig's (3 s for the last
 # move, against TOPPRA's 1 s) IPOPT ends in a slow local optimum that its shooting grid cannot hold
 optimal: {initial_guess: toppra}
