@@ -12,7 +12,7 @@ PY_SOURCES := biorob_ocp sim problems tests bench examples docs/conf.py docs/_ex
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet --no-compile -e '.[test]'  # bytecode is compiled as modules load
+	$(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
 install: $(STAMP)
