@@ -17,7 +17,7 @@ from biorob_ocp.ocp import OCP, Hold, Move, Objective, PathConstraint, Transcrip
 from biorob_ocp.task.definition import Segment, SegmentKind, Task
 from biorob_ocp.world.arm import PAYLOAD
 from biorob_ocp.world.clearance import clearances
-from biorob_ocp.world.scene import TABLE
+from biorob_ocp.world.scene import TABLE, Scene
 from biorob_ocp.world.smooth import clearance_rows, point_distance
 
 SCREEN = 0.10  # [m] links farther than this from the table along a segment's seed path get no table rows
@@ -90,9 +90,10 @@ class RestToRestProblem:
         path, where the plan is seeded (the others stay out of the NLP; ``check`` holds every pair)."""
         task, n = self.task, self.task.robot.n
         clearance = 1e-3 * task.config.optimal.clearance_mm
-        carried = task.arm.payload is not None and max(segment.payload) > 0
+        carried = task.arm.carries(max(segment.payload))
+        table = Scene(tuple(s for s in task.scene.shapes if s.name == TABLE))  # the screened pairs only
         mask = np.full(len(segment.samples), carried)
-        near = {(c.a, c.b) for c in clearances(task.arm, task.scene, segment.samples, mask) if c.distance < SCREEN}
+        near = {(c.a, c.b) for c in clearances(task.arm, table, segment.samples, mask) if c.distance < SCREEN}
         reach = task.arm.payload_geometry()[1] if carried else 0.0
         out = []
         for shape in task.scene.shapes:

@@ -340,10 +340,6 @@ def _build_path(cfg: TaskConfig, robot: RobotModel):
     return waypoints, segments
 
 
-def _carried(seg: Segment, arm: ArmShapes) -> bool:
-    return arm.payload is not None and max(seg.payload) > 0
-
-
 def _in_the_cell(
     path: Path, cfg: TaskConfig, arm: ArmShapes, scene: Scene, waypoints: dict[str, Waypoint], segments: list[Segment]
 ) -> list[Segment]:
@@ -377,7 +373,7 @@ def _in_the_cell(
     for seg in segments:
         if seg.kind is SegmentKind.LINE:
             close = min(
-                clearances(arm, scene, seg.samples, np.full(len(seg.samples), _carried(seg, arm))),
+                clearances(arm, scene, seg.samples, np.full(len(seg.samples), arm.carries(max(seg.payload)))),
                 key=lambda c: c.distance,
             )
             if close.distance < clearance:
@@ -397,7 +393,7 @@ def _in_the_cell(
                 clearance,
                 cfg.planning.path_timeout_s,
                 cfg.planning.seed,
-                _carried(seg, arm),
+                arm.carries(max(seg.payload)),
             )
             samples = free_path(arm, scene, request, cfg.path.joint_spacing)
             if not (len(samples) == len(seg.samples) and np.allclose(samples, seg.samples)):

@@ -75,6 +75,10 @@ class ArmShapes:
         n = self.robot.n
         return tuple((a, b) for a in range(n) for b in range(a + 2, n))
 
+    def carries(self, payload: float) -> bool:
+        """Whether the carried object is checked while the arm carries ``payload`` [kg]."""
+        return self.payload is not None and payload > 0
+
     def payload_geometry(self) -> tuple[coal.CollisionGeometry, float] | None:
         """The carried object as coal's geometry and the radius of a sphere about the tip that
         holds it [m]."""

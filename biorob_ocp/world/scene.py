@@ -54,17 +54,6 @@ class Shape:
     def transform(self) -> coal.Transform3s:
         return coal.Transform3s(self.rotation, self.position)
 
-    @property
-    def half_extent(self) -> float:
-        """The radius of a sphere about the centre that holds the shape [m] (inf for a half-space)."""
-        if self.kind is ShapeKind.BOX:
-            return 0.5 * float(np.linalg.norm(self.dims))
-        if self.kind is ShapeKind.CYLINDER:
-            return float(np.hypot(self.dims[0], 0.5 * self.dims[1]))
-        if self.kind is ShapeKind.SPHERE:
-            return float(self.dims[0])
-        return np.inf
-
 
 @dataclass(frozen=True, eq=False)
 class Scene:
