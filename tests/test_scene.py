@@ -2,6 +2,7 @@
 within their stated bound, collision-free paths, checks that name the obstacle, and bad scenes
 refused in one line."""
 
+import dataclasses
 import json
 
 import coal
@@ -11,6 +12,7 @@ from conftest import ROOT, one_error_line, run_cli, run_cli_on_variant
 
 import biorob_ocp as bo
 from biorob_ocp.common.config.scene import Obstacle
+from biorob_ocp.world import paths
 from biorob_ocp.world.arm import ArmShapes
 from biorob_ocp.world.clearance import Checker, clearances, segment_distances
 from biorob_ocp.world.scene import Scene, shape_of, table_shape
@@ -156,6 +158,24 @@ def test_a_free_segment_around_the_wall_keeps_the_planning_clearance():
     assert len(transfer.samples) > straight  # not the straight line: it went over or around
     least = min(c.distance for c in clearances(task.arm, task.scene, transfer.samples))
     assert least >= 1e-3 * task.config.planning.clearance_mm - 1e-3  # 20 mm, to the check step's reach
+
+
+def test_a_free_path_does_not_depend_on_what_the_process_planned_before():
+    # OMPL's random numbers are process-wide: the path must start from planning.seed every time
+    task = bo.load_task(ROOT / "configs" / "over_the_wall.yaml")
+    transfer = next(s for s in task.segments if s.name == "to_above_place")
+    request = paths.PathRequest(
+        "transfer",
+        tuple(transfer.samples[0]),
+        tuple(transfer.samples[-1]),
+        1e-3 * task.config.planning.clearance_mm,
+        task.config.planning.path_timeout_s,
+        task.config.planning.seed,
+        carried=True,
+    )
+    first = paths._plan(task.arm, task.scene, request)
+    paths._plan(task.arm, task.scene, dataclasses.replace(request, seed=7))  # another draw in between
+    assert paths._plan(task.arm, task.scene, request) == first
 
 
 @pytest.mark.parametrize(

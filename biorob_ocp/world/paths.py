@@ -4,15 +4,13 @@ simplified by OMPL (shortcuts), its corners rounded off (OMPL's B-spline smoothi
 every state valid), and resampled uniformly in arc length.
 
 A straight joint line that keeps the clearance is kept as it is. The planner's random numbers
-start from ``planning.seed`` in each process, and a segment planned before in the process is
-reused: the same config gives the same path. OMPL logs nothing to the terminal.
+start again from ``planning.seed`` for every segment, and a segment planned before in the process
+is reused: the same config gives the same path, whatever else the process planned. OMPL logs nothing to the terminal.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-
 import numpy as np
 from ompl import base as ob
 from ompl import geometric as og
@@ -46,12 +44,12 @@ def _line_is_free(checker: Checker, start: np.ndarray, goal: np.ndarray) -> bool
     return all(checker(start + s * (goal - start)) for s in np.linspace(0.0, 1.0, steps))
 
 
-@lru_cache(maxsize=1)
-def _seeded(seed: int) -> int:
-    """OMPL's random numbers start from ``seed`` (once per process: OMPL seeds them once)."""
+def _seeded(seed: int) -> None:
+    """OMPL's random numbers start again from ``seed`` (>= 0): every generator made after this call (the
+    planner's, its sampler's, the simplifier's) draws the same numbers, whatever was planned before
+    in the process. (OMPL logs that it had started already; its log is off.)"""
     ou.setLogLevel(ou.LOG_NONE)
-    ou.RNG.setSeed(seed)
-    return seed
+    ou.RNG.setSeed(seed + 1)  # OMPL ignores a seed of 0 once it has started
 
 
 def _ompl_path(arm: ArmShapes, checker: Checker, request: PathRequest) -> np.ndarray | None:

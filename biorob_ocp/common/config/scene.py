@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pydantic import Field, model_validator
 
-from biorob_ocp.common.config.base import FieldProblem, Positive, Real, Strict
+from biorob_ocp.common.config.base import FieldProblem, Positive, Real, Strict, Whole
 from biorob_ocp.common.config.robot import Length
 
 SHAPES = ("box", "cylinder", "sphere")
@@ -78,7 +78,7 @@ class PlanningSettings(Strict):
 
     clearance_mm: Positive = 20.0  # [mm] every checked shape this far from every obstacle along the path
     path_timeout_s: Positive = 2.0  # [s] time the sampling planner gets per segment
-    seed: int = 0  # seed of the sampling planner (the same seed, the same path)
+    seed: Whole = Field(0, ge=0, lt=2**32 - 1)  # seed of the sampling planner (the same seed, the same path)
 
 
 class SceneFile(Strict):
