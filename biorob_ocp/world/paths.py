@@ -11,6 +11,7 @@ is reused: the same config gives the same path, whatever else the process planne
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import numpy as np
 from ompl import base as ob
 from ompl import geometric as og
