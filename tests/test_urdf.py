@@ -124,6 +124,36 @@ def test_second_arm_plans_simulates_and_verifies(tmp_path):
     assert result.stdout.count("all limits hold") == 2
 
 
+def test_a_links_collision_capsule_covers_its_urdf_shapes(tmp_path):
+    # the forearm (0.25 m along x) gets a box, a sphere and a capsule; the wrist's gripper sphere
+    # is on the fixed gripper link. Each farthest point from the link's axis, by hand:
+    shapes = (
+        '<collision><origin xyz="0.1 0 0"/><geometry><box size="0.1 0.06 0.08"/></geometry></collision>'  # 0.05
+        '<collision><origin xyz="0.25 0 0.04"/><geometry><sphere radius="0.02"/></geometry></collision>'  # 0.06
+        '<collision><origin xyz="0.1 0 0" rpy="1.5707963267948966 0 0"/>'  # axis along y: ends 0.07 off
+        '<geometry><capsule radius="0.01" length="0.14"/></geometry></collision>'  # 0.08
+    )
+    path = _planar_variant(
+        tmp_path,
+        edit_urdf=lambda t: t.replace(
+            '<geometry><cylinder radius="0.03" length="0.25"/></geometry></collision>',
+            '<geometry><cylinder radius="0.03" length="0.25"/></geometry></collision>' + shapes,
+        ).replace('<sphere radius="0.02"/></geometry></collision>', '<sphere radius="0.035"/></geometry></collision>'),
+    )
+    np.testing.assert_allclose(load_robot(path).collision_radius, [0.03, 0.08, 0.035], atol=1e-12)
+    raw = yaml.safe_load(path.read_text())
+    raw["joints"][1]["collision"] = 0.045  # the robot config's radius wins
+    path.write_text(yaml.safe_dump(raw))
+    assert load_robot(path).collision_radius[1] == 0.045
+
+
+def test_a_written_urdf_keeps_the_collision_radii(robot, tmp_path):
+    (tmp_path / "arm.urdf").write_text(robot_urdf(robot))
+    joints = [{k: v for k, v in j.items() if k not in ("dh", "limits", "link", "collision")} for j in RAW["joints"]]
+    back = load_robot(_urdf_robot_yaml(tmp_path, "arm.urdf", joints, tip_link="tip"))
+    np.testing.assert_allclose(back.collision_radius, robot.collision_radius, atol=1e-12)
+
+
 def _planar_variant(tmp_path, edit_urdf=lambda text: text, edit_joints=lambda joints: joints):
     raw = yaml.safe_load(PLANAR.read_text())
     raw["joints"] = edit_joints(raw["joints"])
@@ -144,6 +174,7 @@ def _planar_variant(tmp_path, edit_urdf=lambda text: text, edit_joints=lambda jo
         ("URDF joint not in YAML", "planar_sea3.urdf: joint wrist: has no entry in the robot config's joints"),
         ("order", "robot.yaml: joints: not in the URDF's chain order; list them base to tip: shoulder, elbow, wrist"),
         ("DH beside URDF", "robot.yaml: joints[0].dh: comes from the URDF"),
+        ("mesh", "planar_sea3.urdf: link forearm: has a mesh collision element; "),
     ],
 )
 def test_bad_urdf_gets_one_line(tmp_path, case, expected):
@@ -160,6 +191,12 @@ def test_bad_urdf_gets_one_line(tmp_path, case, expected):
         "URDF joint not in YAML": dict(edit_joints=lambda j: j[:2]),
         "order": dict(edit_joints=lambda j: [j[1], j[0], j[2]]),
         "DH beside URDF": dict(edit_joints=lambda j: [{**j[0], "dh": {"a": 0.1, "alpha": 0, "d": 0}}, *j[1:]]),
+        "mesh": dict(
+            edit_urdf=lambda t: t.replace(
+                '<geometry><cylinder radius="0.03" length="0.25"/></geometry></collision>',
+                '<geometry><mesh filename="forearm.stl"/></geometry></collision>',
+            )
+        ),
     }
     path = _planar_variant(tmp_path, **edits[case])
     line = one_error_line(run_cli("model", path))

@@ -39,6 +39,7 @@ class RigidChain:
     lower: np.ndarray  # (n,) joint limits [rad]
     upper: np.ndarray
     friction: np.ndarray  # (n,) viscous joint friction D [Nms/rad]
+    collision: np.ndarray  # (n,) radius of the capsule about each link from the chain's geometry [m], NaN: none
 
 
 def dh_chain(cfg: RobotConfig) -> RigidChain:
@@ -59,4 +60,5 @@ def dh_chain(cfg: RobotConfig) -> RigidChain:
         lower=np.array([j.limits.lower for j in joints]),
         upper=np.array([j.limits.upper for j in joints]),
         friction=np.array([j.friction or 0.0 for j in joints]),
+        collision=np.full(len(joints), np.nan),  # DH joints carry no geometry
     )

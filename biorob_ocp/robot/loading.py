@@ -30,7 +30,12 @@ def robot_from_config(cfg: RobotConfig, config_file: str | Path = "robot.yaml") 
         name=cfg.name,
         joint_placements=frozen_array(chain.placements),
         tip_frame=frozen_array(chain.tip_frame),
-        collision_radius=frozen_array([DEFAULT_LINK_RADIUS if j.collision is None else j.collision for j in joints]),
+        collision_radius=frozen_array(
+            [
+                j.collision if j.collision is not None else DEFAULT_LINK_RADIUS if np.isnan(r) else r
+                for j, r in zip(joints, chain.collision, strict=True)
+            ]
+        ),
         joint_names=tuple(j.name for j in joints),
         q_lower=frozen_array(chain.lower),
         q_upper=frozen_array(chain.upper),

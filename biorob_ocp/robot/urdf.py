@@ -1,14 +1,16 @@
 """URDF in and out.
 
 In: :func:`urdf_chain` reads the rigid chain (joint frames, link inertias, limits, damping) of a
-URDF with Pinocchio's parser; the elastic parts (springs, gears, motors, couplings) stay in the
+URDF with Pinocchio's parser, and each link's collision capsule: the one about the link's axis
+(its joint to the next joint, the last to the tip) that covers the link's collision elements
+(boxes, cylinders, spheres, capsules, and those of the links fixed to it, the gripper's); the elastic parts (springs, gears, motors, couplings) stay in the
 robot YAML, matched to the URDF joints by name. Joint axes are turned onto z, the convention
 of the toolkit's dynamics, by rotating each joint frame (the link data follow). The tip is the
 ``tip_link``'s origin; its x-axis is the gripper's pointing direction, whose pitch is measured
 about the last joint axis.
 
 Out: :func:`robot_urdf` writes a robot as URDF: links with inertial data, cylinders along the
-links for visual and collision, a gripper marker at the tip, revolute joints with position
+links to see and cylinders of the links' collision radii to collide, a gripper marker at the tip, revolute joints with position
 limits and the drive's joint-side effort and speed, the gears as ``<transmission>`` elements,
 and the elastic model in the ``biorob:`` extension element that URDF parsers ignore::
 
@@ -43,7 +45,7 @@ from biorob_ocp.robot.springs import CubicSpring
 NAMESPACE = "https://biorob-ocp.org/urdf/elastic/1"
 _Z = np.array([0.0, 0.0, 1.0])
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
-LINK_RADIUS = 0.02  # [m] visual/collision cylinders
+LINK_RADIUS = 0.02  # [m] the links' visual cylinders
 TIP_RADIUS = 0.025  # [m] gripper marker
 
 
@@ -138,6 +140,71 @@ def _tip(model: pin.Model, cfg: RobotConfig, path: Path, config_file: str) -> pi
     return frame.placement
 
 
+RIM_POINTS = 720  # points on a cylinder's rim: the covering radius is short by at most 1e-5 of its radius
+
+
+def _corners(kind: str, size: dict[str, float]) -> tuple[np.ndarray, float]:
+    """A shape's extreme points in its own frame (K, 3) [m] and the radius about them: a convex
+    distance is largest at one of them."""
+    if kind == "box":
+        half = 0.5 * np.array([float(v) for v in size["size"].split()])
+        return np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half, 0.0
+    if kind == "sphere":
+        return np.zeros((1, 3)), float(size["radius"])
+    half = 0.5 * float(size["length"])
+    if kind == "capsule":
+        return np.array([[0.0, 0.0, -half], [0.0, 0.0, half]]), float(size["radius"])
+    angle = np.linspace(0.0, 2 * np.pi, RIM_POINTS, endpoint=False)
+    rim = float(size["radius"]) * np.column_stack([np.cos(angle), np.sin(angle)])
+    return np.vstack([np.column_stack([rim, np.full(RIM_POINTS, z)]) for z in (-half, half)]), 0.0
+
+
+def _from_segment(points: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Distances [m] of points (K, 3) from the segment from the origin to ``end``."""
+    along = np.clip(points @ end / max(float(end @ end), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(points - along[:, None] * end, axis=1)
+
+
+def _collision_radii(path: Path, model: pin.Model, tip: pin.SE3) -> np.ndarray:
+    """Each link's covering capsule radius [m] (n,), NaN for a link without collision elements.
+
+    Raises
+    ------
+    ~biorob_ocp.ConfigError
+        a mesh (or another shape that is not a box, cylinder, sphere or capsule), named by its link.
+    """
+    n = model.njoints - 1
+    ends = [model.jointPlacements[i + 1].translation for i in range(1, n)] + [tip.translation]
+    radii = np.full(n, np.nan)
+    for link in ET.parse(path).getroot().iter("link"):
+        name = link.get("name")
+        for element in link.findall("collision"):
+            geometry = element.find("geometry")
+            shape = None if geometry is None else next(iter(geometry), None)
+            if shape is None:
+                continue
+            if shape.tag not in ("box", "cylinder", "sphere", "capsule"):
+                raise ConfigError(
+                    str(path),
+                    f"link {name}",
+                    f"has a {shape.tag} collision element",
+                    "give it boxes, cylinders, spheres or capsules, or drop it and set the joint's "
+                    "collision radius in the robot config",
+                )
+            frame = model.frames[model.getBodyId(name)]
+            if frame.parentJoint == 0:
+                continue  # on the base: it does not move with the arm
+            origin = element.find("origin")
+            xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
+            rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+            placement = frame.placement * pin.SE3(pin.rpy.rpyToMatrix(*rpy), np.array(xyz))
+            points, radius = _corners(shape.tag, shape.attrib)
+            at = points @ placement.rotation.T + placement.translation
+            i = frame.parentJoint - 1
+            radii[i] = np.fmax(radii[i], _from_segment(at, ends[i]).max() + radius)
+    return radii
+
+
 def _pitch_frame(tip: pin.SE3) -> pin.SE3:
     """The tip frame the toolkit plans with, in the (turned) last joint frame: at the tip link's
     origin, x its pointing direction (the link's x-axis made normal to the joint axis), z the last
@@ -171,6 +238,7 @@ def urdf_chain(path: Path, cfg: RobotConfig, config_file: str) -> RigidChain:
                 "give one serial chain from the base to the tip",
             )
     _matched_names(model, cfg, path, config_file)
+    tip = _tip(model, cfg, path, config_file)
     placements, com, inertia = [], [], []
     for i in range(1, model.njoints):
         placements.append((turn[i - 1].inverse() * model.jointPlacements[i] * turn[i]).homogeneous)
@@ -179,13 +247,14 @@ def urdf_chain(path: Path, cfg: RobotConfig, config_file: str) -> RigidChain:
         inertia.append(rot.T @ model.inertias[i].inertia @ rot)
     return RigidChain(
         placements=np.array(placements),
-        tip_frame=_pitch_frame(turn[-1].inverse() * _tip(model, cfg, path, config_file)).homogeneous,
+        tip_frame=_pitch_frame(turn[-1].inverse() * tip).homogeneous,
         mass=np.array([model.inertias[i].mass for i in range(1, model.njoints)]),
         com=np.array(com),
         inertia=np.array(inertia),
         lower=np.array(model.lowerPositionLimit),
         upper=np.array(model.upperPositionLimit),
         friction=np.array(model.damping),
+        collision=_collision_radii(path, model, tip),
     )
 
 
@@ -202,24 +271,23 @@ def _origin(parent: ET.Element, frame: pin.SE3) -> None:
     ET.SubElement(parent, "origin", xyz=_vec(frame.translation), rpy=_vec(pin.rpy.matrixToRpy(frame.rotation)))
 
 
-def _shape(link: ET.Element, geometry: tuple[str, dict], frame: pin.SE3, material: str | None) -> None:
-    for kind in ("visual", "collision"):
-        element = ET.SubElement(link, kind)
-        _origin(element, frame)
-        ET.SubElement(ET.SubElement(element, "geometry"), geometry[0], **geometry[1])
-        if kind == "visual" and material:
-            ET.SubElement(element, "material", name=material)
+def _shape(link: ET.Element, kind: str, geometry: tuple[str, dict], frame: pin.SE3, material: str | None = None) -> None:
+    element = ET.SubElement(link, kind)
+    _origin(element, frame)
+    ET.SubElement(ET.SubElement(element, "geometry"), geometry[0], **geometry[1])
+    if material:
+        ET.SubElement(element, "material", name=material)
 
 
-def _segment(link: ET.Element, end: np.ndarray, material: str) -> None:
-    """A cylinder from the link frame's origin to ``end`` [m]."""
+def _segment(link: ET.Element, end: np.ndarray, radius: float) -> None:
+    """A cylinder from the link frame's origin to ``end`` [m] to see, and one of ``radius``
+    [m] to collide (the collision capsule that covers it has that radius)."""
     length = float(np.linalg.norm(end))
     if length < 1e-9:
         return
-    rotation = pin.Quaternion.FromTwoVectors(_Z, end / length).matrix()
-    _shape(
-        link, ("cylinder", {"radius": _num(LINK_RADIUS), "length": _num(length)}), pin.SE3(rotation, end / 2), material
-    )
+    frame = pin.SE3(pin.Quaternion.FromTwoVectors(_Z, end / length).matrix(), end / 2)
+    _shape(link, "visual", ("cylinder", {"radius": _num(LINK_RADIUS), "length": _num(length)}), frame, "link")
+    _shape(link, "collision", ("cylinder", {"radius": _num(radius), "length": _num(length)}), frame)
 
 
 def _inertial(link: ET.Element, mass: float, com, inertia: np.ndarray) -> None:
@@ -305,7 +373,7 @@ def robot_urdf(robot: RobotModel, payload: float = 0.0) -> str:
         link = ET.SubElement(root, "link", name=link_name)
         _inertial(link, robot.link_mass[i], robot.link_com[i], robot.link_inertia[i])
         end = robot.joint_placements[i + 1][:3, 3] if i + 1 < robot.n else robot.tip_frame[:3, 3]
-        _segment(link, end, "link")
+        _segment(link, end, robot.collision_radius[i])
         joint = ET.SubElement(root, "joint", name=name, type="revolute")
         ET.SubElement(joint, "parent", link=parent)
         ET.SubElement(joint, "child", link=link_name)
@@ -323,7 +391,7 @@ def robot_urdf(robot: RobotModel, payload: float = 0.0) -> str:
         parent = link_name
     tip = ET.SubElement(root, "link", name="tip")
     _inertial(tip, payload, np.zeros(3), np.zeros((3, 3)))
-    _shape(tip, ("sphere", {"radius": _num(TIP_RADIUS)}), pin.SE3.Identity(), "gripper")
+    _shape(tip, "visual", ("sphere", {"radius": _num(TIP_RADIUS)}), pin.SE3.Identity(), "gripper")
     joint = ET.SubElement(root, "joint", name="tip_joint", type="fixed")
     ET.SubElement(joint, "parent", link=parent)
     ET.SubElement(joint, "child", link="tip")

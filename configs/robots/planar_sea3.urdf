@@ -22,6 +22,9 @@
       <inertia ixx="0.0006" iyy="0.0072" izz="0.0072" ixy="0" ixz="0" iyz="0"/></inertial>
     <visual><origin xyz="0.15 0 0" rpy="0 1.5707963267948966 0"/>
       <geometry><cylinder radius="0.02" length="0.30"/></geometry><material name="tube"/></visual>
+    <!-- the tube with the motors on it: a cylinder of 0.03 m about the link -->
+    <collision><origin xyz="0.15 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.03" length="0.30"/></geometry></collision>
   </link>
   <joint name="shoulder" type="revolute">
     <parent link="pedestal"/><child link="upper_arm"/>
@@ -35,6 +38,8 @@
       <inertia ixx="0.0003" iyy="0.0026" izz="0.0026" ixy="0" ixz="0" iyz="0"/></inertial>
     <visual><origin xyz="0.125 0 0" rpy="0 1.5707963267948966 0"/>
       <geometry><cylinder radius="0.018" length="0.25"/></geometry><material name="tube"/></visual>
+    <collision><origin xyz="0.125 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.03" length="0.25"/></geometry></collision>
   </link>
   <joint name="elbow" type="revolute">
     <parent link="upper_arm"/><child link="forearm"/>
@@ -48,6 +53,8 @@
       <inertia ixx="0.00005" iyy="0.0002" izz="0.0002" ixy="0" ixz="0" iyz="0"/></inertial>
     <visual><origin xyz="0.05 0 0" rpy="0 1.5707963267948966 0"/>
       <geometry><cylinder radius="0.015" length="0.10"/></geometry><material name="tube"/></visual>
+    <collision><origin xyz="0.05 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.015" length="0.10"/></geometry></collision>
   </link>
   <joint name="wrist" type="revolute">
     <parent link="forearm"/><child link="hand"/>
@@ -58,6 +65,7 @@
 
   <link name="gripper">
     <visual><geometry><sphere radius="0.02"/></geometry><material name="gripper"/></visual>
+    <collision><geometry><sphere radius="0.02"/></geometry></collision>
   </link>
   <joint name="gripper_mount" type="fixed">
     <parent link="hand"/><child link="gripper"/><origin xyz="0.10 0 0"/>

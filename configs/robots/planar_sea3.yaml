@@ -1,6 +1,7 @@
 # Planar SEA-3: a 3-DoF planar series-elastic arm, the toolkit's second robot. Its rigid chain
 # (joint frames, link inertias, joint limits, damping) is the URDF; the elastic parts are here,
-# matched to the URDF joints by name (listed base to tip). Units: SI, radians, joint side.
+# matched to the URDF joints by name (listed base to tip); the links' collision capsules cover the
+# URDF's collision elements. Units: SI, radians, joint side.
 # Illustrative parameters of a small desktop SEA arm, not a measured robot.
 name: Planar SEA-3
 source: biorob-ocp example (URDF + elastic YAML)
@@ -24,14 +25,11 @@ joints:
     spring: {k1: 15.0, k3: 30.0}
     max_deflection: 0.6
     gear: {ratio: 120, inertia: 0.002, friction: 0.05}
-    collision: 0.03          # m, capsule radius around the link
   - name: elbow
     spring: {k1: 8.0, k3: 16.0}
     max_deflection: 0.6
     gear: {ratio: 100, inertia: 0.002, friction: 0.05}
-    collision: 0.03          # m, capsule radius around the link
   - name: wrist
     spring: {k1: 4.0, k3: 8.0}
     max_deflection: 0.6
     gear: {ratio: 80, inertia: 0.002, friction: 0.05}
-    collision: 0.02          # m, capsule radius around the link
