@@ -3,16 +3,17 @@
 In: :func:`urdf_chain` reads the rigid chain (joint frames, link inertias, limits, damping) of a
 URDF with Pinocchio's parser, and each link's collision capsule: the one about the link's axis
 (its joint to the next joint, the last to the tip) that covers the link's collision elements
-(boxes, cylinders, spheres, capsules, and those of the links fixed to it, the gripper's); the elastic parts (springs, gears, motors, couplings) stay in the
-robot YAML, matched to the URDF joints by name. Joint axes are turned onto z, the convention
-of the toolkit's dynamics, by rotating each joint frame (the link data follow). The tip is the
-``tip_link``'s origin; its x-axis is the gripper's pointing direction, whose pitch is measured
-about the last joint axis.
+(boxes, cylinders, spheres, capsules, and those of the links fixed to it, the gripper's). The
+elastic parts (springs, gears, motors, couplings) stay in the robot YAML, matched to the URDF
+joints by name. Joint axes are turned onto z, the convention of the toolkit's dynamics, by
+rotating each joint frame (the link data follow). The tip is the ``tip_link``'s origin; its
+x-axis is the gripper's pointing direction, whose pitch is measured about the last joint axis.
 
 Out: :func:`robot_urdf` writes a robot as URDF: links with inertial data, cylinders along the
-links to see and cylinders of the links' collision radii to collide, a gripper marker at the tip, revolute joints with position
-limits and the drive's joint-side effort and speed, the gears as ``<transmission>`` elements,
-and the elastic model in the ``biorob:`` extension element that URDF parsers ignore::
+links to see and cylinders of the links' collision radii to collide, a gripper marker at the
+tip, revolute joints with position limits and the drive's joint-side effort and speed, the gears
+as ``<transmission>`` elements, and the elastic model in the ``biorob:`` extension element that
+URDF parsers ignore::
 
     <biorob:elastic_model xmlns:biorob="https://biorob-ocp.org/urdf/elastic/1">
       <biorob:gravity xyz="0 0 -9.81"/>
@@ -271,7 +272,7 @@ def _origin(parent: ET.Element, frame: pin.SE3) -> None:
     ET.SubElement(parent, "origin", xyz=_vec(frame.translation), rpy=_vec(pin.rpy.matrixToRpy(frame.rotation)))
 
 
-def _shape(link: ET.Element, kind: str, geometry: tuple[str, dict], frame: pin.SE3, material: str | None = None) -> None:
+def _shape(link: ET.Element, kind: str, geometry: tuple[str, dict], frame: pin.SE3, material: str = "") -> None:
     element = ET.SubElement(link, kind)
     _origin(element, frame)
     ET.SubElement(ET.SubElement(element, "geometry"), geometry[0], **geometry[1])

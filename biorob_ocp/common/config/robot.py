@@ -140,8 +140,9 @@ class Joint(Strict):
     gear: Gear  # the gearbox and cable transmission
     motor: Motor | None = None  # its motor; default: the robot's motor
     collision: Positive | None = Field(
-        None, description="[m] radius of the capsule around the link it moves; default: the capsule covering the URDF's "
-        "collision elements of the link (and of the links fixed to it), else 0.04"
+        None,
+        description="[m] radius of the capsule around the link it moves; default: the capsule covering "
+        "the URDF's collision elements of the link (and of the links fixed to it), else 0.04",
     )
 
 
