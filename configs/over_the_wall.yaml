@@ -18,3 +18,7 @@ scene:
 # the OCP seeded by TOPPRA's plan along the path over the wall: from Ruckig's (3 s for the last
 # move, against TOPPRA's 1 s) IPOPT ends in a slow local optimum that its shooting grid cannot hold
 optimal: {initial_guess: toppra}
+# TOPPRA's and Ruckig's limits at 0.9 of their speed (and its square and cube): TOPPRA's bang-bang
+# accelerations along the curved path make the elastic joints' motors overshoot in closed loop
+# (joint 1 at 751 rad/s of 733 at 1.0; 620 at 0.9, measured 2026-12-22)
+retiming: {speed_scale: 0.9}

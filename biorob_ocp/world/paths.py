@@ -1,11 +1,13 @@
 """Collision-free joint paths for a task's free segments: OMPL's bidirectional RRT (RRTConnect)
 in joint space, every state and every motion between states keeping the planning clearance,
-simplified by OMPL (shortcuts), its corners rounded off (OMPL's B-spline smoothing, which keeps
-every state valid), and resampled uniformly in arc length.
+shortened by OMPL's rope shortcutting (the farthest valid shortcut from each state), its corners
+rounded off (OMPL's B-spline smoothing, which keeps every state valid), and resampled uniformly
+in arc length.
 
 A straight joint line that keeps the clearance is kept as it is. The planner's random numbers
 start again from ``planning.seed`` for every segment, and a segment planned before in the process
-is reused: the same config gives the same path, whatever else the process planned. OMPL logs nothing to the terminal.
+is reused: the same config gives the same path, whatever else the process planned. OMPL logs
+nothing to the terminal.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from biorob_ocp.world.clearance import Checker, nearest
 from biorob_ocp.world.scene import Scene
 
 CHECK_STEP = 0.01  # [rad] the largest joint step between the states a motion is checked at
+ROPE_STEP = 0.25  # [rad] the path's states this far apart before it is shortcut, farthest state first
+ROPE_TOLERANCE = 0.1  # a shortcut must save this share of ROPE_STEP
 SMOOTH_STATES = 12  # states of a planned path before its corners are rounded off
 SMOOTH_STEPS = 2  # B-spline smoothing steps (each keeps the path valid; each adds states)
 
@@ -72,10 +76,11 @@ def _ompl_path(arm: ArmShapes, checker: Checker, request: PathRequest) -> np.nda
     setup.setPlanner(og.RRTConnect(information))
     if not setup.solve(request.timeout) or not setup.haveExactSolutionPath():
         return None
-    setup.simplifySolution()
     path = setup.getSolutionPath()
+    simplifier = og.PathSimplifier(information)
+    simplifier.ropeShortcutPath(path, ROPE_STEP, ROPE_TOLERANCE)  # deterministic, unlike the random shortcuts
     path.interpolate(SMOOTH_STATES)  # then rounded off by B-spline steps that keep every state valid
-    og.PathSimplifier(information).smoothBSpline(path, SMOOTH_STEPS)
+    simplifier.smoothBSpline(path, SMOOTH_STEPS)
     return np.array([[path.getState(i)[j] for j in range(n)] for i in range(path.getStateCount())])
 
 
