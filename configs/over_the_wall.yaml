@@ -19,6 +19,6 @@ scene:
 # move, against TOPPRA's 1 s) IPOPT ends in a slow local optimum that its shooting grid cannot hold
 optimal: {initial_guess: toppra}
 # TOPPRA's and Ruckig's limits at 0.9 of their speed (and its square and cube): TOPPRA's bang-bang
-# accelerations along the curved path make the elastic joints' motors overshoot in closed loop
-# (joint 1 at 751 rad/s of 733 at 1.0; 620 at 0.9, measured 2026-12-22)
+# accelerations along the curved path drive the elastic joints' motors to their limit in closed
+# loop (at 1.0 joint 2's motor reaches 718 rad/s of 733; at 0.9 the peak is 620, measured 2026-12-22)
 retiming: {speed_scale: 0.9}

@@ -25,10 +25,10 @@ from biorob_ocp.world.clearance import Checker, nearest
 from biorob_ocp.world.scene import Scene
 
 CHECK_STEP = 0.01  # [rad] the largest joint step between the states a motion is checked at
-ROPE_STEP = 0.25  # [rad] the path's states this far apart before it is shortcut, farthest state first
+ROPE_STEP = 0.5  # [rad] the path's states this far apart before it is shortcut, farthest state first
 ROPE_TOLERANCE = 0.1  # a shortcut must save this share of ROPE_STEP
-SMOOTH_STATES = 12  # states of a planned path before its corners are rounded off
-SMOOTH_STEPS = 2  # B-spline smoothing steps (each keeps the path valid; each adds states)
+SMOOTH_STATES = 6  # states of a planned path before its corners are rounded off
+SMOOTH_STEPS = 5  # B-spline smoothing steps (each keeps the path valid; each adds states)
 
 
 @dataclass(frozen=True)
