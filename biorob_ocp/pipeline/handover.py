@@ -11,7 +11,7 @@ from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.names import Method
 from biorob_ocp.planning.planner import Plan, make_plan, plan_summary
 from biorob_ocp.task.definition import Task
-from biorob_ocp.verification.checks import verify_on_plant
+from biorob_ocp.verification.checks import CONTACT, verify_on_plant
 
 MARGIN_STEPS = (1.0, 0.95, 0.9)  # an optimal plan's drive margin times these, until it verifies
 
@@ -20,7 +20,7 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
     """Plan ``task`` with ``method`` (:func:`~biorob_ocp.planning.planner.make_plan`).
 
     An optimal or robust plan is handed over only if it passes ``check`` on the nominal model
-    (``verified``): it is simulated in closed loop and, where a limit is broken, planned again
+    (``verified``; the contact rows only if it was planned safe, ``optimal.safety``): it is simulated in closed loop and, where a limit is broken, planned again
     within a tighter share of the limits (``MARGIN_STEPS`` on ``optimal.drive_margin``), warm
     started from the plan before. ``plan_time_s`` counts every attempt and its check.
 
@@ -40,10 +40,11 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
         attempt = task if factor == 1.0 else task.variant(optimal={"drive_margin": margin * factor})
         planned = make_plan(attempt, method, warm_start)
         run = verify_on_plant(task, planned.motion, plan_summary(task, planned), ScenarioConfig())
-        if run.passed:
+        held = [c for c in run.checks if task.config.optimal.safety or not c.name.startswith(CONTACT)]
+        if all(c.passed for c in held):
             return dataclasses.replace(planned, plan_time_s=time.perf_counter() - start)
         warm_start = planned
-    worst = next(c for c in run.checks if not c.passed)
+    worst = next(c for c in held if not c.passed)
     joint = "" if worst.joint is None else f" joint {worst.joint}"
     raise InfeasibleError(
         f"{worst.name}{joint}",

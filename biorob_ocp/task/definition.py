@@ -22,6 +22,7 @@ from biorob_ocp.common.errors import ConfigError, InfeasibleError
 from biorob_ocp.robot.loading import load_robot
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.trajectory import MAX_SAMPLES, RAMP_START, Visit
+from biorob_ocp.safety.contact import point_names
 from biorob_ocp.task.kinematics import DifferentialIK, UnreachableError, ik_along_line, solve_ik
 from biorob_ocp.world.arm import ArmShapes
 from biorob_ocp.world.clearance import clearances, nearest
@@ -218,6 +219,7 @@ def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
         too stiff for the simulator's step (:func:`check_simulator_step`).
     """
     check_run_size(path, cfg)
+    _check_safety(path, cfg, robot)
     if cfg.is_point_to_point:
         start = _joint_angles(path, robot, cfg.move.start, "move.start")
         goal = _joint_angles(path, robot, cfg.move.goal, "move.goal")
@@ -243,6 +245,24 @@ def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:
     check_run_size(path, cfg, sum(segment.duration for segment in segments))
     check_simulator_step(path, cfg, robot, segments[0].samples[0])
     return Task(path, cfg, robot, waypoints, tuple(segments), scene, arm)
+
+
+def _check_safety(path: Path, cfg: TaskConfig, robot: RobotModel) -> None:
+    """The safety settings' points are points of the arm; a safe plan has regions to be safe for."""
+    names = point_names(robot)
+    named = [(f"safety.points[{i}]", name) for i, name in enumerate(cfg.safety.points)]
+    named += [
+        (f"scenarios.{label}.collision.point", s.collision.point)
+        for label, s in cfg.scenarios.items()
+        if s.collision is not None
+    ]
+    for field, name in named:
+        if name not in names:
+            raise ConfigError(str(path), field, f"'{name}' is no point of the arm", f"use one of: {', '.join(names)}")
+    if cfg.optimal.safety and not cfg.safety.regions:
+        raise ConfigError(
+            str(path), "optimal.safety", "a safe plan needs body regions to be safe for", "list them in safety.regions"
+        )
 
 
 def _joint_angles(path: Path, robot: RobotModel, values, field: str) -> np.ndarray:

@@ -3,6 +3,7 @@ checks, the windows a check judges, JUnit XML."""
 
 from __future__ import annotations
 
+import dataclasses
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -14,6 +15,8 @@ from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.identification.fit import payload_from_statics
 from biorob_ocp.planning.planner import Plan, plan_summary
 from biorob_ocp.robot.model import RobotModel
+from biorob_ocp.safety.contact import contact_along, point_index
+from biorob_ocp.safety.regions import REGIONS
 from biorob_ocp.sim import get_scenario, simulation_metrics
 from biorob_ocp.sim.simulator import Simulation, Tracking
 from biorob_ocp.sim.simulator import simulate as closed_loop
@@ -58,6 +61,42 @@ def clearance_checks(task: Task, sim: Simulation) -> list[ConstraintCheck]:
         out.append(
             ConstraintCheck(c.name, None, worst, 0.0, worst, bool(worst >= -1e-6), "mm", "lower", float(sim.t[c.index]))
         )
+    return out
+
+
+CONTACT = "contact "  # the names of the contact rows start with it
+
+
+def contact_checks(task: Task, sim: Simulation) -> list[ConstraintCheck]:
+    """For each of the task's body regions and points, along the run: the point's speed against
+    ``F_max / sqrt(mu k)`` (reported where its ratio to that limit is worst) and the energy a
+    contact could receive (its motion's and the springs') against ``F_max^2 / (2k)``
+    (:mod:`biorob_ocp.safety.contact`)."""
+    safety, robot = task.config.safety, task.robot
+    out = []
+    for point in safety.points:
+        along = contact_along(robot, point_index(robot, point), sim.x, sim.payload)
+        for name in safety.regions:
+            region = REGIONS[name]
+            limit = along.speed_limit(region, safety.contact)
+            k = int(np.argmax(along.speed / limit))
+            speed = ConstraintCheck(
+                f"contact speed ({name}, {point})",
+                None,
+                float(along.speed[k]),
+                float(limit[k]),
+                float(limit[k] - along.speed[k]),
+                bool(along.speed[k] <= limit[k] + 1e-9),
+                "m/s",
+                at_s=float(sim.t[k]),
+            )
+            energy = along.energy(region)
+            k = int(np.argmax(energy))
+            out += [
+                speed,
+                _check(f"contact energy ({name}, {point})", None, energy[k], region.energy_limit(safety.contact), "J"),
+            ]
+            out[-1] = dataclasses.replace(out[-1], at_s=float(sim.t[k]))
     return out
 
 
@@ -171,6 +210,7 @@ def verify_simulation(task: Task, sim: Simulation, summary: dict) -> list[Constr
         ]
     tips = sim.tip
     out += clearance_checks(task, sim)
+    out += contact_checks(task, sim)
     windows = rest_windows(task, summary, float(sim.t[-1]))
     for name in task.targets:
         if name not in windows:

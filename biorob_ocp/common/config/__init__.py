@@ -25,6 +25,7 @@ from biorob_ocp.common.config.robot import (
     RobotConfig,
     SpringConfig,
 )
+from biorob_ocp.common.config.safety import Collision, Reaction, SafetySettings
 from biorob_ocp.common.config.simulation import (
     Damping,
     LqrWeights,
@@ -38,6 +39,9 @@ from biorob_ocp.common.config.task import Dwell, JointMove, Pose, TaskConfig
 
 __all__ = [
     "DH",
+    "Collision",
+    "Reaction",
+    "SafetySettings",
     "Coupling",
     "Drive",
     "Dwell",

@@ -128,6 +128,9 @@ class OptimalSettings(Strict):
     tolerance: Positive = 1e-6  # the solver's convergence tolerance
     robust: RobustSettings = RobustSettings()  # the multi-model OCP (--method robust)
     clearance_mm: Real = Field(10.0, ge=0, description="[mm] every link's distance to every obstacle at every node")
+    safety: bool = Field(
+        False, description="keep the task's safety regions' contact limits at every node (the fastest safe plan)"
+    )
     initial_guess: Method = Field(Method.RUCKIG, description="ruckig or toppra")
 
     @field_validator("initial_guess")

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from biorob_ocp.common.config.base import FieldProblem, NonNegative, Positive, Real, Strict, Whole
+from biorob_ocp.common.config.safety import Collision
 
 
 class TorquePulse(Strict):
@@ -38,6 +39,7 @@ class ScenarioConfig(Strict):
     motor_constant_factor: Positive = Field(1.0, description="on the torque and speed constants of every motor")
     encoder_noise_rad: NonNegative = Field(0.0, description="std of the encoder noise [rad], added to the settings'")
     seed: Whole | None = Field(None, description="noise seed; default: simulation.seed")
+    collision: Collision | None = None  # a body region in the way of a point of the arm
 
 
 Range = tuple[NonNegative, NonNegative] | NonNegative

@@ -15,6 +15,7 @@ from biorob_ocp.common.config.planning import (
     SpeedRule,
 )
 from biorob_ocp.common.config.robot import Length
+from biorob_ocp.common.config.safety import SafetySettings
 from biorob_ocp.common.config.scene import Obstacle, PayloadShape, PlanningSettings
 from biorob_ocp.common.config.simulation import ScenarioConfig, SimulationSettings, UncertaintySet, VerificationSettings
 
@@ -71,6 +72,7 @@ class TaskConfig(Strict):
     )
     payload_shape: PayloadShape | None = None  # the carried object's shape at the tip; default: none
     planning: PlanningSettings = PlanningSettings()  # collision-free paths of the free segments
+    safety: SafetySettings = SafetySettings()  # contact with people: regions, points, collision reaction
 
     @model_validator(mode="after")
     def _one_kind_of_task(self):
