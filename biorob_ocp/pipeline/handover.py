@@ -20,9 +20,10 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
     """Plan ``task`` with ``method`` (:func:`~biorob_ocp.planning.planner.make_plan`).
 
     An optimal or robust plan is handed over only if it passes ``check`` on the nominal model
-    (``verified``; the contact rows only if it was planned safe, ``optimal.safety``): it is simulated in closed loop and, where a limit is broken, planned again
-    within a tighter share of the limits (``MARGIN_STEPS`` on ``optimal.drive_margin``), warm
-    started from the plan before. ``plan_time_s`` counts every attempt and its check.
+    (``verified``; the contact rows only if it was planned safe, ``optimal.safety``): it is
+    simulated in closed loop and, where a limit is broken, planned again within a tighter share of
+    the limits (``MARGIN_STEPS`` on ``optimal.drive_margin``), warm started from the plan before.
+    ``plan_time_s`` counts every attempt and its check.
 
     Raises
     ------

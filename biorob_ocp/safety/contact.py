@@ -46,7 +46,8 @@ def point_index(robot: RobotModel, name: str) -> int:
 def contact_terms(robot: RobotModel, point: int) -> ca.Function:
     """``(x, payload) -> (v, mobility, spring_energy)`` at the chain point ``point``: its velocity
     [m/s] (3), ``J M^-1 J^T`` [1/kg] (3 x 3, column-major) and the energy of the springs that move
-    it (the joints before it) beyond holding the arm against gravity [J]; x = (q, dq, theta, dtheta) (4n), payload [kg]."""
+    it (the joints before it) beyond holding the arm against gravity [J]; x = (q, dq, theta,
+    dtheta) (4n), payload [kg]."""
     n, sym = robot.n, robot.symbolic
     x, payload = ca.SX.sym("x", 4 * n), ca.SX.sym("payload")
     q, dq, theta = x[:n], x[n : 2 * n], x[2 * n : 3 * n]
