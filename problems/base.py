@@ -1,5 +1,6 @@
 """What every problem of ``problems/`` shares: its schedule from the task's path (a move between
-each pair of rests, a hold at each dwell), the objective from the task's settings, and the table.
+each pair of rests, a hold at each dwell), the objective from the task's settings, the table, the
+cell and the safe-contact rows.
 
 A problem is a class with ``task``, ``schedule()``, ``path_constraints(move, tr)`` and
 ``objective(move)`` (:class:`biorob_ocp.ocp.Problem`); subclass :class:`RestToRestProblem` and
@@ -14,6 +15,8 @@ import casadi as ca
 import numpy as np
 
 from biorob_ocp.ocp import OCP, Hold, Move, Objective, PathConstraint, Transcription, Values, path_constraint
+from biorob_ocp.safety.contact import energy_margin_rows, point_index
+from biorob_ocp.safety.regions import REGIONS
 from biorob_ocp.task.definition import Segment, SegmentKind, Task
 from biorob_ocp.world.arm import PAYLOAD
 from biorob_ocp.world.clearance import clearances
@@ -81,6 +84,31 @@ class RestToRestProblem:
             np.inf,
             nodes,
         )
+
+    def safe_to_meet(self, segment: Segment, nodes) -> list[PathConstraint]:
+        """With ``optimal.safety``, at ``nodes`` of a segment: each of the task's safety points
+        within each of its body regions' contact limits, the energy a contact could receive (its
+        motion's and the springs') at most ``optimal.drive_margin`` of ``F_max^2 / (2k)``
+        (:func:`~biorob_ocp.safety.contact.energy_margin_rows`)."""
+        task = self.task
+        safety, robot = task.config.safety, task.robot
+        if not task.config.optimal.safety:
+            return []
+        payload, share = float(max(segment.payload)), task.config.optimal.drive_margin
+        return [
+            path_constraint(
+                f"safe contact ({name}, {point}, {segment.name})",
+                robot.n,
+                lambda x, u, point=point, name=name: energy_margin_rows(
+                    robot, point_index(robot, point), REGIONS[name], safety.contact, x, payload, share
+                ),
+                0.0,
+                np.inf,
+                nodes,
+            )
+            for point in safety.points
+            for name in safety.regions
+        ]
 
     def clear_of_the_cell(self, segment: Segment, nodes) -> list[PathConstraint]:
         """At ``nodes`` of a free segment, the links (and the carried object) ``optimal.clearance_mm``

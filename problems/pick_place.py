@@ -59,6 +59,7 @@ class PickPlace(RestToRestProblem):
                 ]
             else:
                 out += [self.above_table(seg.name, nodes), *self.clear_of_the_cell(seg, nodes)]
+            out += self.safe_to_meet(seg, nodes)
             if i < len(move.segments) - 1:
                 at = np.append(end.position, end.pitch)
                 out.append(

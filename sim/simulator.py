@@ -15,14 +15,24 @@ import casadi as ca
 import numpy as np
 
 from biorob_ocp.common.compile import compiled
+from biorob_ocp.common.config import SafetySettings
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.symbolic import rk4
 from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameters, closed_loop_rest
+from biorob_ocp.sim.collision import (
+    CollisionOutcome,
+    detection_step,
+    outcome,
+    place_contact,
+    reaction_setpoints,
+    thresholds,
+)
 from biorob_ocp.sim.controller import KINDS, ControlReference, control_reference, feedback_torque, observer_compensation
 from biorob_ocp.sim.scenarios import external_torque, plant_factors
 
 SETPOINTS = 15  # the controller's tracked values per joint: q, dq, theta, dtheta, feed-forward, 10 gains
+CONTACT_PARAMS = 10  # per step: stiffness (0: no contact), 1 / mass, clamped, anchor, direction, compensating
 
 
 @lru_cache(maxsize=16)
@@ -33,6 +43,7 @@ def closed_loop_step(
     resolution: float,
     observer: bool = False,
     plant: RobotModel | None = None,
+    contact: int | None = None,
 ) -> ca.Function:
     """``(s, r, p) -> (s_next, y)`` for one control period of the controller on ``robot`` and the
     plant ``plant`` (default: ``robot``) times its factors.
@@ -56,11 +67,23 @@ def closed_loop_step(
     the springs' error), ``r' = K_o (tau_d - r)``; the springs are then asked for ``-tau_d`` more:
     the motor set-point moves by the exact inverse spring (eq 13) and the feed-forward by the
     spring torque, so a gravity error leaves no static error.
+
+    ``contact``: a body region in the way of the chain point ``contact`` (its column of
+    :meth:`~biorob_ocp.robot.symbolic.SymbolicModel.chain`): s gains the region's displacement
+    along the contact's direction u and its rate (2); p gains the contact (``CONTACT_PARAMS``: the
+    region's stiffness k [N/m], 0 while it is not there, 1/m_H [1/kg], clamped (1: its mass does
+    not move), the anchor p0 [m] (3), u (3), and 1 while the observer's estimate is compensated, 0
+    once a collision is detected: the contact is not a model error to push through); y gains the
+    contact force [N]. The region is a
+    plane through p0 normal to u that only pushes: ``F = k max(u . (p(q) - p0) - y, 0)`` on the arm
+    along -u through the point's Jacobian, ``m_H y'' = F`` on the region.
     """
     n = robot.n
     sym = robot.symbolic
-    s, r, p = ca.SX.sym("s", 8 * n), ca.SX.sym("r", SETPOINTS * n + 1), ca.SX.sym("p", 5 * n + 5)
-    x, previous, integral, momentum_integral = s[: 4 * n], s[4 * n : 6 * n], s[6 * n : 7 * n], s[7 * n :]
+    extra_s, extra_p = (0, 0) if contact is None else (2, CONTACT_PARAMS)
+    s = ca.SX.sym("s", 8 * n + extra_s)
+    r, p = ca.SX.sym("r", SETPOINTS * n + 1), ca.SX.sym("p", 5 * n + 5 + extra_p)
+    x, previous, integral, momentum_integral = s[: 4 * n], s[4 * n : 6 * n], s[6 * n : 7 * n], s[7 * n : 8 * n]
     q_d, dq_d, th_d, dth_d, ff = (r[i * n : (i + 1) * n] for i in range(5))
     gains = ca.reshape(r[5 * n : 15 * n], n, 2 * KINDS)  # row j: joint j's gains (column-major)
     planned_payload = r[15 * n]
@@ -87,7 +110,8 @@ def closed_loop_step(
             + disturbance
         )
         momentum_integral = momentum_integral + dt * momentum_rate
-        th_d, extra = observer_compensation(robot, q_d, th_d, disturbance)
+        compensated = disturbance if contact is None else p[5 * n + 5 + CONTACT_PARAMS - 1] * disturbance
+        th_d, extra = observer_compensation(robot, q_d, th_d, compensated)
         ff = ff + extra
     error = ca.horzcat(integral, q_d - q_m, dq_d - dq_m, th_d - measured[n:], dth_d - rates[n:])
     command = feedback_torque(ff, gains, error, bound)
@@ -97,14 +121,38 @@ def closed_loop_step(
     integral = integral + ca.if_else(saturated, 0, dt * (q_d - q_m))
     applied = motor_constant * delivered
 
-    plant_ode = (plant or robot).symbolic.plant_ode
-    x = rk4(lambda state: plant_ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
+    plant_sym = (plant or robot).symbolic
+    if contact is None:
+        x = rk4(lambda state: plant_sym.plant_ode(state, applied, tau_ext, payload, factors), x, dt, substeps)
+        region, force = ca.SX(0, 1), ca.SX(0, 1)
+    else:
+        k, inverse_mass, clamped = p[5 * n + 5], p[5 * n + 6], p[5 * n + 7]
+        anchor, direction = p[5 * n + 8 : 5 * n + 11], p[5 * n + 11 : 5 * n + 14]
+        q_sym = ca.SX.sym("q", n)
+        at = plant_sym.chain(q_sym)[0][:, contact]
+        point = ca.Function("contact_point", [q_sym], [at, ca.jacobian(at, q_sym)])
+
+        def contact_force(state):
+            """The region's push [N] and the point's Jacobian, state = (x (4n), y, dy)."""
+            position, jacobian = point(state[:n])
+            return k * ca.fmax(ca.dot(direction, position - anchor) - state[4 * n], 0), jacobian
+
+        def rates(state):
+            push, jacobian = contact_force(state)
+            on_arm = -jacobian.T @ direction * push
+            arm = plant_sym.plant_ode(state[: 4 * n], applied, tau_ext + on_arm, payload, factors)
+            return ca.vertcat(arm, state[4 * n + 1], (1 - clamped) * inverse_mass * push)
+
+        start = ca.vertcat(x, s[8 * n :])
+        force = contact_force(start)[0]
+        after = rk4(rates, start, dt, substeps)
+        x, region = after[: 4 * n], after[4 * n :]
     return ca.Function(
         "closed_loop_step",
         [s, r, p],
         [
-            ca.vertcat(x, measured, integral, momentum_integral),
-            ca.vertcat(applied, command, disturbance, delivered, measured),
+            ca.vertcat(x, measured, integral, momentum_integral, region),
+            ca.vertcat(applied, command, disturbance, delivered, measured, force),
         ],
         ["s", "r", "p"],
         ["s_next", "y"],
@@ -133,6 +181,8 @@ class Simulation:
     planned_payload: np.ndarray | None = None  # (N,) the payload the plan (and a log) assumes [kg]
     tip: np.ndarray | None = None  # (N, 3) the tip [m] (the controller's kinematics)
     reference_tip: np.ndarray | None = None  # (N, 3) where the reference puts the tip [m]
+    contact_force: np.ndarray | None = None  # (N,) a collision scenario's contact force [N]
+    collision: CollisionOutcome | None = None  # what a collision scenario's contact did
 
     @property
     def q(self):
@@ -250,13 +300,16 @@ def simulate(
     scenario,
     divergence_margin: float = 0.5,
     plant: RobotModel | None = None,
+    safety: SafetySettings | None = None,
 ) -> Simulation:
     """Run the closed loop along ``motion`` (or its :func:`tracking`, set up once for many runs)
     in ``scenario`` (see :mod:`sim.scenarios`).
 
     The controller uses ``robot``; the plant is ``plant`` (default: ``robot``, e.g. the true arm
     beside an identified model) with the scenario's model errors. The run starts at rest at the
-    motion's first point, held there by the controller (:func:`held_start`).
+    motion's first point, held there by the controller (:func:`held_start`). A scenario's
+    ``collision`` puts a body region in the way (:mod:`sim.collision`); ``safety`` says how the
+    controller detects it and reacts (default thresholds from the same run without it).
     """
     plant = plant or robot
     dt = 1.0 / settings.rate_hz
@@ -275,10 +328,39 @@ def simulate(
         [tau_ext, payload, noise, np.full(steps, observer_gain), np.tile(factors, (steps, 1)), np.full(steps, bound)]
     )
     s0 = held_start(robot, plant, reference, motion.payload[0], payload[0], factors, observer_gain, bound)
+    collision = scenario.collision
+    contact = None
+    if collision is not None:
+        t = motion.t - motion.t[0]
+        contact = place_contact(robot, t, reference.q, reference.dq, collision)
+        run, s0 = np.hstack([run, contact.rows(t)]), np.concatenate([s0, np.zeros(2)])
     step = closed_loop_step(
-        robot, dt, settings.substeps, settings.encoder_resolution, observer_gain > 0, None if plant is robot else plant
+        robot,
+        dt,
+        settings.substeps,
+        settings.encoder_resolution,
+        observer_gain > 0,
+        None if plant is robot else plant,
+        None if contact is None else contact.point,
     )
     states, outputs = rollout(step, s0, prepared.setpoints, run)
+    outcome_ = None
+    if contact is not None:
+        safety = safety or SafetySettings()
+        quiet = simulate(robot, prepared, settings, scenario.model_copy(update={"collision": None}), plant=plant)
+        force, residual = outputs[:, -1], outputs[:, 2 * n : 3 * n]
+        touching = np.flatnonzero(force > 0)
+        detected = (
+            detection_step(residual, thresholds(safety, n, quiet.disturbance), int(touching[0]))
+            if touching.size
+            else None
+        )
+        if detected is not None and detected + 1 < steps:
+            after = slice(detected + 1, steps)
+            reacting = reaction_setpoints(robot, prepared.setpoints, prepared.tip, detected, safety, dt)
+            run[after, -1] = 0.0  # the observer's estimate no longer compensated
+            states[after], outputs[after] = rollout(step, states[detected + 1], reacting, run[after])
+        outcome_ = outcome(contact, motion.t - motion.t[0], outputs[:, -1], detected)
     x = states[:, : 4 * n]
     stop, why = _divergence(robot, x, divergence_margin)
     keep = slice(0, stop)
@@ -297,6 +379,8 @@ def simulate(
         motion.payload[keep],
         robot.tip_positions(x[keep, :n]),
         prepared.tip[keep],
+        None if contact is None else outputs[keep, -1],
+        outcome_,
     )
 
 

@@ -70,13 +70,15 @@ def contact_terms(robot: RobotModel, point: int) -> ca.Function:
     )
 
 
-def energy_margin_rows(robot: RobotModel, point: int, region: BodyRegion, kind: ContactKind, x, payload):
-    """The safe-contact rule as one smooth row (>= 0 when it holds), for the OCP:
-    ``mu v^2 / 2 + E_s <= F^2 / (2k)`` multiplied by ``|v|^2 / mu`` [m^4/s^4]:
-    ``(F^2/k - 2 E_s)(|v|^2 / m_H + v^T J M^-1 J^T v) - |v|^4``."""
+def energy_margin_rows(
+    robot: RobotModel, point: int, region: BodyRegion, kind: ContactKind, x, payload, share: float = 1.0
+):
+    """The safe-contact rule as one smooth row (>= 0 when it holds), for the OCP: within ``share``
+    of the limit, ``mu v^2 / 2 + E_s <= share F^2 / (2k)``, multiplied by ``2 |v|^2 / mu``
+    [m^4/s^4]: ``(share F^2/k - 2 E_s)(|v|^2 / m_H + v^T J M^-1 J^T v) - |v|^4``."""
     v, mobility, spring = contact_terms(robot, point)(x, payload)
     speed2 = ca.sumsqr(v)
-    budget = region.force_limit(kind) ** 2 / region.stiffness - 2.0 * spring
+    budget = share * region.force_limit(kind) ** 2 / region.stiffness - 2.0 * spring
     return budget * (speed2 / region.mass + ca.bilin(ca.reshape(mobility, 3, 3), v, v)) - speed2**2
 
 

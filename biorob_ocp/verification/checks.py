@@ -100,6 +100,26 @@ def contact_checks(task: Task, sim: Simulation) -> list[ConstraintCheck]:
     return out
 
 
+def collision_checks(sim: Simulation) -> list[ConstraintCheck]:
+    """A collision scenario's rows: the contact's peak force against the region's permissible force
+    (twice the quasi-static for a transient contact), and the force left on it at the end of the
+    run (after the reaction) against the quasi-static one."""
+    c = sim.collision
+    region = REGIONS[c.region]
+    return [
+        _check(f"collision force ({c.region})", None, c.peak_force, c.limit, "N"),
+        _check(f"clamping force ({c.region})", None, c.clamping_force, region.force, "N"),
+    ]
+
+
+def _judges_the_task(check: ConstraintCheck) -> bool:
+    """Rows a collision run is not held to: the reaction abandons the task's waypoints and rests;
+    the drive's limits and the contact rows judge a plan, not the arm knocked about by an impact
+    (the springs can spin a motor past its rated speed then; the drive protects itself). It keeps
+    stability, the joint range, the springs' deflection and the cell's clearances."""
+    return check.name.startswith(("waypoint accuracy", "residual oscillation", "motor ", CONTACT))
+
+
 def rest_windows(task: Task, summary: dict, end: float) -> dict[str, tuple[float, float]]:
     """Where the plan rests [s], from its summary's waypoint times: at each target (its dwell, or
     until ``end``) and, finally, from the end of the planned motion (its reference at rest, a
@@ -297,7 +317,7 @@ def verify_on_plant(
     same) with ``plant``'s errors, e.g. the true arm beside an identified model. ``prepared``: the
     motion's :func:`~biorob_ocp.sim.simulator.tracking`, if already set up."""
     settings = task.config.simulation
-    sim = closed_loop(task.robot, prepared or motion, settings, plant, plant=plant_robot)
+    sim = closed_loop(task.robot, prepared or motion, settings, plant, plant=plant_robot, safety=task.config.safety)
     windows = rest_windows(task, summary, sim.t[-1]) if summary else None
     metrics = {
         "method": label,
@@ -305,6 +325,9 @@ def verify_on_plant(
         **simulation_metrics(task.robot, sim, settings.settle_tolerance_mm, windows),
     }
     checks = verify_simulation(task, sim, summary) if summary else []
+    if sim.collision is not None:
+        metrics["collision"] = sim.collision.as_dict()
+        checks = collision_checks(sim) + [c for c in checks if not _judges_the_task(c)]
     if summary:
         metrics["sag_mm"] = sag_mm(task, sim, summary)
         metrics["arrival_s"] = arrival_time(task, sim, summary)

@@ -114,7 +114,8 @@ class OptimalSettings(Strict):
     drive_margin: Annotated[Real, Field(gt=0, le=1)] = Field(
         0.9,
         description="plan within this share of the torque, current, voltage, speed and spring-deflection "
-        "limits: room for the feedback, and for the motor speed between the shooting nodes",
+        "limits (and of the contact energy, optimal.safety): room for the feedback, and for the motor "
+        "speed between the shooting nodes",
     )
     reintegration_tolerance: Positive = Field(
         0.01, description="largest joint-angle gap [rad] of a shooting node to its fine re-integration"

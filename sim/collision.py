@@ -1,0 +1,189 @@
+"""A person in the arm's way: a body region (ISO/TS 15066: its spring constant k and effective mass
+m_H) placed where a point of the arm will be, facing its motion; the controller detects the
+collision from its generalised-momentum residual (the disturbance observer's estimate of the
+external torque, De Luca et al. 2006) crossing a threshold per joint, and reacts.
+
+Reactions (:class:`~biorob_ocp.common.config.Reaction`), from the control period after detection:
+``stop`` slows the reference to rest along its path in ``STOP_TIME`` and holds it there against
+gravity (a category 2 stop); ``float`` holds the motors where they compensate gravity at the
+reference of the detection and drops the link feedback, so the links yield to the contact with
+the springs' stiffness; ``retract`` stops, then moves the reference back along a straight joint
+line to the path's point ``safety.retract_mm`` behind the detection (a quintic in
+``RETRACT_TIME``), at rest against gravity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from biorob_ocp.common.config import Collision, Reaction, SafetySettings
+from biorob_ocp.robot.model import RobotModel
+from biorob_ocp.safety.contact import point_index
+from biorob_ocp.safety.regions import REGIONS, BodyRegion, ContactKind
+
+DETECTION_FACTOR = 1.5  # default threshold: this times a no-contact run's peak residual per joint
+DETECTION_FLOOR = 0.5  # [Nm] and at least this
+STOP_TIME = 0.2  # [s] a stop slows the reference to rest along its path in this time
+RETRACT_TIME = 0.5  # [s] the retract move's duration, after the stop
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A body region in the way of chain point ``point``: a plane through ``anchor`` [m] normal to
+    ``direction`` (the point's motion there), there from ``start_s`` [s]."""
+
+    region: BodyRegion
+    point: int
+    anchor: np.ndarray
+    direction: np.ndarray
+    start_s: float
+    clamped: bool
+
+    @property
+    def kind(self) -> ContactKind:
+        """A clamped region (or one that may take no transient contact) is held to quasi-static limits."""
+        transient = self.region.transient and not self.clamped
+        return ContactKind.TRANSIENT if transient else ContactKind.QUASI_STATIC
+
+    def rows(self, t: np.ndarray) -> np.ndarray:
+        """The simulator's contact parameters at times ``t`` [s] (N, 10): the region's stiffness
+        from ``start_s`` on (0 before), 1/m_H, clamped, the anchor, the direction, and 1: the
+        observer's estimate compensated (until a detection)."""
+        present = np.where(t >= self.start_s - 1e-12, self.region.stiffness, 0.0)
+        fixed = [1.0 / self.region.mass, float(self.clamped), *self.anchor, *self.direction, 1.0]
+        return np.column_stack([present, np.tile(fixed, (len(t), 1))])
+
+
+def place_contact(robot: RobotModel, t: np.ndarray, q: np.ndarray, dq: np.ndarray, collision: Collision) -> Contact:
+    """The region of ``collision`` on the reference (times t (N,) [s] from 0, joint angles and
+    rates (N, n)): at the point's position at ``at_s`` (or the reference's nearest pass by ``at``),
+    facing the point's motion there (towards ``at`` if it rests)."""
+    point = point_index(robot, collision.point)
+    positions = np.array([robot.chain_points(row)[point] for row in q])
+    if collision.at_s is not None:
+        k = int(np.clip(np.searchsorted(t, collision.at_s), 0, len(t) - 1))
+        anchor = positions[k]
+    else:
+        anchor = np.asarray(collision.at, dtype=float)
+        k = int(np.argmin(np.linalg.norm(positions - anchor, axis=1)))
+    step = 1e-6
+    velocity = (robot.chain_points(q[k] + step * dq[k])[point] - positions[k]) / step
+    if np.linalg.norm(velocity) < 1e-9:
+        velocity = anchor - positions[k]
+    norm = np.linalg.norm(velocity)
+    direction = velocity / norm if norm > 0 else np.array([1.0, 0.0, 0.0])
+    return Contact(REGIONS[collision.region], point, anchor, direction, float(t[k]), collision.clamped)
+
+
+def thresholds(safety: SafetySettings | None, n: int, quiet_residual: np.ndarray) -> np.ndarray:
+    """Per joint [Nm]: ``safety.detection_nm``, else ``DETECTION_FACTOR`` times the peak residual
+    of the same run without the contact (``quiet_residual`` (N, n)), at least ``DETECTION_FLOOR``."""
+    if safety is not None and safety.detection_nm is not None:
+        return np.asarray(safety.detection_nm, dtype=float)
+    return np.maximum(DETECTION_FACTOR * np.abs(quiet_residual).max(axis=0), DETECTION_FLOOR)
+
+
+def detection_step(residual: np.ndarray, threshold: np.ndarray, first: int = 0) -> int | None:
+    """The first control step from ``first`` on whose residual (N, n) [Nm] crosses a joint's threshold."""
+    over = np.flatnonzero((np.abs(residual[first:]) > threshold).any(axis=1))
+    return first + int(over[0]) if over.size else None
+
+
+def _stopping(setpoints: np.ndarray, k: int, count: int, n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The reference from step ``k`` on, slowed along its path to rest in ``STOP_TIME`` (its clock
+    at a rate falling linearly from 1 to 0): the set-point rows (count, 15n + 1) and the rate."""
+    elapsed = np.arange(1, count + 1) * dt
+    rate = np.clip(1.0 - elapsed / STOP_TIME, 0.0, 1.0)
+    clock = np.where(elapsed < STOP_TIME, elapsed - elapsed**2 / (2 * STOP_TIME), STOP_TIME / 2)
+    at = np.clip(k + clock / dt, 0, len(setpoints) - 1)
+    below = np.floor(at).astype(int)
+    above, share = np.minimum(below + 1, len(setpoints) - 1), (at - np.floor(at))[:, None]
+    rows = (1 - share) * setpoints[below] + share * setpoints[above]
+    rows[:, n : 2 * n] *= rate[:, None]
+    rows[:, 3 * n : 4 * n] *= rate[:, None]
+    return rows, rate
+
+
+def reaction_setpoints(
+    robot: RobotModel, setpoints: np.ndarray, tip: np.ndarray, k: int, safety: SafetySettings, dt: float
+) -> np.ndarray:
+    """The controller's set-points (rows of :attr:`~.simulator.Tracking.setpoints`) after detection
+    at step ``k``, for the rest of the run: see the module docstring. ``tip`` (N, 3) [m] is where
+    the reference puts the tip."""
+    n, count = robot.n, len(setpoints) - k - 1
+    payload = float(setpoints[k][-1])
+    if safety.reaction is Reaction.FLOAT:
+        rows, rate = np.tile(setpoints[k], (count, 1)), np.zeros(count)
+        rows[:, n : 2 * n] = rows[:, 3 * n : 4 * n] = 0.0
+        for kind in (0, 1, 2, 5, 6, 7):  # no feedback on the integral, q and dq errors (both gain sets)
+            rows[:, (5 + kind) * n : (6 + kind) * n] = 0.0
+    else:
+        rows, rate = _stopping(setpoints, k, count, n, dt)
+    if safety.reaction is Reaction.RETRACT:
+        back = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tip[k::-1], axis=0), axis=1))])
+        behind = setpoints[k - int(min(np.searchsorted(back, 1e-3 * safety.retract_mm), k))][:n]
+        stopped = int(min(np.ceil(STOP_TIME / dt), count))
+        held = rows[stopped - 1, :n]
+        tau = np.clip((np.arange(count) - stopped + 1) * dt / RETRACT_TIME, 0.0, 1.0)[stopped:]
+        blend = (10 * tau**3 - 15 * tau**4 + 6 * tau**5)[:, None]
+        speed = ((30 * tau**2 - 60 * tau**3 + 30 * tau**4) / RETRACT_TIME)[:, None]
+        rows[stopped:, :n] = held + blend * (behind - held)
+        rows[stopped:, n : 2 * n] = speed * (behind - held)
+    # at rest the motors hold the links against gravity: the moving reference's motor angles and
+    # feed-forward hand over to those as the reference slows (at once for float and the retract)
+    still = (1.0 - rate)[:, None]
+    q = rows[:, :n]
+    equilibrium = np.array([robot.equilibrium_motor_angles(row, payload) for row in q])
+    static = np.array([robot.static_torque(row, payload) for row in q])
+    rows[:, 2 * n : 3 * n] = (1 - still) * rows[:, 2 * n : 3 * n] + still * equilibrium
+    rows[:, 4 * n : 5 * n] = (1 - still) * rows[:, 4 * n : 5 * n] + still * static
+    if safety.reaction is Reaction.RETRACT:
+        rows[:, 3 * n : 4 * n] = np.gradient(rows[:, 2 * n : 3 * n], dt, axis=0) if count > 1 else 0.0
+    return rows
+
+
+@dataclass(frozen=True)
+class CollisionOutcome:
+    """What a collision did: when the region was first touched and when it was detected [s], the
+    peak force and the force left at the end of the run [N], the most energy the region's spring
+    held [J], and the region's permissible force [N]."""
+
+    region: str
+    kind: ContactKind
+    contact_s: float | None
+    detected_s: float | None
+    peak_force: float
+    limit: float
+    clamping_force: float
+    energy: float
+
+    def as_dict(self) -> dict:
+        """``metrics.json``'s ``collision``."""
+        detected = self.detected_s is not None
+        return {
+            "region": self.region,
+            "contact": self.kind.value,
+            "detected": detected,
+            "detection_delay_ms": 1e3 * (self.detected_s - self.contact_s) if detected else None,
+            "peak_force_n": self.peak_force,
+            "limit_n": self.limit,
+            "clamping_force_n": self.clamping_force,
+            "energy_j": self.energy,
+        }
+
+
+def outcome(contact: Contact, t: np.ndarray, force: np.ndarray, detected: int | None) -> CollisionOutcome:
+    """The :class:`CollisionOutcome` of a run with ``contact``: times (N,) [s], forces (N,) [N]."""
+    touching = np.flatnonzero(force > 0)
+    return CollisionOutcome(
+        contact.region.name,
+        contact.kind,
+        float(t[touching[0]]) if touching.size else None,
+        None if detected is None else float(t[detected]),
+        float(force.max()),
+        contact.region.force_limit(contact.kind),
+        float(force[-1]),
+        float((force**2).max() / (2 * contact.region.stiffness)),
+    )
