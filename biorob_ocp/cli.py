@@ -191,7 +191,9 @@ def _cmd_compare(args) -> int:
     methods = _methods(args, DEFAULT_METHODS)
     task = load_task(args.config)
     search = FastestSearch(args.samples, args.seed, args.scheduler) if args.fastest else None
-    result = compare(task, Path(args.out), args.scenario, methods, progress=not args.quiet, fastest=search)
+    result = compare(
+        task, Path(args.out), args.scenario, methods, progress=not args.quiet, fastest=search, safety=args.safety
+    )
     print(result.markdown)
     out = Path(args.out)
     print(f"comparison -> {out / 'comparison.md'}, {out / 'comparison.json'} and PNG plots")
@@ -289,6 +291,12 @@ def build_parser() -> argparse.ArgumentParser:
     comparing = batch("compare", "all methods on one task: comparison.json/.md and plots", _cmd_compare)
     comparing.add_argument("--scenario", help="default: the task's scenario")
     comparing.add_argument("--method", action="append", help=f"repeatable, {methods}; default: all but robust")
+    comparing.add_argument(
+        "--safety",
+        action="store_true",
+        help="also hit each method's run where its first safety point is fastest with the task's first "
+        "safety region (default: the hand): peak force with and without the reaction",
+    )
     comparing.add_argument(
         "--fastest",
         action="store_true",

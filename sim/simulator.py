@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from biorob_ocp.common.compile import compiled
-from biorob_ocp.common.config import SafetySettings
+from biorob_ocp.common.config import Reaction, SafetySettings
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.symbolic import rk4
@@ -355,7 +355,7 @@ def simulate(
             if touching.size
             else None
         )
-        if detected is not None and detected + 1 < steps:
+        if detected is not None and detected + 1 < steps and safety.reaction is not Reaction.NONE:
             after = slice(detected + 1, steps)
             reacting = reaction_setpoints(robot, prepared.setpoints, prepared.tip, detected, safety, dt)
             run[after, -1] = 0.0  # the observer's estimate no longer compensated

@@ -7,15 +7,17 @@ from pathlib import Path
 
 import numpy as np
 
+from biorob_ocp.common.config import Collision, Reaction, ScenarioConfig
 from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.files import atomic_directory, write_json
 from biorob_ocp.common.names import DEFAULT_METHODS, Method
 from biorob_ocp.pipeline.check import run_methods
 from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.planning.planner import plan_summary
+from biorob_ocp.safety.contact import contact_along, point_index
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.task.definition import Task
-from biorob_ocp.verification.checks import Run, check_scenarios, rest_windows, simulate
+from biorob_ocp.verification.checks import CONTACT, Run, check_scenarios, rest_windows, simulate, verify_on_plant
 from biorob_ocp.verification.monte_carlo import SamplePool
 from biorob_ocp.viewing.report import write_report
 
@@ -51,10 +53,18 @@ def comparison(runs: list[Run]) -> dict:
             "constraints_passed": run.passed,
             "min_clearance_mm": closest.max,  # the closest pair of shapes over the run [mm]
             "min_clearance": closest.name,
+            **_contact_ratio(run),
             "scenario": run.scenario,
             "status": run.summary["status"],
         }
     return {"methods": methods}
+
+
+def _contact_ratio(run: Run) -> dict:
+    """The run's worst contact row (speed or energy) as a ratio to its limit, if the task has any."""
+    rows = [c for c in run.checks if c.name.startswith(CONTACT)]
+    worst = max(rows, key=lambda c: c.max / c.limit, default=None)
+    return {} if worst is None else {"contact_ratio": worst.max / worst.limit, "contact_worst": worst.name}
 
 
 def comparison_markdown(data: dict) -> str:
@@ -74,6 +84,8 @@ def comparison_markdown(data: dict) -> str:
         ("plan time [s]", "plan_time_s", "{:.2f}"),
         ("arrived [s]", "arrival_s", "{:.3f}"),
     ]
+    if any("contact_ratio" in row for row in data["methods"].values()):
+        columns.append(("contact / limit", "contact_ratio", "{:.2f}"))
     if any("fastest_verified_s" in row for row in data["methods"].values()):
         columns += [
             ("fastest verified [s]", "fastest_verified_s", "{:.3f}"),
@@ -91,7 +103,23 @@ def comparison_markdown(data: dict) -> str:
             )
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     scenario = next(iter(data["methods"].values()))["scenario"] if data["methods"] else ""
-    return f"Scenario: {scenario}\n\n" + "\n".join(lines) + "\n"
+    text = f"Scenario: {scenario}\n\n" + "\n".join(lines) + "\n"
+    hits = {name: row["collision"] for name, row in data["methods"].items() if "collision" in row}
+    if hits:
+        first = next(iter(hits.values()))
+        text += (
+            f"\nA {first['contact']} contact with the {first['region']} at each method's fastest point "
+            f"({first['point']}), limit {first['limit_n']:.0f} N:\n\n"
+            "| method | at [s] | speed [m/s] | peak force [N] | without reaction [N] | detected after [ms] "
+            "| left after the reaction [N] |\n|---|---:|---:|---:|---:|---:|---:|\n"
+        )
+        for name, hit in hits.items():
+            delay = "n/a" if hit["detection_delay_ms"] is None else f"{hit['detection_delay_ms']:.0f}"
+            text += (
+                f"| {name} | {hit['at_s']:.3f} | {hit['speed_m_s']:.2f} | {hit['peak_force_n']:.0f} | "
+                f"{hit['peak_force_without_reaction_n']:.0f} | {delay} | {hit['clamping_force_n']:.0f} |\n"
+            )
+    return text
 
 
 def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
@@ -213,6 +241,41 @@ class FastestSearch:
     scheduler: str | None = None
 
 
+def fastest_point_hits(task: Task, runs: list[Run]) -> dict[str, dict]:
+    """``compare --safety``: per method, a contact of the task's first safety region (default:
+    the hand) with its first point where that point is fastest in the method's run, with the
+    task's reaction and without one: the peak forces [N], the detection delay [ms] and the force
+    left once the reaction has acted [N]."""
+    safety = task.config.safety
+    region, point = (safety.regions or ["hand"])[0], safety.points[0]
+    out = {}
+    for run in runs:
+        if run.method in out:
+            continue
+        speed = contact_along(task.robot, point_index(task.robot, point), run.sim.x, run.sim.payload).speed
+        k = int(np.argmax(speed))
+        at_s = float(run.sim.t[k] - run.sim.t[0])
+        hit = ScenarioConfig(collision=Collision(region=region, point=point, at_s=at_s))
+        runs_ = {
+            reaction: verify_on_plant(
+                task.variant(safety={"reaction": reaction.value}), run.motion, None, hit, run.method, "hit"
+            ).metrics["collision"]
+            for reaction in (safety.reaction, Reaction.NONE)
+        }
+        reacted = runs_[safety.reaction]
+        out[run.method] = {
+            "collision": {
+                **reacted,
+                "point": point,
+                "at_s": at_s,
+                "speed_m_s": float(speed[k]),
+                "peak_force_without_reaction_n": runs_[Reaction.NONE]["peak_force_n"],
+                "reaction": safety.reaction.value,
+            }
+        }
+    return out
+
+
 def compare(
     task: Task,
     out: Path,
@@ -220,10 +283,12 @@ def compare(
     methods: list[Method] = DEFAULT_METHODS,
     progress: bool = False,
     fastest: FastestSearch | None = None,
+    safety: bool = False,
 ) -> Comparison:
     """Plan, simulate and verify every method in one scenario (default: the task's); writes
-    ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots, ``report.html``) all or nothing. With
-    ``fastest``, each method's row gains ``fastest_verified_s`` and ``fastest_robust_s``."""
+    ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots, ``report.html``) all or
+    nothing. With ``fastest``, each method's row gains ``fastest_verified_s`` and
+    ``fastest_robust_s``; with ``safety``, ``collision`` (:func:`fastest_point_hits`)."""
     scenarios = check_scenarios(task, [scenario] if scenario else None)
     out = Path(out)
     with atomic_directory(out) as tmp:
@@ -231,10 +296,13 @@ def compare(
             task, list(methods), scenarios, tmp, previous=out if out.is_dir() else None, progress=progress
         )
         extra = (
-            None
+            {}
             if fastest is None
             else fastest_figures(task, list(methods), fastest.samples, fastest.seed, fastest.scheduler, progress)
         )
+        if safety:
+            for method, figures in fastest_point_hits(task, runs).items():
+                extra.setdefault(method, {}).update(figures)
         data = write_comparison(task, runs, tmp, extra)
         write_report(tmp, task, f"Comparison of the methods: {task.path.name}", comparison_markdown(data))
     return Comparison(tuple(runs), data)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from biorob_ocp.common.config import ScenarioConfig
+from biorob_ocp.common.errors import ConfigError
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.identification.fit import payload_from_statics
 from biorob_ocp.planning.planner import Plan, plan_summary
@@ -299,7 +300,25 @@ def simulate(task: Task, planned: Plan | PlannedMotion, scenario: str = "nominal
 
 
 def simulated(task: Task, label: str, motion: PlannedMotion, summary: dict | None, scenario: str) -> Run:
-    return verify_on_plant(task, motion, summary, get_scenario(scenario, task.config.scenarios), label, scenario)
+    """:func:`verify_on_plant` in the named ``scenario``.
+
+    Raises
+    ------
+    ~biorob_ocp.ConfigError
+        a collision timed outside the motion.
+    """
+    plant = get_scenario(scenario, task.config.scenarios)
+    hit = plant.collision
+    duration = float(motion.t[-1] - motion.t[0])
+    if hit is not None and hit.at_s is not None and hit.at_s > duration:
+        in_file = scenario.endswith((".yaml", ".yml"))
+        raise ConfigError(
+            scenario if in_file else str(task.path),
+            "collision.at_s" if in_file else f"scenarios.{scenario}.collision.at_s",
+            f"{hit.at_s:g} s is after the end of the {label} plan ({duration:.3f} s)",
+            "give a time within the motion",
+        )
+    return verify_on_plant(task, motion, summary, plant, label, scenario)
 
 
 def verify_on_plant(

@@ -14,11 +14,12 @@ from biorob_ocp.safety.regions import REGIONS, ContactKind
 class Reaction(Enum):
     """What the controller does once it detects a collision: ``stop`` holds the reference where it
     is (a category 2 stop), ``float`` leaves gravity compensation alone, ``retract`` moves back
-    along the path by ``safety.retract_mm``."""
+    along the path by ``safety.retract_mm``; ``none`` goes on (to measure what a reaction saves)."""
 
     STOP = "stop"
     FLOAT = "float"
     RETRACT = "retract"
+    NONE = "none"
 
 
 def _known_region(name: str, field: str) -> None:
@@ -40,7 +41,7 @@ class SafetySettings(Strict):
         description="[Nm] collision thresholds on the momentum residual per joint; default: 1.5 times a "
         "no-contact run's peak residual, at least 0.5 Nm",
     )
-    reaction: Reaction = Field(Reaction.STOP, description="stop, float or retract, once a collision is detected")
+    reaction: Reaction = Field(Reaction.STOP, description="stop, float, retract or none, once a collision is detected")
     retract_mm: Positive = Field(50.0, description="[mm] how far back along the path retract moves the tip")
 
     @model_validator(mode="after")
