@@ -1,6 +1,6 @@
 """Benchmarks, measured side by side in one run; medians of repeats and their ratios.
 
-python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust,scene] [--repeats 5]
+python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust,scene,safety] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from biorob_ocp.sim import get_scenario, simulate
 from biorob_ocp.sim.controller import KINDS
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.sim.simulator import closed_loop_step, extend_with_hold, rollout, tracking
+from biorob_ocp.verification.checks import contact_checks, simulated, verify_simulation
 from biorob_ocp.verification.monte_carlo import SamplePool, evaluate
 from biorob_ocp.world import paths
 from biorob_ocp.world.clearance import clearances
@@ -475,6 +476,31 @@ def bench_scene(repeats: int) -> None:
     )
 
 
+def bench_safety(repeats: int) -> None:
+    """Contact safety on the default task: what the contact rows add to a check of a run, and the
+    time a safe plan (``optimal.safety``, the hand) costs the motion against the min-time plan."""
+    task = load_task(ROOT / "configs" / "pick_place.yaml")
+    guarded = task.variant(safety={"regions": ["hand", "lower_arm"], "points": ["tip", "elbow_pitch"]})
+    planned = plan(task, Method.OPTIMAL)
+    summary = plan_summary(task, planned)
+    run = simulate(task.robot, planned.motion, task.config.simulation, get_scenario("nominal"))
+    plain = median_time(lambda: verify_simulation(task, run, summary), repeats)
+    rows = median_time(lambda: contact_checks(guarded, run), repeats)
+    checked = median_time(lambda: simulated(guarded, "optimal", planned.motion, summary, "nominal"), repeats)
+    print("safety: default pick-and-place, optimal plan; medians")
+    print(
+        f"  contact rows (2 regions x 2 points) {1e3 * rows:.1f} ms; the run's checks without them "
+        f"{1e3 * plain:.1f} ms; a check (simulation and checks) {1e3 * checked:.0f} ms: the rows add "
+        f"{100 * rows / (checked - rows):.1f} %"
+    )
+    safe = plan(task.variant(safety={"regions": ["hand"]}, optimal={"safety": True}), Method.OPTIMAL)
+    print(
+        f"  min-time {planned.trajectory.duration:.3f} s, safe for the hand {safe.trajectory.duration:.3f} s "
+        f"(+{100 * (safe.trajectory.duration / planned.trajectory.duration - 1):.1f} %), "
+        f"safe plan {safe.report.iterations} it, solve {safe.report.solve_time_s:.2f} s"
+    )
+
+
 BENCHES = {
     "goals": bench_goals,
     "timing": bench_timing,
@@ -484,6 +510,7 @@ BENCHES = {
     "robustness": bench_robustness,
     "robust": bench_robust,
     "scene": bench_scene,
+    "safety": bench_safety,
 }
 
 

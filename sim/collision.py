@@ -4,12 +4,13 @@ collision from its generalised-momentum residual (the disturbance observer's est
 external torque, De Luca et al. 2006) crossing a threshold per joint, and reacts.
 
 Reactions (:class:`~biorob_ocp.common.config.Reaction`), from the control period after detection:
-``stop`` slows the reference to rest along its path in ``STOP_TIME`` and holds it there against
-gravity (a category 2 stop); ``float`` holds the motors where they compensate gravity at the
-reference of the detection and drops the link feedback, so the links yield to the contact with
-the springs' stiffness; ``retract`` stops, then moves the reference back along a straight joint
-line to the path's point ``safety.retract_mm`` behind the detection (a quintic in
-``RETRACT_TIME``), at rest against gravity.
+``stop`` holds the reference where it was at the detection, at rest against gravity (power kept,
+as a category 2 stop; slowing along the path instead pressed a clamped region harder: the path
+runs on into it); ``float`` holds the motors where they compensate gravity there and drops the
+link feedback, so the links yield to the contact with the springs' stiffness; ``retract`` moves
+the reference back along a straight joint line to the path's point ``safety.retract_mm`` behind
+the detection (a quintic in ``RETRACT_TIME``), at rest against gravity. The observer's estimate
+is no longer compensated once a collision is detected.
 """
 
 from __future__ import annotations
@@ -25,8 +26,7 @@ from biorob_ocp.safety.regions import REGIONS, BodyRegion, ContactKind
 
 DETECTION_FACTOR = 1.5  # default threshold: this times a no-contact run's peak residual per joint
 DETECTION_FLOOR = 0.5  # [Nm] and at least this
-STOP_TIME = 0.2  # [s] a stop slows the reference to rest along its path in this time
-RETRACT_TIME = 0.5  # [s] the retract move's duration, after the stop
+RETRACT_TIME = 0.5  # [s] the retract move's duration
 
 
 @dataclass(frozen=True)
@@ -91,21 +91,6 @@ def detection_step(residual: np.ndarray, threshold: np.ndarray, first: int = 0) 
     return first + int(over[0]) if over.size else None
 
 
-def _stopping(setpoints: np.ndarray, k: int, count: int, n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The reference from step ``k`` on, slowed along its path to rest in ``STOP_TIME`` (its clock
-    at a rate falling linearly from 1 to 0): the set-point rows (count, 15n + 1) and the rate."""
-    elapsed = np.arange(1, count + 1) * dt
-    rate = np.clip(1.0 - elapsed / STOP_TIME, 0.0, 1.0)
-    clock = np.where(elapsed < STOP_TIME, elapsed - elapsed**2 / (2 * STOP_TIME), STOP_TIME / 2)
-    at = np.clip(k + clock / dt, 0, len(setpoints) - 1)
-    below = np.floor(at).astype(int)
-    above, share = np.minimum(below + 1, len(setpoints) - 1), (at - np.floor(at))[:, None]
-    rows = (1 - share) * setpoints[below] + share * setpoints[above]
-    rows[:, n : 2 * n] *= rate[:, None]
-    rows[:, 3 * n : 4 * n] *= rate[:, None]
-    return rows, rate
-
-
 def reaction_setpoints(
     robot: RobotModel, setpoints: np.ndarray, tip: np.ndarray, k: int, safety: SafetySettings, dt: float
 ) -> np.ndarray:
@@ -114,33 +99,24 @@ def reaction_setpoints(
     the reference puts the tip."""
     n, count = robot.n, len(setpoints) - k - 1
     payload = float(setpoints[k][-1])
+    rows = np.tile(setpoints[k], (count, 1))
+    rows[:, n : 2 * n] = 0.0
     if safety.reaction is Reaction.FLOAT:
-        rows, rate = np.tile(setpoints[k], (count, 1)), np.zeros(count)
-        rows[:, n : 2 * n] = rows[:, 3 * n : 4 * n] = 0.0
         for kind in (0, 1, 2, 5, 6, 7):  # no feedback on the integral, q and dq errors (both gain sets)
             rows[:, (5 + kind) * n : (6 + kind) * n] = 0.0
-    else:
-        rows, rate = _stopping(setpoints, k, count, n, dt)
     if safety.reaction is Reaction.RETRACT:
+        held = setpoints[k][:n]
         back = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tip[k::-1], axis=0), axis=1))])
         behind = setpoints[k - int(min(np.searchsorted(back, 1e-3 * safety.retract_mm), k))][:n]
-        stopped = int(min(np.ceil(STOP_TIME / dt), count))
-        held = rows[stopped - 1, :n]
-        tau = np.clip((np.arange(count) - stopped + 1) * dt / RETRACT_TIME, 0.0, 1.0)[stopped:]
+        tau = np.clip(np.arange(1, count + 1) * dt / RETRACT_TIME, 0.0, 1.0)
         blend = (10 * tau**3 - 15 * tau**4 + 6 * tau**5)[:, None]
-        speed = ((30 * tau**2 - 60 * tau**3 + 30 * tau**4) / RETRACT_TIME)[:, None]
-        rows[stopped:, :n] = held + blend * (behind - held)
-        rows[stopped:, n : 2 * n] = speed * (behind - held)
-    # at rest the motors hold the links against gravity: the moving reference's motor angles and
-    # feed-forward hand over to those as the reference slows (at once for float and the retract)
-    still = (1.0 - rate)[:, None]
+        rows[:, :n] = held + blend * (behind - held)
+        rows[:, n : 2 * n] = ((30 * tau**2 - 60 * tau**3 + 30 * tau**4) / RETRACT_TIME)[:, None] * (behind - held)
+    # the motors hold the links where the reference is, against gravity
     q = rows[:, :n]
-    equilibrium = np.array([robot.equilibrium_motor_angles(row, payload) for row in q])
-    static = np.array([robot.static_torque(row, payload) for row in q])
-    rows[:, 2 * n : 3 * n] = (1 - still) * rows[:, 2 * n : 3 * n] + still * equilibrium
-    rows[:, 4 * n : 5 * n] = (1 - still) * rows[:, 4 * n : 5 * n] + still * static
-    if safety.reaction is Reaction.RETRACT:
-        rows[:, 3 * n : 4 * n] = np.gradient(rows[:, 2 * n : 3 * n], dt, axis=0) if count > 1 else 0.0
+    rows[:, 2 * n : 3 * n] = np.array([robot.equilibrium_motor_angles(row, payload) for row in q])
+    rows[:, 3 * n : 4 * n] = np.gradient(rows[:, 2 * n : 3 * n], dt, axis=0) if count > 1 else 0.0
+    rows[:, 4 * n : 5 * n] = np.array([robot.static_torque(row, payload) for row in q])
     return rows
 
 

@@ -359,6 +359,7 @@ def simulate(
             after = slice(detected + 1, steps)
             reacting = reaction_setpoints(robot, prepared.setpoints, prepared.tip, detected, safety, dt)
             run[after, -1] = 0.0  # the observer's estimate no longer compensated
+            run[after, n] = payload[after] = payload[detected]  # the task is abandoned: no grasp, no release
             states[after], outputs[after] = rollout(step, states[detected + 1], reacting, run[after])
         outcome_ = outcome(contact, motion.t - motion.t[0], outputs[:, -1], detected)
     x = states[:, : 4 * n]

@@ -44,15 +44,15 @@ def comparison(runs: list[Run]) -> dict:
         if run.method in methods:
             continue
         m = run.metrics
-        closest = min((c for c in run.checks if c.name.startswith("clearance (")), key=lambda c: c.max)
+        closest = min((c for c in run.checks if c.name.startswith("clearance (")), key=lambda c: c.max, default=None)
         methods[run.method] = {
             **{k: m[k] for k in COMPARED if k in m},
             "duration_s": run.summary["duration_s"],
             "arrival_s": run.metrics["arrival_s"],
             "plan_time_s": run.summary["plan_time_s"],
             "constraints_passed": run.passed,
-            "min_clearance_mm": closest.max,  # the closest pair of shapes over the run [mm]
-            "min_clearance": closest.name,
+            "min_clearance_mm": None if closest is None else closest.max,  # the closest pair over the run [mm]
+            "min_clearance": None if closest is None else closest.name,
             **_contact_ratio(run),
             "scenario": run.scenario,
             "status": run.summary["status"],
@@ -252,7 +252,8 @@ def fastest_point_hits(task: Task, runs: list[Run]) -> dict[str, dict]:
     for run in runs:
         if run.method in out:
             continue
-        speed = contact_along(task.robot, point_index(task.robot, point), run.sim.x, run.sim.payload).speed
+        (along,) = contact_along(task.robot, (point_index(task.robot, point),), run.sim.x, run.sim.payload)
+        speed = along.speed
         k = int(np.argmax(speed))
         at_s = float(run.sim.t[k] - run.sim.t[0])
         hit = ScenarioConfig(collision=Collision(region=region, point=point, at_s=at_s))
@@ -288,7 +289,7 @@ def compare(
     """Plan, simulate and verify every method in one scenario (default: the task's); writes
     ``out/`` (plans, runs, ``comparison.json``, ``comparison.md``, plots, ``report.html``) all or
     nothing. With ``fastest``, each method's row gains ``fastest_verified_s`` and
-    ``fastest_robust_s``; with ``safety``, ``collision`` (:func:`fastest_point_hits`)."""
+    ``fastest_robust_s``; with ``safety``, ``collision`` (``fastest_point_hits``)."""
     scenarios = check_scenarios(task, [scenario] if scenario else None)
     out = Path(out)
     with atomic_directory(out) as tmp:

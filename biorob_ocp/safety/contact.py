@@ -43,28 +43,36 @@ def point_index(robot: RobotModel, name: str) -> int:
 
 
 @lru_cache(maxsize=32)
-def contact_terms(robot: RobotModel, point: int) -> ca.Function:
-    """``(x, payload) -> (v, mobility, spring_energy)`` at the chain point ``point``: its velocity
-    [m/s] (3), ``J M^-1 J^T`` [1/kg] (3 x 3, column-major) and the energy of the springs that move
-    it (the joints before it) beyond holding the arm against gravity [J]; x = (q, dq, theta,
-    dtheta) (4n), payload [kg]."""
+def contact_terms(robot: RobotModel, points: tuple[int, ...]) -> ca.Function:
+    """``(x, payload) -> (v, mobility, spring_energy)`` at the chain points ``points`` (k of them,
+    one mass matrix shared): their velocities [m/s] (3k), ``J M^-1 J^T`` [1/kg] (3 x 3 each,
+    column-major, 9k) and the energy of the springs that move each (the joints before it) beyond
+    holding the arm against gravity [J] (k); x = (q, dq, theta, dtheta) (4n), payload [kg]."""
     n, sym = robot.n, robot.symbolic
     x, payload = ca.SX.sym("x", 4 * n), ca.SX.sym("payload")
     q, dq, theta = x[:n], x[n : 2 * n], x[2 * n : 3 * n]
-    jacobian = ca.jacobian(sym.chain(q)[0][:, point], q)
-    mobility = jacobian @ ca.solve(sym.mass_matrix(q, payload), jacobian.T)
+    chain = sym.chain(q)[0]
+    jacobians = [ca.jacobian(chain[:, point], q) for point in points]
+    stacked = ca.vertcat(*jacobians)
+    mobility = stacked @ ca.solve(sym.mass_matrix(q, payload), stacked.T)
     coupling = ca.DM(robot.coupling)
     delta = theta - q - coupling @ q
     holding = ca.solve(ca.DM.eye(n) + coupling.T, sym.gravity(q, payload))  # spring torques at rest
     delta_g = sym.spring_deflection(holding)
-    gap = sum(  # the springs of the joints that move the point
+    gap = [
         s.energy(delta[i]) - s.energy(delta_g[i]) - holding[i] * (delta[i] - delta_g[i])
-        for i, s in enumerate(robot.springs[:point])
-    )
+        for i, s in enumerate(robot.springs)
+    ]
     return ca.Function(
         "contact_terms",
         [x, payload],
-        [ca.densify(jacobian @ dq), ca.densify(ca.vec(mobility)), ca.densify(gap)],
+        [
+            ca.densify(stacked @ dq),
+            ca.densify(
+                ca.vertcat(*(ca.vec(mobility[3 * i : 3 * i + 3, 3 * i : 3 * i + 3]) for i in range(len(points))))
+            ),
+            ca.densify(ca.vertcat(*(sum(gap[:point], ca.SX(0)) for point in points))),  # the joints that move it
+        ],
         ["x", "payload"],
         ["v", "mobility", "spring_energy"],
     )
@@ -76,7 +84,7 @@ def energy_margin_rows(
     """The safe-contact rule as one smooth row (>= 0 when it holds), for the OCP: within ``share``
     of the limit, ``mu v^2 / 2 + E_s <= share F^2 / (2k)``, multiplied by ``2 |v|^2 / mu``
     [m^4/s^4]: ``(share F^2/k - 2 E_s)(|v|^2 / m_H + v^T J M^-1 J^T v) - |v|^4``."""
-    v, mobility, spring = contact_terms(robot, point)(x, payload)
+    v, mobility, spring = contact_terms(robot, (point,))(x, payload)
     speed2 = ca.sumsqr(v)
     budget = share * region.force_limit(kind) ** 2 / region.stiffness - 2.0 * spring
     return budget * (speed2 / region.mass + ca.bilin(ca.reshape(mobility, 3, 3), v, v)) - speed2**2
@@ -103,16 +111,19 @@ class ContactAlong:
         return 0.5 * self.reduced_mass(region) * self.speed**2 + self.spring_energy
 
 
-def contact_along(robot: RobotModel, point: int, x: np.ndarray, payload: np.ndarray) -> ContactAlong:
-    """:class:`ContactAlong` of chain point ``point`` over the states ``x`` (N, 4n) carrying
-    ``payload`` (N,) [kg]."""
-    v, mobility, spring = over_rows(contact_terms(robot, point), x, np.asarray(payload, float)[:, None])
-    mobility = mobility.reshape(-1, 3, 3)
-    speed = np.linalg.norm(v, axis=1)
-    moving = speed > 1e-9
-    u = np.where(moving[:, None], v / np.where(moving, speed, 1.0)[:, None], 0.0)
-    along = np.einsum("ni,nij,nj->n", u, mobility, u)
-    heaviest = np.linalg.eigvalsh(mobility)[:, 0]  # the least mobility: the heaviest direction
-    with np.errstate(divide="ignore"):
-        mass = 1.0 / np.where(moving, along, np.maximum(heaviest, 0.0))
-    return ContactAlong(speed, mass, spring[:, 0])
+def contact_along(robot: RobotModel, points: tuple[int, ...], x: np.ndarray, payload: np.ndarray) -> list[ContactAlong]:
+    """:class:`ContactAlong` of each chain point of ``points`` over the states ``x`` (N, 4n)
+    carrying ``payload`` (N,) [kg]."""
+    v, mobility, spring = over_rows(contact_terms(robot, tuple(points)), x, np.asarray(payload, float)[:, None])
+    out = []
+    for i in range(len(points)):
+        velocity, matrix = v[:, 3 * i : 3 * i + 3], mobility[:, 9 * i : 9 * i + 9].reshape(-1, 3, 3)
+        speed = np.linalg.norm(velocity, axis=1)
+        moving = speed > 1e-9
+        u = np.where(moving[:, None], velocity / np.where(moving, speed, 1.0)[:, None], 0.0)
+        along = np.einsum("ni,nij,nj->n", u, matrix, u)
+        resting = ~moving
+        along[resting] = np.maximum(np.linalg.eigvalsh(matrix[resting])[:, 0], 0.0)  # the heaviest direction
+        with np.errstate(divide="ignore"):
+            out.append(ContactAlong(speed, 1.0 / along, spring[:, i]))
+    return out

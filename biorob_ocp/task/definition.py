@@ -380,7 +380,7 @@ def _in_the_cell(
         if name.startswith("above_"):
             continue  # the ends of the straight segments, checked with them
         close = nearest(arm, scene, waypoint.q, carried=arm.payload is not None and name in ("pick", "place"))
-        if close.distance < clearance:
+        if close is not None and close.distance < clearance:
             field = {"start": "move.start", "goal": "move.goal"}.get(name, name)
             raise ConfigError(
                 str(path),
@@ -395,8 +395,9 @@ def _in_the_cell(
             close = min(
                 clearances(arm, scene, seg.samples, np.full(len(seg.samples), arm.carries(max(seg.payload)))),
                 key=lambda c: c.distance,
+                default=None,
             )
-            if close.distance < clearance:
+            if close is not None and close.distance < clearance:
                 raise ConfigError(
                     str(path),
                     "approach_height",

@@ -74,9 +74,11 @@ def contact_checks(task: Task, sim: Simulation) -> list[ConstraintCheck]:
     contact could receive (its motion's and the springs') against ``F_max^2 / (2k)``
     (:mod:`biorob_ocp.safety.contact`)."""
     safety, robot = task.config.safety, task.robot
+    if not safety.regions or not safety.points:
+        return []
     out = []
-    for point in safety.points:
-        along = contact_along(robot, point_index(robot, point), sim.x, sim.payload)
+    points = tuple(point_index(robot, point) for point in safety.points)
+    for point, along in zip(safety.points, contact_along(robot, points, sim.x, sim.payload)):
         for name in safety.regions:
             region = REGIONS[name]
             limit = along.speed_limit(region, safety.contact)
@@ -93,11 +95,10 @@ def contact_checks(task: Task, sim: Simulation) -> list[ConstraintCheck]:
             )
             energy = along.energy(region)
             k = int(np.argmax(energy))
-            out += [
-                speed,
-                _check(f"contact energy ({name}, {point})", None, energy[k], region.energy_limit(safety.contact), "J"),
-            ]
-            out[-1] = dataclasses.replace(out[-1], at_s=float(sim.t[k]))
+            worst = _check(
+                f"contact energy ({name}, {point})", None, energy[k], region.energy_limit(safety.contact), "J"
+            )
+            out += [speed, dataclasses.replace(worst, at_s=float(sim.t[k]))]
     return out
 
 

@@ -165,10 +165,11 @@ def clearances(arm: ArmShapes, scene: Scene, q: np.ndarray, carried: np.ndarray 
     return out
 
 
-def nearest(arm: ArmShapes, scene: Scene, q: np.ndarray, carried: bool = False) -> Clearance:
-    """The closest checked pair at one configuration q [rad]."""
+def nearest(arm: ArmShapes, scene: Scene, q: np.ndarray, carried: bool = False) -> Clearance | None:
+    """The closest checked pair at one configuration q [rad] (None: no pair is checked, e.g. a
+    one-link arm in an empty cell)."""
     found = clearances(arm, scene, np.asarray(q, dtype=float)[None, :], np.array([carried]))
-    return min(found, key=lambda c: c.distance)
+    return min(found, key=lambda c: c.distance, default=None)
 
 
 class Checker:

@@ -117,7 +117,8 @@ def free_path(arm: ArmShapes, scene: Scene, request: PathRequest, spacing: float
     vertices = _planned(arm, scene, request)
     if vertices is None:
         start, goal = np.array(request.start), np.array(request.goal)
-        blocked = [nearest(arm, scene, start + s * (goal - start), request.carried) for s in np.linspace(0, 1, 21)]
+        along = (nearest(arm, scene, start + s * (goal - start), request.carried) for s in np.linspace(0, 1, 21))
+        blocked = [c for c in along if c is not None]  # a blocked line has checked pairs
         names = sorted({c.b for c in blocked if c.distance < request.clearance}) or [
             min(blocked, key=lambda c: c.distance).b
         ]
