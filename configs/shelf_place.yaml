@@ -15,7 +15,9 @@ scene:
   - name: shelf post
     cylinder: {radius: 0.02, length: 0.41}
     position: [0.72, 0.40, 0.205]
-# two RK4 steps per shooting interval, seeded by TOPPRA's plan: at one step (or from Ruckig's
-# slower plan) IPOPT can end in a slow local optimum under the board whose long intervals the
-# re-integration guard refuses (0.2 rad off)
+# two RK4 steps per shooting interval, seeded by TOPPRA's plan at 0.9 of its speed: at one step
+# (or from Ruckig's slower plan, or from TOPPRA's at full speed on the rope-shortcut path) IPOPT
+# can end in a slow local optimum under the board whose long intervals the re-integration guard
+# refuses (0.2-0.73 rad off, measured 2026-12-22)
 optimal: {substeps: 2, initial_guess: toppra}
+retiming: {speed_scale: 0.9}
