@@ -215,7 +215,7 @@ def test_an_unreachable_scheduler_is_exit_2_naming_it(tmp_path, monkeypatch):
 
 
 def test_bisection_finds_the_fastest_accepted_speed(task):
-    from biorob_ocp.pipeline.compare import KNOBS, fastest
+    from biorob_ocp.pipeline.speed import KNOBS, fastest
 
     tried = []
 

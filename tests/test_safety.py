@@ -225,6 +225,16 @@ def test_a_safe_plan_keeps_the_hand_limits_and_costs_time(tmp_path):
     assert safe > 2.7  # the min-time plan of the default task takes 2.663 s and breaks the hand's limit
 
 
+def test_a_timing_method_of_a_safe_task_is_slowed_until_it_is_safe(task):
+    safe_task = task.variant(safety={"regions": ["hand"]}, optimal={"safety": True})
+    fast = bo.plan(task, bo.Method.TOPPRA)
+    slowed = bo.plan(safe_task, bo.Method.TOPPRA)
+    assert slowed.trajectory.duration > fast.trajectory.duration
+    rows = [c for c in bo.simulate(safe_task, slowed).checks if c.name.startswith("contact ")]
+    assert rows and all(c.passed for c in rows)
+    assert not all(c.passed for c in bo.simulate(safe_task, fast).checks if c.name.startswith("contact "))
+
+
 @pytest.mark.parametrize(
     "extra, field, words",
     [

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from biorob_ocp.common.config import Collision, Reaction, ScenarioConfig
-from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.files import atomic_directory, write_json
 from biorob_ocp.common.names import DEFAULT_METHODS, Method
 from biorob_ocp.pipeline.check import run_methods
 from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.pipeline.speed import fastest
 from biorob_ocp.planning.planner import plan_summary
 from biorob_ocp.safety.contact import contact_along, point_index
 from biorob_ocp.sim.scenarios import sample_plants
@@ -310,76 +310,6 @@ def compare(
 
 
 # ----------------------------------------------------------------------------- the fair comparison
-FILTER_SETTLING = 6.0  # the filtered cubic is offered dwells longer by this many times its filters' lag
-
-
-@dataclass(frozen=True)
-class SpeedKnob:
-    """A method's speed knob and the range searched: the time scale of the speed rule
-    (filtered-cubic) or of the joint limits (ruckig, toppra, shaped), or the drive margin (optimal,
-    robust)."""
-
-    method: Method
-    lower: float
-    upper: float
-
-    def task_at(self, task: Task, speed: float) -> Task:
-        if self.method in (Method.OPTIMAL, Method.ROBUST):
-            return task.variant(optimal={"drive_margin": speed})
-        if self.method is Method.FILTERED_CUBIC:
-            rule, dwell = task.config.speed_rule, task.config.dwell
-            settle = FILTER_SETTLING * sum(task.config.filtered_cubic.time_constants)  # the rest its filters need
-            return task.variant(
-                speed_rule={
-                    "line_speed": rule.line_speed * speed,
-                    "joint_speed": rule.joint_speed * speed,
-                    "min_time": rule.min_time / speed,
-                },
-                dwell={"pick": dwell.pick + settle, "place": dwell.place + settle},
-            )
-        return task.variant(retiming={"speed_scale": speed})
-
-
-KNOBS = {
-    Method.FILTERED_CUBIC: SpeedKnob(Method.FILTERED_CUBIC, 0.25, 4.0),
-    Method.RUCKIG: SpeedKnob(Method.RUCKIG, 0.25, 4.0),
-    Method.TOPPRA: SpeedKnob(Method.TOPPRA, 0.25, 4.0),
-    Method.SHAPED: SpeedKnob(Method.SHAPED, 0.25, 4.0),
-    Method.OPTIMAL: SpeedKnob(Method.OPTIMAL, 0.7, 1.0),  # below ~0.65 the default task cannot be held
-    Method.ROBUST: SpeedKnob(Method.ROBUST, 0.7, 1.0),
-}
-
-
-def fastest(task: Task, method: Method, accept, steps: int = 7) -> float | None:
-    """The honest task time [s] (until the arm has truly arrived) of the fastest plan on the
-    method's knob that ``accept(task) -> (accepted, arrival_s)`` accepts: bisection in log speed,
-    assuming slower plans are accepted more easily; None where even the slowest is not."""
-
-    knob = KNOBS[method]
-
-    def trial(speed):
-        try:
-            return accept(knob.task_at(task, speed))
-        except InfeasibleError:
-            return False, None
-
-    ok, time_s = trial(knob.upper)
-    if ok:
-        return time_s
-    ok, best = trial(knob.lower)
-    if not ok:
-        return None
-    lo, hi = np.log(knob.lower), np.log(knob.upper)
-    for _ in range(steps):
-        mid = 0.5 * (lo + hi)
-        ok, time_s = trial(float(np.exp(mid)))
-        if ok:
-            lo, best = mid, time_s
-        else:
-            hi = mid
-    return best
-
-
 def fastest_figures(
     task: Task, methods: list[Method], samples: int, seed: int, scheduler: str | None, progress: bool = False
 ) -> dict[str, dict[str, float | None]]:

@@ -9,6 +9,7 @@ import time
 from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.names import Method
+from biorob_ocp.pipeline.speed import KNOBS, fastest
 from biorob_ocp.planning.planner import Plan, make_plan, plan_summary
 from biorob_ocp.task.definition import Task
 from biorob_ocp.verification.checks import CONTACT, verify_on_plant
@@ -16,8 +17,39 @@ from biorob_ocp.verification.checks import CONTACT, verify_on_plant
 MARGIN_STEPS = (1.0, 0.95, 0.9)  # an optimal plan's drive margin times these, until it verifies
 
 
+def slowed_until_safe(task: Task, method: Method) -> Plan:
+    """A timing method's plan at the fastest speed on its knob, at most the configured one, whose
+    closed-loop run on the nominal model keeps every contact row (``optimal.safety``: the task's
+    regions and points), by bisection (:func:`~biorob_ocp.pipeline.speed.fastest`).
+
+    Raises
+    ------
+    ~biorob_ocp.InfeasibleError
+        not even at the knob's slowest speed.
+    """
+    start, worst = time.perf_counter(), []
+
+    def safe(variant: Task):
+        planned = make_plan(variant, method)
+        run = verify_on_plant(variant, planned.motion, plan_summary(variant, planned), ScenarioConfig())
+        broken = [c for c in run.checks if c.name.startswith(CONTACT) and not c.passed]
+        worst[:] = broken[:1] or worst
+        return not broken, planned
+
+    planned = fastest(task, method, safe, upper=1.0, settle=False)
+    if planned is None:
+        row = worst[0]
+        raise InfeasibleError(
+            row.name,
+            f"the {method.value} plan breaks it even at {KNOBS[method].lower:g} of its speed ({row.broken}); "
+            "plan with optimal (optimal.safety), or keep the region out of the arm's way",
+        )
+    return dataclasses.replace(planned, plan_time_s=time.perf_counter() - start)
+
+
 def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None, verified: bool = True) -> Plan:
-    """Plan ``task`` with ``method`` (:func:`~biorob_ocp.planning.planner.make_plan`).
+    """Plan ``task`` with ``method`` (:func:`~biorob_ocp.planning.planner.make_plan`); a timing
+    method of a task planned safe (``optimal.safety``) is slowed until it is (:func:`slowed_until_safe`).
 
     An optimal or robust plan is handed over only if it passes ``check`` on the nominal model
     (``verified``; the contact rows only if it was planned safe, ``optimal.safety``): it is
@@ -34,7 +66,7 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
         no margin gives a plan that verifies (the violated check is named).
     """
     if not verified or method not in (Method.OPTIMAL, Method.ROBUST):
-        return make_plan(task, method, warm_start)
+        return slowed_until_safe(task, method) if verified and task.config.optimal.safety else make_plan(task, method)
     start = time.perf_counter()
     margin = task.config.optimal.drive_margin
     for factor in MARGIN_STEPS:
