@@ -76,6 +76,35 @@ def _cmd_animate(args) -> int:
     return ExitCode.OK
 
 
+def _cmd_export(args) -> int:
+    import yaml
+
+    from biorob_ocp.common.files import read_trajectory_csv, write_text_atomic
+    from biorob_ocp.ros.bags import ExportFormat, export_bag, plans_in
+    from biorob_ocp.ros.controller import controller_goal
+    from biorob_ocp.task.definition import task_of
+
+    folder, out = Path(args.folder), Path(args.out)
+    fmt = parse_name(ExportFormat, args.format, "--format")
+    robot = task_of(folder, args.task).robot
+    if fmt is not ExportFormat.ROS2_CONTROL:
+        exported = export_bag(robot, folder, out, fmt)
+        print(f"{len(exported.topics)} topics, {exported.size / 1e6:.2f} MB -> {exported.path}")
+        return ExitCode.OK
+    plans = {p.name: p for p in plans_in(folder)}
+    if args.method is None and len(plans) != 1:
+        raise ConfigError(
+            str(folder), "--method", f"holds plans of {', '.join(plans) or 'no method'}", "choose one with --method"
+        )
+    method = args.method or next(iter(plans))
+    if method not in plans:
+        raise ConfigError(str(folder), "--method", f"holds no {method} plan", f"use one of: {', '.join(plans)}")
+    goal = controller_goal(robot, read_trajectory_csv(plans[method] / "trajectory.csv", robot.n), args.rate)
+    write_text_atomic(out, yaml.safe_dump(goal, sort_keys=False))
+    print(f"{method}: {len(goal['trajectory']['points'])} points at {args.rate:g} Hz -> {out}")
+    return ExitCode.OK
+
+
 def _cmd_experiment(args) -> int:
     from biorob_ocp.identification.experiment import design_experiment, write_experiment
     from biorob_ocp.robot.loading import load_robot
@@ -98,7 +127,7 @@ def _cmd_identify(args) -> int:
     from biorob_ocp.robot.loading import load_robot
 
     prior = load_robot(args.config)
-    logs = [read_log(path, prior.n) for path in args.logs]
+    logs = [read_log(path, prior, args.joint_topic, args.motor_topic) for path in args.logs]
     ident = identify(prior, logs)
     out = Path(args.out)
     write_text_atomic(
@@ -133,6 +162,7 @@ def _cmd_plan(args) -> int:
 def _cmd_simulate(args) -> int:
     from biorob_ocp.common.files import read_trajectory_csv
     from biorob_ocp.pipeline.handover import plan
+    from biorob_ocp.ros.bags import is_bag, read_trajectory_topic
     from biorob_ocp.sim import write_simulation
     from biorob_ocp.task.definition import load_task
     from biorob_ocp.verification.checks import check_scenarios, scenario_label, simulate
@@ -140,7 +170,12 @@ def _cmd_simulate(args) -> int:
     method = parse_name(Method, args.method, "--method")
     task = load_task(args.config)
     scenario = check_scenarios(task, [args.scenario] if args.scenario else None)[0]
-    planned = read_trajectory_csv(args.trajectory, task.robot.n) if args.trajectory else plan(task, method)
+    if args.trajectory is None:
+        planned = plan(task, method)
+    elif is_bag(args.trajectory):
+        planned = read_trajectory_topic(args.trajectory, task.robot.joint_names, args.topic)
+    else:
+        planned = read_trajectory_csv(args.trajectory, task.robot.n)
     run = simulate(task, planned, scenario)
     target = write_simulation(run.sim, run.metrics, Path(args.out) / run.method / scenario_label(scenario))
     if run.sim.diverged:
@@ -241,7 +276,12 @@ def build_parser() -> argparse.ArgumentParser:
     simulate = sub.add_parser("simulate", help="plan (or read a trajectory CSV) and simulate it in closed loop")
     simulate.add_argument("config", help="task config (YAML)")
     simulate.add_argument("--method", default=Method.FILTERED_CUBIC.value, help=f"{methods} (default: filtered-cubic)")
-    simulate.add_argument("--trajectory", help="a trajectory CSV to simulate instead of planning")
+    simulate.add_argument(
+        "--trajectory", help="a trajectory CSV or a ROS 2 bag (.mcap, rosbag2 folder) to simulate instead of planning"
+    )
+    simulate.add_argument(
+        "--topic", help="--trajectory bag: its JointTrajectory topic; default: the one ending in joint_trajectory"
+    )
     simulate.add_argument("--scenario", help="nominal, disturbance, model-error, payload-error or one of the task's")
     simulate.add_argument("--out", default="out", help="output folder (default: out)")
     simulate.set_defaults(run=_cmd_simulate)
@@ -253,6 +293,17 @@ def build_parser() -> argparse.ArgumentParser:
     animating.add_argument("--out", required=True, help="the HTML file to write")
     animating.add_argument("--task", help="the task config; default: the one the plans name")
     animating.set_defaults(run=_cmd_animate)
+
+    exporting = sub.add_parser(
+        "export", help="plans and runs in a folder as a ROS 2 bag (MCAP, rosbag2) or a trajectory-controller goal"
+    )
+    exporting.add_argument("folder", help="what plan, simulate, check or compare wrote (--out)")
+    exporting.add_argument("--format", default="mcap", help="mcap (one file), rosbag2 (a bag folder) or ros2-control")
+    exporting.add_argument("--out", required=True, help="the .mcap file, bag folder or goal YAML to write")
+    exporting.add_argument("--task", help="the task config; default: the one the plans name")
+    exporting.add_argument("--method", help="ros2-control: the plan to write (needed if the folder holds several)")
+    exporting.add_argument("--rate", type=float, default=100.0, help="ros2-control: the controller's rate [Hz]")
+    exporting.set_defaults(run=_cmd_export)
 
     experiment = sub.add_parser(
         "experiment",
@@ -271,7 +322,19 @@ def build_parser() -> argparse.ArgumentParser:
         "identify", help="fit springs, gravity, payload and friction to logs; write a complete robot config"
     )
     identifying.add_argument("config", help="the prior robot config (YAML)")
-    identifying.add_argument("logs", nargs="+", help="logs with the columns t, q1.., theta1.., tau_m1.., payload_kg")
+    identifying.add_argument(
+        "logs",
+        nargs="+",
+        help="logs: CSVs with the columns t, q1.., theta1.., tau_m1.., payload_kg, or ROS 2 bags (.mcap, "
+        "rosbag2 folders)",
+    )
+    identifying.add_argument(
+        "--joint-topic",
+        help="bags: the link side's sensor_msgs/JointState topic; default: the one ending in joint_states",
+    )
+    identifying.add_argument(
+        "--motor-topic", help="bags: the motor side's JointState topic; default: the one ending in motor_states"
+    )
     identifying.add_argument("--out", required=True, help="the fitted robot config to write (YAML)")
     identifying.add_argument("--report", help="also write identification.json and .md into this folder")
     identifying.set_defaults(run=_cmd_identify)

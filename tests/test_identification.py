@@ -54,6 +54,30 @@ def identified(tmp_path_factory):
     return root, json.loads((root / "report" / "identification.json").read_text())
 
 
+def _numbers(value):
+    """Every number in a JSON value, in order."""
+    if isinstance(value, dict):
+        return [x for v in value.values() for x in _numbers(v)]
+    if isinstance(value, list):
+        return [x for v in value for x in _numbers(v)]
+    return [value] if isinstance(value, (int, float)) and not isinstance(value, bool) else []
+
+
+def test_identify_reads_the_run_from_a_bag_as_from_its_log(identified, tmp_path):
+    """The experiment's run exported to MCAP (joint_states, motor_states, payload_kg) and read
+    back onto one grid: the same fit as from log.csv."""
+    root, from_csv = identified
+    bag = tmp_path / "run.mcap"
+    result = run_cli("export", root / "run", "--task", root / "experiment" / "task.yaml", "--out", bag)
+    assert result.returncode == 0, result.stderr
+    result = run_cli("identify", ROBOT_CONFIG, bag, "--out", tmp_path / "fitted.yaml", "--report", tmp_path / "report")
+    assert result.returncode == 0, result.stderr
+    from_bag = json.loads((tmp_path / "report" / "identification.json").read_text())
+    numbers = _numbers(from_csv)
+    assert len(numbers) > 20
+    np.testing.assert_allclose(_numbers(from_bag), numbers, rtol=1e-6, atol=1e-9)
+
+
 def test_experiment_is_identifying_and_within_the_motor_limits(identified, robot):
     root, _ = identified
     design = json.loads((root / "experiment" / "experiment.json").read_text())

@@ -40,6 +40,7 @@ from biorob_ocp.common.files import read_columns, write_text_atomic
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.springs import CubicSpring
 from biorob_ocp.robot.urdf import robot_urdf
+from biorob_ocp.ros.bags import is_bag, read_states
 
 FILTER_S = 0.05  # [s] Savitzky-Golay window for rates and accelerations
 REST_RATE = 0.01  # [rad/s] below this every joint and motor is at rest
@@ -70,14 +71,25 @@ class Log:
         return savgol_filter(values, window, degree, deriv=order, delta=dt, axis=0)
 
 
-def read_log(path: str | Path, n: int) -> Log:
-    """Read a log CSV; resampled onto a uniform grid if its steps vary.
+def read_log(
+    path: str | Path, robot: RobotModel, joint_topic: str | None = None, motor_topic: str | None = None
+) -> Log:
+    """Read a log: a CSV (resampled onto a uniform grid if its steps vary), or a ROS 2 bag (a
+    ``.mcap`` file or a rosbag2 folder) with ``sensor_msgs/JointState`` topics of the link and the
+    motor side (:func:`~biorob_ocp.ros.bags.read_states`; the topics named, or the ones ending in
+    ``joint_states`` and ``motor_states``).
 
     Raises
     ------
     ~biorob_ocp.ConfigError
-        missing column, NaN, time not strictly increasing, too short.
+        missing column or topic, NaN, time not strictly increasing, a gap in a bag, too short.
     """
+    n = robot.n
+    if is_bag(path):
+        states = read_states(path, robot.joint_names, joint_topic, motor_topic)
+        if states.t.size < 100:
+            raise ConfigError(str(path), "t", f"only {states.t.size} samples", "log at least a few seconds")
+        return Log(str(path), states.t, states.q, states.theta, states.tau_m, states.payload)
     required = ["t", *(f"{p}{i + 1}" for p in ("q", "theta", "tau_m") for i in range(n)), "payload_kg"]
     col = read_columns(path, required)
     t = col["t"]

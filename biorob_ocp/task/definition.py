@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 from dataclasses import dataclass
 from enum import Enum
 from importlib.metadata import version
@@ -207,6 +208,32 @@ def check_simulator_step(path: Path, cfg: TaskConfig, robot: RobotModel, q: np.n
             f"{omega[j] / (2 * np.pi):.4g} Hz, too fast for the simulator's {step:.3g} s step",
             f"take at least {int(np.ceil(omega[j] / cfg.simulation.rate_hz))} substeps, or check the robot's stiffness",
         )
+
+
+def task_of(folder: Path, task_file: str | Path | None) -> Task:
+    """The task a run folder (what ``plan``, ``check`` or ``compare`` wrote) was made from:
+    ``task_file``, else the one its plans name.
+
+    Raises
+    ------
+    ~biorob_ocp.ConfigError
+        the folder names no task, or the one it names is not found from here.
+    """
+    if task_file is None:
+        summaries = sorted(folder.glob("*/summary.json"))
+        if not summaries:
+            raise ConfigError(
+                str(folder), "--task", "the folder names no task (no <method>/summary.json)", "pass --task CONFIG"
+            )
+        task_file = json.loads(summaries[0].read_text())["task"]
+        if not Path(task_file).is_file():
+            raise ConfigError(
+                str(summaries[0]),
+                "task",
+                f"{task_file} not found from here",
+                "run from the folder the plan was made in, or pass --task CONFIG",
+            )
+    return load_task(task_file)
 
 
 def task_from_config(path: Path, cfg: TaskConfig, robot: RobotModel) -> Task:

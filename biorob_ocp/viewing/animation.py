@@ -10,7 +10,6 @@ every method's arm at once (the legend shows or hides a method).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from biorob_ocp.common.files import read_trajectory_csv
 from biorob_ocp.common.names import Method
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.robot.urdf import robot_urdf
-from biorob_ocp.task.definition import Task, load_task
+from biorob_ocp.task.definition import Task, task_of
 from biorob_ocp.world.scene import Shape, ShapeKind
 
 FRAME_RATE = 25.0  # [frames/s] of the timeline
@@ -102,25 +101,6 @@ def read_motions(folder: Path, n: int) -> list[MethodMotion]:
         ghost_t, ghost_q = simulated[:2] if simulated is not None else (None, None)
         motions.append(MethodMotion(method.value, t, q, ghost_t, ghost_q))
     return motions
-
-
-def task_of(folder: Path, task_file: str | Path | None) -> Task:
-    """The task a run folder was made from: ``task_file``, else the one its plans name."""
-    if task_file is None:
-        summaries = sorted(folder.glob("*/summary.json"))
-        if not summaries:
-            raise ConfigError(
-                str(folder), "--task", "the folder names no task (no <method>/summary.json)", "pass --task CONFIG"
-            )
-        task_file = json.loads(summaries[0].read_text())["task"]
-        if not Path(task_file).is_file():
-            raise ConfigError(
-                str(summaries[0]),
-                "task",
-                f"{task_file} not found from here",
-                "run from the folder the plan was made in, or pass --task CONFIG",
-            )
-    return load_task(task_file)
 
 
 def _at(t: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
