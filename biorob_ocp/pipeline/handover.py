@@ -49,7 +49,7 @@ def slowed_until_safe(task: Task, method: Method) -> Plan:
 
 def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = None, verified: bool = True) -> Plan:
     """Plan ``task`` with ``method`` (:func:`~biorob_ocp.planning.planner.make_plan`); a timing
-    method of a task planned safe (``optimal.safety``) is slowed until it is (:func:`slowed_until_safe`).
+    method of a task planned safe (``optimal.safety``) is slowed until it is (``slowed_until_safe``).
 
     An optimal or robust plan is handed over only if it passes ``check`` on the nominal model
     (``verified``; the contact rows only if it was planned safe, ``optimal.safety``): it is
