@@ -135,7 +135,7 @@ def _cmd_identify(args) -> int:
     )
     data = report(ident)
     if args.report:
-        with atomic_directory(Path(args.report)) as tmp:
+        with atomic_directory(Path(args.report), "--report") as tmp:
             write_json(tmp / "identification.json", data)
             (tmp / "identification.md").write_text(report_markdown(data))
     print(report_markdown(data))

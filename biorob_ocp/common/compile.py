@@ -17,11 +17,13 @@ the default target): the same results either way.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import hashlib
 import os
 import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -35,8 +37,32 @@ import numpy as np
 from biorob_ocp.common.progress import announce
 
 
-def cache_dir() -> Path:
+def configured_cache() -> Path:
+    """``$BIOROB_OCP_CACHE``, else ``~/.cache/biorob-ocp``."""
     return Path(os.environ.get("BIOROB_OCP_CACHE", Path.home() / ".cache" / "biorob-ocp"))
+
+
+@lru_cache(maxsize=4)
+def _usable(configured: Path) -> Path:
+    try:
+        configured.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=configured):
+            pass
+        return configured
+    except OSError as exc:
+        fallback = Path(tempfile.mkdtemp(prefix="biorob-ocp-cache-"))
+        print(
+            f"warning: compile cache {configured}: {exc.strerror or exc}; compiling into {fallback} for this run "
+            "(set BIOROB_OCP_CACHE to a folder you can write to)",
+            file=sys.stderr,
+        )
+        return fallback
+
+
+def cache_dir() -> Path:
+    """The compile cache: the configured folder, or a temporary one (with one warning line) when
+    that cannot be made or written."""
+    return _usable(configured_cache())
 
 
 def compiler() -> str | None:
@@ -132,7 +158,7 @@ def compiled_libraries(
     missing = [
         (lib, path, optimized)
         for lib, path, optimized in zip(libraries, now, wanted)
-        if path is not None and not path.exists()
+        if path is not None and not _intact(path)
     ]
     if missing:
         names = ", ".join(lib.functions[0].name() for lib, _, _ in missing)
@@ -160,24 +186,106 @@ def compiled_libraries(
                 _, errors = process.communicate()
                 if process.returncode:
                     raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
-                os.replace(built, path)  # atomic: a concurrent run sees a whole library or none
+                _install(built, path)
     for library, path in zip(libraries, wanted):
         if not path.exists():
             _PENDING[path] = (cc, library, flags)
-    return [
-        list(lib.functions) if path is None else [ca.external(f.name(), str(path)) for f in lib.functions]
-        for lib, path in zip(libraries, now)
-    ]
+    return [_loaded(lib, path, flags, quick) for lib, path in zip(libraries, now)]
+
+
+def _loaded(library: Library, path: Path | None, flags, quick) -> list[ca.Function]:
+    """The library's Functions loaded from ``path`` (None: as they are); a library the loader
+    refuses (another machine's, say) is set aside and built again, once."""
+    if path is None:
+        return list(library.functions)
+    try:
+        return [ca.external(f.name(), str(path)) for f in library.functions]
+    except RuntimeError as exc:
+        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else "the loader refused it"
+        _set_aside(path, f"it does not load ({reason[:120]})")
+        return compiled_libraries([library], flags, quick)[0]
 
 
 def _for_this_run(library: Library, wanted: Path, quick: tuple[str, ...] | None) -> Path | None:
-    """The library a run loads: the one ``wanted`` if cached; else none (``interpreted_first``: the
-    Functions as they are); else the ``quick`` one, or without quick flags the one wanted, built now."""
-    if wanted.exists():
+    """The library a run loads: the one ``wanted`` if cached whole; else none
+    (``interpreted_first``: the Functions as they are); else the ``quick`` one, or without quick
+    flags the one wanted, built now."""
+    if _intact(wanted):
         return wanted
     if library.interpreted_first:
         return None
     return wanted if quick is None else library.path(quick)
+
+
+def checksum_path(library: Path) -> Path:
+    """Where a cached library's SHA-256 is kept: written before the library is renamed into place."""
+    return library.with_name(library.name + ".sha256")
+
+
+def _digest(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+_VERIFIED: dict[Path, tuple[int, int]] = {}  # libraries found whole in this process: (size, mtime)
+
+
+def _intact(library: Path) -> bool:
+    """Whether the cached ``library`` is there and whole: its checksum matches. A library cut short
+    (a crash or a full disk while it was written) maps into the loader and faults with a bus error,
+    which cannot be caught: it is checked before loading, and one that fails is set aside."""
+    try:
+        stat = library.stat()
+    except OSError:
+        return False
+    if _VERIFIED.get(library) == (stat.st_size, stat.st_mtime_ns):
+        return True
+    try:
+        expected = checksum_path(library).read_text().strip()
+    except OSError:
+        expected = ""
+    if expected and expected == _digest(library):
+        _VERIFIED[library] = (stat.st_size, stat.st_mtime_ns)
+        return True
+    _set_aside(library, "its checksum does not match" if expected else "it has no checksum")
+    return False
+
+
+def _set_aside(library: Path, why: str) -> None:
+    """Move a damaged library out of the way (``<name>.broken``), with one line saying so."""
+    aside = library.with_name(library.name + ".broken")
+    with contextlib.suppress(OSError):
+        os.replace(library, aside)
+    with contextlib.suppress(OSError):
+        checksum_path(library).unlink()
+    _VERIFIED.pop(library, None)
+    print(
+        f"warning: compile cache: {library.name}: {why}; moved aside to {aside.name}, building it again",
+        file=sys.stderr,
+    )
+
+
+def _install(built: Path, library: Path) -> None:
+    """``built`` into the cache as ``library``: copied beside it under a temporary name, flushed,
+    its checksum written, then renamed into place (a concurrent run sees a whole library or none)."""
+    part = library.with_name(f".{library.name}.{os.getpid()}.part")
+    try:
+        shutil.copyfile(built, part)
+        with part.open("rb") as f:
+            os.fsync(f.fileno())
+        _write_atomic(checksum_path(library), _digest(part) + "\n")
+        os.replace(part, library)
+    finally:
+        part.unlink(missing_ok=True)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    part = path.with_name(f".{path.name}.{os.getpid()}.part")
+    part.write_text(text)
+    os.replace(part, path)
 
 
 def _compile_command(cc: str, flags: tuple[str, ...], source: Path, library: Path) -> list[str]:
@@ -257,8 +365,11 @@ def _background_command(cc: str, what: Library, flags: tuple[str, ...], library:
     polite = ["nice", "-n", "19"] if shutil.which("nice") else []
     compile_ = " ".join(shlex.quote(part) for part in polite + _compile_command(cc, flags, source, built))
     marker = shlex.quote(str(building))  # touched as its compile starts: the ones before it may take long
-    return [
-        f"touch {marker} && {compile_} && mv {shlex.quote(str(built))} {shlex.quote(str(library))}; rm -rf {marker}"
+    built_, library_ = shlex.quote(str(built)), shlex.quote(str(library))
+    checksum, part = shlex.quote(str(checksum_path(library))), shlex.quote(str(building / "sha256"))
+    return [  # the checksum beside the library before the library is renamed into place
+        f"touch {marker} && {compile_} && sync {built_} && sha256sum {built_} | cut -d' ' -f1 > {part} "
+        f"&& mv {part} {checksum} && mv {built_} {library_}; rm -rf {marker}"
     ]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -13,6 +14,7 @@ class ExitCode(IntEnum):
     LIMIT_VIOLATED = 1
     BAD_INPUT = 2
     INFEASIBLE = 3
+    NO_SPACE = 4  # the disk filled while an output was written (the previous output is kept)
     INTERRUPTED = 130
 
 
@@ -47,3 +49,31 @@ class InfeasibleError(BiorobError):
 
     def __str__(self) -> str:
         return f"infeasible: {self.constraint}: {self.detail}"
+
+
+@dataclass
+class OutputError(BiorobError):
+    """A place that cannot be written: ``error: <option>: <path>: <reason>; <how to fix>``; exit 2,
+    or ``NO_SPACE`` when the disk filled while writing (nothing half-written is left)."""
+
+    option: str
+    path: str
+    reason: str
+    fix: str
+    exit_code: ExitCode = ExitCode.BAD_INPUT
+
+    def __str__(self) -> str:
+        return f"{self.option}: {self.path}: {self.reason}; {self.fix}"
+
+
+def output_error(exc: OSError, option: str, path) -> OutputError:
+    """The one line for an OS error met while writing ``path`` (given as ``option``)."""
+    if exc.errno == errno.ENOSPC:
+        return OutputError(
+            option,
+            str(path),
+            "no space left on the device; the previous output is kept",
+            "free space and run again",
+            ExitCode.NO_SPACE,
+        )
+    return OutputError(option, str(path), exc.strerror or str(exc), "give a folder you can write to")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import shutil
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from biorob_ocp.common import interrupts
-from biorob_ocp.common.errors import ConfigError
+from biorob_ocp.common.errors import ConfigError, output_error
 
 
 def trajectory_columns(n: int) -> list[str]:
@@ -139,36 +140,63 @@ def read_trajectory_csv(path: str | Path, n: int) -> PlannedMotion:
     return PlannedMotion(col["t"], **groups, payload=col.get("payload_kg", np.zeros(col["t"].size)))
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write a whole file or nothing: a temporary file beside ``path`` replaces it."""
+def write_text_atomic(path: Path, text: str, option: str = "--out") -> None:
+    """Write a whole file or nothing: a temporary file beside ``path`` replaces it.
+
+    Raises
+    ------
+    ~biorob_ocp.common.errors.OutputError
+        ``path`` cannot be written (its folder cannot be made, no permission, a full disk: the
+        file before is kept), named as the command line's ``option``.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
         with os.fdopen(fd, "w") as f:
             f.write(text)
         mask = os.umask(0)
         os.umask(mask)
         os.chmod(tmp, 0o666 & ~mask)  # as a plain open() would make it
         os.replace(tmp, path)
+    except OSError as exc:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        raise output_error(exc, option, path) from None
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
         raise
 
 
 @contextlib.contextmanager
-def atomic_directory(target: Path):
+def atomic_directory(target: Path, option: str = "--out"):
     """Yield a fresh temporary folder beside ``target``; on success it replaces ``target``.
 
     On an exception, or after a Ctrl-C that was swallowed on the way (:mod:`.interrupts`), the
     temporary folder is removed and ``target`` is left as it was.
+
+    Raises
+    ------
+    ~biorob_ocp.common.errors.OutputError
+        ``target`` cannot be made or written (named as the command line's ``option``), or the disk
+        filled while the folder was written (``NO_SPACE``; ``target`` as it was).
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    except OSError as exc:
+        raise output_error(exc, option, target) from None
     try:
         yield tmp
         interrupts.check()
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if exc.errno in (errno.ENOSPC, errno.EACCES, errno.EROFS, errno.EDQUOT):
+            raise output_error(exc, option, target) from None
+        raise
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

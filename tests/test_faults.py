@@ -1,0 +1,129 @@
+"""Faults of the machine: a damaged compile cache is set aside and rebuilt (it crashed the run with
+a bus error before), an unwritable cache falls back to a temporary one, an unwritable output
+folder and a full disk are one line each, and two builds of one library at once stay whole."""
+
+import errno
+import hashlib
+import math
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from conftest import TASK, one_error_line, run_cli
+
+PROBE = textwrap.dedent(
+    """
+    import casadi as ca
+    from biorob_ocp.common.compile import compiled
+    x = ca.SX.sym("x", 3)
+    f = compiled(ca.Function("fault_probe", [x], [ca.sin(x) * 2 + ca.cos(x)]))
+    print(float(f([1, 2, 3])[1]))
+    """
+)
+EXPECTED = 2 * math.sin(2.0) + math.cos(2.0)  # the probe's second output, computed apart
+
+
+def _probe(cache, *, expect_warning: bool):
+    result = subprocess.run(
+        [sys.executable, "-c", PROBE],
+        capture_output=True,
+        text=True,
+        env={"BIOROB_OCP_CACHE": str(cache), "PATH": "/usr/bin:/bin"},
+    )
+    assert result.returncode == 0, result.stderr
+    assert float(result.stdout) == pytest.approx(EXPECTED, rel=1e-15)
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == (1 if expect_warning else 0), result.stderr
+    return warnings
+
+
+def _library(cache):
+    (library,) = cache.glob("fault_probe_*.so")
+    return library
+
+
+@pytest.mark.parametrize(
+    "damage, words",
+    [
+        (lambda data: data[:1000], "its checksum does not match"),  # cut short: a bus error before
+        (lambda data: b"", "its checksum does not match"),  # empty: CasADi's loader raised before
+    ],
+)
+def test_a_damaged_library_is_set_aside_and_built_again(tmp_path, damage, words):
+    _probe(tmp_path, expect_warning=False)
+    library = _library(tmp_path)
+    library.write_bytes(damage(library.read_bytes()))
+    (line,) = _probe(tmp_path, expect_warning=True)
+    assert words in line and library.name in line and "building it again" in line
+    assert (tmp_path / (library.name + ".broken")).exists()
+    _probe(tmp_path, expect_warning=False)  # the next run needs no clean-up
+
+
+def test_a_library_the_loader_refuses_is_set_aside_though_its_checksum_holds(tmp_path):
+    """Another machine's library (here: not a shared object at all), its checksum beside it."""
+    _probe(tmp_path, expect_warning=False)
+    library = _library(tmp_path)
+    library.write_bytes(b"\x7fELF not really a library" * 100)
+    (tmp_path / (library.name + ".sha256")).write_text(hashlib.sha256(library.read_bytes()).hexdigest() + "\n")
+    (line,) = _probe(tmp_path, expect_warning=True)
+    assert "it does not load" in line
+    _probe(tmp_path, expect_warning=False)
+
+
+def test_an_unwritable_cache_falls_back_to_a_temporary_one(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    (line,) = _probe(blocker / "cache", expect_warning=True)
+    assert "compile cache" in line and "Not a directory" in line and "BIOROB_OCP_CACHE" in line
+
+
+def test_two_builds_of_one_library_at_once_leave_it_whole(tmp_path):
+    env = {"BIOROB_OCP_CACHE": str(tmp_path), "PATH": "/usr/bin:/bin"}
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-c", PROBE], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+        )
+        for _ in range(3)
+    ]
+    for run in runs:
+        out, err = run.communicate()
+        assert run.returncode == 0 and float(out) == pytest.approx(EXPECTED, rel=1e-15), err
+        assert "warning" not in err
+    library = _library(tmp_path)
+    assert (tmp_path / (library.name + ".sha256")).read_text().strip() == hashlib.sha256(
+        library.read_bytes()
+    ).hexdigest()
+    assert not list(tmp_path.glob(".*.part"))
+
+
+def test_an_output_folder_that_cannot_be_made_is_one_line(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    line = one_error_line(run_cli("plan", TASK, "--method", "ruckig", "--out", blocker / "out"))
+    assert (
+        line.startswith(f"error: --out: {blocker / 'out'}")
+        and "Not a directory; give a folder you can write to" in line
+    )
+
+
+def test_a_full_disk_keeps_the_previous_output_and_is_one_line(tmp_path, monkeypatch):
+    """The disk fills while the plan is written: a stub of the CSV write raising ENOSPC (a real
+    small filesystem needs a mount this test cannot count on)."""
+    out = tmp_path / "out"
+    assert run_cli("plan", TASK, "--method", "ruckig", "--out", out).returncode == 0
+    before = (out / "ruckig" / "trajectory.csv").read_bytes()
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr("biorob_ocp.planning.planner.write_csv", full)
+    result = run_cli("plan", TASK, "--method", "ruckig", "--out", out)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 4 and len(lines) == 1, result.stderr
+    assert lines[0] == (
+        f"error: --out: {out / 'ruckig'}: no space left on the device; the previous output is kept; "
+        "free space and run again"
+    )
+    assert (out / "ruckig" / "trajectory.csv").read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == ["ruckig"]  # no partial folder left beside it
