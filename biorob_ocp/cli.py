@@ -8,6 +8,7 @@ from biorob_ocp.common import interrupts
 interrupts.exit_on_ctrl_c()  # while the command loads; main() takes over
 
 import argparse  # noqa: E402
+import errno  # noqa: E402
 import sys  # noqa: E402
 from enum import Enum  # noqa: E402
 from importlib.metadata import version  # noqa: E402
@@ -401,6 +402,14 @@ def main(argv: list[str] | None = None) -> int:
             if not interrupts.interrupted():
                 print(f"error: {exc}", file=sys.stderr)
                 return int(exc.exit_code)
+        except OSError as exc:  # a full disk met outside an output folder (the cache's, a temporary file)
+            if exc.errno != errno.ENOSPC:
+                raise
+            print(
+                f"error: {exc.filename or 'a file'}: no space left on the device; free space and run again",
+                file=sys.stderr,
+            )
+            return int(ExitCode.NO_SPACE)
         except Exception:  # after a Ctrl-C: whatever CasADi made of it (e.g. a RuntimeError)
             if not interrupts.interrupted():
                 raise

@@ -127,3 +127,22 @@ def test_a_full_disk_keeps_the_previous_output_and_is_one_line(tmp_path, monkeyp
     )
     assert (out / "ruckig" / "trajectory.csv").read_bytes() == before
     assert sorted(p.name for p in out.iterdir()) == ["ruckig"]  # no partial folder left beside it
+
+
+def test_a_full_disk_in_the_cache_leaves_nothing_partial_and_the_run_goes_on(tmp_path, monkeypatch, capsys):
+    """The cache's disk fills while a library is kept: a stub of the checksum write raising ENOSPC."""
+    import casadi as ca
+
+    from biorob_ocp.common import compile as cache
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setenv("BIOROB_OCP_CACHE", str(tmp_path))
+    monkeypatch.setattr(cache, "_write_atomic", full)
+    x = ca.SX.sym("x", 3)
+    f = cache.compiled(ca.Function("fault_probe_full", [x], [ca.sin(x) * 2 + ca.cos(x)]))
+    assert float(f([1, 2, 3])[1]) == pytest.approx(EXPECTED, rel=1e-15)
+    (line,) = [line for line in capsys.readouterr().err.splitlines() if line.startswith("warning:")]
+    assert "No space left on device; not kept, this run interprets it" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no library, no checksum, no partial file

@@ -160,6 +160,7 @@ def compiled_libraries(
         for lib, path, optimized in zip(libraries, now, wanted)
         if path is not None and not _intact(path)
     ]
+    unkept: set[Path] = set()  # built, but the cache could not keep them: this run interprets them
     if missing:
         names = ", ".join(lib.functions[0].name() for lib, _, _ in missing)
         announce(f"compiling {names} (first run; cached after)")
@@ -186,11 +187,12 @@ def compiled_libraries(
                 _, errors = process.communicate()
                 if process.returncode:
                     raise subprocess.CalledProcessError(process.returncode, process.args, stderr=errors)
-                _install(built, path)
+                if not _install(built, path):
+                    unkept.add(path)
     for library, path in zip(libraries, wanted):
         if not path.exists():
             _PENDING[path] = (cc, library, flags)
-    return [_loaded(lib, path, flags, quick) for lib, path in zip(libraries, now)]
+    return [_loaded(lib, None if path in unkept else path, flags, quick) for lib, path in zip(libraries, now)]
 
 
 def _loaded(library: Library, path: Path | None, flags, quick) -> list[ca.Function]:
@@ -268,9 +270,10 @@ def _set_aside(library: Path, why: str) -> None:
     )
 
 
-def _install(built: Path, library: Path) -> None:
+def _install(built: Path, library: Path) -> bool:
     """``built`` into the cache as ``library``: copied beside it under a temporary name, flushed,
-    its checksum written, then renamed into place (a concurrent run sees a whole library or none)."""
+    its checksum written, then renamed into place (a concurrent run sees a whole library or none).
+    False, with one line, where the cache cannot keep it (a full disk): nothing partial is left."""
     part = library.with_name(f".{library.name}.{os.getpid()}.part")
     try:
         shutil.copyfile(built, part)
@@ -278,6 +281,14 @@ def _install(built: Path, library: Path) -> None:
             os.fsync(f.fileno())
         _write_atomic(checksum_path(library), _digest(part) + "\n")
         os.replace(part, library)
+        return True
+    except OSError as exc:
+        print(
+            f"warning: compile cache: {library.name}: {exc.strerror or exc}; not kept, this run interprets it "
+            "(CasADi's virtual machine: slower, the same results)",
+            file=sys.stderr,
+        )
+        return False
     finally:
         part.unlink(missing_ok=True)
 
