@@ -9,8 +9,11 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 from conftest import TASK, one_error_line, run_cli
+
+import biorob_ocp as bo
 
 PROBE = textwrap.dedent(
     """
@@ -146,3 +149,50 @@ def test_a_full_disk_in_the_cache_leaves_nothing_partial_and_the_run_goes_on(tmp
     (line,) = [line for line in capsys.readouterr().err.splitlines() if line.startswith("warning:")]
     assert "No space left on device; not kept, this run interprets it" in line
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no library, no checksum, no partial file
+
+
+def test_the_bounds_back_a_joint_off_but_never_past_the_rests(task):
+    from biorob_ocp.ocp import Bounds
+    from biorob_ocp.ocp.moves import move_transcription
+    from biorob_ocp.problems import problem_for
+
+    problem = problem_for(task)
+    move = next(item for item in problem.schedule() if hasattr(item, "segments"))
+    tr = move_transcription(problem, move, [s.duration for s in move.segments])
+    robot, n = task.robot, task.robot.n
+    margin = np.array([0.0, 0.1, 0.0, 0.3])
+    bounds = Bounds.default(tr, robot.drive_limits(0.9), move.x_start, move.x_end, margin)
+    lower, upper = bounds.lower.X[:n, 1:-1], bounds.upper.X[:n, 1:-1]
+    ends = np.stack([move.x_start[:n], move.x_end[:n]])
+    np.testing.assert_allclose(lower[:, 0], np.minimum(robot.q_lower + margin, ends.min(axis=0)))
+    np.testing.assert_allclose(upper[:, 0], np.maximum(robot.q_upper - margin, ends.max(axis=0)))
+
+
+def test_a_joint_past_its_range_in_closed_loop_is_backed_off_in_the_re_plan(task, monkeypatch):
+    """The closed-loop check finds joint 4 0.001 rad past its upper limit (as seen in a random task):
+    the re-plan keeps joint 4 that much and a step further inside, not only the drive further in."""
+    from biorob_ocp.pipeline import handover
+    from biorob_ocp.verification.checks import ConstraintCheck
+
+    asked = []
+    real_plan = handover.make_plan
+
+    def recording(variant, method, warm_start=None):
+        asked.append(variant.config.optimal.joint_margin_rad)
+        return real_plan(task, bo.Method.RUCKIG)  # a plan to check, fast
+
+    class Verdict:
+        def __init__(self, checks):
+            self.checks = checks
+
+    verdicts = iter(
+        [
+            Verdict([ConstraintCheck("joint upper limit", 4, 2.001, 2.0, -0.001, False, "rad")]),
+            Verdict([ConstraintCheck("joint upper limit", 4, 1.99, 2.0, 0.01, True, "rad")]),
+        ]
+    )
+    monkeypatch.setattr(handover, "make_plan", recording)
+    monkeypatch.setattr(handover, "verify_on_plant", lambda *args, **kwargs: next(verdicts))
+    handover.plan(task, bo.Method.OPTIMAL)
+    assert asked[0] == 0.0
+    np.testing.assert_allclose(asked[1], [0.0, 0.0, 0.0, 0.001 + handover.JOINT_STEP])

@@ -179,12 +179,18 @@ class Bounds:
     upper: Values
 
     @staticmethod
-    def default(tr: Transcription, drive: DriveLimits, x_start: np.ndarray, x_end: np.ndarray) -> Bounds:
-        """Phase durations, joint limits, motor rate and torque (the drive limits), fixed end states."""
+    def default(
+        tr: Transcription, drive: DriveLimits, x_start: np.ndarray, x_end: np.ndarray, joint_margin=0.0
+    ) -> Bounds:
+        """Phase durations, joint limits (``joint_margin`` [rad], scalar or per joint, inside them;
+        never past the end states), motor rate and torque (the drive limits), fixed end states."""
         robot, n, N = tr.robot, tr.robot.n, tr.intervals
         inf = np.full(n, np.inf)
-        x_lo = np.tile(np.concatenate([robot.q_lower, -inf, -inf, -drive.rate])[:, None], (1, N + 1))
-        x_hi = np.tile(np.concatenate([robot.q_upper, inf, inf, drive.rate])[:, None], (1, N + 1))
+        margin = np.broadcast_to(np.asarray(joint_margin, dtype=float), (n,))
+        q_lo = np.minimum(robot.q_lower + margin, np.minimum(x_start[:n], x_end[:n]))
+        q_hi = np.maximum(robot.q_upper - margin, np.maximum(x_start[:n], x_end[:n]))
+        x_lo = np.tile(np.concatenate([q_lo, -inf, -inf, -drive.rate])[:, None], (1, N + 1))
+        x_hi = np.tile(np.concatenate([q_hi, inf, inf, drive.rate])[:, None], (1, N + 1))
         x_lo[:, 0] = x_hi[:, 0] = x_start
         x_lo[:, -1] = x_hi[:, -1] = x_end
         u = np.tile(drive.torque[:, None], (1, N))

@@ -140,14 +140,15 @@ def move_transcription(problem: Problem, move: Move, guess_durations: list[float
 
 def build_ocp(problem: Problem, move: Move, guess_durations: list[float]) -> OCP:
     """One move's OCP: drive limits (with the planning margin), the problem's path constraints,
-    the default box bounds between the move's rests, the problem's objective."""
+    the default box bounds between the move's rests (the joint range backed off by
+    ``optimal.joint_margin_rad``), the problem's objective."""
     task = problem.task
     tr = move_transcription(problem, move, guess_durations)
     drive = task.robot.drive_limits(task.config.optimal.drive_margin)
     ocp = OCP(
         tr,
         drive_constraints(tr, drive) + problem.path_constraints(move, tr),
-        Bounds.default(tr, drive, move.x_start, move.x_end),
+        Bounds.default(tr, drive, move.x_start, move.x_end, task.config.optimal.joint_margin_rad),
         problem.objective(move),
     )
     problem.complete(ocp, move)

@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import numpy as np
+
 from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.names import Method
@@ -15,6 +17,8 @@ from biorob_ocp.task.definition import Task
 from biorob_ocp.verification.checks import CONTACT, verify_on_plant
 
 MARGIN_STEPS = (1.0, 0.95, 0.9)  # an optimal plan's drive margin times these, until it verifies
+JOINT_LIMITS = ("joint upper limit", "joint lower limit")
+JOINT_STEP = 0.01  # [rad] a joint that overshot its range is kept its overshoot and this much further inside
 
 
 def slowed_until_safe(task: Task, method: Method) -> Plan:
@@ -54,7 +58,8 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
     An optimal or robust plan is handed over only if it passes ``check`` on the nominal model
     (``verified``; the contact rows only if it was planned safe, ``optimal.safety``): it is
     simulated in closed loop and, where a limit is broken, planned again within a tighter share of
-    the limits (``MARGIN_STEPS`` on ``optimal.drive_margin``), warm started from the plan before.
+    the limits (``MARGIN_STEPS`` on ``optimal.drive_margin``; a joint past its range backed off by
+    its overshoot and ``JOINT_STEP``), warm started from the plan before.
     ``plan_time_s`` counts every attempt and its check.
 
     Raises
@@ -69,13 +74,21 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
         return slowed_until_safe(task, method) if verified and task.config.optimal.safety else make_plan(task, method)
     start = time.perf_counter()
     margin = task.config.optimal.drive_margin
+    backed = np.broadcast_to(np.asarray(task.config.optimal.joint_margin_rad, dtype=float), (task.robot.n,)).copy()
     for factor in MARGIN_STEPS:
-        attempt = task if factor == 1.0 else task.variant(optimal={"drive_margin": margin * factor})
+        attempt = (
+            task
+            if factor == 1.0 and not backed.any()
+            else task.variant(optimal={"drive_margin": margin * factor, "joint_margin_rad": backed.tolist()})
+        )
         planned = make_plan(attempt, method, warm_start)
         run = verify_on_plant(task, planned.motion, plan_summary(task, planned), ScenarioConfig())
         held = [c for c in run.checks if task.config.optimal.safety or not c.name.startswith(CONTACT)]
         if all(c.passed for c in held):
             return dataclasses.replace(planned, plan_time_s=time.perf_counter() - start)
+        for c in held:  # a joint past its range: keep it that much (and a step) further inside
+            if c.name in JOINT_LIMITS and not c.passed:
+                backed[c.joint - 1] += -c.margin + JOINT_STEP
         warm_start = planned
     worst = next(c for c in held if not c.passed)
     joint = "" if worst.joint is None else f" joint {worst.joint}"

@@ -129,6 +129,11 @@ class OptimalSettings(Strict):
     tolerance: Positive = 1e-6  # the solver's convergence tolerance
     robust: RobustSettings = RobustSettings()  # the multi-model OCP (--method robust)
     clearance_mm: Real = Field(10.0, ge=0, description="[mm] every link's distance to every obstacle at every node")
+    joint_margin_rad: list[NonNegative] | NonNegative = Field(
+        0.0,
+        description="[rad] the plan keeps this far inside each joint's range (one number or one per joint); "
+        "the closed-loop check's re-plan backs off a joint that overshoots",
+    )
     safety: bool = Field(
         False, description="keep the task's safety regions' contact limits at every node (the fastest safe plan)"
     )
