@@ -63,6 +63,17 @@ def test_a_damaged_library_is_set_aside_and_built_again(tmp_path, damage, words)
     _probe(tmp_path, expect_warning=False)  # the next run needs no clean-up
 
 
+def test_an_older_versions_library_without_a_checksum_is_built_again_with_one_note(tmp_path):
+    _probe(tmp_path, expect_warning=False)
+    library = _library(tmp_path)
+    (tmp_path / (library.name + ".sha256")).unlink()
+    env = {"BIOROB_OCP_CACHE": str(tmp_path), "PATH": "/usr/bin:/bin"}
+    result = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, env=env)
+    assert result.returncode == 0 and float(result.stdout) == pytest.approx(EXPECTED, rel=1e-15)
+    assert result.stderr.count("note: compile cache: libraries without a checksum") == 1
+    assert (tmp_path / (library.name + ".sha256")).exists() and not list(tmp_path.glob("*.broken"))
+
+
 def test_a_library_the_loader_refuses_is_set_aside_though_its_checksum_holds(tmp_path):
     """Another machine's library (here: not a shared object at all), its checksum beside it."""
     _probe(tmp_path, expect_warning=False)

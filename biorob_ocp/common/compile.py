@@ -252,8 +252,18 @@ def _intact(library: Path) -> bool:
     if expected and expected == _digest(library):
         _VERIFIED[library] = (stat.st_size, stat.st_mtime_ns)
         return True
-    _set_aside(library, "its checksum does not match" if expected else "it has no checksum")
+    if expected:
+        _set_aside(library, "its checksum does not match")
+    else:  # an older version's library (or one whose checksum is gone): built again, one line per run
+        with contextlib.suppress(OSError):
+            library.unlink()
+        _legacy_note()
     return False
+
+
+@lru_cache(maxsize=1)
+def _legacy_note() -> None:
+    print("note: compile cache: libraries without a checksum (an older version's) are built again", file=sys.stderr)
 
 
 def _set_aside(library: Path, why: str) -> None:
