@@ -8,6 +8,7 @@ import math
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -207,3 +208,61 @@ def test_a_joint_past_its_range_in_closed_loop_is_backed_off_in_the_re_plan(task
     handover.plan(task, bo.Method.OPTIMAL)
     assert asked[0] == 0.0
     np.testing.assert_allclose(asked[1], [0.0, 0.0, 0.0, 0.001 + handover.JOINT_STEP])
+
+
+def test_a_scheduler_lost_mid_run_is_one_line_and_nothing_is_written(tmp_path):
+    """A real ``dask scheduler`` and ``dask worker`` on 127.0.0.1; the scheduler killed (SIGKILL)
+    while ``robustness`` samples on it."""
+    from test_robustness import DASK, free_port
+
+    address = f"tcp://127.0.0.1:{free_port()}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    scheduler = subprocess.Popen(
+        [DASK, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--dashboard-address", ":0"],
+        **quiet,
+    )
+    worker = subprocess.Popen(
+        [DASK, "worker", address, "--nthreads", "1", "--host", "127.0.0.1", "--dashboard-address", ":0"],
+        cwd=TASK.parents[1],
+        **quiet,
+    )
+    out = tmp_path / "out"
+    try:
+        run = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "biorob_ocp.cli",
+                "robustness",
+                TASK,
+                "--method",
+                "ruckig",
+                "--samples",
+                "2000",
+                "--scheduler",
+                address,
+                "--out",
+                out,
+                "--quiet",
+            ],
+            cwd=TASK.parents[1],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        from dask.distributed import Client
+
+        with Client(address, timeout="30s") as watcher:  # kill it once the samples run on the worker
+            deadline = time.time() + 120
+            while time.time() < deadline and run.poll() is None and not any(watcher.processing().values()):
+                time.sleep(0.1)
+            assert run.poll() is None, run.communicate()
+            scheduler.kill()
+        _, err = run.communicate(timeout=120)
+    finally:
+        scheduler.kill()
+        worker.kill()
+    lines = err.strip().splitlines()
+    assert run.returncode == 1 and len(lines) == 1, err
+    assert lines[0].startswith(f"error: --scheduler: {address}: the Dask scheduler went away mid-run")
+    assert not out.exists() and not list(tmp_path.glob(".out.*"))

@@ -3,16 +3,20 @@ scheduler at an address), or this process."""
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
+from concurrent.futures import CancelledError
 
 from biorob_ocp.common.compile import build_pending
-from biorob_ocp.common.errors import ConfigError
+from biorob_ocp.common.errors import ClusterLostError, ConfigError
 from biorob_ocp.common.native import KEEP_FREED_MEMORY_ENVIRONMENT
 
 SERIAL = "serial"
 
 
 CONNECT_TIMEOUT = "10s"  # how long a scheduler address may take to answer
+DASK_LOGS = ("distributed", "distributed.client", "distributed.core", "distributed.comm")
 
 
 class Cluster:
@@ -24,6 +28,7 @@ class Cluster:
     def __init__(self, scheduler: str | None = None, source: tuple[str, str] = ("--scheduler", "scheduler")):
         self.scheduler, self.source = scheduler, source
         self.client = self.cluster = None
+        self._levels: dict[str, int] = {}  # the Dask logs' levels before a remote client silenced them
 
     def __enter__(self) -> Cluster:
         if self.scheduler == SERIAL:
@@ -44,6 +49,11 @@ class Cluster:
                 )
             self.client = Client(self.cluster)
             return self
+        # Dask's own log stays off the terminal, as the local cluster's does (silence_logs): a lost
+        # scheduler is this package's one line, not the client's reconnect tracebacks
+        self._levels = {name: logging.getLogger(name).level for name in DASK_LOGS}
+        for name in DASK_LOGS:
+            logging.getLogger(name).setLevel(logging.CRITICAL)
         try:
             self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError, ValueError) as exc:
@@ -53,6 +63,19 @@ class Cluster:
                 "start one (dask scheduler; dask worker ADDRESS) or leave it out for a local cluster",
             ) from None
         return self
+
+    @contextlib.contextmanager
+    def kept(self):
+        """Work on the cluster: a scheduler lost meanwhile (its futures cancelled, its connection
+        closed) is one line (:class:`~biorob_ocp.common.errors.ClusterLostError`)."""
+        try:
+            yield
+        except (CancelledError, OSError) as exc:
+            if isinstance(exc, OSError) and not type(exc).__module__.startswith(("distributed", "tornado")):
+                raise  # a task's own error
+            text = str(exc)
+            reason = text.split("reason: ", 1)[1].split(".")[0] if "reason: " in text else type(exc).__name__
+            raise ClusterLostError(self.source[0], self.scheduler or "the local cluster", reason) from None
 
     def __exit__(self, exc_type, *exc) -> None:
         if self.client is not None:
@@ -64,3 +87,5 @@ class Cluster:
             self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+        for name, level in self._levels.items():
+            logging.getLogger(name).setLevel(level)

@@ -77,3 +77,21 @@ def output_error(exc: OSError, option: str, path) -> OutputError:
             ExitCode.NO_SPACE,
         )
     return OutputError(option, str(path), exc.strerror or str(exc), "give a folder you can write to")
+
+
+@dataclass
+class ClusterLostError(BiorobError):
+    """The Dask scheduler went away mid-run: ``error: <option>: <address>: ...``; exit 1, nothing
+    written."""
+
+    option: str
+    address: str
+    reason: str
+
+    exit_code = ExitCode.LIMIT_VIOLATED
+
+    def __str__(self) -> str:
+        return (
+            f"{self.option}: {self.address}: the Dask scheduler went away mid-run ({self.reason}); nothing "
+            "was written; start it again (dask scheduler; dask worker ADDRESS) and run again"
+        )

@@ -438,7 +438,8 @@ def solve_problem(
         return result
 
     if cluster is not None and cluster.client is not None and len(jobs) > 1:
-        shared = cluster.client.scatter(problem, broadcast=True)
+        with cluster.kept():
+            shared = cluster.client.scatter(problem, broadcast=True)
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i].start.size)
         futures = {
             i: cluster.client.submit(
@@ -446,7 +447,8 @@ def solve_problem(
             )
             for i in order
         }
-        results = [checked(i + 1, futures[i].result()) for i in range(len(jobs))]
+        with cluster.kept():  # a scheduler lost mid-run: one line
+            results = [checked(i + 1, futures[i].result()) for i in range(len(jobs))]
     else:
         results = [
             checked(i + 1, _solve_move(problem, i, job.durations, job.start, job.multipliers, barrier))

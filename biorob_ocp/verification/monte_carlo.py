@@ -95,24 +95,25 @@ class SamplePool(Cluster):
                         results[method] += evaluate(task, motion, prepared, summary, chunk)
                         bar.update(len(chunk))
             else:
-                from dask.distributed import as_completed
+                with self.kept():  # a scheduler lost mid-run: one line
+                    from dask.distributed import as_completed
 
-                shared = self.client.scatter(task, broadcast=True, hash=False)  # its own key: a run again of the
-                # same task must not race the release of the one before (measured: "lost dependencies")
-                futures = {}
-                for method, (motion, summary) in plans.items():
-                    # the controller's set-up, once per plan on a worker (200 ms), then sent to the others
-                    prepared = self.client.submit(tracking, task.robot, motion, task.config.simulation, pure=False)
-                    futures |= {
-                        self.client.submit(
-                            evaluate, shared, motion, prepared, summary, chunk, retries=2, pure=False
-                        ): method
-                        for chunk in chunks
-                    }
-                for future in as_completed(futures):
-                    part = future.result()
-                    results[futures[future]] += part
-                    bar.update(len(part))
+                    shared = self.client.scatter(task, broadcast=True, hash=False)  # its own key: a run again of the
+                    # same task must not race the release of the one before (measured: "lost dependencies")
+                    futures = {}
+                    for method, (motion, summary) in plans.items():
+                        # the controller's set-up, once per plan on a worker (200 ms), then sent to the others
+                        prepared = self.client.submit(tracking, task.robot, motion, task.config.simulation, pure=False)
+                        futures |= {
+                            self.client.submit(
+                                evaluate, shared, motion, prepared, summary, chunk, retries=2, pure=False
+                            ): method
+                            for chunk in chunks
+                        }
+                    for future in as_completed(futures):
+                        part = future.result()
+                        results[futures[future]] += part
+                        bar.update(len(part))
         return {m: sorted(r, key=lambda sample: sample.index) for m, r in results.items()}
 
 
