@@ -11,7 +11,14 @@ Malformed configs: one leaf of the default task or robot replaced by a bad value
 ``error: <file>: <field>: <what>; <fix>``), accepted (the value happened to be valid), broken
 (anything else: a traceback, several lines, no fix).
 
-    python bench/campaign.py --tasks 500 --configs 200 [--seed 0] [--scheduler ADDRESS]
+Faults of the machine, each run as a user would meet it (a fresh compile cache per fault): a
+cached library cut short, an empty one, an unwritable cache, an unwritable ``--out``, a full disk
+(a 1 MB tmpfs where this machine lets the campaign mount one), a Dask scheduler killed while
+``robustness`` samples on it. Outcomes: recovered (exit 0, one ``warning:`` line, and the next
+run clean), refused in one line (the documented exit code, one ``error:`` line, nothing written),
+skipped (the machine cannot stage it), crashed (anything else).
+
+    python bench/campaign.py --tasks 500 --configs 200 [--seed 0] [--scheduler ADDRESS] [--no-faults]
 """
 
 from __future__ import annotations
@@ -19,10 +26,13 @@ from __future__ import annotations
 import argparse
 import copy
 import math
+import os
 import random
+import socket
 import subprocess
 import sys
 import tempfile
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -118,13 +128,138 @@ def run_config(seed: int) -> tuple[str, str]:
     return "broken", f"{where}: exit {result.returncode}: {result.stderr.strip().splitlines()[-1:]}"
 
 
+def _cli(*args, cache: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+    environment = {**os.environ, "BIOROB_OCP_CACHE": str(cache)}
+    return subprocess.run([COMMAND, *map(str, args)], capture_output=True, text=True, timeout=timeout, env=environment)
+
+
+def _warned_once(result) -> bool:
+    lines = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    return result.returncode == 0 and len(lines) == 1
+
+
+def _damaged_library(tmp: Path, damage) -> str:
+    cache, out = tmp / "cache", tmp / "out"
+    if _cli("plan", TASK, "--method", "ruckig", "--out", out, cache=cache).returncode != 0:
+        return "crashed"
+    deadline = time.time() + 300  # the libraries build in the background once the run has ended
+    while time.time() < deadline and (not list(cache.glob("*.so")) or list(cache.glob("*.building"))):
+        time.sleep(0.5)
+    if not list(cache.glob("*.so")):
+        return "skipped"  # no C compiler: nothing is cached
+    library = max(cache.glob("*.so"), key=lambda p: p.stat().st_size)
+    library.write_bytes(damage(library.read_bytes()))
+    first = _cli("plan", TASK, "--method", "ruckig", "--out", out, cache=cache)
+    after = _cli("plan", TASK, "--method", "ruckig", "--out", out, cache=cache)
+    clean = after.returncode == 0 and "warning:" not in after.stderr
+    return "recovered" if _warned_once(first) and clean else "crashed"
+
+
+def _unwritable_cache(tmp: Path) -> str:
+    (tmp / "a_file").write_text("not a folder")
+    result = _cli("plan", TASK, "--method", "ruckig", "--out", tmp / "out", cache=tmp / "a_file" / "cache")
+    return "recovered" if _warned_once(result) else "crashed"
+
+
+def _unwritable_out(tmp: Path) -> str:
+    (tmp / "a_file").write_text("not a folder")
+    result = _cli("plan", TASK, "--method", "ruckig", "--out", tmp / "a_file" / "out", cache=tmp / "cache")
+    ok = result.returncode == 2 and _clean_error(result.stderr, needs_fix=True) and "--out" in result.stderr
+    return "refused in one line" if ok else "crashed"
+
+
+def _full_disk(tmp: Path) -> str:
+    disk = tmp / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], capture_output=True).returncode:
+        return "skipped"
+    try:
+        result = _cli("check", TASK, "--method", "ruckig", "--out", disk / "out", "--quiet", cache=tmp / "cache")
+        ok = result.returncode == 4 and _clean_error(result.stderr, needs_fix=True) and not list(disk.iterdir())
+        return "refused in one line" if ok else "crashed"
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
+
+
+def _lost_scheduler(tmp: Path) -> str:
+    dask = Path(sys.executable).with_name("dask")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    scheduler = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port)], **quiet)
+    worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--host", "127.0.0.1"], cwd=ROOT, **quiet)
+    try:
+        run = subprocess.Popen(
+            [
+                COMMAND,
+                "robustness",
+                TASK,
+                "--method",
+                "ruckig",
+                "--samples",
+                "2000",
+                "--scheduler",
+                address,
+                "--out",
+                tmp / "out",
+                "--quiet",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
+        from dask.distributed import Client
+
+        with Client(address, timeout="30s") as watcher:
+            deadline = time.time() + 300
+            while time.time() < deadline and run.poll() is None and not any(watcher.processing().values()):
+                time.sleep(0.1)
+            scheduler.kill()
+        _, err = run.communicate(timeout=300)
+    finally:
+        scheduler.kill()
+        worker.kill()
+    result = subprocess.CompletedProcess(run.args, run.returncode, "", err)
+    ok = result.returncode == 1 and _clean_error(err, needs_fix=True) and not (tmp / "out").exists()
+    return "refused in one line" if ok else "crashed"
+
+
+FAULTS = {
+    "a cached library cut short": lambda tmp: _damaged_library(tmp, lambda data: data[: len(data) // 3]),
+    "an empty cached library": lambda tmp: _damaged_library(tmp, lambda data: b""),
+    "an unwritable cache": _unwritable_cache,
+    "an unwritable --out": _unwritable_out,
+    "a full disk (1 MB tmpfs)": _full_disk,
+    "a Dask scheduler killed mid-run": _lost_scheduler,
+}
+
+
+def run_faults() -> dict[str, str]:
+    """Each fault of :data:`FAULTS` in a fresh folder (and compile cache): its outcome."""
+    outcomes = {}
+    for name, fault in FAULTS.items():
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                outcomes[name] = fault(Path(tmp))
+            except (subprocess.SubprocessError, OSError) as exc:
+                outcomes[name] = f"crashed ({type(exc).__name__})"
+    return outcomes
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", type=int, default=500)
     parser.add_argument("--configs", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scheduler", help="a Dask scheduler address; default: a local cluster")
+    parser.add_argument("--no-faults", action="store_true", help="leave out the faults of the machine")
     args = parser.parse_args()
+    faults = {} if args.no_faults else run_faults()
+    for name, outcome in faults.items():
+        print(f"fault: {name}: {outcome}")
     from dask.distributed import Client, LocalCluster
 
     cluster = None if args.scheduler else LocalCluster(processes=True, threads_per_worker=1)
@@ -141,7 +276,13 @@ def main() -> int:
     for outcome, where in configs:
         if outcome == "broken":
             print(f"  broken: {where}")
-    return 0 if "crashed" not in tasks and "violated" not in tasks and all(o != "broken" for o, _ in configs) else 1
+    print(
+        f"faults of the machine ({len(faults)}): "
+        + ", ".join(f"{k} {v}" for k, v in sorted(Counter(o.split(" (")[0] for o in faults.values()).items()))
+    )
+    crashed = any(o.startswith("crashed") for o in faults.values())
+    good = "crashed" not in tasks and "violated" not in tasks and all(o != "broken" for o, _ in configs)
+    return 0 if good and not crashed else 1
 
 
 if __name__ == "__main__":

@@ -266,3 +266,20 @@ def test_a_scheduler_lost_mid_run_is_one_line_and_nothing_is_written(tmp_path):
     assert run.returncode == 1 and len(lines) == 1, err
     assert lines[0].startswith(f"error: --scheduler: {address}: the Dask scheduler went away mid-run")
     assert not out.exists() and not list(tmp_path.glob(".out.*"))
+
+
+def test_a_real_full_disk_is_one_line_and_leaves_nothing(tmp_path):
+    """A 1 MB tmpfs, where this machine lets the test mount one (the stub above stands in elsewhere)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], capture_output=True).returncode:
+        pytest.skip("this machine does not let the test mount a small filesystem")
+    try:
+        result = run_cli("check", TASK, "--method", "ruckig", "--out", disk / "out", "--quiet")
+        leftover = list(disk.iterdir())
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 4 and len(lines) == 1, result.stderr
+    assert lines[0].startswith(f"error: --out: {disk / 'out'}: no space left on the device")
+    assert leftover == []

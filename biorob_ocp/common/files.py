@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import json
 import os
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from biorob_ocp.common import interrupts
-from biorob_ocp.common.errors import ConfigError, output_error
+from biorob_ocp.common.errors import ConfigError, OutputError, output_error
 
 
 def trajectory_columns(n: int) -> list[str]:
@@ -192,6 +193,10 @@ def atomic_directory(target: Path, option: str = "--out"):
     try:
         yield tmp
         interrupts.check()
+    except OutputError as exc:  # a folder written inside this one: name what the user asked for
+        shutil.rmtree(tmp, ignore_errors=True)
+        inside = Path(exc.path).is_relative_to(tmp)
+        raise (dataclasses.replace(exc, option=option, path=str(target)) if inside else exc) from None
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         if exc.errno in (errno.ENOSPC, errno.EACCES, errno.EROFS, errno.EDQUOT):
