@@ -74,6 +74,8 @@ class Cluster:
             if isinstance(exc, OSError) and not type(exc).__module__.startswith(("distributed", "tornado")):
                 raise  # a task's own error
             text = str(exc)
+            if "scheduler-connection-lost" not in text and self.client is not None and self.client.status == "running":
+                raise  # the scheduler is still there: not this error (a lost worker's work, say)
             reason = text.split("reason: ", 1)[1].split(".")[0] if "reason: " in text else type(exc).__name__
             raise ClusterLostError(self.source[0], self.scheduler or "the local cluster", reason) from None
 
