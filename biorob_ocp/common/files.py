@@ -73,6 +73,11 @@ class PlannedMotion:
             trajectory.t, trajectory.q, trajectory.dq, motor.theta, motor.dtheta, motor.tau_m, trajectory.payload[0]
         )
 
+    @property
+    def ddq(self) -> np.ndarray:
+        """The joint accelerations (N, n) [rad/s^2]: the velocities' derivative."""
+        return np.gradient(self.dq, self.t, axis=0)
+
     def table(self) -> np.ndarray:
         """Rows in the column order of :func:`trajectory_columns`."""
         return np.column_stack([self.t, self.q, self.dq, self.theta, self.dtheta, self.tau_m, self.payload])

@@ -55,18 +55,20 @@ class ExportFormat(Enum):
     ROS2_CONTROL = "ros2-control"
 
 
-def _time(seconds: float):
-    whole = int(np.floor(seconds))
-    return TYPES.types["builtin_interfaces/msg/Time"](sec=whole, nanosec=int(round((seconds - whole) * 1e9)))
+def sec_nanosec(seconds: float) -> dict[str, int]:
+    """ROS time fields of ``seconds``: whole seconds and nanoseconds (rounded to 1 ns, below 1e9)."""
+    sec, nanosec = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    return {"sec": sec, "nanosec": nanosec}
 
 
-def _duration(seconds: float):
-    whole = int(np.floor(seconds))
-    return TYPES.types["builtin_interfaces/msg/Duration"](sec=whole, nanosec=int(round((seconds - whole) * 1e9)))
+def _seconds(stamp) -> float:
+    """A ROS ``Time`` or ``Duration`` in seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
 
 
 def _header(seconds: float, frame: str = ""):
-    return TYPES.types["std_msgs/msg/Header"](stamp=_time(seconds), frame_id=frame)
+    stamp = TYPES.types["builtin_interfaces/msg/Time"](**sec_nanosec(seconds))
+    return TYPES.types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
 
 
 def _trajectory(names, t, positions, velocities, accelerations, effort):
@@ -77,7 +79,7 @@ def _trajectory(names, t, positions, velocities, accelerations, effort):
             velocities=velocities[k],
             accelerations=accelerations[k] if accelerations is not None else np.zeros(0),
             effort=effort[k],
-            time_from_start=_duration(float(t[k] - t[0])),
+            time_from_start=TYPES.types["builtin_interfaces/msg/Duration"](**sec_nanosec(float(t[k] - t[0]))),
         )
         for k in range(len(t))
     ]
@@ -184,8 +186,7 @@ def _write_payload(write, topic: str, t: np.ndarray, payload: np.ndarray) -> Non
 
 
 def _write_plan(write, names: list[str], prefix: str, motion: PlannedMotion) -> None:
-    ddq = np.gradient(motion.dq, motion.t, axis=0)
-    link = _trajectory(names, motion.t, motion.q, motion.dq, ddq, motion.tau_m)
+    link = _trajectory(names, motion.t, motion.q, motion.dq, motion.ddq, motion.tau_m)
     write(f"{prefix}/joint_trajectory", JOINT_TRAJECTORY, 0.0, link)
     motor = _trajectory(names, motion.t, motion.theta, motion.dtheta, None, motion.tau_m)
     write(f"{prefix}/motor_reference", JOINT_TRAJECTORY, 0.0, motor)
@@ -203,7 +204,6 @@ def _write_run(write, robot: RobotModel, prefix: str, run: Path) -> None:
     group.update({p: np.column_stack([rates[f"{p}{i + 1}"] for i in range(n)]) for p in ("dq", "dtheta")})
     link_torque = robot.spring_torque_on_links(robot.spring_torque(robot.deflection(group["q"], group["theta"])))
     t = log["t"] - log["t"][0]
-    col = {"payload_kg": log.get("payload_kg", np.zeros(t.size))}
     names = list(robot.joint_names)
     for k in range(len(t)):
         seconds = float(t[k])
@@ -219,7 +219,7 @@ def _write_run(write, robot: RobotModel, prefix: str, run: Path) -> None:
             seconds,
             _joint_state(names, seconds, group["theta"][k], group["dtheta"][k], group["tau_m"][k]),
         )
-    _write_payload(write, f"{prefix}/payload_kg", t, col["payload_kg"])
+    _write_payload(write, f"{prefix}/payload_kg", t, log.get("payload_kg", np.zeros(t.size)))
 
 
 # ----------------------------------------------------------------------------- reading back
@@ -229,16 +229,22 @@ def is_bag(path: str | Path) -> bool:
     return path.suffix == ".mcap" or (path.is_dir() and (path / "metadata.yaml").is_file())
 
 
-def _messages(path: Path, topics: list[str]):
-    """``(topic, msgtype, stamp [s], message)`` of ``topics`` in ``path`` (bag time order)."""
+def _messages(path: Path, topic: str):
+    """``(stamp [s], message)`` of ``topic`` in ``path``, in bag time order."""
     if path.is_file():
-        for m in read_ros2_messages(str(path), topics=topics):
-            yield m.channel.topic, m.schema.name, m.log_time_ns * 1e-9, m.ros_msg
+        for m in read_ros2_messages(str(path), topics=[topic]):
+            yield m.log_time_ns * 1e-9, m.ros_msg
         return
     with AnyReader([path], default_typestore=TYPES) as reader:
-        wanted = [c for c in reader.connections if c.topic in topics]
+        wanted = [c for c in reader.connections if c.topic == topic]
         for connection, stamp, raw in reader.messages(connections=wanted):
-            yield connection.topic, connection.msgtype, stamp * 1e-9, reader.deserialize(raw, connection.msgtype)
+            yield stamp * 1e-9, reader.deserialize(raw, connection.msgtype)
+
+
+def _signal_at(path: Path, topic: str, times: np.ndarray) -> np.ndarray:
+    """A ``Float64`` topic's values interpolated at ``times`` [s] (its samples keep it piecewise-linear)."""
+    stamps, values = zip(*((stamp, msg.data) for stamp, msg in _messages(path, topic)), strict=True)
+    return np.interp(times, np.array(stamps), np.array(values))
 
 
 def _topics(path: Path) -> dict[str, str]:
@@ -280,7 +286,7 @@ def _topic(path: Path, found: dict[str, str], asked: str | None, msgtype: str, s
 def _states(path: Path, topic: str, names: tuple[str, ...], option: str):
     """A JointState topic in the robot's joint order: times [s] (N,), position, velocity, effort (N, n)."""
     t, rows = [], []
-    for _, _, _, msg in _messages(path, [topic]):
+    for _, msg in _messages(path, topic):
         if list(msg.name) != list(names):
             missing = [j for j in names if j not in list(msg.name)]
             if missing:
@@ -291,7 +297,7 @@ def _states(path: Path, topic: str, names: tuple[str, ...], option: str):
                     "record the robot's joints, or load the robot the bag was recorded with",
                 )
         order = [list(msg.name).index(j) for j in names]
-        t.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+        t.append(_seconds(msg.header.stamp))
         rows.append(
             [
                 np.asarray(getattr(msg, f), float)[order] if len(getattr(msg, f)) else np.full(len(names), np.nan)
@@ -368,8 +374,7 @@ def read_states(
     carried = [topic for topic, kind in found.items() if kind == FLOAT and topic.endswith("payload_kg")]
     topic = payload_topic or (carried[0] if len(carried) == 1 else None)
     if topic is not None:
-        stamps, values = zip(*((stamp, msg.data) for _, _, stamp, msg in _messages(path, [topic])), strict=True)
-        payload = np.interp(grid, np.array(stamps), np.array(values))
+        payload = _signal_at(path, topic, grid)
     return StatesLog(grid - grid[0], on_grid(t, q), on_grid(tm, theta), on_grid(tm, tau_m), payload)
 
 
@@ -381,7 +386,7 @@ def read_trajectory_topic(path: str | Path, names: tuple[str, ...], topic: str |
     Raises
     ------
     ~biorob_ocp.ConfigError
-        as :func:`read_states`; a trajectory without velocities.
+        as :func:`read_states`; no ``motor_reference`` topic beside the trajectory.
     """
     path = Path(path)
     found = _topics(path)
@@ -391,7 +396,7 @@ def read_trajectory_topic(path: str | Path, names: tuple[str, ...], topic: str |
         raise ConfigError(str(path), "--topic", f"no {motor} beside {topic}", "export the plan with biorob-ocp export")
 
     def first(name):
-        msg = next(m for _, _, _, m in _messages(path, [name]))
+        msg = next(m for _, m in _messages(path, name))
         if list(msg.joint_names) != list(names):
             raise ConfigError(
                 str(path),
@@ -399,7 +404,7 @@ def read_trajectory_topic(path: str | Path, names: tuple[str, ...], topic: str |
                 f"{name} names the joints {', '.join(msg.joint_names)}, not the robot's {', '.join(names)}",
                 "load the robot the plan was made for",
             )
-        t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points])
+        t = np.array([_seconds(p.time_from_start) for p in msg.points])
         if np.any(np.diff(t) <= 0):
             raise ConfigError(str(path), "--topic", f"time goes back in {name}", "give a trajectory in time order")
         get = {
@@ -410,10 +415,8 @@ def read_trajectory_topic(path: str | Path, names: tuple[str, ...], topic: str |
 
     t, link = first(topic)
     _, motor_side = first(motor)
-    payload, carried = np.zeros(t.size), topic.rsplit("/", 1)[0] + "/payload_kg"
-    if found.get(carried) == FLOAT:
-        stamps, values = zip(*((stamp, msg.data) for _, _, stamp, msg in _messages(path, [carried])), strict=True)
-        payload = np.interp(t, np.array(stamps), np.array(values))
+    carried = topic.rsplit("/", 1)[0] + "/payload_kg"
+    payload = _signal_at(path, carried, t) if found.get(carried) == FLOAT else np.zeros(t.size)
     return PlannedMotion(
         t,
         link["positions"],

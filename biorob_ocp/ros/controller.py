@@ -8,6 +8,7 @@ import numpy as np
 
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.robot.model import RobotModel
+from biorob_ocp.ros.bags import sec_nanosec
 
 
 def controller_goal(robot: RobotModel, motion: PlannedMotion, rate_hz: float) -> dict:
@@ -15,19 +16,15 @@ def controller_goal(robot: RobotModel, motion: PlannedMotion, rate_hz: float) ->
     duration = float(motion.t[-1] - motion.t[0])
     t = np.unique(np.append(np.arange(0.0, duration, 1.0 / rate_hz), duration))
     at = motion.resampled(t + motion.t[0])
-    ddq = np.gradient(motion.dq, motion.t, axis=0)
+    ddq = motion.ddq
     accelerations = np.column_stack([np.interp(t + motion.t[0], motion.t, ddq[:, j]) for j in range(robot.n)])
-
-    def stamp(seconds: float) -> dict:
-        whole = int(np.floor(seconds))
-        return {"sec": whole, "nanosec": int(round((seconds - whole) * 1e9))}
 
     points = [
         {
             "positions": at.q[k].tolist(),
             "velocities": at.dq[k].tolist(),
             "accelerations": accelerations[k].tolist(),
-            "time_from_start": stamp(float(t[k])),
+            "time_from_start": sec_nanosec(float(t[k])),
         }
         for k in range(t.size)
     ]
