@@ -15,13 +15,14 @@ is no longer compensated once a collision is detected.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from biorob_ocp.common.config import Collision, Reaction, SafetySettings
 from biorob_ocp.robot.model import RobotModel
-from biorob_ocp.safety.contact import point_index
+from biorob_ocp.safety.contact import contact_terms, point_index
 from biorob_ocp.safety.regions import REGIONS, BodyRegion, ContactKind
 
 DETECTION_FACTOR = 1.5  # default threshold: this times a no-contact run's peak residual per joint
@@ -61,28 +62,29 @@ def place_contact(robot: RobotModel, t: np.ndarray, q: np.ndarray, dq: np.ndarra
     rates (N, n)): at the point's position at ``at_s`` (or the reference's nearest pass by ``at``),
     facing the point's motion there (towards ``at`` if it rests)."""
     point = point_index(robot, collision.point)
-    positions = np.array([robot.chain_points(row)[point] for row in q])
     if collision.at_s is not None:
         k = int(np.clip(np.searchsorted(t, collision.at_s), 0, len(t) - 1))
-        anchor = positions[k]
+        anchor = robot.chain_points(q[k])[point]
     else:
         anchor = np.asarray(collision.at, dtype=float)
+        positions = np.array([robot.chain_points(row)[point] for row in q])
         k = int(np.argmin(np.linalg.norm(positions - anchor, axis=1)))
-    step = 1e-6
-    velocity = (robot.chain_points(q[k] + step * dq[k])[point] - positions[k]) / step
+    state = np.concatenate([q[k], dq[k], np.zeros(2 * robot.n)])
+    velocity = np.asarray(contact_terms(robot, (point,))(state, 0.0)[0]).ravel()  # J(q) dq
     if np.linalg.norm(velocity) < 1e-9:
-        velocity = anchor - positions[k]
+        velocity = anchor - robot.chain_points(q[k])[point]
     norm = np.linalg.norm(velocity)
     direction = velocity / norm if norm > 0 else np.array([1.0, 0.0, 0.0])
     return Contact(REGIONS[collision.region], point, anchor, direction, float(t[k]), collision.clamped)
 
 
-def thresholds(safety: SafetySettings | None, n: int, quiet_residual: np.ndarray) -> np.ndarray:
+def thresholds(safety: SafetySettings, quiet_residual: Callable[[], np.ndarray]) -> np.ndarray:
     """Per joint [Nm]: ``safety.detection_nm``, else ``DETECTION_FACTOR`` times the peak residual
-    of the same run without the contact (``quiet_residual`` (N, n)), at least ``DETECTION_FLOOR``."""
-    if safety is not None and safety.detection_nm is not None:
+    of the same run without the contact (``quiet_residual()`` (N, n), run only then), at least
+    ``DETECTION_FLOOR``."""
+    if safety.detection_nm is not None:
         return np.asarray(safety.detection_nm, dtype=float)
-    return np.maximum(DETECTION_FACTOR * np.abs(quiet_residual).max(axis=0), DETECTION_FLOOR)
+    return np.maximum(DETECTION_FACTOR * np.abs(quiet_residual()).max(axis=0), DETECTION_FLOOR)
 
 
 def detection_step(residual: np.ndarray, threshold: np.ndarray, first: int = 0) -> int | None:

@@ -347,14 +347,14 @@ def simulate(
     outcome_ = None
     if contact is not None:
         safety = safety or SafetySettings()
-        quiet = simulate(robot, prepared, settings, scenario.model_copy(update={"collision": None}), plant=plant)
         force, residual = outputs[:, -1], outputs[:, 2 * n : 3 * n]
         touching = np.flatnonzero(force > 0)
-        detected = (
-            detection_step(residual, thresholds(safety, n, quiet.disturbance), int(touching[0]))
-            if touching.size
-            else None
-        )
+
+        def quiet() -> np.ndarray:  # the residual of the same run without the contact
+            without = scenario.model_copy(update={"collision": None})
+            return simulate(robot, prepared, settings, without, plant=plant).disturbance
+
+        detected = detection_step(residual, thresholds(safety, quiet), int(touching[0])) if touching.size else None
         if detected is not None and detected + 1 < steps and safety.reaction is not Reaction.NONE:
             after = slice(detected + 1, steps)
             reacting = reaction_setpoints(robot, prepared.setpoints, prepared.tip, detected, safety, dt)
