@@ -82,23 +82,14 @@ def contact_checks(task: Task, sim: Simulation) -> list[ConstraintCheck]:
         for name in safety.regions:
             region = REGIONS[name]
             limit = along.speed_limit(region, safety.contact)
-            k = int(np.argmax(along.speed / limit))
-            speed = ConstraintCheck(
-                f"contact speed ({name}, {point})",
-                None,
-                float(along.speed[k]),
-                float(limit[k]),
-                float(limit[k] - along.speed[k]),
-                bool(along.speed[k] <= limit[k] + 1e-9),
-                "m/s",
-                at_s=float(sim.t[k]),
-            )
+            k = int(np.argmax(along.speed / limit))  # where the speed is nearest its limit
+            speed = _check(f"contact speed ({name}, {point})", None, along.speed[k], limit[k], "m/s")
             energy = along.energy(region)
-            k = int(np.argmax(energy))
+            e = int(np.argmax(energy))
             worst = _check(
-                f"contact energy ({name}, {point})", None, energy[k], region.energy_limit(safety.contact), "J"
+                f"contact energy ({name}, {point})", None, energy[e], region.energy_limit(safety.contact), "J"
             )
-            out += [speed, dataclasses.replace(worst, at_s=float(sim.t[k]))]
+            out += [dataclasses.replace(speed, at_s=float(sim.t[k])), dataclasses.replace(worst, at_s=float(sim.t[e]))]
     return out
 
 
