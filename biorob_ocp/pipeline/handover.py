@@ -41,6 +41,8 @@ def slowed_until_safe(task: Task, method: Method) -> Plan:
         return not broken, planned
 
     planned = fastest(task, method, safe, upper=1.0, settle=False)
+    if planned is None and not worst:  # no speed could be planned at all: the planner's own reason
+        make_plan(task, method)
     if planned is None:
         row = worst[0]
         raise InfeasibleError(
