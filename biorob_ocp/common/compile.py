@@ -281,16 +281,12 @@ def _set_aside(library: Path, why: str) -> None:
 
 
 def _install(built: Path, library: Path) -> bool:
-    """``built`` into the cache as ``library``: copied beside it under a temporary name, flushed,
-    its checksum written, then renamed into place (a concurrent run sees a whole library or none).
-    False, with one line, where the cache cannot keep it (a full disk): nothing partial is left."""
-    part = library.with_name(f".{library.name}.{os.getpid()}.part")
+    """``built`` into the cache as ``library``: its checksum written, then the library kept
+    (:func:`_keep`: a concurrent run sees a whole library or none). False, with one line, where the
+    cache cannot keep it (a full disk): nothing partial is left."""
     try:
-        shutil.copyfile(built, part)
-        with part.open("rb") as f:
-            os.fsync(f.fileno())
-        _write_atomic(checksum_path(library), _digest(part) + "\n")
-        os.replace(part, library)
+        _write_atomic(checksum_path(library), _digest(built) + "\n")
+        _keep(built, library)
         return True
     except OSError as exc:
         print(
@@ -299,14 +295,16 @@ def _install(built: Path, library: Path) -> bool:
             file=sys.stderr,
         )
         return False
-    finally:
-        part.unlink(missing_ok=True)
 
 
 def _write_atomic(path: Path, text: str) -> None:
+    """``text`` at ``path``, whole or not at all."""
     part = path.with_name(f".{path.name}.{os.getpid()}.part")
-    part.write_text(text)
-    os.replace(part, path)
+    try:
+        part.write_text(text)
+        os.replace(part, path)
+    finally:
+        part.unlink(missing_ok=True)
 
 
 def _compile_command(cc: str, flags: tuple[str, ...], source: Path, library: Path) -> list[str]:
@@ -358,10 +356,16 @@ def _pending_source(library: Path) -> Path:
 
 
 def _keep(source: Path, target: Path) -> None:
-    """A copy of ``source`` at ``target``, whole or not at all (concurrent runs)."""
-    part = target.with_name(f"{target.name}.{os.getpid()}")
-    shutil.copyfile(source, part)
-    os.replace(part, target)
+    """A copy of ``source`` at ``target``, flushed, whole or not at all (concurrent runs, a crash,
+    a full disk): copied beside it under a temporary name, then renamed into place."""
+    part = target.with_name(f".{target.name}.{os.getpid()}.part")
+    try:
+        shutil.copyfile(source, part)
+        with part.open("rb") as f:
+            os.fsync(f.fileno())
+        os.replace(part, target)
+    finally:
+        part.unlink(missing_ok=True)
 
 
 def _background_command(cc: str, what: Library, flags: tuple[str, ...], library: Path) -> list[str]:
