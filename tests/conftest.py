@@ -3,8 +3,10 @@ the command line run in this process or in its own."""
 
 import contextlib
 import io
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +36,63 @@ def run_cli(*args, process: bool = False) -> subprocess.CompletedProcess:
         except SystemExit as exc:  # argparse: --help, --version, a usage error
             code = exc.code if isinstance(exc.code, int) else 1
     return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+
+
+DASK = Path(sys.executable).with_name("dask")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def dask_on_localhost(workers: int = 1):
+    """A real ``dask scheduler`` and ``workers`` single-threaded ``dask worker`` processes on
+    127.0.0.1, waited for, and stopped after: yields the address and the scheduler's process (a
+    test may kill it)."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    scheduler = subprocess.Popen(
+        [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address", ":0"], **quiet
+    )
+    worker = subprocess.Popen(
+        [
+            DASK,
+            "worker",
+            address,
+            "--nthreads",
+            "1",
+            "--nworkers",
+            str(workers),
+            "--host",
+            "127.0.0.1",
+            "--dashboard-address",
+            ":0",
+        ],
+        cwd=ROOT,
+        **quiet,
+    )
+    try:
+        from dask.distributed import Client
+
+        deadline = time.time() + 60
+        while True:
+            try:
+                with Client(address, timeout="5s") as client:
+                    client.wait_for_workers(workers, timeout=30)
+                break
+            except OSError:
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.5)
+        yield address, scheduler
+    finally:
+        for process in (worker, scheduler):
+            process.terminate()
+            process.wait(timeout=30)
 
 
 def one_error_line(result) -> str:

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import TASK, one_error_line, run_cli
+from conftest import TASK, dask_on_localhost, one_error_line, run_cli
 
 import biorob_ocp as bo
 
@@ -213,21 +213,8 @@ def test_a_joint_past_its_range_in_closed_loop_is_backed_off_in_the_re_plan(task
 def test_a_scheduler_lost_mid_run_is_one_line_and_nothing_is_written(tmp_path):
     """A real ``dask scheduler`` and ``dask worker`` on 127.0.0.1; the scheduler killed (SIGKILL)
     while ``robustness`` samples on it."""
-    from test_robustness import DASK, free_port
-
-    address = f"tcp://127.0.0.1:{free_port()}"
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
-    scheduler = subprocess.Popen(
-        [DASK, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--dashboard-address", ":0"],
-        **quiet,
-    )
-    worker = subprocess.Popen(
-        [DASK, "worker", address, "--nthreads", "1", "--host", "127.0.0.1", "--dashboard-address", ":0"],
-        cwd=TASK.parents[1],
-        **quiet,
-    )
     out = tmp_path / "out"
-    try:
+    with dask_on_localhost() as (address, scheduler):
         run = subprocess.Popen(
             [
                 sys.executable,
@@ -259,9 +246,6 @@ def test_a_scheduler_lost_mid_run_is_one_line_and_nothing_is_written(tmp_path):
             assert run.poll() is None, run.communicate()
             scheduler.kill()
         _, err = run.communicate(timeout=120)
-    finally:
-        scheduler.kill()
-        worker.kill()
     lines = err.strip().splitlines()
     assert run.returncode == 1 and len(lines) == 1, err
     assert lines[0].startswith(f"error: --scheduler: {address}: the Dask scheduler went away mid-run")

@@ -2,23 +2,16 @@
 Dask scheduler and worker (127.0.0.1), the worst sample reproduced by check, bad input."""
 
 import json
-import socket
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from conftest import ROOT, TASK, run_cli, run_cli_on_variant
+from conftest import TASK, dask_on_localhost, free_port, run_cli, run_cli_on_variant
 
 from biorob_ocp import Method, plan, simulate
 from biorob_ocp.common import cluster
 from biorob_ocp.common.config import UncertaintySet
 from biorob_ocp.sim.scenarios import sample_plants
-
-DASK = Path(sys.executable).with_name("dask")
 
 
 def test_plants_are_drawn_inside_the_set_and_repeat_with_the_seed():
@@ -57,58 +50,11 @@ def test_a_payload_error_changes_nothing_before_the_grasp(task):
             assert accuracy(heavy, "place") < 0.5 * task.config.verification.waypoint_tolerance_mm
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def dask_scheduler():
     """A real ``dask scheduler`` and one ``dask worker`` on 127.0.0.1, stopped after the tests."""
-    port = free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    scheduler = subprocess.Popen(
-        [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address", ":0"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    worker = subprocess.Popen(
-        [
-            DASK,
-            "worker",
-            address,
-            "--nthreads",
-            "1",
-            "--nworkers",
-            "1",
-            "--host",
-            "127.0.0.1",
-            "--dashboard-address",
-            ":0",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        from dask.distributed import Client
-
-        deadline = time.time() + 60
-        while True:
-            try:
-                with Client(address, timeout="5s") as client:
-                    client.wait_for_workers(1, timeout=30)
-                break
-            except OSError:
-                if time.time() > deadline:
-                    raise
-                time.sleep(0.5)
+    with dask_on_localhost() as (address, _):
         yield address
-    finally:
-        for process in (worker, scheduler):
-            process.terminate()
-            process.wait(timeout=30)
 
 
 def test_monte_carlo_on_a_dask_cluster_equals_the_serial_run(tmp_path, dask_scheduler):
