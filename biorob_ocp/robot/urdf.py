@@ -51,18 +51,19 @@ TIP_RADIUS = 0.025  # [m] gripper marker
 
 
 # ---------------------------------------------------------------------------------------- in
-def _parse(path: Path) -> pin.Model:
+def _parse(path: Path) -> tuple[pin.Model, ET.Element]:
+    """Pinocchio's model of the URDF and its XML (read once: the collision elements come from it)."""
     if not path.is_file():
         raise ConfigError(
             str(path), "<file>", "no such URDF file", "check the urdf: path (relative to the robot config)"
         )
     try:
-        ET.parse(path)
+        root = ET.parse(path).getroot()
     except ET.ParseError as exc:
         raise ConfigError(str(path), f"line {exc.position[0]}", "not well-formed XML", "fix the syntax") from None
     try:
         with captured_stderr() as printed:
-            return pin.buildModelFromUrdf(str(path))
+            return pin.buildModelFromUrdf(str(path)), root
     except (ValueError, RuntimeError):
         reason = next(
             (line.split("Error:", 1)[1].strip() for line in printed[0].splitlines() if "Error:" in line),
@@ -166,7 +167,7 @@ def _from_segment(points: np.ndarray, end: np.ndarray) -> np.ndarray:
     return np.linalg.norm(points - along[:, None] * end, axis=1)
 
 
-def _collision_radii(path: Path, model: pin.Model, tip: pin.SE3) -> np.ndarray:
+def _collision_radii(path: Path, root: ET.Element, model: pin.Model, tip: pin.SE3) -> np.ndarray:
     """Each link's covering capsule radius [m] (n,), NaN for a link without collision elements.
 
     Raises
@@ -177,7 +178,7 @@ def _collision_radii(path: Path, model: pin.Model, tip: pin.SE3) -> np.ndarray:
     n = model.njoints - 1
     ends = [model.jointPlacements[i + 1].translation for i in range(1, n)] + [tip.translation]
     radii = np.full(n, np.nan)
-    for link in ET.parse(path).getroot().iter("link"):
+    for link in root.iter("link"):
         name = link.get("name")
         for element in link.findall("collision"):
             geometry = element.find("geometry")
@@ -226,7 +227,7 @@ def urdf_chain(path: Path, cfg: RobotConfig, config_file: str) -> RigidChain:
         the file does not parse, the names do not match, a joint is not revolute, or the
         joints do not form one serial chain.
     """
-    model = _parse(path)
+    model, root = _parse(path)
     turn = [pin.SE3.Identity()]  # rotations taking each joint's z onto its axis
     for i in range(1, model.njoints):
         rotation = pin.Quaternion.FromTwoVectors(_Z, _axis(model, i, path)).matrix()
@@ -255,7 +256,7 @@ def urdf_chain(path: Path, cfg: RobotConfig, config_file: str) -> RigidChain:
         lower=np.array(model.lowerPositionLimit),
         upper=np.array(model.upperPositionLimit),
         friction=np.array(model.damping),
-        collision=_collision_radii(path, model, tip),
+        collision=_collision_radii(path, root, model, tip),
     )
 
 
