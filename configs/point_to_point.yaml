@@ -4,7 +4,9 @@ payload_kg: 0.5                                           # carried all along [k
 move: {start: [-0.6, 0.9, -1.4, -1.0], goal: [0.6, 0.7, -1.2, -1.0]}   # joint angles [rad]
 table_height: 0.0        # the tip stays optimal.table_clearance above it
 optimal: {intervals_per_phase: 200, substeps: 1, objective: min-time, drive_margin: 1.0,
-          robust: {settle_share: 0.5}}
+          robust: {formulation: multi-model, settle_share: 0.5}}
+# Settling binds here, so the robust plan is the multi-model one (the back-off reached 0.89 of
+# 128 training plants at best, missing waypoint accuracy at the goal; measured 2026-12-22).
 # The robust plan's models keep their tip within half the check's tolerance at the goal, where the
 # check judges accuracy and ringing from the arrival on (measured at 40 intervals, drive margin 0.9,
 # 64 unseen plants: 0.5665 s and 62/64 pass; with the default share of 1, and the four gain rounds

@@ -4,6 +4,7 @@ A problem lists its schedule of rest-to-rest moves and holds, its own path const
 objective (:class:`biorob_ocp.ocp.Problem`); :func:`biorob_ocp.ocp.solve_problem` does the rest.
 """
 
+from biorob_ocp.problems.backed_off import BackedOff, DriveBackOff
 from biorob_ocp.problems.base import RestToRestProblem
 from biorob_ocp.problems.multi_model import MultiModel
 from biorob_ocp.problems.pick_place import PickPlace
@@ -21,4 +22,13 @@ def problem_for(task: Task) -> RestToRestProblem:
     return PROBLEMS[task.kind](task)
 
 
-__all__ = ["PROBLEMS", "MultiModel", "PickPlace", "PointToPoint", "RestToRestProblem", "problem_for"]
+__all__ = [
+    "PROBLEMS",
+    "BackedOff",
+    "DriveBackOff",
+    "MultiModel",
+    "PickPlace",
+    "PointToPoint",
+    "RestToRestProblem",
+    "problem_for",
+]

@@ -51,6 +51,16 @@ class RestToRestProblem:
         close()
         return tuple(out)
 
+    def moves_and_index(self, move: Move) -> tuple[list[Move], int]:
+        """The schedule's moves, and where ``move`` is among them."""
+        moves = [m for m in self.schedule() if isinstance(m, Move)]
+        return moves, next(i for i, m in enumerate(moves) if m.segments[0] is move.segments[0])
+
+    def segments_before(self, move: Move) -> int:
+        """How many of the path's moving segments come before ``move``'s first."""
+        moves, index = self.moves_and_index(move)
+        return sum(len(m.segments) for m in moves[:index])
+
     def objective(self, move: Move) -> Objective:
         """The task's objective; the effort counts the torque beyond holding the arm at the move's end."""
         q_end = self.task.waypoints[move.segments[-1].end].q

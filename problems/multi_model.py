@@ -29,9 +29,9 @@ from biorob_ocp.common.config import Damping, ScenarioConfig, UncertaintySet
 from biorob_ocp.common.errors import ConfigError, InfeasibleError
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.common.names import ModelSelection
-from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription, Values
+from biorob_ocp.ocp import OCP, Move, Transcription, Values
 from biorob_ocp.ocp.constraints import StageGroup, path_groups
-from biorob_ocp.ocp.moves import phase_windows
+from biorob_ocp.problems.backed_off import BackedOff, DriveBackOff, central_differences, plant_at
 from biorob_ocp.problems.base import RestToRestProblem
 from biorob_ocp.problems.model_plants import (
     MODEL_DRIVE_Z,
@@ -42,11 +42,10 @@ from biorob_ocp.problems.model_plants import (
     closed_loop_jacobian,
     closed_loop_model_step,
 )
-from biorob_ocp.robot.drive import DriveLimits
 from biorob_ocp.sim.closed_loop import CLOSED_LOOP_STATE, closed_loop_parameters
 from biorob_ocp.sim.controller import gain_schedule, small_signal_gains
 from biorob_ocp.sim.scenarios import plant_factors, sample_plants
-from biorob_ocp.sim.simulator import held_rest, rest_state, simulate, tracking
+from biorob_ocp.sim.simulator import held_rest, rest_state
 from biorob_ocp.task.definition import Task
 
 FACTORS = ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_factor", "motor_constant_factor")
@@ -55,50 +54,6 @@ REACH = 2 / np.sqrt(3)  # a sensitive model's offset along its unit direction (s
 STEP = 0.5  # the offset of the central differences that find the directions
 SETTLE_SAMPLE_S = 0.01  # the judged windows' sampling in the models' settling rows [s] (the fastest spring
 # mode, 43 rad/s, rings with a period of 0.15 s)
-
-
-def offset_factors(n: int) -> tuple[str, ...]:
-    """The factor of each entry of an offset (3 + 2n): payload, friction, motor constant, the link
-    masses, the springs."""
-    return (
-        ("payload_factor", "friction_factor", "motor_constant_factor")
-        + ("link_mass_factor",) * n
-        + ("stiffness_factor",) * n
-    )
-
-
-def plant_at(uncertainty: UncertaintySet, n: int, offset: np.ndarray) -> ScenarioConfig:
-    """The plant ``offset`` of the way from the nominal one (each factor 1, or the nearest in the
-    set) to the set's bounds: -1 and 1 are a factor's lower and upper bound (clipped there)."""
-    factors = []
-    for name, d in zip(offset_factors(n), np.clip(offset, -1.0, 1.0)):
-        lo, hi = uncertainty.range(name)
-        nominal = min(max(1.0, lo), hi)
-        factors.append(float(nominal + d * ((hi - nominal) if d > 0 else (nominal - lo))))
-    return ScenarioConfig(
-        payload_factor=factors[0],
-        friction_factor=factors[1],
-        motor_constant_factor=factors[2],
-        link_mass_factor={j + 1: factors[3 + j] for j in range(n)},
-        stiffness_factor={j + 1: factors[3 + n + j] for j in range(n)},
-    )
-
-
-def central_differences(
-    task: Task, motion: PlannedMotion, quantity, step: float
-) -> tuple[np.ndarray, list[np.ndarray]]:
-    """``quantity(simulation)`` differentiated by each of :func:`plant_at`'s offsets, by central
-    differences of ``step`` on the closed-loop simulation along ``motion`` (2 x (3 + 2n) runs):
-    the simulation's times [s] and one derivative per offset."""
-    robot, settings, band = task.robot, task.config.simulation, task.config.uncertainty
-    prepared = tracking(robot, motion, settings)
-    derivatives = []
-    for e in np.eye(len(offset_factors(robot.n))):
-        plus, minus = (
-            simulate(robot, prepared, settings, plant_at(band, robot.n, side * step * e)) for side in (1, -1)
-        )
-        derivatives.append((quantity(plus) - quantity(minus)) / (2 * step))
-    return plus.t, derivatives
 
 
 def sensitive_directions(task: Task, motion: PlannedMotion, count: int) -> np.ndarray:
@@ -113,101 +68,6 @@ def sensitive_directions(task: Task, motion: PlannedMotion, count: int) -> np.nd
 
     sensitivity = np.column_stack(central_differences(task, motion, settling, STEP)[1])
     return np.linalg.svd(sensitivity, full_matrices=False)[2][:count]
-
-
-def spread(task: Task, motion: PlannedMotion, quantity) -> tuple[np.ndarray, np.ndarray]:
-    """One standard deviation of ``quantity(simulation) -> (M, n)`` over the plants of the task's
-    set along ``motion`` under the controller, to first order: central differences between each
-    factor's bounds, a uniform draw's variance (1/3 of the squared half difference) summed over
-    the factors. Returns the simulation's times [s] and the spread (M, n)."""
-    t, half = central_differences(task, motion, quantity, 1.0)
-    return t, np.sqrt(np.sum(np.square(half), axis=0) / 3)
-
-
-@dataclass(frozen=True)
-class DriveBackOff:
-    """How far the nominal plan keeps its motor rate and torque inside their limits, and its joint
-    angles inside their range, so that the plants of the uncertainty set stay within them under the
-    controller: ``sigmas`` standard deviations of their spread along a plan (:func:`spread`). Over
-    the plan's times ``t`` [s]: ``rate`` [rad/s, joint side], ``torque`` [Nm] and ``angle`` [rad],
-    (M, n); ``windows``: each moving segment's (start, end) in the plan [s], in the schedule's
-    order."""
-
-    t: np.ndarray
-    rate: np.ndarray
-    torque: np.ndarray
-    angle: np.ndarray
-    windows: tuple[tuple[float, float], ...]
-
-    @staticmethod
-    def along(task: Task, schedule, trajectory, motor, sigmas: float) -> DriveBackOff:
-        """Along a :class:`~biorob_ocp.robot.trajectory.JointTrajectory` of ``schedule`` and its
-        :class:`~biorob_ocp.robot.inverse.MotorReference`."""
-        n = task.robot.n
-
-        def drive(sim):
-            return np.column_stack([sim.x[:, 3 * n : 4 * n], sim.tau_m, sim.q])
-
-        t, sigma = spread(task, PlannedMotion.of(trajectory, motor), drive)
-        windows = tuple(phase_windows(schedule, trajectory, 0.0, task.config.sample_time))
-        return DriveBackOff(t, *(sigmas * sigma[:, i * n : (i + 1) * n] for i in range(3)), windows)
-
-    def on(self, tr: Transcription, first_segment: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The back-off at the nodes (rate and angle, (n, N + 1)) and over the intervals (torque,
-        (n, N)) of a move's transcription whose phases are the plan's segments from
-        ``first_segment`` on, each phase's intervals spread evenly over its segment: the largest
-        over each interval's samples (and the one either side)."""
-        edges = np.concatenate(
-            [[self.windows[first_segment][0]]]
-            + [
-                np.linspace(*self.windows[first_segment + j], phase.intervals + 1)[1:]
-                for j, phase in enumerate(tr.phases)
-            ]
-        )
-        index = np.searchsorted(self.t, edges)
-        last = self.t.size - 1
-
-        def peaks(values):
-            return np.array(
-                [values[max(a - 1, 0) : min(b + 1, last) + 1].max(axis=0) for a, b in zip(index[:-1], index[1:])]
-            ).T
-
-        def at_nodes(values):
-            over = peaks(values)
-            return np.maximum(np.column_stack([over[:, :1], over]), np.column_stack([over, over[:, -1:]]))
-
-        return at_nodes(self.rate), at_nodes(self.angle), peaks(self.torque)
-
-    def at(self, kind: str, times: np.ndarray) -> np.ndarray:
-        """Its ``kind`` back-off (``rate``, ``torque`` or ``angle``) at ``times`` [s] of its plan, (M, n)."""
-        return np.column_stack([np.interp(times, self.t, v) for v in getattr(self, kind).T])
-
-    def same_shares(self, other: DriveBackOff, times: np.ndarray) -> np.ndarray:
-        """The times [s] in ``other``'s plan (of the same schedule, whatever its timing) at the same
-        share of each segment as ``times`` [s] in this one."""
-        return np.interp(times, np.ravel(self.windows), np.ravel(other.windows))
-
-    def covering(self, earlier: DriveBackOff) -> DriveBackOff:
-        """This back-off, and ``earlier``'s (along an earlier plan of the schedule) where it is
-        larger, matched at the same shares of each segment: a round's plan is kept clear of the
-        spread of every plan before it too."""
-        there = self.same_shares(earlier, self.t)
-        return dataclasses.replace(
-            self,
-            **{kind: np.maximum(getattr(self, kind), earlier.at(kind, there)) for kind in ("rate", "torque", "angle")},
-        )
-
-    def change(self, other: DriveBackOff, limits: DriveLimits, joint_range: np.ndarray) -> float:
-        """The largest change from ``other``'s back-off relative to its limit (the angles' to the
-        ``joint_range`` [rad], (n,)), compared at the same shares of each segment."""
-        times = np.concatenate([np.linspace(a, z, 64) for a, z in self.windows])
-        there = self.same_shares(other, times)
-        return float(
-            max(
-                np.max(np.abs(self.at(kind, times) - other.at(kind, there)) / scale)
-                for kind, scale in (("rate", limits.rate), ("torque", limits.torque), ("angle", joint_range))
-            )
-        )
 
 
 def model_plants(
@@ -233,7 +93,7 @@ def model_plants(
 
 
 @dataclass(frozen=True)
-class MultiModel(RestToRestProblem):
+class MultiModel(BackedOff):
     """``base``'s problem (its schedule, constraints and objective) made to hold on ``plants``.
 
     The controller's gains in the models are scheduled along ``paths`` (each move's nominal joint
@@ -241,10 +101,8 @@ class MultiModel(RestToRestProblem):
     none is given, along the straight joint path between the move's rests.
     """
 
-    base: RestToRestProblem = None
     plants: tuple[ScenarioConfig, ...] = ()
     paths: tuple[np.ndarray, ...] = ()
-    back_off: DriveBackOff | None = None  # the nominal's drive back-off (``optimal.robust.drive_back_off``)
     damped: bool = True  # the models' controller with the simulator's damping; False: its base gains alone
     # (a continuation step, see :meth:`on_base_gains`)
 
@@ -268,7 +126,7 @@ class MultiModel(RestToRestProblem):
                 count = 2  # the corners: the others once the seed plan is known
             else:
                 directions = sensitive_directions(task, seed_plan, (count - 1) // 2)
-        problem = MultiModel(task, base, tuple(model_plants(band, n, count, cfg.seed, directions)))
+        problem = MultiModel(task, base, plants=tuple(model_plants(band, n, count, cfg.seed, directions)))
         problem.check_rests()
         return problem
 
@@ -361,15 +219,6 @@ class MultiModel(RestToRestProblem):
     @property
     def models(self) -> int:
         return len(self.plants)
-
-    def schedule(self):
-        return self.base.schedule()
-
-    def objective(self, move: Move) -> Objective:
-        return self.base.objective(move)
-
-    def path_constraints(self, move: Move, tr: Transcription) -> list[PathConstraint]:
-        return self.base.path_constraints(move, tr)
 
     def _static_rest(self, q: np.ndarray, payload: float, plant: ScenarioConfig) -> np.ndarray:
         """The plant at rest at q with its springs carrying its gravity (4n)."""
@@ -472,17 +321,12 @@ class MultiModel(RestToRestProblem):
         """The controller's gains over each of the move's intervals: at its first node (N, n, 10)."""
         return self._node_gains(move, tr.intervals)[:-1]
 
-    def _moves_and_index(self, move: Move) -> tuple[list[Move], int]:
-        """The schedule's moves, and where ``move`` is among them."""
-        moves = [m for m in self.schedule() if isinstance(m, Move)]
-        return moves, next(i for i, m in enumerate(moves) if m.segments[0] is move.segments[0])
-
     def _node_gains(self, move: Move, intervals: int) -> np.ndarray:
         """The controller's gains at the move's nodes along its path in ``paths``, or along the
         straight joint path between its rests (N + 1, n, 10)."""
         n = self.task.robot.n
         if self.paths:
-            q_path = self.paths[self._moves_and_index(move)[1]].T
+            q_path = self.paths[self.moves_and_index(move)[1]].T
         else:
             q_start, q_end = move.x_start[:n], move.x_end[:n]
             q_path = q_start + np.linspace(0.0, 1.0, intervals + 1)[:, None] * (q_end - q_start)
@@ -568,25 +412,6 @@ class MultiModel(RestToRestProblem):
         reference = np.concatenate([q, zero, robot.equilibrium_motor_angles(q, payload), zero])
         return np.array(closed_loop_jacobian(robot)(reference, rest, zero, robot.static_torque(q, payload), params))
 
-    def _back_off(self, ocp: OCP, move: Move) -> None:
-        """Tighten the nominal's motor rate and joint range (at the nodes not fixed by a rest) and
-        torque bounds by the back-off, the rates never past zero, the angles never past the move's
-        rests."""
-        n = self.task.robot.n
-        moves, index = self._moves_and_index(move)
-        rate, angle, torque = self.back_off.on(ocp.transcription, sum(len(m.segments) for m in moves[:index]))
-        lower, upper = ocp.bounds.lower, ocp.bounds.upper
-        free = lower.X < upper.X
-        rests = np.column_stack([move.x_start[:n], move.x_end[:n]])
-        for rows, by, inner_lo, inner_hi in (
-            (slice(3 * n, None), rate, 0.0, 0.0),
-            (slice(0, n), angle, rests.min(axis=1)[:, None], rests.max(axis=1)[:, None]),
-        ):
-            lower.X[rows] = np.where(free[rows], np.minimum(lower.X[rows] + by, inner_lo), lower.X[rows])
-            upper.X[rows] = np.where(free[rows], np.maximum(upper.X[rows] - by, inner_hi), upper.X[rows])
-        lower.U[:] = np.minimum(lower.U + torque, 0.0)
-        upper.U[:] = np.maximum(upper.U - torque, 0.0)
-
     def complete(self, ocp: OCP, move: Move) -> None:
         """The model plants: their dynamics under the controller, limits, task constraints, rests."""
         task, tr = self.task, ocp.transcription
@@ -599,8 +424,7 @@ class MultiModel(RestToRestProblem):
         owner = tr.phase_of_interval()[interval]
         counts = np.array([p.intervals for p in tr.phases], dtype=float)
         nodes = np.arange(0, N * S + 1, S)
-        if self.back_off is not None:
-            self._back_off(ocp, move)
+        super().complete(ocp, move)  # the nominal's back-off
         task_blocks = [b for b in ocp.constraints if not b.is_equality and not b.name.startswith("voltage")]
         limits = np.tile(np.concatenate([drive.torque, np.full(n, drive.voltage)]), N)
         gains = self._move_gains(tr, move)

@@ -16,8 +16,9 @@ from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.progress import announcing
 from biorob_ocp.planning.planner import GAIN_ROUNDS, Method, plan_summary
 from biorob_ocp.problems import MultiModel, problem_for
+from biorob_ocp.problems.backed_off import DriveBackOff, plant_at, spread
 from biorob_ocp.problems.model_plants import closed_loop_jacobian, closed_loop_model_step
-from biorob_ocp.problems.multi_model import REACH, DriveBackOff, plant_at, sensitive_directions, spread
+from biorob_ocp.problems.multi_model import REACH, sensitive_directions
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.sim.simulator import simulate, tracking
 from biorob_ocp.verification.checks import judged_window, rest_windows, verify_on_plant
@@ -57,7 +58,7 @@ def test_a_model_plant_equal_to_the_nominal_one_follows_the_nominal_plan(small_p
     re-integration, measured by the planner)."""
     nominal = plan(small_p2p, Method.OPTIMAL, verified=False)
     values = nominal.solution.solutions[0].values
-    problem = MultiModel(small_p2p, problem_for(small_p2p), (ScenarioConfig(),))
+    problem = MultiModel(small_p2p, problem_for(small_p2p), plants=(ScenarioConfig(),))
     move = first_move(problem)
     tr = ocp.build_ocp(problem, move, list(values.T)).transcription
     ((states, _),) = problem.model_guess(tr, move, values)
@@ -90,7 +91,7 @@ def test_a_model_plant_predicts_the_simulator(small_p2p, base_gains):
     settings = (task.variant(simulation={"damping": {"bound": 0}}) if base_gains else task).config.simulation
 
     def runs(plant):
-        problem = MultiModel(task, problem_for(task), (plant,), (values.X[:n],))
+        problem = MultiModel(task, problem_for(task), plants=(plant,), paths=(values.X[:n],))
         problem = problem.on_base_gains() if base_gains else problem
         move = first_move(problem)
         tr = ocp.build_ocp(problem, move, list(values.T)).transcription
@@ -119,7 +120,7 @@ def test_the_base_gains_step_drops_only_the_damping(small_p2p):
     damping has no such step (one solve less)."""
     from biorob_ocp.sim.controller import KINDS
 
-    problem = MultiModel(small_p2p, problem_for(small_p2p), (HEAVY_SOFT,))
+    problem = MultiModel(small_p2p, problem_for(small_p2p), plants=(HEAVY_SOFT,))
     move = first_move(problem)
     path = move.x_start[None, : small_p2p.robot.n]
     damped, base = problem._gains(path, move.payload), problem.on_base_gains()._gains(path, move.payload)
@@ -127,14 +128,14 @@ def test_the_base_gains_step_drops_only_the_damping(small_p2p):
     assert np.all(base[..., KINDS:] == 0) and problem.on_base_gains()._bound == 0
     np.testing.assert_array_equal(base[..., :KINDS], damped[..., :KINDS])
     undamped = small_p2p.variant(simulation={"damping": {"bound": 0}})
-    assert MultiModel(undamped, problem_for(undamped), (HEAVY_SOFT,)).on_base_gains() is None
+    assert MultiModel(undamped, problem_for(undamped), plants=(HEAVY_SOFT,)).on_base_gains() is None
 
 
 def held_model(task, at_end: bool = False):
     """``HEAVY_SOFT`` as the model plant of the task's first move (0.5 s long), held at its start
     (or its end): the transcription, the reference and the holding torque there, the plant's rest
     (6n) and its steps' parameters with the gains there."""
-    problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
+    problem = MultiModel(task, problem_for(task), plants=(HEAVY_SOFT,))
     move = first_move(problem)
     tr = ocp.build_ocp(problem, move, [0.5]).transcription
     n = task.robot.n
@@ -209,7 +210,7 @@ def test_the_settling_rows_predict_where_an_arriving_model_plant_moves_its_tip(s
     exponential and the window, not the closed loop's rates: those are held to the simulator, an
     independent implementation, by ``test_a_model_plant_predicts_the_simulator``."""
     task, n = small_p2p, small_p2p.robot.n
-    problem = MultiModel(task, problem_for(task), (HEAVY_SOFT,))
+    problem = MultiModel(task, problem_for(task), plants=(HEAVY_SOFT,))
     move, end = first_move(problem), ca.MX.sym("end", 6 * n)
     ((name, rows, lower, upper),) = problem._settling(end, move, HEAVY_SOFT, "")
     tr, reference, u, rest, params = held_model(task, at_end=True)
@@ -252,7 +253,12 @@ def p2p_plans(small_p2p):
     """The point-to-point move's optimal plan and its robust plans (3 models: the nominal one and
     the set's two corners) with and without a 2-sigma drive back-off, 16 plants of another seed
     than the planner's, and what the robust plans announced to a progress display."""
-    task = small_p2p.variant(optimal={"robust": {"models": 3, "seed": 1}, "drive_margin": 0.9})
+    task = small_p2p.variant(
+        optimal={
+            "robust": {"formulation": "multi-model", "models": 3, "seed": 1, "pass_rate": 0.5, "samples": 16},
+            "drive_margin": 0.9,
+        }
+    )
     plans, heard = {"optimal": plan(task, Method.OPTIMAL)}, []
     for sigmas in (0.0, 2.0):
         with announcing(heard.append):

@@ -13,7 +13,7 @@ class Method(Enum):
     TOPPRA = "toppra"  # time-optimal along the path, motor-torque limit
     SHAPED = "shaped"  # ruckig with a robust (ZVD) input shaper on the first mode
     OPTIMAL = "optimal"  # the optimal control problem on the full elastic model
-    ROBUST = "robust"  # the same, one plan for K model plants under the controller
+    ROBUST = "robust"  # the same, made to pass optimal.robust.pass_rate of the uncertainty set's plants
 
 
 # what compare and robustness run unless told: robust is opt-in (its multi-model OCP takes minutes)
@@ -26,6 +26,13 @@ class ObjectiveKind(Enum):
     MIN_TIME = "min-time"
     MIN_EFFORT = "min-effort"  # fixed durations
     MIX = "mix"
+
+
+class RobustFormulation(Enum):
+    """How ``--method robust`` makes one plan hold on the plants of the uncertainty set."""
+
+    BACK_OFF = "back-off"  # the nominal OCP inside its limits by the plants' first-order spread, to a pass rate
+    MULTI_MODEL = "multi-model"  # one plan for K model plants under the controller, in one NLP
 
 
 class ModelSelection(Enum):

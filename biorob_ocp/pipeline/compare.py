@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from biorob_ocp.common.config import Collision, Reaction, ScenarioConfig
+from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.files import atomic_directory, write_json
 from biorob_ocp.common.names import DEFAULT_METHODS, Method
 from biorob_ocp.pipeline.check import run_methods
@@ -119,6 +120,21 @@ def comparison_markdown(data: dict) -> str:
                 f"| {name} | {hit['at_s']:.3f} | {hit['speed_m_s']:.2f} | {hit['peak_force_n']:.0f} | "
                 f"{hit['peak_force_without_reaction_n']:.0f} | {delay} | {hit['clamping_force_n']:.0f} |\n"
             )
+    if data.get("front"):
+        front = data["front"]
+        text += (
+            f"\nWhat robustness costs: each plan's pass rate on {front['samples']} plants (seed {front['seed']}), "
+            "beside its duration and planning time:\n\n| method | setting | duration [s] | arrived [s] | pass rate "
+            "| plan time [s] |\n|---|---|---:|---:|---:|---:|\n"
+        )
+        for r in front["rows"]:
+            if "infeasible" in r:
+                text += f"| {r['method']} | {r['setting']} | n/a | n/a | n/a | n/a |\n"
+                continue
+            text += (
+                f"| {r['method']} | {r['setting']} | {r['duration_s']:.3f} | {r['arrival_s']:.3f} | "
+                f"{r['pass_rate']:.3f} | {r['plan_time_s']:.1f} |\n"
+            )
     return text
 
 
@@ -210,10 +226,16 @@ def write_plots(task: Task, runs: list[Run], folder: Path) -> list[Path]:
     return paths
 
 
-def write_comparison(task: Task, runs: list[Run], folder: Path, extra: dict | None = None) -> dict:
+def write_comparison(
+    task: Task, runs: list[Run], folder: Path, extra: dict | None = None, front: dict | None = None
+) -> dict:
+    """``comparison.json``, ``comparison.md`` and the plots; ``extra``: figures per method,
+    ``front``: ``compare --fastest``'s front (``samples``, ``seed``, ``rows``)."""
     data = comparison(runs)
     for method, figures in (extra or {}).items():
         data["methods"][method].update(figures)
+    if front:
+        data["front"] = front
     write_json(folder / "comparison.json", data)
     (folder / "comparison.md").write_text(comparison_markdown(data))
     write_plots(task, runs, folder)
@@ -296,31 +318,44 @@ def compare(
         runs = run_methods(
             task, list(methods), scenarios, tmp, previous=out if out.is_dir() else None, progress=progress
         )
-        extra = (
-            {}
+        extra, front = (
+            ({}, [])
             if fastest is None
             else fastest_figures(task, list(methods), fastest.samples, fastest.seed, fastest.scheduler, progress)
         )
         if safety:
             for method, figures in fastest_point_hits(task, runs).items():
                 extra.setdefault(method, {}).update(figures)
-        data = write_comparison(task, runs, tmp, extra)
+        data = write_comparison(
+            task, runs, tmp, extra, front and {"samples": fastest.samples, "seed": fastest.seed, "rows": front}
+        )
         write_report(tmp, task, f"Comparison of the methods: {task.path.name}", comparison_markdown(data))
     return Comparison(tuple(runs), data)
 
 
 # ----------------------------------------------------------------------------- the fair comparison
+FRONT_MARGINS = (0.9, 0.85, 0.8, 0.75, 0.7)  # the nominal OCP's drive margins on the front beside the robust plan
+
+
 def fastest_figures(
     task: Task, methods: list[Method], samples: int, seed: int, scheduler: str | None, progress: bool = False
-) -> dict[str, dict[str, float | None]]:
+) -> tuple[dict[str, dict[str, float | None]], list[dict]]:
     """Per method, ``fastest_verified_s`` (the fastest plan that verifies on the nominal plant) and
     ``fastest_robust_s`` (the fastest that meets ``required_pass_rate`` on ``samples`` plants drawn
-    with ``seed``), as honest task times."""
+    with ``seed``), as honest task times: bisection on the method's speed knob; the robust plan is
+    made to that rate on its own training plants (``optimal.robust.pass_rate``) and judged on these.
+    And the front (with optimal or robust among the methods): the nominal OCP at each of
+    ``FRONT_MARGINS`` and the robust plan, each row its duration [s], pass rate on these plants and
+    plan time [s]."""
 
     plants = sample_plants(task.config.uncertainty, task.robot.n, samples, seed)
     required = task.config.verification.required_pass_rate
-    out = {}
+    out, front = {}, []
     with SamplePool(scheduler, progress) as pool:
+
+        def rate(variant: Task, planned) -> float:
+            results = pool.run(variant, {planned.method: (planned.motion, plan_summary(variant, planned))}, plants)
+            return sum(r.passed for r in results[planned.method]) / len(plants)
 
         def verified(variant: Task):
             run = simulate(variant, plan(variant, method))
@@ -328,13 +363,37 @@ def fastest_figures(
 
         def robust(variant: Task):
             planned = plan(variant, method)
-            nominal = simulate(variant, planned)
-            results = pool.run(variant, {method: (planned.motion, plan_summary(variant, planned))}, plants)[method]
-            return sum(r.passed for r in results) >= required * len(results), nominal.metrics["arrival_s"]
+            return rate(variant, planned) >= required, simulate(variant, planned).metrics["arrival_s"]
+
+        def row(method: Method, setting: str, variant: Task) -> dict:
+            try:
+                planned = plan(variant, method)
+            except InfeasibleError as exc:
+                return {"method": method.value, "setting": setting, "infeasible": str(exc)}
+            return {
+                "method": method.value,
+                "setting": setting,
+                "duration_s": planned.trajectory.duration,
+                "arrival_s": simulate(variant, planned).metrics["arrival_s"],
+                "pass_rate": rate(variant, planned),
+                "plan_time_s": planned.plan_time_s,
+            }
 
         for method in methods:
+            if method is Method.ROBUST:
+                target = task.variant(optimal={"robust": {"pass_rate": required}})
+                front.append(row(method, f"pass rate {required:g} on its training plants", target))
+                arrival = front[-1].get("arrival_s")  # it passes the nominal plant by construction
+                met = front[-1].get("pass_rate", 0.0) >= required
+                out[method.value] = {"fastest_verified_s": arrival, "fastest_robust_s": arrival if met else None}
+                continue
             out[method.value] = {
                 "fastest_verified_s": fastest(task, method, verified),
                 "fastest_robust_s": fastest(task, method, robust),
             }
-    return out
+        if Method.OPTIMAL in methods or Method.ROBUST in methods:
+            front[:0] = [
+                row(Method.OPTIMAL, f"drive margin {m:g}", task.variant(optimal={"drive_margin": m}))
+                for m in FRONT_MARGINS
+            ]
+    return out, front

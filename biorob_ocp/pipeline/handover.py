@@ -10,7 +10,8 @@ import numpy as np
 
 from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.errors import InfeasibleError
-from biorob_ocp.common.names import Method
+from biorob_ocp.common.names import Method, RobustFormulation
+from biorob_ocp.pipeline.robust import rated, robust_plan
 from biorob_ocp.pipeline.speed import KNOBS, fastest
 from biorob_ocp.planning.planner import Plan, make_plan, plan_summary
 from biorob_ocp.task.definition import Task
@@ -61,7 +62,9 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
     (``verified``; the contact rows only if it was planned safe, ``optimal.safety``): it is
     simulated in closed loop and, where a limit is broken, planned again within a tighter share of
     the limits (``MARGIN_STEPS`` on ``optimal.drive_margin``; a joint past its range backed off by
-    its overshoot and ``JOINT_STEP``), warm started from the plan before.
+    its overshoot and ``JOINT_STEP``), warm started from the plan before. A robust plan is made to
+    pass ``optimal.robust.pass_rate`` of the training plants (:func:`~biorob_ocp.pipeline.robust.robust_plan`;
+    a multi-model one is checked and re-planned as above, then :func:`~biorob_ocp.pipeline.robust.rated`).
     ``plan_time_s`` counts every attempt and its check.
 
     Raises
@@ -74,6 +77,15 @@ def plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | None = 
     """
     if not verified or method not in (Method.OPTIMAL, Method.ROBUST):
         return slowed_until_safe(task, method) if verified and task.config.optimal.safety else make_plan(task, method)
+    if method is Method.ROBUST:
+        if task.config.optimal.robust.formulation is RobustFormulation.BACK_OFF:
+            return robust_plan(task, warm_start)
+        return rated(task, _verified(task, method, warm_start))
+    return _verified(task, method, warm_start)
+
+
+def _verified(task: Task, method: Method, warm_start: Plan | None) -> Plan:
+    """``plan``'s check on the nominal model and re-plans within tighter margins."""
     start = time.perf_counter()
     margin = task.config.optimal.drive_margin
     backed = np.broadcast_to(np.asarray(task.config.optimal.joint_margin_rad, dtype=float), (task.robot.n,)).copy()

@@ -12,10 +12,10 @@ import numpy as np
 
 from biorob_ocp.common.cluster import SERIAL, Cluster
 from biorob_ocp.common.files import PlannedMotion, atomic_directory, trajectory_columns, write_csv, write_json
-from biorob_ocp.common.names import Method, ObjectiveKind
+from biorob_ocp.common.names import Method, ObjectiveKind, RobustFormulation
 from biorob_ocp.common.progress import announce
 from biorob_ocp.ocp.moves import Move, check_solver, solve_problem, stretched
-from biorob_ocp.problems import MultiModel, problem_for
+from biorob_ocp.problems import BackedOff, DriveBackOff, MultiModel, problem_for
 from biorob_ocp.robot.inverse import MotorReference, motor_reference
 from biorob_ocp.robot.trajectory import JointTrajectory
 from biorob_ocp.task.definition import Task, check_static_feasibility
@@ -43,9 +43,56 @@ class SolverReport:
     intervals: int
     reintegration_error_rad: float
     drive_margin: float  # the share of the limits the plan was made within (tightened until it verified)
+    robust: RobustReport | None = None  # a robust plan: the pass rate it reached and the plants it used
 
     def summary(self) -> dict:
-        return dict(self.__dict__)
+        """The figures in ``summary.json`` (``robust`` only for a robust plan)."""
+        out = dataclasses.asdict(self)
+        if self.robust is None:
+            del out["robust"]
+        return out
+
+    @staticmethod
+    def of(task: Task, solved) -> SolverReport:
+        """The figures of an :class:`~biorob_ocp.ocp.OptimalPlan` of ``task``."""
+        cfg = task.config.optimal
+        return SolverReport(
+            cfg.solver.value,
+            cfg.objective.value,
+            solved.iterations,
+            solved.solve_time_s,
+            solved.build_time_s,
+            solved.objective,
+            solved.intervals,
+            solved.reintegration_error_rad,
+            cfg.drive_margin,
+        )
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One back-off tried by the robust plan's search: the standard deviations, the plan's duration
+    [s], its pass rate on the training plants (None: not planned, the OCP had no solution)."""
+
+    sigmas: float
+    duration_s: float | None
+    pass_rate: float | None
+
+
+@dataclass(frozen=True)
+class RobustReport:
+    """How a robust plan meets its target: the training plants (``training_plants`` drawn with
+    ``training_seed``, the nominal one beside them), the rate it reached on them, the back-off it
+    took [standard deviations] and the trials of the search."""
+
+    formulation: str
+    pass_rate_target: float
+    pass_rate: float
+    training_plants: int
+    training_seed: int
+    sigmas: float
+    most_failed: str | None  # the limit broken on most training plants
+    trials: tuple[Trial, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -79,7 +126,10 @@ def make_plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | No
     :func:`biorob_ocp.plan`): a joint trajectory, then motor set-points by eqs
     13-14; or, for ``optimal``, the task's OCP (``problems/``) on the elastic model, seeded by the
     configured time parameterization or by ``warm_start`` (a previous optimal plan of the same task
-    structure); for ``robust``, the multi-model OCP on ``optimal.robust.models`` plants.
+    structure); for ``robust``, the nominal OCP backed off by ``optimal.robust.drive_back_off``
+    standard deviations of the plants' spread (``formulation: back-off``, :func:`backed_off_plan`;
+    the search for ``pass_rate`` is :func:`biorob_ocp.pipeline.robust.robust_plan`'s), or the
+    multi-model OCP on ``optimal.robust.models`` plants (``multi-model``).
 
     Raises
     ------
@@ -92,6 +142,9 @@ def make_plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | No
     if method not in (Method.OPTIMAL, Method.ROBUST):
         traj = _time_parameterization(task, method)
         return Plan(method, Status.SUCCESS, traj, motor_reference(task.robot, traj), time.perf_counter() - start)
+    robust = task.config.optimal.robust
+    if method is Method.ROBUST and robust.formulation is RobustFormulation.BACK_OFF:
+        return backed_off_plan(task, robust_seed(task, warm_start), robust.drive_back_off)
     return _optimal(task, method, warm_start, start)
 
 
@@ -109,18 +162,51 @@ def _optimal(task: Task, method: Method, warm_start: Plan | None, start: float) 
         solved = solve_problem(problem_for(task), guess_trajectory, guess_motor, previous)
     else:
         solved = _robust(MultiModel.of(problem_for(task)), guess_trajectory, guess_motor, previous)
-    report = SolverReport(
-        cfg.solver.value,
-        cfg.objective.value,
-        solved.iterations,
-        solved.solve_time_s,
-        solved.build_time_s,
-        solved.objective,
-        solved.intervals,
-        solved.reintegration_error_rad,
-        cfg.drive_margin,
-    )
+    report = SolverReport.of(task, solved)
     return Plan(method, Status.OPTIMAL, solved.trajectory, solved.motor, time.perf_counter() - start, report, solved)
+
+
+@dataclass(frozen=True)
+class RobustSeed:
+    """Where a back-off plan starts: the nominal optimum (not yet checked) and one standard
+    deviation of the plants' spread along it (:class:`~biorob_ocp.problems.DriveBackOff`)."""
+
+    plan: Plan
+    spread: DriveBackOff
+
+
+def robust_seed(task: Task, warm_start: Plan | None = None) -> RobustSeed:
+    """The nominal optimum of ``task`` (from ``warm_start``, a plan of the same schedule) and the
+    first-order spread of the task's plants along it under the controller."""
+    nominal = make_plan(task, Method.OPTIMAL, warm_start)
+    spread = DriveBackOff.along(task, problem_for(task).schedule(), nominal.trajectory, nominal.motor, 1.0)
+    return RobustSeed(nominal, spread)
+
+
+def backed_off_plan(task: Task, seed: RobustSeed, sigmas: float) -> Plan:
+    """The nominal OCP with its motor rate, torque and joint range kept ``sigmas`` standard
+    deviations of ``seed``'s spread inside its limits (matched at the same shares of each segment),
+    warm started from ``seed``'s optimum; its figures count the seed's solve.
+
+    Raises
+    ------
+    ~biorob_ocp.InfeasibleError
+        the OCP has no solution.
+    """
+    start = time.perf_counter()
+    problem = BackedOff(task, problem_for(task), seed.spread.scaled(sigmas) if sigmas > 0 else None)
+    solved = solve_problem(problem, None, None, seed.plan.solution)
+    first = seed.plan.solution
+    solved = dataclasses.replace(
+        solved,
+        iterations=solved.iterations + first.iterations,
+        solve_time_s=solved.solve_time_s + first.solve_time_s,
+        build_time_s=solved.build_time_s + first.build_time_s,
+    )
+    elapsed = time.perf_counter() - start + seed.plan.plan_time_s
+    return Plan(
+        Method.ROBUST, Status.OPTIMAL, solved.trajectory, solved.motor, elapsed, SolverReport.of(task, solved), solved
+    )
 
 
 GAIN_TOLERANCE = 0.03  # the models' gain schedule has converged when no gain is off by more (relative)

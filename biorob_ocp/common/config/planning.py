@@ -7,7 +7,7 @@ from typing import Annotated
 from pydantic import Field, field_validator
 
 from biorob_ocp.common.config.base import NonNegative, Positive, Real, Strict, Whole
-from biorob_ocp.common.names import Method, ModelSelection, ObjectiveKind, SolverName
+from biorob_ocp.common.names import Method, ModelSelection, ObjectiveKind, RobustFormulation, SolverName
 
 
 class SpeedRule(Strict):
@@ -56,45 +56,64 @@ class RetimingSettings(Strict):
 
 
 class RobustSettings(Strict):
-    """The multi-model OCP (``--method robust``): one plan for K plants."""
+    """``--method robust``: one plan that passes ``pass_rate`` of the uncertainty set's plants."""
 
+    formulation: RobustFormulation = Field(
+        RobustFormulation.BACK_OFF,
+        description="back-off: the nominal OCP with its motor rate, torque and joint range kept inside by "
+        "drive_back_off standard deviations of the plants' first-order spread, the fewest that pass pass_rate "
+        "of the training plants (seconds); multi-model: one NLP over models plants under the controller "
+        "(minutes; it also holds their settling)",
+    )
+    pass_rate: Annotated[Real, Field(gt=0, le=1)] = Field(
+        0.95,
+        description="back-off: the share of the training plants (samples, seed) on which every limit must "
+        "hold; the fastest plan found that reaches it is returned",
+    )
+    samples: Annotated[Whole, Field(ge=8, le=4096)] = Field(
+        128, description="training plants drawn from the uncertainty set (with seed) to measure the pass rate"
+    )
     models: Annotated[Whole, Field(ge=1, le=9)] = Field(
         3,
-        description="plants in the OCP, the nominal one included "
+        description="multi-model: plants in the OCP, the nominal one included "
         "(3: it and the set's two corners; on the default task with "
         "the damping, 5 did not converge)",
     )
     selection: ModelSelection = Field(
         ModelSelection.SENSITIVE,
-        description="the plants beyond the set's two "
+        description="multi-model: the plants beyond the set's two "
         "corners: sensitive (pairs along the directions in which plants of the set move "
         "the nominal plan's tip most at its final rest) or random (draws of seed)",
     )
     seed: Whole = Field(
-        1, description="seed of the plants drawn (selection: random; judge the plan on plants of another seed)"
+        1,
+        description="seed of the training plants (and of the multi-model's drawn plants); judge the plan on "
+        "plants of another seed (robustness --seed)",
     )
     drive_back_off: NonNegative = Field(
         3.0,
         description="keep the nominal plan's motor rate and torque this many standard deviations of their "
-        "spread over the uncertainty set (the closed loop linearized along the last plan) inside "
-        "the drive margin, and its joint angles inside their range; 0: off",
+        "spread over the uncertainty set (the closed loop linearized along a plan) inside "
+        "the drive margin, and its joint angles inside their range: back-off: the first number tried by "
+        "the search for pass_rate; multi-model: the number (0: off)",
     )
     settle_share: Annotated[Real, Field(gt=0, le=1)] = Field(
         1.0,
-        description="each model plant's tip stays within this share of the check's tolerance (per axis: half "
+        description="multi-model: each model plant's tip stays within this share of the check's tolerance (per axis: "
+        "half "
         "the residual oscillation's peak-to-peak, or the waypoint tolerance over sqrt 3 if tighter) "
         "over the window the check judges after each arrival, the closed loop linearised at the rest",
     )
     rest_tolerance: Positive = Field(
         1e-2,
-        description="each model plant is back this close to its rest [rad], and "
+        description="multi-model: each model plant is back this close to its rest [rad], and "
         "ten times this [rad/s] in its rates, when the move after a "
         "dwell starts",
     )
     scheduler: str | None = Field(
         None,
-        description="where the moves of a gain round are solved side by side (they "
-        "are independent): a Dask scheduler address, 'serial' (one after the other, here), "
+        description="where the training plants are simulated (back-off) or the moves of a gain round are "
+        "solved side by side (multi-model): a Dask scheduler address, 'serial' (one after the other, here), "
         "or unset: a local Dask cluster, one worker per core",
     )
 

@@ -1,0 +1,150 @@
+"""A robust plan to a target (``plan --method robust``): the fewest standard deviations of back-off
+(:func:`~biorob_ocp.planning.planner.backed_off_plan`) whose plan passes ``optimal.robust.pass_rate``
+of the training plants in closed loop, found by bisection; or the multi-model plan, its rate
+measured on the same plants.
+
+The training plants are ``optimal.robust.samples`` draws from the task's uncertainty set with
+``optimal.robust.seed``, simulated on ``optimal.robust.scheduler``'s Dask cluster; the nominal plant
+beside them must pass too. A plan is judged on plants of another seed (``robustness``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import time
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+
+from biorob_ocp.common.config import ScenarioConfig
+from biorob_ocp.common.errors import InfeasibleError
+from biorob_ocp.common.progress import announce
+from biorob_ocp.planning.planner import Plan, RobustReport, Trial, backed_off_plan, plan_summary, robust_seed
+from biorob_ocp.sim.scenarios import sample_plants
+from biorob_ocp.task.definition import Task
+from biorob_ocp.verification.monte_carlo import SamplePool
+
+MOST_SIGMAS = 8.0  # the widest back-off searched [standard deviations]
+WIDER = 1.5  # a back-off that misses the target is widened this many times, until one meets it
+BISECTIONS = 2  # halvings of the bracket once the target is met at one end (to a quarter of drive_back_off)
+
+
+@dataclasses.dataclass(frozen=True)
+class Judged:
+    """A plan and how it did on the training plants: the share passed, whether the nominal plant
+    passed, and the limit broken on most plants (None: none broken)."""
+
+    plan: Plan | None
+    pass_rate: float
+    nominal_passed: bool
+    most_failed: str | None
+
+    def meets(self, target: float) -> bool:
+        return self.plan is not None and self.nominal_passed and self.pass_rate >= target
+
+
+def judged(task: Task, planned: Plan, pool: SamplePool, plants: list[ScenarioConfig]) -> Judged:
+    """``planned`` run on the nominal plant and on ``plants`` in closed loop, every limit checked."""
+    results = pool.run(
+        task, {planned.method: (planned.motion, plan_summary(task, planned))}, [ScenarioConfig(), *plants]
+    )
+    nominal, sampled = results[planned.method][0], results[planned.method][1:]
+    broken = Counter(name for r in sampled for name, (_, _, held, _) in r.constraints.items() if not held)
+    most = broken.most_common(1)[0][0] if broken else None
+    return Judged(planned, sum(r.passed for r in sampled) / len(sampled), nominal.passed, most)
+
+
+def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
+    """The fastest robust plan found that passes ``optimal.robust.pass_rate`` of the training plants
+    (and the nominal one), its :class:`~biorob_ocp.planning.planner.RobustReport` in its report;
+    ``plan_time_s`` counts the whole search.
+
+    ``drive_back_off`` standard deviations are tried first, widened ``WIDER`` times at a time (up
+    to ``MOST_SIGMAS``) until one meets the target; the bracket below it is then halved
+    ``BISECTIONS`` times.
+
+    Raises
+    ------
+    ~biorob_ocp.InfeasibleError
+        no plan tried reaches the target: the rate reached and the limit broken on most plants.
+    """
+    start, cfg = time.perf_counter(), task.config.optimal.robust
+    plants = _training_plants(task)
+    with contextlib.ExitStack() as stack:
+        pool = SamplePool(cfg.scheduler)
+        with ThreadPoolExecutor(1) as starting:  # the cluster starts while the seed is solved
+            ready = starting.submit(stack.enter_context, pool)
+            announce("the nominal seed and the plants' spread along it")
+            seed = robust_seed(task, warm_start)
+            ready.result()
+        tried: dict[float, Judged] = {}
+
+        def trial(sigmas: float) -> Judged:
+            announce(f"back-off {sigmas:.3g} standard deviations, {cfg.samples} training plants")
+            try:
+                planned = backed_off_plan(task, seed, sigmas)
+            except InfeasibleError as exc:
+                tried[sigmas] = Judged(None, 0.0, False, exc.constraint)
+            else:
+                tried[sigmas] = judged(task, planned, pool, plants)
+            return tried[sigmas]
+
+        low, high = 0.0, cfg.drive_back_off
+        while not trial(high).meets(cfg.pass_rate):  # wider by WIDER each time, up to MOST_SIGMAS
+            if high >= MOST_SIGMAS:
+                best = max(tried.values(), key=lambda j: j.pass_rate)
+                _short_of_target(task, best, f"backed off up to {MOST_SIGMAS:g} standard deviations")
+            low, high = high, min(max(WIDER * high, 1.0), MOST_SIGMAS)
+        for _ in range(BISECTIONS):
+            middle = 0.5 * (low + high)
+            low, high = (low, middle) if trial(middle).meets(cfg.pass_rate) else (middle, high)
+    met = [(sigmas, j) for sigmas, j in tried.items() if j.meets(cfg.pass_rate)]
+    sigmas, best = min(met, key=lambda item: item[1].plan.trajectory.duration)
+    trials = tuple(
+        Trial(s, None if j.plan is None else j.plan.trajectory.duration, None if j.plan is None else j.pass_rate)
+        for s, j in sorted(tried.items())
+    )
+    return _reported(task, best, sigmas, trials, start)
+
+
+def rated(task: Task, planned: Plan) -> Plan:
+    """A multi-model plan (``formulation: multi-model``, planned as configured) with its pass rate
+    on the training plants in its report.
+
+    Raises
+    ------
+    ~biorob_ocp.InfeasibleError
+        it is below ``optimal.robust.pass_rate``: the rate and the limit broken on most plants.
+    """
+    start, cfg = time.perf_counter() - planned.plan_time_s, task.config.optimal.robust
+    with SamplePool(cfg.scheduler) as pool:
+        result = judged(task, planned, pool, _training_plants(task))
+    if not result.meets(cfg.pass_rate):
+        _short_of_target(task, result, f"the multi-model plan on {cfg.models} models")
+    trials = (Trial(cfg.drive_back_off, planned.trajectory.duration, result.pass_rate),)
+    return _reported(task, result, cfg.drive_back_off, trials, start)
+
+
+def _training_plants(task: Task) -> list[ScenarioConfig]:
+    cfg = task.config.optimal.robust
+    return sample_plants(task.config.uncertainty, task.robot.n, cfg.samples, cfg.seed)
+
+
+def _short_of_target(task: Task, best: Judged, tried: str) -> None:
+    cfg = task.config.optimal.robust
+    raise InfeasibleError(
+        best.most_failed or "nominal plant",
+        f"no robust plan reaches a pass rate of {cfg.pass_rate:g} on {cfg.samples} training plants: "
+        f"{best.pass_rate:.3f} at best ({tried}); lower optimal.robust.pass_rate or optimal.drive_margin, "
+        "or narrow the uncertainty set",
+    )
+
+
+def _reported(task: Task, best: Judged, sigmas: float, trials: tuple[Trial, ...], start: float) -> Plan:
+    cfg = task.config.optimal.robust
+    report = RobustReport(
+        cfg.formulation.value, cfg.pass_rate, best.pass_rate, cfg.samples, cfg.seed, sigmas, best.most_failed, trials
+    )
+    return dataclasses.replace(
+        best.plan, plan_time_s=time.perf_counter() - start, report=dataclasses.replace(best.plan.report, robust=report)
+    )
