@@ -79,7 +79,7 @@ def spread(task: Task, motion: PlannedMotion, quantity) -> tuple[np.ndarray, np.
 class DriveBackOff:
     """How far the nominal plan keeps its motor rate and torque inside their limits, and its joint
     angles inside their range, so that the plants of the uncertainty set stay within them under the
-    controller: ``sigmas`` standard deviations of their spread along a plan (:func:`spread`). Over
+    controller: ``sigmas`` standard deviations of their spread along a plan (``spread``). Over
     the plan's times ``t`` [s]: ``rate`` [rad/s, joint side], ``torque`` [Nm] and ``angle`` [rad],
     (M, n); ``windows``: each moving segment's (start, end) in the plan [s], in the schedule's
     order."""
@@ -92,8 +92,8 @@ class DriveBackOff:
 
     @staticmethod
     def along(task: Task, schedule, trajectory, motor, sigmas: float) -> DriveBackOff:
-        """Along a :class:`~biorob_ocp.robot.trajectory.JointTrajectory` of ``schedule`` and its
-        :class:`~biorob_ocp.robot.inverse.MotorReference`."""
+        """Along a joint trajectory of ``schedule`` and its
+        motor reference."""
         n = task.robot.n
 
         def drive(sim):
