@@ -470,8 +470,8 @@ def test_the_moves_of_a_multi_model_problem_build_and_solve_alike_on_dask_worker
     assert failures[0] == failures[1] and "max_iterations in move 1 of 3" in failures[0], failures
 
 
-def test_an_unreachable_scheduler_for_the_moves_is_exit_2_before_any_solve(tmp_path, monkeypatch):
-    """The default task has three moves, solved side by side on ``optimal.robust.scheduler``."""
+def test_an_unreachable_scheduler_is_exit_2_before_any_solve(tmp_path, monkeypatch):
+    """The default task's training plants run on ``optimal.robust.scheduler``: nothing answers there."""
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")  # nothing answers there: no need to wait 10 s
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -81,7 +81,7 @@ def test_a_target_no_plan_reaches_exits_3_with_the_rate_and_the_limit(tmp_path):
     text = (
         TASK.read_text()
         + "verification: {residual_oscillation_mm: 0.001}\n"
-        + "optimal: {robust: {samples: 8, scheduler: serial, drive_back_off: 6}}\n"
+        + "optimal: {robust: {samples: 8, scheduler: serial, drive_back_off: 5}}\n"
     )
     out = tmp_path / "out"
     result, _ = run_cli_on_variant(text, "unreachable", "plan", "--method", "robust", "--out", out)

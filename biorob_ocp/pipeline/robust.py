@@ -71,12 +71,15 @@ def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
     start, cfg = time.perf_counter(), task.config.optimal.robust
     plants = _training_plants(task)
     with contextlib.ExitStack() as stack:
-        pool = SamplePool(cfg.scheduler)
-        with ThreadPoolExecutor(1) as starting:  # the cluster starts while the seed is solved
-            ready = starting.submit(stack.enter_context, pool)
-            announce("the nominal seed and the plants' spread along it")
-            seed = robust_seed(task, warm_start)
-            ready.result()
+        pool = _pool(task)
+        if cfg.scheduler is None:  # the local cluster starts while the seed is solved
+            with ThreadPoolExecutor(1) as starting:
+                ready = starting.submit(stack.enter_context, pool)
+                seed = _seed(task, warm_start)
+                ready.result()
+        else:  # an address answers (or not) before any solve
+            stack.enter_context(pool)
+            seed = _seed(task, warm_start)
         tried: dict[float, Judged] = {}
 
         def trial(sigmas: float) -> Judged:
@@ -92,7 +95,7 @@ def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
         low, high = 0.0, cfg.drive_back_off
         while not trial(high).meets(cfg.pass_rate):  # wider by WIDER each time, up to MOST_SIGMAS
             if high >= MOST_SIGMAS:
-                best = max(tried.values(), key=lambda j: j.pass_rate)
+                best = max(tried.values(), key=lambda j: (j.plan is not None, j.pass_rate))
                 _short_of_target(task, best, f"backed off up to {MOST_SIGMAS:g} standard deviations")
             low, high = high, min(max(WIDER * high, 1.0), MOST_SIGMAS)
         for _ in range(BISECTIONS):
@@ -117,12 +120,22 @@ def rated(task: Task, planned: Plan) -> Plan:
         it is below ``optimal.robust.pass_rate``: the rate and the limit broken on most plants.
     """
     start, cfg = time.perf_counter() - planned.plan_time_s, task.config.optimal.robust
-    with SamplePool(cfg.scheduler) as pool:
+    with _pool(task) as pool:
         result = judged(task, planned, pool, _training_plants(task))
     if not result.meets(cfg.pass_rate):
         _short_of_target(task, result, f"the multi-model plan on {cfg.models} models")
     trials = (Trial(cfg.drive_back_off, planned.trajectory.duration, result.pass_rate),)
     return _reported(task, result, cfg.drive_back_off, trials, start)
+
+
+def _seed(task: Task, warm_start: Plan | None):
+    announce("the nominal seed and the plants' spread along it")
+    return robust_seed(task, warm_start)
+
+
+def _pool(task: Task) -> SamplePool:
+    """Where the training plants run: ``optimal.robust.scheduler``, named as such if it does not answer."""
+    return SamplePool(task.config.optimal.robust.scheduler, source=(str(task.path), "optimal.robust.scheduler"))
 
 
 def _training_plants(task: Task) -> list[ScenarioConfig]:

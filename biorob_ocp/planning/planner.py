@@ -127,9 +127,10 @@ def make_plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | No
     13-14; or, for ``optimal``, the task's OCP (``problems/``) on the elastic model, seeded by the
     configured time parameterization or by ``warm_start`` (a previous optimal plan of the same task
     structure); for ``robust``, the nominal OCP backed off by ``optimal.robust.drive_back_off``
-    standard deviations of the plants' spread (``formulation: back-off``, :func:`~biorob_ocp.planning.planner.backed_off_plan`;
-    the search for ``pass_rate`` is :func:`biorob_ocp.pipeline.robust.robust_plan`'s), or the
-    multi-model OCP on ``optimal.robust.models`` plants (``multi-model``).
+    standard deviations of the plants' spread (``formulation: back-off``,
+    :func:`~biorob_ocp.planning.planner.backed_off_plan`; the search for ``pass_rate`` is
+    :func:`biorob_ocp.pipeline.robust.robust_plan`'s), or the multi-model OCP on
+    ``optimal.robust.models`` plants (``multi-model``).
 
     Raises
     ------

@@ -73,8 +73,13 @@ class SamplePool(Cluster):
     """Where the samples run, for as long as the ``with`` block: ``scheduler`` as :class:`Cluster`
     (``None``: an embedded local cluster, an address, or ``"serial"``)."""
 
-    def __init__(self, scheduler: str | None = None, progress: bool = False):
-        super().__init__(scheduler)
+    def __init__(
+        self,
+        scheduler: str | None = None,
+        progress: bool = False,
+        source: tuple[str, str] = ("--scheduler", "scheduler"),
+    ):
+        super().__init__(scheduler, source)
         self.progress = progress
 
     def run(
