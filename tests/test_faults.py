@@ -267,3 +267,39 @@ def test_a_real_full_disk_is_one_line_and_leaves_nothing(tmp_path):
     assert result.returncode == 4 and len(lines) == 1, result.stderr
     assert lines[0].startswith(f"error: --out: {disk / 'out'}: no space left on the device")
     assert leftover == []
+
+
+def test_a_worker_killed_while_the_robust_planner_samples_changes_nothing():
+    """A real ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1; one worker killed
+    (SIGKILL) while the robust planner's training plants run on them: its nanny starts it again, the
+    lost samples run again, and the plan and its report equal a run in this process."""
+    import os
+    import signal
+    import threading
+
+    from dask.distributed import Client
+
+    from biorob_ocp.pipeline.robust import robust_plan
+
+    task = bo.load_task(TASK).variant(optimal={"robust": {"samples": 48, "scheduler": "serial"}})
+    serial = robust_plan(task)
+    killed = []
+    with dask_on_localhost(workers=2) as (address, _):
+
+        def kill_one_while_sampling():
+            with Client(address, timeout="30s") as watcher:
+                deadline = time.time() + 120
+                while time.time() < deadline and not any(watcher.processing().values()):
+                    time.sleep(0.05)
+                pid = next(iter(watcher.run(os.getpid).values()))
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+
+        killer = threading.Thread(target=kill_one_while_sampling)
+        killer.start()
+        clustered = robust_plan(task.variant(optimal={"robust": {"scheduler": address}}))
+        killer.join()
+    assert killed, "no worker was killed"
+    assert clustered.report.robust.trials == serial.report.robust.trials
+    assert clustered.trajectory.duration == serial.trajectory.duration
+    np.testing.assert_array_equal(clustered.motion.table(), serial.motion.table())

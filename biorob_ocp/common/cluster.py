@@ -19,6 +19,13 @@ CONNECT_TIMEOUT = "10s"  # how long a scheduler address may take to answer
 DASK_LOGS = ("distributed", "distributed.client", "distributed.core", "distributed.comm")
 
 
+def held(value):
+    """``value`` itself: submitted as a Dask task, an argument many tasks share, which the cluster
+    computes again if the worker holding it is lost (scattered data is forgotten then:
+    dask/distributed#3149, measured here as "cancelled for reason: already forgotten")."""
+    return value
+
+
 class Cluster:
     """A Dask client for as long as the ``with`` block: ``scheduler`` ``None`` (an embedded
     ``LocalCluster``, one single-threaded worker process per core), a Dask scheduler address, or

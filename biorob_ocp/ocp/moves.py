@@ -17,7 +17,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from biorob_ocp.common.cluster import Cluster
+from biorob_ocp.common.cluster import Cluster, held
 from biorob_ocp.common.compile import compiled_in_background
 from biorob_ocp.common.errors import ConfigError, InfeasibleError
 from biorob_ocp.common.names import ObjectiveKind, options
@@ -439,7 +439,7 @@ def solve_problem(
 
     if cluster is not None and cluster.client is not None and len(jobs) > 1:
         with cluster.kept():
-            shared = cluster.client.scatter(problem, broadcast=True)
+            shared = cluster.client.submit(held, problem, pure=False)  # a worker lost with it: computed again
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i].start.size)
         futures = {
             i: cluster.client.submit(

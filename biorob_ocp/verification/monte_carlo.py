@@ -15,7 +15,7 @@ from pathlib import Path
 from scipy.stats import binomtest
 from tqdm import tqdm
 
-from biorob_ocp.common.cluster import Cluster
+from biorob_ocp.common.cluster import Cluster, held
 from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.common.names import Method
@@ -103,8 +103,9 @@ class SamplePool(Cluster):
                 with self.kept():  # a scheduler lost mid-run: one line
                     from dask.distributed import as_completed
 
-                    shared = self.client.scatter(task, broadcast=True, hash=False)  # its own key: a run again of the
-                    # same task must not race the release of the one before (measured: "lost dependencies")
+                    # the task as a task of its own key (a run again of the same task must not race the
+                    # release of the one before: "lost dependencies"), computed again if its worker is lost
+                    shared = self.client.submit(held, task, pure=False)
                     futures = {}
                     for method, (motion, summary) in plans.items():
                         # the controller's set-up, once per plan on a worker (200 ms), then sent to the others
