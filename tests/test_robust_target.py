@@ -89,3 +89,28 @@ def test_a_target_no_plan_reaches_exits_3_with_the_rate_and_the_limit(tmp_path):
     assert result.returncode == 3 and len(lines) == 1, result.stderr
     assert "residual oscillation" in lines[0] and "0.000 at best" in lines[0] and "pass rate of 0.95" in lines[0]
     assert not out.exists()
+
+
+def test_compare_fastest_prints_what_robustness_costs(tmp_path):
+    """``compare --fastest`` with robust: the front holds the nominal OCP at each drive margin, each
+    slower than the one before as the margin shrinks, and the robust plan beside them, each with its
+    pass rate on the comparison's plants and its planning time."""
+    from biorob_ocp.pipeline.compare import FRONT_MARGINS, FastestSearch, compare
+
+    task = load_task(TASK).variant(
+        optimal={"robust": {"pass_rate": TARGET, "samples": TRAINING, "scheduler": "serial"}},
+        verification={"required_pass_rate": TARGET},
+    )
+    result = compare(
+        task, tmp_path / "out", methods=[Method.ROBUST], fastest=FastestSearch(samples=8, seed=0, scheduler="serial")
+    )
+    data = json.loads((tmp_path / "out" / "comparison.json").read_text())
+    rows = data["front"]["rows"]
+    margins = [r for r in rows if r["method"] == "optimal"]
+    assert [r["setting"] for r in margins] == [f"drive margin {m:g}" for m in FRONT_MARGINS]
+    assert np.all(np.diff([r["duration_s"] for r in margins]) > 0)
+    robust = next(r for r in rows if r["method"] == "robust")
+    assert all(0 <= r["pass_rate"] <= 1 and r["plan_time_s"] > 0 and r["arrival_s"] > 0 for r in rows)
+    met = robust["pass_rate"] >= task.config.verification.required_pass_rate
+    assert data["methods"]["robust"]["fastest_robust_s"] == (robust["arrival_s"] if met else None)
+    assert "What robustness costs" in result.markdown and "drive margin 0.75" in result.markdown
