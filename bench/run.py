@@ -1,6 +1,6 @@
 """Benchmarks, measured side by side in one run; medians of repeats and their ratios.
 
-python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust,scene,safety] [--repeats 5]
+python bench/run.py [--only goals,sim,timing,ocp,p2p,robustness,robust,robust-target,scene,safety] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -329,6 +329,63 @@ def bench_robust(repeats: int) -> None:
         )
 
 
+WIDE_BAND = {  # the robust plans issue's wider band
+    "payload_factor": [0.75, 1.25],
+    "link_mass_factor": [0.88, 1.12],
+    "friction_factor": [0.5, 2.0],
+    "stiffness_factor": [0.87, 1.13],
+    "motor_constant_factor": [0.95, 1.05],
+}
+
+
+def bench_robust_target(repeats: int) -> None:
+    """The robust plans issue's table: each plan's duration, its pass rate on 256 plants of a seed
+    no plan saw (0; the robust plan trains on seed 1) and its plan time (medians of ``repeats`` for
+    the default target), side by side in one run: the robust plan to a target beside the nominal OCP
+    at smaller drive margins, on the default band and the wider one; the point-to-point move's
+    robust plan (multi-model)."""
+    default = load_task(TASK)
+    cells = (("default band", default), ("wider band", default.variant(uncertainty=WIDE_BAND)))
+    print("robust plans: duration, pass rate on 256 unseen plants (seed 0), plan time (default: median)")
+    with SamplePool() as pool:
+
+        def unseen(task, planned) -> str:
+            plants = sample_plants(task.config.uncertainty, task.robot.n, 256, 0)
+            results = pool.run(task, {planned.method: (planned.motion, plan_summary(task, planned))}, plants)
+            passed = sum(r.passed for r in results[planned.method])
+            return f"{passed}/256 ({passed / 256:.3f})"
+
+        def row(label: str, task, method: Method, times: int = 1) -> None:
+            try:
+                runs = [plan(task, method) for _ in range(times)]
+            except Exception as exc:  # a target no plan reaches: its one line
+                print(f"  {label:<44} {exc}")
+                return
+            planned, took = runs[0], float(np.median([r.plan_time_s for r in runs]))
+            trained = planned.report.robust
+            extra = "" if trained is None else f", trained {trained.pass_rate:.3f} at {trained.sigmas:g} sigma"
+            print(f"  {label:<44} {planned.trajectory.duration:.3f} s  {unseen(task, planned)}  {took:6.1f} s{extra}")
+
+        for name, task in cells:
+            for target in (0.95, 0.97, 0.99):
+                times = repeats if (name, target) == ("default band", 0.95) else 1
+                variant = task.variant(optimal={"robust": {"pass_rate": target}})
+                row(f"{name}: robust, target {target:g}", variant, Method.ROBUST, times)
+            for margin in (0.9, 0.8, 0.75):
+                row(
+                    f"{name}: optimal, drive margin {margin:g}",
+                    task.variant(optimal={"drive_margin": margin}),
+                    Method.OPTIMAL,
+                )
+        p2p = load_task(ROOT / "configs" / "point_to_point.yaml")
+        row("point-to-point: robust (multi-model)", p2p, Method.ROBUST)
+        row(
+            "point-to-point: robust, back-off",
+            p2p.variant(optimal={"robust": {"formulation": "back-off"}}),
+            Method.ROBUST,
+        )
+
+
 FIRST_BUILD = """
 import atexit
 import sys
@@ -509,6 +566,7 @@ BENCHES = {
     "p2p": bench_point_to_point,
     "robustness": bench_robustness,
     "robust": bench_robust,
+    "robust-target": bench_robust_target,
     "scene": bench_scene,
     "safety": bench_safety,
 }
