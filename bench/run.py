@@ -377,13 +377,13 @@ def bench_robust_target(repeats: int) -> None:
                     task.variant(optimal={"drive_margin": margin}),
                     Method.OPTIMAL,
                 )
-        p2p = load_task(ROOT / "configs" / "point_to_point.yaml")
-        row("point-to-point: robust (multi-model)", p2p, Method.ROBUST)
-        row(
-            "point-to-point: robust, back-off",
-            p2p.variant(optimal={"robust": {"formulation": "back-off"}}),
-            Method.ROBUST,
-        )
+        p2p = load_task(ROOT / "configs" / "point_to_point.yaml").variant(
+            optimal={"intervals_per_phase": 40, "drive_margin": 0.9}
+        )  # as the issue measured it (40-45 s at K = 3)
+        row("point-to-point (40 intervals): multi-model", p2p, Method.ROBUST)
+        for target in (0.95, 0.9):
+            variant = p2p.variant(optimal={"robust": {"formulation": "back-off", "pass_rate": target}})
+            row(f"point-to-point (40 intervals): back-off {target:g}", variant, Method.ROBUST)
 
 
 FIRST_BUILD = """
