@@ -14,8 +14,8 @@ Malformed configs: one leaf of the default task or robot replaced by a bad value
 Faults of the machine, each run as a user would meet it (a fresh compile cache per fault): a
 cached library cut short, an empty one, an unwritable cache, an unwritable ``--out``, a full disk
 (a 1 MB tmpfs where this machine lets the campaign mount one), a Dask scheduler killed while
-``robustness`` samples on it. Outcomes: recovered (exit 0, one ``warning:`` line, and the next
-run clean), refused in one line (the documented exit code, one ``error:`` line, nothing written),
+``robustness`` samples on it, one of two Dask workers killed then. Outcomes: recovered (exit 0,
+one ``warning:`` line and the next run clean; a lost worker: the results of a serial run), refused in one line (the documented exit code, one ``error:`` line, nothing written),
 skipped (the machine cannot stage it), crashed (anything else).
 
     python bench/campaign.py --tasks 500 --configs 200 [--seed 0] [--scheduler ADDRESS] [--no-faults]
@@ -24,10 +24,13 @@ skipped (the machine cannot stage it), crashed (anything else).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
+import json
 import math
 import os
 import random
+import signal
 import socket
 import subprocess
 import sys
@@ -181,7 +184,10 @@ def _full_disk(tmp: Path) -> str:
         subprocess.run(["umount", str(disk)], capture_output=True)
 
 
-def _lost_scheduler(tmp: Path) -> str:
+@contextlib.contextmanager
+def _local_dask(workers: int = 1):
+    """A ``dask scheduler`` and ``workers`` single-threaded ``dask worker`` processes (each under its
+    nanny) on 127.0.0.1: yields the address and the scheduler's process."""
     dask = Path(sys.executable).with_name("dask")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -189,42 +195,68 @@ def _lost_scheduler(tmp: Path) -> str:
     address = f"tcp://127.0.0.1:{port}"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
     scheduler = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port)], **quiet)
-    worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--host", "127.0.0.1"], cwd=ROOT, **quiet)
+    worker = subprocess.Popen(
+        [dask, "worker", address, "--nthreads", "1", "--nworkers", str(workers), "--host", "127.0.0.1"],
+        cwd=ROOT,
+        **quiet,
+    )
     try:
-        run = subprocess.Popen(
-            [
-                COMMAND,
-                "robustness",
-                TASK,
-                "--method",
-                "ruckig",
-                "--samples",
-                "2000",
-                "--scheduler",
-                address,
-                "--out",
-                tmp / "out",
-                "--quiet",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            cwd=ROOT,
-        )
         from dask.distributed import Client
 
-        with Client(address, timeout="30s") as watcher:
-            deadline = time.time() + 300
-            while time.time() < deadline and run.poll() is None and not any(watcher.processing().values()):
-                time.sleep(0.1)
-            scheduler.kill()
-        _, err = run.communicate(timeout=300)
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(workers, timeout=60)
+        yield address, scheduler
     finally:
         scheduler.kill()
         worker.kill()
-    result = subprocess.CompletedProcess(run.args, run.returncode, "", err)
-    ok = result.returncode == 1 and _clean_error(err, needs_fix=True) and not (tmp / "out").exists()
+
+
+def _robustness(address: str, out: Path, samples: int) -> subprocess.Popen:
+    return subprocess.Popen(
+        [COMMAND, "robustness", TASK, "--method", "ruckig", "--samples", str(samples), "--scheduler", address]
+        + ["--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+
+
+def _when_sampling(address: str, run: subprocess.Popen, act) -> None:
+    """``act(client)`` once the cluster at ``address`` is busy with ``run``'s samples."""
+    from dask.distributed import Client
+
+    with Client(address, timeout="30s") as watcher:
+        deadline = time.time() + 300
+        while time.time() < deadline and run.poll() is None and not any(watcher.processing().values()):
+            time.sleep(0.1)
+        act(watcher)
+
+
+def _lost_scheduler(tmp: Path) -> str:
+    with _local_dask() as (address, scheduler):
+        run = _robustness(address, tmp / "out", 2000)
+        _when_sampling(address, run, lambda _: scheduler.kill())
+        _, err = run.communicate(timeout=300)
+    ok = run.returncode == 1 and _clean_error(err, needs_fix=True) and not (tmp / "out").exists()
     return "refused in one line" if ok else "crashed"
+
+
+def _lost_worker(tmp: Path) -> str:
+    """One of two workers killed (SIGKILL) mid-run: ``robustness`` must equal a run in this process."""
+    with _local_dask(workers=2) as (address, _):
+        run = _robustness(address, tmp / "out", 256)
+        _when_sampling(address, run, lambda client: os.kill(next(iter(client.run(os.getpid).values())), signal.SIGKILL))
+        run.communicate(timeout=600)
+    serial = _robustness("serial", tmp / "serial", 256)
+    serial.communicate(timeout=600)
+    if run.returncode != 0 or serial.returncode != 0:
+        return "crashed"
+    same = (
+        json.loads((tmp / "out" / "robustness.json").read_text())["methods"]
+        == json.loads((tmp / "serial" / "robustness.json").read_text())["methods"]
+    )
+    return "recovered" if same else "crashed (results differ from a serial run)"
 
 
 FAULTS = {
@@ -234,6 +266,7 @@ FAULTS = {
     "an unwritable --out": _unwritable_out,
     "a full disk (1 MB tmpfs)": _full_disk,
     "a Dask scheduler killed mid-run": _lost_scheduler,
+    "a Dask worker killed mid-run": _lost_worker,
 }
 
 
