@@ -16,7 +16,8 @@ cached library cut short, an empty one, an unwritable cache, an unwritable ``--o
 (a 1 MB tmpfs where this machine lets the campaign mount one), a Dask scheduler killed while
 ``robustness`` samples on it, one of two Dask workers killed then. Outcomes: recovered (exit 0,
 one ``warning:`` line and the next run clean; a lost worker: the results of a serial run),
-refused in one line (the documented exit code, one ``error:`` line, nothing written), skipped (the machine cannot stage it), crashed (anything else).
+refused in one line (the documented exit code, one ``error:`` line, nothing written), skipped
+(the machine cannot stage it), crashed (anything else).
 
     python bench/campaign.py --tasks 500 --configs 200 [--seed 0] [--scheduler ADDRESS] [--no-faults]
 """
