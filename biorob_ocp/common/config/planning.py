@@ -67,8 +67,8 @@ class RobustSettings(Strict):
     )
     pass_rate: Annotated[Real, Field(gt=0, le=1)] = Field(
         0.95,
-        description="back-off: the share of the training plants (samples, seed) on which every limit must "
-        "hold; the fastest plan found that reaches it is returned",
+        description="the share of the training plants (samples, seed) on which every limit must hold: "
+        "back-off returns the fastest plan found that reaches it, a multi-model plan below it is refused",
     )
     samples: Annotated[Whole, Field(ge=8, le=4096)] = Field(
         128, description="training plants drawn from the uncertainty set (with seed) to measure the pass rate"
@@ -99,9 +99,8 @@ class RobustSettings(Strict):
     )
     settle_share: Annotated[Real, Field(gt=0, le=1)] = Field(
         1.0,
-        description="multi-model: each model plant's tip stays within this share of the check's tolerance (per axis: "
-        "half "
-        "the residual oscillation's peak-to-peak, or the waypoint tolerance over sqrt 3 if tighter) "
+        description="multi-model: each model plant's tip stays within this share of the check's tolerance "
+        "(per axis: half the residual oscillation's peak-to-peak, or the waypoint tolerance over sqrt 3 if tighter) "
         "over the window the check judges after each arrival, the closed loop linearised at the rest",
     )
     rest_tolerance: Positive = Field(
