@@ -9,6 +9,7 @@ import argparse
 import contextlib
 import datetime
 import io
+import json
 import os
 import platform
 import subprocess
@@ -24,6 +25,7 @@ from scipy.integrate import solve_ivp
 
 from biorob_ocp import load_task, ocp, plan
 from biorob_ocp.common.config.scene import Obstacle
+from biorob_ocp.common.files import read_trajectory_csv
 from biorob_ocp.ocp.solvers import full_space
 from biorob_ocp.planning.planner import Method, plan_summary
 from biorob_ocp.problems import problem_for
@@ -338,52 +340,79 @@ WIDE_BAND = {  # the robust plans issue's wider band
 }
 
 
+IN_A_FRESH_PROCESS = """
+import json
+import sys
+from biorob_ocp import BiorobError, Method, load_task, plan
+from biorob_ocp.planning.planner import write_plan
+path, changes, method, out = sys.argv[1:]
+task = load_task(path).variant(**json.loads(changes))
+try:
+    write_plan(task, plan(task, Method(method)), out)
+except BiorobError as exc:
+    print(exc)
+"""
+
+
+def planned_in_a_fresh_process(task, changes: dict, method: Method, out: Path) -> tuple[dict, object] | str:
+    """``plan`` of ``task`` with ``changes`` in a process of its own, as ``biorob-ocp plan`` makes
+    it (no cluster beside it; the planner's Dask workers start as the CLI's do): the plan's
+    ``summary.json`` and motion, or the one line of a plan that could not be made."""
+    done = subprocess.run(
+        [sys.executable, "-c", IN_A_FRESH_PROCESS, str(task.path), json.dumps(changes), method.value, str(out)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    folder = out / method.value
+    if not folder.exists():
+        return done.stdout.strip()
+    summary = json.loads((folder / "summary.json").read_text())
+    return summary, read_trajectory_csv(folder / "trajectory.csv", task.robot.n)
+
+
 def bench_robust_target(repeats: int) -> None:
     """The robust plans issue's table: each plan's duration, its pass rate on 256 plants of a seed
     no plan saw (0; the robust plan trains on seed 1) and its plan time (medians of ``repeats`` for
     the default target), side by side in one run: the robust plan to a target beside the nominal OCP
     at smaller drive margins, on the default band and the wider one; the point-to-point move's
-    robust plan (multi-model)."""
+    robust plan (multi-model and back-off). Each plan is made in a fresh process, with no cluster
+    beside it, and judged afterwards."""
     default = load_task(TASK)
-    cells = (("default band", default), ("wider band", default.variant(uncertainty=WIDE_BAND)))
+    p2p = load_task(ROOT / "configs" / "point_to_point.yaml")
+    rows = []  # (label, task, changes, method, times)
+    for name, band in (("default band", {}), ("wider band", {"uncertainty": WIDE_BAND})):
+        for target in (0.95, 0.97, 0.99):
+            times = repeats if (name, target) == ("default band", 0.95) else 1
+            changes = band | {"optimal": {"robust": {"pass_rate": target}}}
+            rows.append((f"{name}: robust, target {target:g}", default, changes, Method.ROBUST, times))
+        for margin in (0.9, 0.8, 0.75):
+            changes = band | {"optimal": {"drive_margin": margin}}
+            rows.append((f"{name}: optimal, drive margin {margin:g}", default, changes, Method.OPTIMAL, 1))
+    coarse = {"intervals_per_phase": 40, "drive_margin": 0.9}  # as the issue measured it (40-45 s at K = 3)
+    rows.append(("point-to-point (40 intervals): multi-model", p2p, {"optimal": coarse}, Method.ROBUST, 1))
+    for target in (0.95, 0.9):
+        changes = {"optimal": coarse | {"robust": {"formulation": "back-off", "pass_rate": target}}}
+        rows.append((f"point-to-point (40 intervals): back-off {target:g}", p2p, changes, Method.ROBUST, 1))
+    made = []
+    with tempfile.TemporaryDirectory() as scratch:
+        for k, (label, task, changes, method, times) in enumerate(rows):
+            runs = [planned_in_a_fresh_process(task, changes, method, Path(scratch) / f"{k}-{i}") for i in range(times)]
+            made.append((label, task.variant(**changes), method, runs))
     print("robust plans: duration, pass rate on 256 unseen plants (seed 0), plan time (default: median)")
     with SamplePool() as pool:
-
-        def unseen(task, planned) -> str:
+        for label, task, method, runs in made:
+            if isinstance(runs[0], str):  # a target no plan reaches: its one line
+                print(f"  {label:<44} {runs[0]}")
+                continue
+            (summary, motion), took = runs[0], float(np.median([r[0]["plan_time_s"] for r in runs]))
             plants = sample_plants(task.config.uncertainty, task.robot.n, 256, 0)
-            results = pool.run(task, {planned.method: (planned.motion, plan_summary(task, planned))}, plants)
-            passed = sum(r.passed for r in results[planned.method])
-            return f"{passed}/256 ({passed / 256:.3f})"
-
-        def row(label: str, task, method: Method, times: int = 1) -> None:
-            try:
-                runs = [plan(task, method) for _ in range(times)]
-            except Exception as exc:  # a target no plan reaches: its one line
-                print(f"  {label:<44} {exc}")
-                return
-            planned, took = runs[0], float(np.median([r.plan_time_s for r in runs]))
-            trained = planned.report.robust
-            extra = "" if trained is None else f", trained {trained.pass_rate:.3f} at {trained.sigmas:g} sigma"
-            print(f"  {label:<44} {planned.trajectory.duration:.3f} s  {unseen(task, planned)}  {took:6.1f} s{extra}")
-
-        for name, task in cells:
-            for target in (0.95, 0.97, 0.99):
-                times = repeats if (name, target) == ("default band", 0.95) else 1
-                variant = task.variant(optimal={"robust": {"pass_rate": target}})
-                row(f"{name}: robust, target {target:g}", variant, Method.ROBUST, times)
-            for margin in (0.9, 0.8, 0.75):
-                row(
-                    f"{name}: optimal, drive margin {margin:g}",
-                    task.variant(optimal={"drive_margin": margin}),
-                    Method.OPTIMAL,
-                )
-        p2p = load_task(ROOT / "configs" / "point_to_point.yaml").variant(
-            optimal={"intervals_per_phase": 40, "drive_margin": 0.9}
-        )  # as the issue measured it (40-45 s at K = 3)
-        row("point-to-point (40 intervals): multi-model", p2p, Method.ROBUST)
-        for target in (0.95, 0.9):
-            variant = p2p.variant(optimal={"robust": {"formulation": "back-off", "pass_rate": target}})
-            row(f"point-to-point (40 intervals): back-off {target:g}", variant, Method.ROBUST)
+            passed = sum(r.passed for r in pool.run(task, {method: (motion, summary)}, plants)[method])
+            trained = summary.get("robust")
+            extra = "" if trained is None else f", trained {trained['pass_rate']:.3f} at {trained['sigmas']:g} sigma"
+            print(
+                f"  {label:<44} {summary['duration_s']:.3f} s  {passed}/256 ({passed / 256:.3f})  {took:6.1f} s{extra}"
+            )
 
 
 FIRST_BUILD = """

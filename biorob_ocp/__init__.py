@@ -26,7 +26,7 @@ __version__ = version("biorob-ocp")
 _LAZY = {
     "load_task": ".task",
     "plan": ".pipeline.handover",
-    "simulate": ".verification.checks",
+    "simulate": ".pipeline.check",
     "check": ".pipeline.check",
     "compare": ".pipeline.compare",
     "robustness": ".pipeline.robustness",

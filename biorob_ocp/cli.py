@@ -162,11 +162,12 @@ def _cmd_plan(args) -> int:
 
 def _cmd_simulate(args) -> int:
     from biorob_ocp.common.files import read_trajectory_csv
+    from biorob_ocp.pipeline.check import simulate
     from biorob_ocp.pipeline.handover import plan
     from biorob_ocp.ros.bags import is_bag, read_trajectory_topic
     from biorob_ocp.sim import write_simulation
     from biorob_ocp.task.definition import load_task
-    from biorob_ocp.verification.checks import check_scenarios, scenario_label, simulate
+    from biorob_ocp.verification.checks import check_scenarios, scenario_label
 
     method = parse_name(Method, args.method, "--method")
     task = load_task(args.config)

@@ -3,6 +3,7 @@ the command line run in this process or in its own."""
 
 import contextlib
 import io
+import os
 import socket
 import subprocess
 import sys
@@ -105,8 +106,9 @@ def one_error_line(result) -> str:
 def run_cli_on_variant(text: str, tag: str, *args):
     """``biorob-ocp COMMAND <variant> ARGS...`` on a task file with ``text``, written beside the
     shipped tasks (so its relative robot path holds) and removed afterwards; ``args[0]`` is the
-    command. Returns the completed process and the variant's path (for its error lines)."""
-    variant = ROOT / "configs" / f".variant_{tag}.yaml"
+    command. Returns the completed process and the variant's path (for its error lines). The
+    name holds the process id: two xdist workers may give the same ``tag`` (a ``tmp_path`` name)."""
+    variant = ROOT / "configs" / f".variant_{tag}_{os.getpid()}.yaml"
     variant.write_text(text)
     try:
         return run_cli(args[0], variant, *args[1:]), variant

@@ -11,7 +11,7 @@ from conftest import ROBOT_CONFIG, one_error_line, run_cli
 
 from biorob_ocp import load_robot
 from biorob_ocp.common.config import ScenarioConfig
-from biorob_ocp.identification.fit import gravity_parameters, identifiable_basis, parameter_scales, payload_from_statics
+from biorob_ocp.identification.fit import gravity_parameters, identifiable_basis, parameter_scales
 from biorob_ocp.sim.scenarios import perturbed_robot
 
 PLANT = {
@@ -229,7 +229,7 @@ def test_the_payload_held_by_exact_static_spring_torques_is_recovered(robot):
     one compiled call takes): the estimate is 0.37 kg to round-off."""
     q = np.random.default_rng(3).uniform(robot.q_lower, robot.q_upper, (2500, robot.n))
     tau_e = robot.spring_torque_from_link_torque(np.array([robot.gravity(qk, 0.37) for qk in q]))
-    assert payload_from_statics(robot, q, tau_e) == pytest.approx(0.37, abs=1e-12)
+    assert robot.payload_held(q, tau_e) == pytest.approx(0.37, abs=1e-12)
 
 
 @pytest.mark.parametrize("scenario, carried", [("nominal", 0.5), ("payload-error", 1.0)])

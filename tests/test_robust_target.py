@@ -7,9 +7,12 @@ import json
 import numpy as np
 import pytest
 from conftest import TASK, one_error_line, run_cli_on_variant
+from hypothesis import given
+from hypothesis import strategies as st
 
 from biorob_ocp.common.names import Method
 from biorob_ocp.pipeline.handover import plan
+from biorob_ocp.pipeline.robust import failures_allowed
 from biorob_ocp.planning.planner import plan_summary, write_plan
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.task.definition import load_task
@@ -41,6 +44,18 @@ def test_the_robust_plan_is_the_fastest_tried_that_meets_its_target(robust_plans
     assert all(t.pass_rate < TARGET for t in planned if t.sigmas < report.sigmas)
     durations = [t.duration_s for t in sorted(planned, key=lambda t: t.sigmas)]
     assert np.all(np.diff(durations) >= -1e-3), durations
+    # a trial that met the target ran every training plant; one that missed stopped at the failure
+    # beyond what the target allows (its rate a bound from above)
+    beyond = (TRAINING - failures_allowed(TRAINING, TARGET) - 1) / TRAINING
+    assert all(t.plants_run == TRAINING for t in planned if t.pass_rate >= TARGET)
+    assert all(t.pass_rate <= beyond for t in planned if t.pass_rate < TARGET)
+
+
+@given(st.integers(1, 4096), st.floats(1e-3, 1.0))
+def test_the_failures_allowed_are_the_most_that_still_meet_the_target(plants, target):
+    failed = failures_allowed(plants, target)
+    assert (plants - failed) / plants >= target
+    assert failed == plants or (plants - failed - 1) / plants < target
 
 
 def test_the_robust_plan_holds_unseen_plants_the_nominal_plan_breaks(robust_plans):
@@ -62,7 +77,7 @@ def test_the_plan_summary_says_what_rate_the_plan_reached_on_which_plants(robust
     assert summary["pass_rate"] == robust.report.robust.pass_rate >= summary["pass_rate_target"] == TARGET
     assert summary["training_plants"] == TRAINING and summary["training_seed"] == 1
     assert {"sigmas", "most_failed", "trials"} <= set(summary)
-    assert all({"sigmas", "duration_s", "pass_rate"} == set(t) for t in summary["trials"])
+    assert all({"sigmas", "duration_s", "pass_rate", "plants_run"} == set(t) for t in summary["trials"])
 
 
 @pytest.mark.parametrize("rate", ["0", "1.5"])
@@ -76,8 +91,9 @@ def test_a_target_outside_zero_to_one_is_refused(rate):
 
 
 def test_a_target_no_plan_reaches_exits_3_with_the_rate_and_the_limit(tmp_path):
-    """A residual-oscillation tolerance no plant meets: every back-off misses the target; exit 3
-    names the limit broken on most plants and the rate reached, and nothing is written."""
+    """A residual-oscillation tolerance no plant meets: every back-off misses the target (each trial
+    stops at the nominal plant); exit 3 names the limit broken and that the nominal plant fails it,
+    and nothing is written."""
     text = (
         TASK.read_text()
         + "verification: {residual_oscillation_mm: 0.001}\n"
@@ -87,7 +103,8 @@ def test_a_target_no_plan_reaches_exits_3_with_the_rate_and_the_limit(tmp_path):
     result, _ = run_cli_on_variant(text, "unreachable", "plan", "--method", "robust", "--out", out)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 3 and len(lines) == 1, result.stderr
-    assert "residual oscillation" in lines[0] and "0.000 at best" in lines[0] and "pass rate of 0.95" in lines[0]
+    assert "residual oscillation" in lines[0] and "pass rate of 0.95" in lines[0]
+    assert "the nominal plant itself fails at best" in lines[0]
     assert not out.exists()
 
 

@@ -109,6 +109,27 @@ def test_one_cluster_runs_the_same_plan_again_with_the_serial_results(task, dask
     assert runs[0] == runs[1] == serial
 
 
+def test_a_run_stopped_beyond_its_failures_returns_the_full_runs_leading_samples(task, dask_scheduler):
+    """With ``failures_allowed`` a run stops at the first sample that fails beyond it, counted in
+    the plants' order: serially and on the cluster (whatever order its workers finish in) it
+    returns the full run's samples up to that one."""
+    from biorob_ocp.planning.planner import plan_summary
+    from biorob_ocp.verification.monte_carlo import SamplePool
+
+    tight = task.variant(verification={"residual_oscillation_mm": 0.12})  # about half the plants miss it
+    planned = plan(tight, Method.RUCKIG)
+    plans = {Method.RUCKIG: (planned.motion, plan_summary(tight, planned))}
+    plants = sample_plants(tight.config.uncertainty, tight.robot.n, 24, seed=5)
+    with SamplePool("serial") as pool:
+        full = pool.run(tight, plans, plants)[Method.RUCKIG]
+        failed = [s.index for s in full if not s.passed]
+        assert 4 <= len(failed) and failed[2] < len(plants) - 1, failed
+        stopped = pool.run(tight, plans, plants, failures_allowed=2)[Method.RUCKIG]
+    assert stopped == full[: failed[2] + 1]
+    with SamplePool(dask_scheduler) as pool:
+        assert pool.run(tight, plans, plants, failures_allowed=2)[Method.RUCKIG] == stopped
+
+
 @pytest.mark.parametrize(
     "band, field",
     [

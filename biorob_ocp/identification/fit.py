@@ -34,7 +34,6 @@ import yaml
 from scipy.optimize import root
 from scipy.signal import savgol_filter
 
-from biorob_ocp.common.compile import over_rows
 from biorob_ocp.common.errors import ConfigError
 from biorob_ocp.common.files import read_columns, write_text_atomic
 from biorob_ocp.robot.model import RobotModel
@@ -449,16 +448,6 @@ def identify(prior: RobotModel, logs: list[Log], prior_spread: float = PRIOR_SPR
 
 
 # ----------------------------------------------------------------------------- what it predicts
-def payload_from_statics(robot: RobotModel, q: np.ndarray, tau_e: np.ndarray) -> float:
-    """The payload [kg] that the spring torques ``tau_e`` (N, n) [Nm] hold at rest at the joint
-    angles ``q`` (N, n) beyond the arm itself: least squares on ``(I + P)^T tau_e - g(q, 0) =
-    m (g(q, 1) - g(q, 0))``."""
-    gravity = robot.symbolic.gravity  # compiled, over the rows (a rest's samples)
-    empty, loaded = (over_rows(gravity, q, np.full((len(q), 1), payload))[0] for payload in (0.0, 1.0))
-    per_kg, excess = (loaded - empty).ravel(), (robot.spring_torque_on_links(tau_e) - empty).ravel()
-    return float(per_kg @ excess / (per_kg @ per_kg))
-
-
 def static_pose(robot: RobotModel, theta: np.ndarray, q_guess: np.ndarray, payload: float) -> np.ndarray:
     """Where the arm rests for motor angles ``theta``: ``(I + P)^T k_e(theta - q - P q) = g(q)``."""
 

@@ -14,10 +14,20 @@ from biorob_ocp.common.files import PlannedMotion, atomic_directory, read_trajec
 from biorob_ocp.common.names import Method
 from biorob_ocp.common.progress import announcing
 from biorob_ocp.pipeline.handover import plan
-from biorob_ocp.planning.planner import plan_summary, write_plan
+from biorob_ocp.planning.planner import Plan, plan_summary, write_plan
 from biorob_ocp.sim import write_simulation
 from biorob_ocp.task.definition import Task
 from biorob_ocp.verification.checks import Run, check_scenarios, checks_as_dicts, scenario_label, simulated, write_junit
+
+
+def simulate(task: Task, planned: Plan | PlannedMotion, scenario: str = "nominal") -> Run:
+    """Simulate a plan (or a motion read from a trajectory CSV, then judged without the plan's
+    waypoint times: no accuracy checks) in closed loop in ``scenario``, and verify it."""
+    if isinstance(planned, Plan):
+        label, motion, summary = planned.method.value, planned.motion, plan_summary(task, planned)
+    else:
+        label, motion, summary = "trajectory", planned, None
+    return simulated(task, label, motion, summary, scenario)
 
 
 def _reusable(task: Task, folder: Path) -> tuple[PlannedMotion, dict] | None:

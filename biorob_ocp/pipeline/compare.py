@@ -11,14 +11,14 @@ from biorob_ocp.common.config import Collision, Reaction, ScenarioConfig
 from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.files import atomic_directory, write_json
 from biorob_ocp.common.names import DEFAULT_METHODS, Method
-from biorob_ocp.pipeline.check import run_methods
+from biorob_ocp.pipeline.check import run_methods, simulate
 from biorob_ocp.pipeline.handover import plan
 from biorob_ocp.pipeline.speed import fastest
 from biorob_ocp.planning.planner import plan_summary
 from biorob_ocp.safety.contact import contact_along, point_index
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.task.definition import Task
-from biorob_ocp.verification.checks import CONTACT, Run, check_scenarios, rest_windows, simulate, verify_on_plant
+from biorob_ocp.verification.checks import CONTACT, Run, check_scenarios, rest_windows, verify_on_plant
 from biorob_ocp.verification.monte_carlo import SamplePool
 from biorob_ocp.viewing.report import write_report
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
@@ -22,7 +23,7 @@ from biorob_ocp.common.progress import announce
 from biorob_ocp.planning.planner import Plan, RobustReport, Trial, backed_off_plan, plan_summary, robust_seed
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.task.definition import Task
-from biorob_ocp.verification.monte_carlo import SamplePool
+from biorob_ocp.verification.monte_carlo import SamplePool, tightness
 
 MOST_SIGMAS = 8.0  # the widest back-off searched [standard deviations]
 WIDER = 1.5  # a back-off that misses the target is widened this many times, until one meets it
@@ -31,27 +32,50 @@ BISECTIONS = 2  # halvings of the bracket once the target is met at one end (to 
 
 @dataclasses.dataclass(frozen=True)
 class Judged:
-    """A plan and how it did on the training plants: the share passed, whether the nominal plant
-    passed, and the limit broken on most plants (None: none broken)."""
+    """A plan and how it did on the training plants: the share passed (the plants not run counted
+    as passed: a bound from above where the run stopped early), whether the nominal plant passed,
+    the limit broken on most plants, the nominal one too (None: none broken), how many plants ran and how tight each
+    came to its limits (:func:`~biorob_ocp.verification.monte_carlo.tightness`, by training index)."""
 
     plan: Plan | None
     pass_rate: float
     nominal_passed: bool
     most_failed: str | None
+    plants_run: int = 0
+    tightness: dict[int, float] = dataclasses.field(default_factory=dict)
 
     def meets(self, target: float) -> bool:
         return self.plan is not None and self.nominal_passed and self.pass_rate >= target
 
 
-def judged(task: Task, planned: Plan, pool: SamplePool, plants: list[ScenarioConfig]) -> Judged:
-    """``planned`` run on the nominal plant and on ``plants`` in closed loop, every limit checked."""
-    results = pool.run(
-        task, {planned.method: (planned.motion, plan_summary(task, planned))}, [ScenarioConfig(), *plants]
-    )
-    nominal, sampled = results[planned.method][0], results[planned.method][1:]
-    broken = Counter(name for r in sampled for name, (_, _, held, _) in r.constraints.items() if not held)
+def failures_allowed(plants: int, target: float) -> int:
+    """The most of ``plants`` that may fail for the rest to pass ``target`` (as :meth:`Judged.meets` counts)."""
+    return next(failed for failed in range(plants, -1, -1) if (plants - failed) / plants >= target)
+
+
+def judged(
+    task: Task,
+    planned: Plan,
+    pool: SamplePool,
+    plants: list[ScenarioConfig],
+    order: list[int] | None = None,
+    target: float | None = None,
+) -> Judged:
+    """``planned`` run on the nominal plant, then on ``plants`` in ``order`` (indices into them; by
+    default their own), in closed loop with every limit checked; with a ``target``, stopped at the
+    first plant that fails beyond what it allows (the same plants whatever order the workers
+    finish in)."""
+    order = list(range(len(plants))) if order is None else order
+    allowed = None if target is None else failures_allowed(len(plants), target)
+    summary = plan_summary(task, planned)
+    ordered = [ScenarioConfig(), *(plants[i] for i in order)]
+    results = pool.run(task, {planned.method: (planned.motion, summary)}, ordered, allowed)[planned.method]
+    nominal, sampled = results[0], results[1:]
+    broken = Counter(name for r in results for name, (_, _, held, _) in r.constraints.items() if not held)
     most = broken.most_common(1)[0][0] if broken else None
-    return Judged(planned, sum(r.passed for r in sampled) / len(sampled), nominal.passed, most)
+    failed = sum(not r.passed for r in sampled)
+    tight = {order[r.index - 1]: tightness(r) for r in sampled}
+    return Judged(planned, (len(plants) - failed) / len(plants), nominal.passed, most, len(sampled), tight)
 
 
 def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
@@ -74,13 +98,14 @@ def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
         pool = _pool(task)
         if cfg.scheduler is None:  # the local cluster starts while the seed is solved
             with ThreadPoolExecutor(1) as starting:
-                ready = starting.submit(stack.enter_context, pool)
+                ready = starting.submit(lambda: stack.enter_context(pool))
                 seed = _seed(task, warm_start)
                 ready.result()
         else:  # an address answers (or not) before any solve
             stack.enter_context(pool)
             seed = _seed(task, warm_start)
         tried: dict[float, Judged] = {}
+        risk: dict[int, float] = {}  # each training plant's tightest trial so far
 
         def trial(sigmas: float) -> Judged:
             announce(f"back-off {sigmas:.3g} standard deviations, {cfg.samples} training plants")
@@ -88,14 +113,17 @@ def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
                 planned = backed_off_plan(task, seed, sigmas)
             except InfeasibleError as exc:
                 tried[sigmas] = Judged(None, 0.0, False, exc.constraint)
-            else:
-                tried[sigmas] = judged(task, planned, pool, plants)
+            else:  # the plants closest to failing first: a trial that misses the target stops early
+                order = sorted(range(len(plants)), key=lambda i: (-risk.get(i, -math.inf), i))
+                tried[sigmas] = judged(task, planned, pool, plants, order, cfg.pass_rate)
+                for i, value in tried[sigmas].tightness.items():
+                    risk[i] = max(value, risk.get(i, -math.inf))
             return tried[sigmas]
 
         low, high = 0.0, cfg.drive_back_off
         while not trial(high).meets(cfg.pass_rate):  # wider by WIDER each time, up to MOST_SIGMAS
             if high >= MOST_SIGMAS:
-                best = max(tried.values(), key=lambda j: (j.plan is not None, j.pass_rate))
+                best = max(tried.values(), key=lambda j: (j.plan is not None, j.nominal_passed, j.pass_rate))
                 _short_of_target(task, best, f"backed off up to {MOST_SIGMAS:g} standard deviations")
             low, high = high, min(max(WIDER * high, 1.0), MOST_SIGMAS)
         for _ in range(BISECTIONS):
@@ -104,7 +132,7 @@ def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
     met = [(sigmas, j) for sigmas, j in tried.items() if j.meets(cfg.pass_rate)]
     sigmas, best = min(met, key=lambda item: item[1].plan.trajectory.duration)
     trials = tuple(
-        Trial(s, None if j.plan is None else j.plan.trajectory.duration, None if j.plan is None else j.pass_rate)
+        Trial(s, None, None, 0) if j.plan is None else Trial(s, j.plan.trajectory.duration, j.pass_rate, j.plants_run)
         for s, j in sorted(tried.items())
     )
     return _reported(task, best, sigmas, trials, start)
@@ -124,7 +152,7 @@ def rated(task: Task, planned: Plan) -> Plan:
         result = judged(task, planned, pool, _training_plants(task))
     if not result.meets(cfg.pass_rate):
         _short_of_target(task, result, f"the multi-model plan on {cfg.models} models")
-    trials = (Trial(cfg.drive_back_off, planned.trajectory.duration, result.pass_rate),)
+    trials = (Trial(cfg.drive_back_off, planned.trajectory.duration, result.pass_rate, result.plants_run),)
     return _reported(task, result, cfg.drive_back_off, trials, start)
 
 
@@ -145,10 +173,16 @@ def _training_plants(task: Task) -> list[ScenarioConfig]:
 
 def _short_of_target(task: Task, best: Judged, tried: str) -> None:
     cfg = task.config.optimal.robust
+    if best.plan is not None and not best.nominal_passed:
+        reached = "the nominal plant itself fails"
+    elif best.plants_run < cfg.samples:
+        reached = f"at most {best.pass_rate:.3f} ({best.plants_run} plants run)"
+    else:
+        reached = f"{best.pass_rate:.3f}"
     raise InfeasibleError(
         best.most_failed or "nominal plant",
         f"no robust plan reaches a pass rate of {cfg.pass_rate:g} on {cfg.samples} training plants: "
-        f"{best.pass_rate:.3f} at best ({tried}); lower optimal.robust.pass_rate or optimal.drive_margin, "
+        f"{reached} at best ({tried}); lower optimal.robust.pass_rate or optimal.drive_margin, "
         "or narrow the uncertainty set",
     )
 

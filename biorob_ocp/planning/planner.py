@@ -72,11 +72,14 @@ class SolverReport:
 @dataclass(frozen=True)
 class Trial:
     """One back-off tried by the robust plan's search: the standard deviations, the plan's duration
-    [s], its pass rate on the training plants (None: not planned, the OCP had no solution)."""
+    [s], its pass rate on the training plants (None: not planned, the OCP had no solution) and how
+    many of them ran: a trial stops at the first plant that fails beyond what the target allows,
+    its rate then counting the plants not run as passed (a bound from above, below the target)."""
 
     sigmas: float
     duration_s: float | None
     pass_rate: float | None
+    plants_run: int
 
 
 @dataclass(frozen=True)

@@ -243,6 +243,15 @@ class RobotModel:
         """Spring (and motor) torques that hold q at rest against gravity [Nm]."""
         return self.spring_torque_from_link_torque(self.gravity(q, payload))
 
+    def payload_held(self, q: np.ndarray, tau_e: np.ndarray) -> float:
+        """The payload [kg] that the spring torques ``tau_e`` (N, n) [Nm] hold at rest at the joint
+        angles ``q`` (N, n) beyond the arm itself: least squares on ``(I + P)^T tau_e - g(q, 0) =
+        m (g(q, 1) - g(q, 0))``."""
+        gravity = self.symbolic.gravity  # compiled, over the rows (a rest's samples)
+        empty, loaded = (over_rows(gravity, q, np.full((len(q), 1), payload))[0] for payload in (0.0, 1.0))
+        per_kg, excess = (loaded - empty).ravel(), (self.spring_torque_on_links(tau_e) - empty).ravel()
+        return float(per_kg @ excess / (per_kg @ per_kg))
+
     def equilibrium_motor_angles(self, q, payload: float = 0.0) -> np.ndarray:
         """Motor angles that hold q at rest against gravity (eq 15) [rad]."""
         return self.motor_angles_from_spring_torque(q, self.static_torque(q, payload))

@@ -13,8 +13,6 @@ import numpy as np
 from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.errors import ConfigError
 from biorob_ocp.common.files import PlannedMotion
-from biorob_ocp.identification.fit import payload_from_statics
-from biorob_ocp.planning.planner import Plan, plan_summary
 from biorob_ocp.robot.model import RobotModel
 from biorob_ocp.safety.contact import contact_along, point_index
 from biorob_ocp.safety.regions import REGIONS
@@ -162,7 +160,7 @@ def sag_mm(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:
 def payload_at_targets(task: Task, sim: Simulation, summary: dict) -> dict[str, float]:
     """The payload [kg] the arm holds at pick (after the grasp) and place (before the release),
     estimated as the arm itself could: from its encoders (the springs' torques through its model's
-    springs) while it rests there (:func:`~biorob_ocp.identification.fit.payload_from_statics`)."""
+    springs) while it rests there (:meth:`~biorob_ocp.robot.model.RobotModel.payload_held`)."""
     n = task.robot.n
     windows = rest_windows(task, summary, float(sim.t[-1]))
     out = {}
@@ -176,7 +174,7 @@ def payload_at_targets(task: Task, sim: Simulation, summary: dict) -> dict[str, 
         )
         if carried.sum() >= 10:
             q, theta = sim.measured[carried, :n], sim.measured[carried, n:]
-            out[name] = payload_from_statics(task.robot, q, task.robot.spring_torque(task.robot.deflection(q, theta)))
+            out[name] = task.robot.payload_held(q, task.robot.spring_torque(task.robot.deflection(q, theta)))
     return out
 
 
@@ -279,16 +277,6 @@ class Run:
     @property
     def passed(self) -> bool:
         return all(c.passed for c in self.checks)
-
-
-def simulate(task: Task, planned: Plan | PlannedMotion, scenario: str = "nominal") -> Run:
-    """Simulate a plan (or a motion read from a trajectory CSV, then judged without the plan's
-    waypoint times: no accuracy checks) in closed loop in ``scenario``, and verify it."""
-    if isinstance(planned, Plan):
-        label, motion, summary = planned.method.value, planned.motion, plan_summary(task, planned)
-    else:
-        label, motion, summary = "trajectory", planned, None
-    return simulated(task, label, motion, summary, scenario)
 
 
 def simulated(task: Task, label: str, motion: PlannedMotion, summary: dict | None, scenario: str) -> Run:

@@ -9,10 +9,10 @@ by its scheduler address; ``serial`` runs them in this process (same results).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
-from scipy.stats import binomtest
 from tqdm import tqdm
 
 from biorob_ocp.common.cluster import Cluster, held
@@ -83,24 +83,37 @@ class SamplePool(Cluster):
         self.progress = progress
 
     def run(
-        self, task: Task, plans: dict[Method, tuple[PlannedMotion, dict]], plants: list[ScenarioConfig]
+        self,
+        task: Task,
+        plans: dict[Method, tuple[PlannedMotion, dict]],
+        plants: list[ScenarioConfig],
+        failures_allowed: int | None = None,
     ) -> dict[Method, list[SampleResult]]:
         """Every plan on every plant, in chunks of :data:`CHUNK` samples (a failed chunk is retried
-        on another worker); results in sample order, whatever the order they finish in."""
+        on another worker); results in sample order, whatever the order they finish in.
+
+        ``failures_allowed``: a plan's samples stop at the first one that fails beyond this many,
+        counted in the order of ``plants`` (:func:`leading`), so the same samples come back whatever
+        order the workers finish in; the rest are not run."""
         indexed = list(enumerate(plants))
         chunks = [indexed[i : i + CHUNK] for i in range(0, len(indexed), CHUNK)]
-        results: dict[Method, list[SampleResult]] = {m: [] for m in plans}
+        results: dict[Method, list[SampleResult]] = {}
         with tqdm(
             total=len(plans) * len(plants), desc="robustness", unit="sample", disable=not self.progress, leave=False
         ) as bar:
             if self.client is None:
                 for method, (motion, summary) in plans.items():
                     prepared = tracking(task.robot, motion, task.config.simulation)
+                    done: list[SampleResult] = []
                     for chunk in chunks:
-                        results[method] += evaluate(task, motion, prepared, summary, chunk)
+                        done += evaluate(task, motion, prepared, summary, chunk)
                         bar.update(len(chunk))
+                        done, stopped = leading(done, failures_allowed)
+                        if stopped:
+                            break
+                    results[method] = done
             else:
-                with self.kept():  # a scheduler lost mid-run: one line
+                with self.kept():  # a scheduler lost meanwhile: one line
                     from dask.distributed import as_completed
 
                     # the task as a task of its own key (a run again of the same task must not race the
@@ -112,19 +125,49 @@ class SamplePool(Cluster):
                         prepared = self.client.submit(tracking, task.robot, motion, task.config.simulation, pure=False)
                         futures |= {
                             self.client.submit(
-                                evaluate, shared, motion, prepared, summary, chunk, retries=2, pure=False
-                            ): method
-                            for chunk in chunks
+                                evaluate, shared, motion, prepared, summary, chunk, retries=2, pure=False, priority=-i
+                            ): (method, i)
+                            for i, chunk in enumerate(chunks)
                         }
+                    finished: dict[Method, dict[int, list[SampleResult]]] = {m: {} for m in plans}
                     for future in as_completed(futures):
-                        part = future.result()
-                        results[futures[future]] += part
-                        bar.update(len(part))
-        return {m: sorted(r, key=lambda sample: sample.index) for m, r in results.items()}
+                        method, i = futures[future]
+                        if method in results:  # stopped: its other chunks were cancelled
+                            continue
+                        finished[method][i] = future.result()
+                        bar.update(len(finished[method][i]))
+                        ready = list(itertools.takewhile(finished[method].__contains__, range(len(chunks))))
+                        done, stopped = leading([s for k in ready for s in finished[method][k]], failures_allowed)
+                        if stopped:
+                            self.client.cancel([f for f, (m, _) in futures.items() if m is method and not f.done()])
+                        if stopped or len(ready) == len(chunks):
+                            results[method] = done
+                        if len(results) == len(plans):
+                            break
+        return {m: sorted(results[m], key=lambda sample: sample.index) for m in plans}
+
+
+def leading(samples: list[SampleResult], failures_allowed: int | None) -> tuple[list[SampleResult], bool]:
+    """``samples`` up to the first that fails beyond ``failures_allowed`` (None: all of them), and
+    whether they were cut there."""
+    failed = 0
+    for i, sample in enumerate(samples):
+        failed += not sample.passed
+        if failures_allowed is not None and failed > failures_allowed:
+            return samples[: i + 1], True
+    return samples, False
+
+
+def tightness(sample: SampleResult) -> float:
+    """How far ``sample`` broke its most broken limit, as a share of that limit (negative: the
+    share left inside its closest one; a limit of 0 counts as 1)."""
+    return max(-margin / max(abs(limit), 1e-9) for _, limit, _, margin in sample.constraints.values())
 
 
 def summarize(results: list[SampleResult], plants: list[ScenarioConfig]) -> dict:
     """One method's figures in ``robustness.json``."""
+    from scipy.stats import binomtest  # 1.3 s to import: not on the workers' path (evaluate)
+
     n = len(results)
     k = sum(r.passed for r in results)
     ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
@@ -137,9 +180,6 @@ def summarize(results: list[SampleResult], plants: list[ScenarioConfig]) -> dict
         }
         for name in names
     }
-
-    def tightness(r: SampleResult) -> float:  # the margin used up, as a share of the limit (of 1 where it is 0)
-        return max(-margin / max(abs(limit), 1e-9) for _, limit, _, margin in r.constraints.values())
 
     worst = max(results, key=tightness)
     return {

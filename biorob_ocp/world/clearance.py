@@ -11,6 +11,7 @@ is coal's minimum over all steps (to ``RESOLUTION``); most steps never reach coa
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -79,7 +80,11 @@ class _Link:
         self.a, self.b = poses.segment(link)
         self.radius = arm.radius(link)
         self.geometry = coal.Capsule(self.radius, float(np.linalg.norm(self.b[0] - self.a[0])))
-        self.rotations = _z_onto_rows(self.b - self.a)
+
+    @functools.cached_property
+    def rotations(self) -> np.ndarray:
+        """The capsule's orientation at each step (its z along the link), for coal; a plane needs none."""
+        return _z_onto_rows(self.b - self.a)
 
     def pose(self, k: int) -> coal.Transform3s:
         return coal.Transform3s(self.rotations[k], 0.5 * (self.a[k] + self.b[k]))
