@@ -374,16 +374,16 @@ def planned_in_a_fresh_process(task, changes: dict, method: Method, out: Path) -
 def bench_robust_target(repeats: int) -> None:
     """The robust plans issue's table: each plan's duration, its pass rate on 256 plants of a seed
     no plan saw (0; the robust plan trains on seed 1) and its plan time (medians of ``repeats`` for
-    the default target), side by side in one run: the robust plan to a target beside the nominal OCP
-    at smaller drive margins, on the default band and the wider one; the point-to-point move's
-    robust plan (multi-model and back-off). Each plan is made in a fresh process, with no cluster
-    beside it, and judged afterwards."""
+    the default band's targets 0.95 and 0.97), side by side in one run: the robust plan to a target
+    beside the nominal OCP at smaller drive margins, on the default band and the wider one; the
+    point-to-point move's robust plan (multi-model and back-off). Each plan is made in a fresh
+    process, with no cluster beside it, and judged afterwards."""
     default = load_task(TASK)
     p2p = load_task(ROOT / "configs" / "point_to_point.yaml")
     rows = []  # (label, task, changes, method, times)
     for name, band in (("default band", {}), ("wider band", {"uncertainty": WIDE_BAND})):
         for target in (0.95, 0.97, 0.99):
-            times = repeats if (name, target) == ("default band", 0.95) else 1
+            times = repeats if name == "default band" and target < 0.99 else 1
             changes = band | {"optimal": {"robust": {"pass_rate": target}}}
             rows.append((f"{name}: robust, target {target:g}", default, changes, Method.ROBUST, times))
         for margin in (0.9, 0.8, 0.75):
@@ -399,7 +399,7 @@ def bench_robust_target(repeats: int) -> None:
         for k, (label, task, changes, method, times) in enumerate(rows):
             runs = [planned_in_a_fresh_process(task, changes, method, Path(scratch) / f"{k}-{i}") for i in range(times)]
             made.append((label, task.variant(**changes), method, runs))
-    print("robust plans: duration, pass rate on 256 unseen plants (seed 0), plan time (default: median)")
+    print("robust plans: duration, pass rate on 256 unseen plants (seed 0), plan time (default band: median)")
     with SamplePool() as pool:
         for label, task, method, runs in made:
             if isinstance(runs[0], str):  # a target no plan reaches: its one line
