@@ -34,8 +34,9 @@ BISECTIONS = 2  # halvings of the bracket once the target is met at one end (to 
 class Judged:
     """A plan and how it did on the training plants: the share passed (the plants not run counted
     as passed: a bound from above where the run stopped early), whether the nominal plant passed,
-    the limit broken on most plants, the nominal one too (None: none broken), how many plants ran and how tight each
-    came to its limits (:func:`~biorob_ocp.verification.monte_carlo.tightness`, by training index)."""
+    the limit broken on most plants, the nominal one among them (None: none broken), how many
+    training plants ran, and how close each came to its limits
+    (:func:`~biorob_ocp.verification.monte_carlo.tightness`, by its index in the training set)."""
 
     plan: Plan | None
     pass_rate: float
@@ -98,7 +99,7 @@ def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
         pool = _pool(task)
         if cfg.scheduler is None:  # the local cluster starts while the seed is solved
             with ThreadPoolExecutor(1) as starting:
-                ready = starting.submit(lambda: stack.enter_context(pool))
+                ready = starting.submit(stack.enter_context, pool)
                 seed = _seed(task, warm_start)
                 ready.result()
         else:  # an address answers (or not) before any solve
@@ -173,7 +174,9 @@ def _training_plants(task: Task) -> list[ScenarioConfig]:
 
 def _short_of_target(task: Task, best: Judged, tried: str) -> None:
     cfg = task.config.optimal.robust
-    if best.plan is not None and not best.nominal_passed:
+    if best.plan is None:
+        reached = "no plan (the OCP has no solution)"
+    elif not best.nominal_passed:
         reached = "the nominal plant itself fails"
     elif best.plants_run < cfg.samples:
         reached = f"at most {best.pass_rate:.3f} ({best.plants_run} plants run)"
