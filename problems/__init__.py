@@ -4,7 +4,7 @@ A problem lists its schedule of rest-to-rest moves and holds, its own path const
 objective (:class:`biorob_ocp.ocp.Problem`); :func:`biorob_ocp.ocp.solve_problem` does the rest.
 """
 
-from biorob_ocp.problems.backed_off import BackedOff, DriveBackOff
+from biorob_ocp.problems.backed_off import BackedOff, DriveBackOff, check_spread
 from biorob_ocp.problems.base import RestToRestProblem
 from biorob_ocp.problems.multi_model import MultiModel
 from biorob_ocp.problems.pick_place import PickPlace
@@ -30,5 +30,6 @@ __all__ = [
     "PickPlace",
     "PointToPoint",
     "RestToRestProblem",
+    "check_spread",
     "problem_for",
 ]

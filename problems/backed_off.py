@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from biorob_ocp.common.config import ScenarioConfig, UncertaintySet
+from biorob_ocp.common.errors import ConfigError
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.ocp import OCP, Move, Objective, PathConstraint, Transcription
 from biorob_ocp.ocp.moves import phase_windows
@@ -30,6 +31,24 @@ def offset_factors(n: int) -> tuple[str, ...]:
         + ("link_mass_factor",) * n
         + ("stiffness_factor",) * n
     )
+
+
+def check_spread(task: Task) -> None:
+    """A robust plan needs plants other than the nominal one.
+
+    Raises
+    ------
+    ~biorob_ocp.ConfigError
+        every factor of the task's uncertainty set is fixed at 1.
+    """
+    band = task.config.uncertainty
+    if all(band.range(name) == (1.0, 1.0) for name in set(offset_factors(task.robot.n))):
+        raise ConfigError(
+            str(task.path),
+            "uncertainty",
+            "the set holds the nominal plant only, so a robust plan is the optimal one",
+            "give the ranges the plant may lie in (see README)",
+        )
 
 
 def plant_at(uncertainty: UncertaintySet, n: int, offset: np.ndarray) -> ScenarioConfig:

@@ -26,12 +26,12 @@ import numpy as np
 from scipy.linalg import expm
 
 from biorob_ocp.common.config import Damping, ScenarioConfig, UncertaintySet
-from biorob_ocp.common.errors import ConfigError, InfeasibleError
+from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.files import PlannedMotion
 from biorob_ocp.common.names import ModelSelection
 from biorob_ocp.ocp import OCP, Move, Transcription, Values
 from biorob_ocp.ocp.constraints import StageGroup, path_groups
-from biorob_ocp.problems.backed_off import BackedOff, DriveBackOff, central_differences, plant_at
+from biorob_ocp.problems.backed_off import BackedOff, DriveBackOff, central_differences, check_spread, plant_at
 from biorob_ocp.problems.base import RestToRestProblem
 from biorob_ocp.problems.model_plants import (
     MODEL_DRIVE_Z,
@@ -113,13 +113,7 @@ class MultiModel(BackedOff):
         most sensitive to (:func:`sensitive_directions`); without it, those are left out."""
         task = base.task
         cfg, band, n = task.config.optimal.robust, task.config.uncertainty, task.robot.n
-        if all(band.range(name) == (1.0, 1.0) for name in FACTORS):
-            raise ConfigError(
-                str(task.path),
-                "uncertainty",
-                "the set holds the nominal plant only, so a robust plan is the optimal one",
-                "give the ranges the plant may lie in (see README)",
-            )
+        check_spread(task)
         count, directions = cfg.models - 1, ()
         if cfg.selection is ModelSelection.SENSITIVE and count > 2:
             if seed_plan is None:

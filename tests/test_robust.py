@@ -35,8 +35,11 @@ HEAVY_SOFT = ScenarioConfig(
 
 @pytest.fixture(scope="module")
 def small_p2p():
-    """The point-to-point move on 40 intervals (a robust solve of seconds, not minutes)."""
-    return load_task(P2P).variant(optimal={"intervals_per_phase": 40})
+    """The point-to-point move on 40 intervals (a robust solve of seconds, not minutes), its robust
+    plan the multi-model one holding its models' tips within half the check's tolerance."""
+    return load_task(P2P).variant(
+        optimal={"intervals_per_phase": 40, "robust": {"formulation": "multi-model", "settle_share": 0.5}}
+    )
 
 
 def p2p_variant(extra: dict) -> str:
@@ -439,9 +442,20 @@ def test_a_later_rounds_back_off_covers_the_earlier_plans_at_the_same_shares_of_
             },
             "uncertainty",
         ),
+        (
+            {
+                "uncertainty": dict.fromkeys(
+                    ("payload_factor", "link_mass_factor", "friction_factor", "stiffness_factor"), 1.0
+                )
+                | {"motor_constant_factor": 1.0},
+                "optimal": {"robust": {"formulation": "multi-model"}},
+            },
+            "uncertainty",
+        ),
     ],
 )
 def test_bad_robust_settings_are_refused_in_one_line(tmp_path, extra, field):
+    """Either formulation: a set that holds the nominal plant only is refused before any solve."""
     result, path = run_cli_on_variant(
         p2p_variant(extra), tmp_path.name, "plan", "--method", "robust", "--out", tmp_path / "out"
     )
@@ -486,9 +500,11 @@ def test_an_unreachable_scheduler_is_exit_2_before_any_solve(tmp_path, monkeypat
 
 
 def test_a_model_that_cannot_hold_still_is_infeasible_by_name(tmp_path):
-    """Exit 3 before any solve, naming the model, the limit and the rest."""
+    """A multi-model plan: exit 3 before any solve, naming the model, the limit and the rest."""
     result, _ = run_cli_on_variant(
-        p2p_variant({"uncertainty": {"stiffness_factor": [0.2, 1.0]}}),
+        p2p_variant(
+            {"uncertainty": {"stiffness_factor": [0.2, 1.0]}, "optimal": {"robust": {"formulation": "multi-model"}}}
+        ),
         tmp_path.name,
         "plan",
         "--method",

@@ -21,6 +21,7 @@ from biorob_ocp.common.config import ScenarioConfig
 from biorob_ocp.common.errors import InfeasibleError
 from biorob_ocp.common.progress import announce
 from biorob_ocp.planning.planner import Plan, RobustReport, Trial, backed_off_plan, plan_summary, robust_seed
+from biorob_ocp.problems import check_spread
 from biorob_ocp.sim.scenarios import sample_plants
 from biorob_ocp.task.definition import Task
 from biorob_ocp.verification.monte_carlo import SamplePool, tightness
@@ -90,10 +91,13 @@ def robust_plan(task: Task, warm_start: Plan | None = None) -> Plan:
 
     Raises
     ------
+    ~biorob_ocp.ConfigError
+        the task's uncertainty set holds the nominal plant only.
     ~biorob_ocp.InfeasibleError
         no plan tried reaches the target: the rate reached and the limit broken on most plants.
     """
     start, cfg = time.perf_counter(), task.config.optimal.robust
+    check_spread(task)
     plants = _training_plants(task)
     with contextlib.ExitStack() as stack:
         pool = _pool(task)

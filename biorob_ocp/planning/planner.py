@@ -15,7 +15,7 @@ from biorob_ocp.common.files import PlannedMotion, atomic_directory, trajectory_
 from biorob_ocp.common.names import Method, ObjectiveKind, RobustFormulation
 from biorob_ocp.common.progress import announce
 from biorob_ocp.ocp.moves import Move, check_solver, solve_problem, stretched
-from biorob_ocp.problems import BackedOff, DriveBackOff, MultiModel, problem_for
+from biorob_ocp.problems import BackedOff, DriveBackOff, MultiModel, check_spread, problem_for
 from biorob_ocp.robot.inverse import MotorReference, motor_reference
 from biorob_ocp.robot.trajectory import JointTrajectory
 from biorob_ocp.task.definition import Task, check_static_feasibility
@@ -138,7 +138,8 @@ def make_plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | No
     Raises
     ------
     ~biorob_ocp.ConfigError
-        a solver that does not solve the configured objective.
+        a solver that does not solve the configured objective; a robust plan of an uncertainty set
+        that holds the nominal plant only.
     ~biorob_ocp.InfeasibleError
         the path cannot be held or timed within the limits, or the OCP has no solution.
     """
@@ -148,6 +149,7 @@ def make_plan(task: Task, method: Method = Method.OPTIMAL, warm_start: Plan | No
         return Plan(method, Status.SUCCESS, traj, motor_reference(task.robot, traj), time.perf_counter() - start)
     robust = task.config.optimal.robust
     if method is Method.ROBUST and robust.formulation is RobustFormulation.BACK_OFF:
+        check_spread(task)
         return backed_off_plan(task, robust_seed(task, warm_start), robust.drive_back_off)
     return _optimal(task, method, warm_start, start)
 
